@@ -1,0 +1,78 @@
+"""Core nouns shared by every stage: sources, styles, statuses and the trajectory record. numpy only."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: The five source datasets, by registry name.
+SOURCES: tuple[str, ...] = ("go_stanford", "recon", "scand", "huron", "tartan_drive")
+
+#: Sources used for train / val_seen / test ("seen") and for val_unseen / test ("unseen").
+SEEN_SOURCES: tuple[str, ...] = ("go_stanford", "recon", "scand", "huron")
+UNSEEN_SOURCES: tuple[str, ...] = ("tartan_drive",)
+
+#: Mean step at 4 Hz per source, metres (visualnav-transformer's ``metric_waypoint_spacing``).
+#: Stored with every trajectory as ``step_scale_m`` so normalised units can be turned back into metres.
+MEAN_STEP_M: dict[str, float] = {
+    "go_stanford": 0.12,
+    "recon": 0.25,
+    "scand": 0.38,
+    "huron": 0.255,
+    "tartan_drive": 0.72,
+}
+
+#: The three instruction styles of the LCVN paper.
+STYLES: tuple[str, ...] = ("concise", "intricate", "landmark")
+
+#: Life cycle of one instruction. Only ``accepted`` and ``edited`` are human-verified.
+STATUSES: tuple[str, ...] = ("draft", "failed", "accepted", "edited", "rejected")
+VERIFIED_STATUSES: frozenset[str] = frozenset({"accepted", "edited"})
+
+#: Benchmark splits: the paper's names.
+SPLITS: tuple[str, ...] = ("train", "val_seen", "val_unseen", "test")
+
+
+@dataclass
+class Trajectory:
+    """One processed trajectory of one raw recording, sampled at a fixed rate.
+
+    Poses are in the recording's odometry frame (world frame), metres and radians, x forward, y left.
+    ``recording_id`` names the raw recording (path relative to the raw root) and is the unit that
+    splits keep together, so that nothing cut from one recording lands in two splits.
+    """
+
+    traj_id: str  # reference naming, e.g. "random_mdps_A_Jackal_2021-11-01_0"
+    source: str  # one of SOURCES (or a custom source name)
+    recording_id: str  # raw recording, relative to the raw root, "/" separated
+    segment_index: int  # which cut of the recording this is (the trailing _<i> of traj_id)
+    t_ns: NDArray[np.int64]  # (T,) sample times, int nanoseconds (record time; synthetic for ReCon/GO)
+    xy_m: NDArray[np.float64]  # (T, 2) positions, metres
+    yaw_rad: NDArray[np.float64]  # (T,) heading, radians, wrapped to (-pi, pi]
+    frames_jpeg: list[bytes]  # T encoded JPEG frames, RGB
+    width: int  # frame width, pixels
+    height: int  # frame height, pixels
+    step_scale_m: float  # the source's mean step (MEAN_STEP_M), metres per normalised unit
+    duplicate_frames: int = 0  # frames whose image repeats the previous one (camera slower than rate)
+    extra: dict[str, str] = field(default_factory=dict)  # free-form provenance (topics used, ...)
+
+    def __post_init__(self) -> None:
+        self.t_ns = np.asarray(self.t_ns, dtype=np.int64)
+        self.xy_m = np.asarray(self.xy_m, dtype=np.float64).reshape(-1, 2)
+        self.yaw_rad = np.asarray(self.yaw_rad, dtype=np.float64).reshape(-1)
+        n = len(self.t_ns)
+        if not (len(self.xy_m) == len(self.yaw_rad) == len(self.frames_jpeg) == n):
+            raise ValueError(
+                f"{self.traj_id}: t_ns, xy_m, yaw_rad and frames_jpeg must have one entry per frame "
+                f"(got {n}, {len(self.xy_m)}, {len(self.yaw_rad)}, {len(self.frames_jpeg)})"
+            )
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    @property
+    def xy_steps(self) -> NDArray[np.float64]:
+        """Positions in normalised step units (metres / step_scale_m), as the LCVN paper trains on."""
+        return self.xy_m / self.step_scale_m
