@@ -76,9 +76,7 @@ def integrate_actions(
     a = np.asarray(actions, dtype=np.float64).reshape(-1, 3)
     yaw = start_yaw_rad + np.concatenate([[0.0], np.cumsum(a[:, 2])])
     steps = rotate(a[:, :2], yaw[:-1])
-    xy = np.asarray(start_xy, dtype=np.float64) + np.concatenate(
-        [np.zeros((1, 2)), np.cumsum(steps, axis=0)]
-    )
+    xy = np.asarray(start_xy, dtype=np.float64) + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
     return xy, wrap(yaw)
 
 

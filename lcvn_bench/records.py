@@ -76,3 +76,31 @@ class Trajectory:
     def xy_steps(self) -> NDArray[np.float64]:
         """Positions in normalised step units (metres / step_scale_m), as the LCVN paper trains on."""
         return self.xy_m / self.step_scale_m
+
+
+@dataclass
+class BenchmarkTrajectory:
+    """One trajectory of a published split (a sub-scene of a processed trajectory) with its instructions.
+
+    This is what the exported dataset holds per row, what the LCVN folder format holds per folder,
+    and what the scorer builds its ground truth from. Poses are world-frame metres / radians; the
+    scorer re-expresses them in the start frame. ``frames_jpeg`` holds only the start frame in a
+    published test split without answers (then ``xy_m`` and ``yaw_rad`` are None).
+    """
+
+    id: str  # benchmark trajectory id (keeps the reference source prefix)
+    source: str
+    recording_id: str  # raw recording it was cut from (the split's leakage unit)
+    split: str  # one of SPLITS, or "" before splitting
+    xy_m: NDArray[np.float64] | None  # (T, 2)
+    yaw_rad: NDArray[np.float64] | None  # (T,)
+    frames_jpeg: list[bytes]  # T JPEG frames (or just the start frame when answers are withheld)
+    step_scale_m: float  # the source's mean step, metres
+    instructions: dict[str, str] = field(default_factory=dict)  # style -> text
+    instruction_status: dict[str, str] = field(default_factory=dict)  # style -> STATUSES entry
+    parent_traj_id: str = ""  # processed trajectory it was cut from
+    segment_start: int = 0  # first frame index in the parent
+
+    @property
+    def has_answers(self) -> bool:
+        return self.xy_m is not None and self.yaw_rad is not None

@@ -83,10 +83,37 @@ INSTRUCTIONS = pa.schema(
     ]
 )
 
+_PER_STYLE_TEXT = pa.struct([(s, pa.string()) for s in ("concise", "intricate", "landmark")])
+_PER_STYLE_FLAGS = pa.struct([(s, pa.list_(pa.string())) for s in ("concise", "intricate", "landmark")])
+
+#: Rows of an exported dataset (one benchmark trajectory each). ``frames`` uses the Hugging Face
+#: ``Image`` storage struct so ``datasets`` decodes it as ``List(Image())``. In a test split published
+#: without answers, ``frames`` has only the start frame and the pose columns are null.
+DATASET = pa.schema(
+    [
+        ("id", pa.string()),
+        ("source", pa.string()),
+        ("recording_id", pa.string()),
+        ("split", pa.string()),
+        ("parent_traj_id", pa.string()),
+        ("segment_start", pa.int32()),
+        ("frames", pa.list_(pa.struct([("bytes", pa.binary()), ("path", pa.string())]))),
+        ("position_m", pa.list_(pa.list_(pa.float64()))),  # (T, 2) world frame, metres
+        ("yaw_rad", pa.list_(pa.float64())),  # (T,)
+        ("delta", pa.list_(pa.list_(pa.float64()))),  # (T-1, 3) world-frame dx, dy (m), wrapped dyaw
+        ("step_scale_m", pa.float64()),  # source mean step: position_m / step_scale_m = step units
+        ("instructions", _PER_STYLE_TEXT),
+        ("instruction_status", _PER_STYLE_TEXT),
+        ("instruction_producer", _PER_STYLE_TEXT),
+        ("qa_flags", _PER_STYLE_FLAGS),
+    ]
+)
+
 SCHEMAS: dict[str, tuple[pa.Schema, int]] = {
     "trajectories": (TRAJECTORIES, 1),
     "segments": (SEGMENTS, 1),
     "instructions": (INSTRUCTIONS, 1),
+    "dataset": (DATASET, 1),
 }
 
 
@@ -128,9 +155,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         raise
 
 
-def write_table(
-    table: pa.Table, path: str | Path, kind: str, meta: dict[str, Any] | None = None
-) -> Path:
+def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, Any] | None = None) -> Path:
     """Validate ``table`` against the ``kind`` schema and write it atomically with its metadata."""
     schema, version = SCHEMAS[kind]
     try:
@@ -238,4 +263,3 @@ def table_to_trajectories(table: pa.Table) -> list[Trajectory]:
             )
         )
     return out
-

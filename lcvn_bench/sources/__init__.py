@@ -1,0 +1,1 @@
+"""Source datasets: declarative facts (``specs``) and one reader module per source."""

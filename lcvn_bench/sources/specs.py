@@ -1,0 +1,92 @@
+"""What each of the five raw sources looks like: the facts every reader, writer and ``inspect`` share.
+
+Facts come from the public reference processing (visualnav-transformer) and the datasets' own docs;
+see docs/sources.md. Topic lists are in priority order: the first topic with messages wins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from lcvn_bench.records import MEAN_STEP_M
+
+IMAGE_COMPRESSED = "sensor_msgs/msg/CompressedImage"
+IMAGE_RAW = "sensor_msgs/msg/Image"
+ODOMETRY = "nav_msgs/msg/Odometry"
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    name: str  # registry name, records.SOURCES
+    title: str  # human name
+    container: str  # "bag" (ROS1/ROS2), "hdf5" or "folders"
+    layout: str  # how recordings sit under the source's root, for docs and `inspect`
+    image_topics: tuple[str, ...] = ()  # bags: candidates, priority order
+    image_type: str = ""  # bags: message type of the image topics
+    pose_topics: tuple[str, ...] = ()  # bags: candidates, priority order
+    pose_type: str = ODOMETRY
+    yaw_offset_rad: float = 0.0  # added to the odometry yaw to get the driving direction
+    mean_step_m: float = 0.0  # metric_waypoint_spacing
+    native_rate_hz: float | None = None  # rows per second where the format has no timestamps
+    split_role: str = "seen"  # "seen" (train/val_seen/test) or "unseen" (val_unseen/test)
+
+
+SPECS: dict[str, SourceSpec] = {
+    "go_stanford": SourceSpec(
+        name="go_stanford",
+        title="GO Stanford",
+        container="folders",
+        layout="<traj>/<i>.jpg + <traj>/traj_data.pkl (already processed, ~4 Hz, no timestamps)",
+        mean_step_m=MEAN_STEP_M["go_stanford"],
+        native_rate_hz=4.0,
+    ),
+    "recon": SourceSpec(
+        name="recon",
+        title="ReCon",
+        container="hdf5",
+        layout="recon_release/jackal_<date>_<s>_r<k>.hdf5 (one trajectory per file, ~4 Hz rows)",
+        mean_step_m=MEAN_STEP_M["recon"],
+        native_rate_hz=4.0,
+    ),
+    "scand": SourceSpec(
+        name="scand",
+        title="SCAND",
+        container="bag",
+        layout="random_mdps/<stem>.bag (Spot and Jackal robots)",
+        image_topics=("/image_raw/compressed", "/camera/rgb/image_raw/compressed"),
+        image_type=IMAGE_COMPRESSED,
+        pose_topics=("/odom", "/jackal_velocity_controller/odom"),
+        mean_step_m=MEAN_STEP_M["scand"],
+    ),
+    "huron": SourceSpec(
+        name="huron",
+        title="HuRoN (SACSoN)",
+        container="bag",
+        layout="<session>/<8-digit>.bag (3 Hz fisheye camera)",
+        image_topics=("/fisheye_image/compressed",),
+        image_type=IMAGE_COMPRESSED,
+        pose_topics=("/odometry",),
+        mean_step_m=MEAN_STEP_M["huron"],
+    ),
+    "tartan_drive": SourceSpec(
+        name="tartan_drive",
+        title="TartanDrive 1.0",
+        container="bag",
+        layout="<date>_heightmaps_<n>/<date>_<k>.bag (raw bgr8 1024x512 images, 20 Hz)",
+        image_topics=("/multisense/left/image_rect_color",),
+        image_type=IMAGE_RAW,
+        pose_topics=("/odometry/filtered_odom",),
+        yaw_offset_rad=math.pi / 2,
+        mean_step_m=MEAN_STEP_M["tartan_drive"],
+        split_role="unseen",
+    ),
+}
+
+#: ReCon HDF5 dataset names.
+RECON_IMAGES = "images/rgb_left"
+RECON_POSITION = "jackal/position"
+RECON_YAW = "jackal/yaw"
+
+#: GO Stanford / LCVN folder pickle name.
+TRAJ_PICKLE = "traj_data.pkl"
