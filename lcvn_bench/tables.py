@@ -83,6 +83,20 @@ INSTRUCTIONS = pa.schema(
     ]
 )
 
+#: Landmarks seen in a processed trajectory's frames (before segmentation, so any cut can use them).
+LANDMARKS = pa.schema(
+    [
+        ("traj_id", pa.string()),
+        ("frame", pa.int32()),  # frame index in the trajectory
+        ("name", pa.string()),  # e.g. "red stall", "gray door"
+        ("confidence", pa.float64()),
+        ("bbox", pa.list_(pa.int32())),  # [x0, y0, x1, y1] pixels, or null
+        ("method", pa.string()),  # "vlm" or "color"
+        ("model_id", pa.string()),
+        ("prompt_hash", pa.string()),
+    ]
+)
+
 _PER_STYLE_TEXT = pa.struct([(s, pa.string()) for s in ("concise", "intricate", "landmark")])
 _PER_STYLE_FLAGS = pa.struct([(s, pa.list_(pa.string())) for s in ("concise", "intricate", "landmark")])
 
@@ -113,6 +127,7 @@ SCHEMAS: dict[str, tuple[pa.Schema, int]] = {
     "trajectories": (TRAJECTORIES, 1),
     "segments": (SEGMENTS, 1),
     "instructions": (INSTRUCTIONS, 1),
+    "landmarks": (LANDMARKS, 1),
     "dataset": (DATASET, 1),
 }
 
