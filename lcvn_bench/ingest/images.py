@@ -1,0 +1,157 @@
+"""Frames: decode only what is sampled, at reduced size where possible, crop, resize, re-encode.
+
+Everything stays in OpenCV's BGR order between decode and encode: ``cv2.imdecode`` returns BGR and
+``cv2.imencode`` expects BGR, so the stored JPEG shows the scene's true colours (RGB once decoded by
+any JPEG reader). Raw ``sensor_msgs/Image`` buffers are converted to BGR by their ``encoding``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+_REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+class FrameError(ValueError):
+    """A frame that cannot be decoded (corrupt or truncated JPEG, unknown raw encoding)."""
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    width: int = 160
+    height: int = 120
+    geometry: str = "crop"  # "crop": centre crop to the output aspect, "squeeze": resize whole frame
+    jpeg_quality: int = 90
+    reduced_decode: bool = True
+
+
+def crop_box(src_w: int, src_h: int, out_w: int, out_h: int) -> tuple[int, int, int, int]:
+    """Largest centred box (x0, y0, w, h) of the output aspect inside a src_w x src_h frame."""
+    if src_w * out_h > src_h * out_w:  # source wider than the output aspect: cut left and right
+        w = round(src_h * out_w / out_h)
+        return (src_w - w) // 2, 0, w, src_h
+    h = round(src_w * out_h / out_w)
+    return 0, (src_h - h) // 2, src_w, h
+
+
+def reduction_factor(src_w: int, src_h: int, spec: FrameSpec) -> int:
+    """Largest of 8, 4, 2 such that the reduced frame (after crop) still covers the output; else 1."""
+    if not spec.reduced_decode:
+        return 1
+    if spec.geometry == "crop":
+        _, _, cw, ch = crop_box(src_w, src_h, spec.width, spec.height)
+    else:
+        cw, ch = src_w, src_h
+    for f in (8, 4, 2):
+        # libjpeg's reduced decode rounds up (ceil(w / f)); floor keeps the check conservative.
+        if cw // f >= spec.width and ch // f >= spec.height:
+            return f
+    return 1
+
+
+def jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's SOF marker without decoding; None if not found."""
+    if len(data) < 4 or data[0] != 0xFF or data[1] != 0xD8:
+        return None
+    i, n = 2, len(data)
+    while i + 4 <= n:
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            i += 2
+            continue
+        seg_len = int.from_bytes(data[i + 2 : i + 4], "big")
+        if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+            if i + 9 > n:
+                return None
+            h = int.from_bytes(data[i + 5 : i + 7], "big")
+            w = int.from_bytes(data[i + 7 : i + 9], "big")
+            return w, h
+        i += 2 + seg_len
+    return None
+
+
+def _looks_complete(data: bytes) -> bool:
+    # libjpeg "decodes" a truncated stream into a grey-filled frame without failing; a JPEG that
+    # lacks its end-of-image marker is treated as corrupt instead of silently kept.
+    tail = data.rstrip(b"\0")[-16:]
+    return data[:2] == b"\xff\xd8" and b"\xff\xd9" in tail
+
+
+def geometry(bgr: NDArray[np.uint8], spec: FrameSpec) -> NDArray[np.uint8]:
+    """Crop (or not) then resize a BGR frame to the output size."""
+    h, w = bgr.shape[:2]
+    if spec.geometry == "crop":
+        x0, y0, cw, ch = crop_box(w, h, spec.width, spec.height)
+        bgr = bgr[y0 : y0 + ch, x0 : x0 + cw]
+    if bgr.shape[1] == spec.width and bgr.shape[0] == spec.height:
+        return np.ascontiguousarray(bgr)
+    return cv2.resize(bgr, (spec.width, spec.height), interpolation=cv2.INTER_AREA)
+
+
+def encode(bgr: NDArray[np.uint8], spec: FrameSpec) -> bytes:
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality])
+    if not ok:  # pragma: no cover - cv2 encodes any uint8 BGR array
+        raise FrameError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def decode_jpeg(data: bytes, spec: FrameSpec) -> NDArray[np.uint8]:
+    """Decode a JPEG to BGR, at 1/2, 1/4 or 1/8 size when the output allows it."""
+    data = bytes(data)
+    if not _looks_complete(data):
+        raise FrameError("corrupt or truncated JPEG (no start/end-of-image marker)")
+    size = jpeg_size(data)
+    factor = reduction_factor(*size, spec) if size else 1
+    arr = np.frombuffer(data, dtype=np.uint8)
+    bgr = cv2.imdecode(arr, _REDUCED[factor])
+    if bgr is None:
+        raise FrameError("corrupt JPEG (decoder rejected it)")
+    return bgr
+
+
+def process_jpeg(data: bytes, spec: FrameSpec) -> bytes:
+    """A compressed frame -> output JPEG. A frame already at the output size is kept byte for byte."""
+    bgr = decode_jpeg(data, spec)
+    if bgr.shape[1] == spec.width and bgr.shape[0] == spec.height:
+        return bytes(data).rstrip(b"\0") if _is_plain_jpeg(data) else encode(bgr, spec)
+    return encode(geometry(bgr, spec), spec)
+
+
+def _is_plain_jpeg(data: bytes) -> bool:
+    return data[:2] == b"\xff\xd8"
+
+
+def raw_to_bgr(encoding: str, height: int, width: int, step: int, data: NDArray[np.uint8] | bytes) -> NDArray[np.uint8]:
+    """A ``sensor_msgs/Image`` buffer -> BGR uint8 (H, W, 3)."""
+    enc = encoding.lower()
+    channels = {"bgr8": 3, "rgb8": 3, "bgra8": 4, "rgba8": 4, "mono8": 1, "8uc1": 1, "8uc3": 3}.get(enc)
+    if channels is None:
+        raise FrameError(f"raw image encoding '{encoding}' is not supported (bgr8, rgb8, bgra8, rgba8, mono8)")
+    buf = np.frombuffer(data, dtype=np.uint8) if isinstance(data, (bytes, bytearray, memoryview)) else data
+    if step < width * channels or len(buf) < step * height:
+        raise FrameError(f"raw image buffer too short: {len(buf)} bytes for {width}x{height} {encoding}")
+    img = buf[: step * height].reshape(height, step)[:, : width * channels].reshape(height, width, channels)
+    if enc in ("bgr8", "8uc3"):
+        return img
+    img = np.ascontiguousarray(img)
+    if enc == "rgb8":
+        return cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    if enc == "bgra8":
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    if enc == "rgba8":
+        return cv2.cvtColor(img, cv2.COLOR_RGBA2BGR)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+
+
+def process_raw(encoding: str, height: int, width: int, step: int, data: NDArray[np.uint8] | bytes, spec: FrameSpec) -> bytes:
+    """A raw image message's fields -> output JPEG."""
+    return encode(geometry(raw_to_bgr(encoding, height, width, step, data), spec), spec)
