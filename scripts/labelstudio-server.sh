@@ -93,7 +93,8 @@ start)
   LOG="$DATA/labelstudio.log"
   say "starting Label Studio on $URL (data $DATA, log $LOG; a fresh database takes 60-95 s)"
   # sentry-sdk 3 rejects an option the server passes unless the DSNs are empty; the legacy-token flag
-  # must be set when the organisation is created (first start) or legacy tokens get 401.
+  # must be set when the organisation is created (first start) or legacy tokens get 401. The admin
+  # credentials go through the environment only, so they never show in the process list.
   env SENTRY_DSN="" FRONTEND_SENTRY_DSN="" LATEST_VERSION_CHECK=false COLLECT_ANALYTICS=false \
     LABEL_STUDIO_BASE_DATA_DIR="$DATA" \
     LABEL_STUDIO_USERNAME="$ADMIN" LABEL_STUDIO_PASSWORD="$PASSWORD" LABEL_STUDIO_USER_TOKEN="$TOKEN" \
@@ -102,8 +103,7 @@ start)
     LABEL_STUDIO_LOCAL_FILES_SERVING_ENABLED=true \
     LABEL_STUDIO_LOCAL_FILES_DOCUMENT_ROOT="$ROOT" \
     setsid "$VENV/bin/label-studio" start --no-browser --internal-host 127.0.0.1 --port "$PORT" \
-      --data-dir "$DATA" --username "$ADMIN" --password "$PASSWORD" --user-token "$TOKEN" \
-      --enable-legacy-api-token >"$LOG" 2>&1 </dev/null &
+      --data-dir "$DATA" --enable-legacy-api-token >"$LOG" 2>&1 </dev/null &
   PID=$!
   echo "$PID" >"$PIDFILE"
   waited=0

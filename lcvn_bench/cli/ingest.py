@@ -1,9 +1,62 @@
-"""CLI: ingest (placeholder until its issue lands)."""
+"""CLI: ``lcvn-bench ingest`` — raw recordings into the trajectory store."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
+
+    @app.command("ingest")
+    def ingest(
+        raw_root: Path = typer.Argument(..., help="Folder holding raw recordings in their native layouts."),
+        out: Path = typer.Option(..., "--out", "-o", help="Trajectory store to write (STORE/<source>/<key>.parquet)."),
+        source: list[str] = typer.Option(
+            [], "--source", "-s", help="Only this source (repeatable): go_stanford, recon, scand, huron, tartan_drive."
+        ),
+        workers: int = typer.Option(1, "--workers", "-j", help="Recordings processed in parallel (process pool)."),
+        config: Path | None = typer.Option(
+            None, "--config", "-c", help="TOML/JSON file: [source] for another robot's bags, [ingest] option overrides."
+        ),
+        size: str | None = typer.Option(None, "--size", help="Output frame size WIDTHxHEIGHT (default 160x120)."),
+        rate: float | None = typer.Option(None, "--rate", help="Sampling rate for bags, Hz (default 4)."),
+        report: Path | None = typer.Option(None, "--report", help="Where to write the JSON report (default STORE/_report.json)."),
+    ) -> int:
+        """Ingest raw recordings (bags, ReCon HDF5, GO Stanford folders) into normalised trajectories.
+
+        Detects each source from its layout, samples at a fixed rate, decodes only sampled frames,
+        cuts at gaps and backward motion, and writes one Parquet part per recording. Re-runs skip
+        finished recordings. Exit code 0: all written; 4: some recordings failed (see the report).
+
+        Example: lcvn-bench ingest demo/raw --out work/01_trajectories --workers 2 --size 320x240
+        """
+        from dataclasses import replace
+
+        from lcvn_bench.executor import ExecutorConfig
+        from lcvn_bench.ingest.config import IngestConfig, parse_size
+        from lcvn_bench.ingest.pipeline import ingest_tree
+        from lcvn_bench.sources.custom_bag import load_custom_config
+
+        custom = None
+        cfg = IngestConfig()
+        if config is not None:
+            custom, cfg = load_custom_config(config, cfg)
+        if size is not None:
+            w, h = parse_size(size)
+            cfg = replace(cfg, width=w, height=h)
+        if rate is not None:
+            cfg = replace(cfg, rate_hz=rate)
+        result = ingest_tree(
+            raw_root,
+            out,
+            sources=list(source) or None,
+            config=cfg,
+            executor=ExecutorConfig(workers=workers),
+            custom=custom,
+            report_path=report,
+        )
+        typer.echo(result.render())
+        return result.exit_code

@@ -1,9 +1,42 @@
-"""CLI: inspect (placeholder until its issue lands)."""
+"""CLI: ``lcvn-bench inspect`` — what a raw recording (or a folder of them) holds."""
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
+
+    @app.command("inspect")
+    def inspect_cmd(
+        path: Path = typer.Argument(
+            ...,
+            help="A ROS1 .bag, a ROS2 bag (folder with metadata.yaml, or its .db3/.mcap), a ReCon .hdf5, "
+            "a GO Stanford frame folder, or any folder of recordings.",
+        ),
+        as_json: bool = typer.Option(False, "--json", help="Print machine-readable JSON instead of tables."),
+        show_all: bool = typer.Option(
+            False, "--all", help="In a folder, list every recording (default: 10 per source)."
+        ),
+    ) -> int:
+        """Show what a recording holds, like `rosbag info`, and which source layout it matches.
+
+        Topics/datasets, message types, counts, rates (Hz from the median interval), duration, UTC time
+        range, size, compression and indexing, plus a check against the matched source's expected topics.
+        For a folder, every recording beneath it is summarised per source. Unreadable files (truncated,
+        unindexed, not a bag or HDF5) get a one-line error; exit code 4 if any under a folder is unreadable.
+
+        Example: lcvn-bench inspect demo/raw/scand/random_mdps/A_Spot_Library_Fountain_Tue_Nov_9_35.bag
+        """
+        from lcvn_bench.inspect import inspect_path, render
+
+        result = inspect_path(path)
+        if as_json:
+            typer.echo(json.dumps(result.to_dict(), indent=2, sort_keys=True))
+        else:
+            typer.echo(render(result, limit=0 if show_all else 10))
+        return result.exit_code

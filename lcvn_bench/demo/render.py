@@ -5,8 +5,8 @@ yaw from ``cam_height_m`` above the floor with zero pitch, so the horizon is the
 is the left edge, hence turning left (yaw up) moves the scene to the right in the image.
 
 Each column keeps two hits: the nearest segment, and the nearest one *taller* than it (so a bench in
-front of a wall shows the wall above it). The floor is a world-fixed checkerboard that fades to a
-haze colour with distance, the sky a static vertical gradient; walls carry 1 m panels, so motion is
+front of a wall shows the wall above it). The floor is a world-fixed checkerboard whose contrast fades
+with distance, the sky a static vertical gradient; walls carry 1 m panels, so motion is
 visible in every frame.
 """
 
@@ -35,6 +35,13 @@ class CameraConfig:
     fisheye_fov_deg: float = 120.0  # full field of view across the fisheye circle
 
 
+def _pack(rgb: NDArray[np.uint8]) -> NDArray[np.uint32]:
+    """(..., 3) uint8 -> (...) uint32 whose little-endian bytes are R, G, B, 0."""
+    out = np.zeros((*rgb.shape[:-1], 4), np.uint8)
+    out[..., :3] = rgb
+    return out.view("<u4").reshape(rgb.shape[:-1])
+
+
 class Renderer:
     """Renders RGB uint8 frames of one world for one camera; per-camera tables are computed once."""
 
@@ -58,6 +65,7 @@ class Renderer:
         self._rgb = world.rgb.astype(np.float32)
         self._height = world.height_m.astype(np.float64)
         self._is_wall = world.is_wall
+        self._ends = seg.reshape(-1, 2, 2)
 
     # ---- per-camera tables -------------------------------------------------------------------
     @cached_property
@@ -68,6 +76,10 @@ class Renderer:
     def _col_angle(self) -> NDArray[np.float64]:
         c = np.arange(self.camera.width) + 0.5
         return np.arctan((self.camera.width / 2 - c) / self._focal)
+
+    @cached_property
+    def _cos_a(self) -> NDArray[np.float64]:
+        return np.cos(self._col_angle)
 
     @cached_property
     def _rows(self) -> NDArray[np.float64]:
@@ -85,20 +97,25 @@ class Renderer:
         return img
 
     @cached_property
-    def _floor_tables(self) -> tuple[NDArray[np.float32], NDArray[np.intp], NDArray[np.uint8]]:
+    def _background32(self) -> NDArray[np.uint32]:
+        return _pack(self._background)
+
+    @cached_property
+    def _floor_tables(self) -> tuple[NDArray[np.float32], NDArray[np.int32], NDArray[np.uint32]]:
         """Per floor pixel: distance along its ray, a haze level; and the (levels, 2) colour table."""
         h = self.camera.height
         r = np.arange(h // 2, h) + 0.5 - h / 2  # pixels below the horizon
         z = self.camera.cam_height_m * self._focal / r  # perpendicular distance of that floor row
         dist = (z[:, None] / np.cos(self._col_angle)[None, :]).astype(np.float32)
         levels = 8
-        haze = np.clip(np.log1p(dist / 4.0) / np.log1p(60.0 / 4.0), 0, 1)
-        level = np.minimum((haze * levels).astype(np.intp), levels - 1)
+        # Far tiles fade towards their mean (less aliasing), keeping the floor's hue and darkness.
+        fade = np.clip(np.log1p(dist / 4.0) / np.log1p(60.0 / 4.0), 0, 1)
+        level = np.minimum((fade * levels).astype(np.intp), levels - 1)
         base = np.asarray(FLOOR_RGB, float)
-        tiles = np.stack([base, base * 1.22])
-        mix = (np.arange(levels) / (levels - 1))[:, None, None] * 0.75
-        lut = (1 - mix) * tiles[None] + mix * np.asarray(SKY_HORIZON_RGB, float) * 0.62
-        return dist, level * 2, np.round(lut.reshape(-1, 3)).astype(np.uint8)
+        tiles = np.stack([base, base * 1.25])
+        mix = (np.arange(levels) / (levels - 1))[:, None, None] * 0.8
+        lut = (1 - mix) * tiles[None] + mix * tiles.mean(axis=0)
+        return dist, (level * 2).astype(np.int32), _pack(np.round(lut.reshape(-1, 3)).astype(np.uint8))
 
     @cached_property
     def _fisheye_maps(self) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
@@ -117,6 +134,22 @@ class Renderer:
         return map_x, map_y, vignette
 
     # ---- rendering ---------------------------------------------------------------------------
+    @cached_property
+    def _half_fov_tan(self) -> float:
+        return math.tan(math.radians(self.camera.hfov_deg) / 2) * 1.02
+
+    def _visible(self, x: float, y: float, yaw: float) -> NDArray[np.intp]:
+        """Segments that may cross the view cone: both ends outside one cone side means invisible."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        px = self._ends[:, :, 0] - x
+        py = self._ends[:, :, 1] - y
+        fwd = px * c + py * s
+        left = -px * s + py * c
+        k = self._half_fov_tan
+        out_left = (fwd * k - left < 0).all(axis=1)
+        out_right = (fwd * k + left < 0).all(axis=1)
+        return np.flatnonzero(~(out_left | out_right))
+
     def render(self, x: float, y: float, yaw: float) -> NDArray[np.uint8]:
         """One RGB uint8 frame (height, width, 3) seen from pose (x, y, yaw)."""
         if self.camera.fisheye:
@@ -126,49 +159,63 @@ class Renderer:
             return (warped * vignette).astype(np.uint8)
         cam = self.camera
         h, w = cam.height, cam.width
-        img = self._background.copy()
+        # Compose in packed 0x00BBGGRR uint32 pixels: one pass per layer instead of three.
+        img = self._background32.copy()
         theta = yaw + self._col_angle
         dx, dy = np.cos(theta), np.sin(theta)
-        # Floor: world-fixed checkerboard of 1 m tiles.
+        # Floor: world-fixed checkerboard of 1 m tiles (offset keeps coordinates positive, so
+        # truncation is floor).
         dist, level, lut = self._floor_tables
-        wx = np.float32(x) + dist * dx.astype(np.float32)[None, :]
-        wy = np.float32(y) + dist * dy.astype(np.float32)[None, :]
-        tile = (np.floor(wx).astype(np.int32) + np.floor(wy).astype(np.int32)) & 1
-        img[h // 2 :] = lut[level + tile]
-        # Ray / segment intersection for all columns x all segments.
-        ax, ay = self._a[:, 0] - x, self._a[:, 1] - y
-        ex, ey = self._e[:, 0], self._e[:, 1]
+        wx = (dist * dx.astype(np.float32)[None, :]) + np.float32(x + 4096.0)
+        wy = (dist * dy.astype(np.float32)[None, :]) + np.float32(y + 4096.0)
+        tile = (wx.astype(np.int32) + wy.astype(np.int32)) & 1
+        tile += level
+        img[h // 2 :] = lut[tile]
+        vis = self._visible(x, y, yaw)
+        if len(vis):
+            self._draw_walls(img, vis, x, y, dx, dy)
+        return cv2.cvtColor(img.view(np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB)  # fast unpack
+
+    def _draw_walls(self, img: NDArray[np.uint32], vis: NDArray[np.intp], x: float, y: float, dx: NDArray[np.float64], dy: NDArray[np.float64]) -> None:
+        cam = self.camera
+        h, w = cam.height, cam.width
+        a, e = self._a[vis], self._e[vis]
+        height = self._height[vis]
+        # Ray / segment intersection for all columns x visible segments.
+        ax, ay = a[:, 0] - x, a[:, 1] - y
+        ex, ey = e[:, 0], e[:, 1]
         denom = dx[:, None] * ey[None, :] - dy[:, None] * ex[None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / denom
             t = (ax * ey - ay * ex)[None, :] * inv
             u = (ax[None, :] * dy[:, None] - ay[None, :] * dx[:, None]) * inv
-        valid = (t > 1e-3) & (u >= 0.0) & (u <= 1.0) & np.isfinite(t)
-        t = np.where(valid, t, np.inf)
+            t[~((t > 1e-3) & (u >= 0.0) & (u <= 1.0))] = np.inf  # NaN fails every test too
         cols = np.arange(w)
         idx1 = np.argmin(t, axis=1)
         t1 = t[cols, idx1]
-        h1 = self._height[idx1]
-        t2 = np.where(self._height[None, :] > h1[:, None] + 1e-6, t, np.inf)
+        t2 = np.where(height[None, :] > height[idx1][:, None] + 1e-6, t, np.inf)
         idx2 = np.argmin(t2, axis=1)
-        cos_a = np.cos(self._col_angle)
-        for idx, tt, uu in ((idx2, t2[cols, idx2], u[cols, idx2]), (idx1, t1, u[cols, idx1])):
+        cos_a = self._cos_a
+        for local, tt in ((idx2, t2[cols, idx2]), (idx1, t1)):
             hit = np.isfinite(tt)
             if not hit.any():
                 continue
+            idx = vis[local]
+            uu = u[cols, local]
             z = np.where(hit, tt * cos_a, 1.0)
             scale = self._focal / np.maximum(z, 1e-3)
-            top = h / 2 - (self._height[idx] - cam.cam_height_m) * scale
+            top = np.where(hit, h / 2 - (self._height[idx] - cam.cam_height_m) * scale, h + 1.0)
             bottom = h / 2 + cam.cam_height_m * scale
-            mask = (self._rows >= top[None, :]) & (self._rows < bottom[None, :]) & hit[None, :]
+            mask = (self._rows >= top[None, :]) & (self._rows < bottom[None, :])
             # 1 m panels with a dark seam on walls; distance dims everything a little.
             along = uu * self._len[idx]
-            seam = np.where(self._is_wall[idx], np.where((along % 1.0) < 0.06, 0.72, 1.0), 1.0)
-            panel = np.where(self._is_wall[idx] & ((np.floor(along) % 2) == 1), 0.93, 1.0)
+            wall = self._is_wall[idx]
+            seam = np.where(wall & ((along % 1.0) < 0.06), 0.72, 1.0)
+            panel = np.where(wall & ((np.floor(along) % 2) == 1), 0.93, 1.0)
             shade = self._face_shade[idx] * seam * panel / (1.0 + z / 80.0)
-            colour = np.clip(self._rgb[idx] * shade[:, None], 0, 255).astype(np.uint8)
-            np.copyto(img, np.broadcast_to(colour[None, :, :], img.shape), where=mask[..., None])
-        return img
+            colour = np.clip(self._rgb[idx] * shade[:, None], 0, 255).astype(np.uint32)
+            packed = colour[:, 0] | (colour[:, 1] << 8) | (colour[:, 2] << 16)
+            np.copyto(img, packed[None, :], where=mask)
 
 
 def render(world: World, pose: tuple[float, float, float], width: int, height: int, fov_deg: float = 90.0) -> NDArray[np.uint8]:

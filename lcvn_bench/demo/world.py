@@ -54,10 +54,10 @@ LANDMARK_SIZE_M: dict[str, tuple[float, float]] = {
 }
 
 #: Background colours: low saturation, and values away from the gray door and white cabinet.
-WALL_RGB: tuple[int, int, int] = (196, 176, 146)  # warm beige, saturation ~0.26
-FLOOR_RGB: tuple[int, int, int] = (78, 70, 60)  # dark warm charcoal
-SKY_TOP_RGB: tuple[int, int, int] = (176, 196, 226)  # pale blue, well below the glass office's saturation
-SKY_HORIZON_RGB: tuple[int, int, int] = (214, 222, 232)
+WALL_RGB: tuple[int, int, int] = (200, 172, 130)  # warm beige (saturation 0.35: never gray)
+FLOOR_RGB: tuple[int, int, int] = (66, 58, 50)  # dark warm charcoal; lit tiles x1.25, still far below gray
+SKY_TOP_RGB: tuple[int, int, int] = (120, 155, 220)  # mid blue, greener colours are landmarks
+SKY_HORIZON_RGB: tuple[int, int, int] = (180, 200, 235)  # too blue to pass for the white cabinet
 WALL_HEIGHT_M = 3.0
 
 

@@ -29,7 +29,7 @@ from lcvn_bench.tables import atomic_write_bytes
 
 MANIFEST_FORMAT = "lcvn-bench/manifest"
 MANIFEST_VERSION = 1
-_PRIVATE_KEYS = ("_frames", "_frames_path", "_frames_cache")
+_PRIVATE_KEYS = ("_frames", "_frames_path", "_frames_cache", "_verified_sha256", "_gt_actions")
 
 
 def _frames_digest(frames: list[bytes]) -> str:
@@ -133,6 +133,7 @@ def build_manifest(
         "other_split_ids": others,
     }
     body["sha256"] = manifest_sha256(body)
+    body["_verified_sha256"] = body["sha256"]
     if keep_frames:
         body["_frames"] = frames
     return body
@@ -175,7 +176,8 @@ def validate_manifest(m: Mapping[str, Any], source: str = "manifest") -> None:
     for key in ("split", "protocol", "mean_step_m", "trajectories", "episodes", "excluded", "sha256"):
         if key not in m:
             raise StoreError(f"{source}: manifest lacks '{key}'")
-    if m["sha256"] != manifest_sha256(m):
+    # Hashing a large manifest costs ~1 s: a dict built or loaded here carries its verified hash.
+    if m.get("_verified_sha256") != m["sha256"] and m["sha256"] != manifest_sha256(m):
         raise StoreError(f"{source}: manifest SHA-256 does not match its content (edited or corrupt)",
                          hint="rebuild it with `lcvn-bench manifest`")
     proto = load_protocol(m["protocol"]["name"])
@@ -201,10 +203,24 @@ def load_manifest(path: str | Path) -> dict[str, Any]:
     if not isinstance(m, dict):
         raise StoreError(f"{path}: not a manifest object")
     validate_manifest(m, str(path))
+    m["_verified_sha256"] = m["sha256"]
     side = sidecar_path(path)
     if side.is_file():
         m["_frames_path"] = str(side)
     return m
+
+
+def gt_actions(manifest: Mapping[str, Any], trajectory_id: str) -> np.ndarray:
+    """GT agent-frame actions (T-1, 3) of one trajectory (arrays cached on the manifest dict)."""
+    cache = manifest.get("_gt_actions")
+    if cache is None:
+        cache = {}
+        manifest["_gt_actions"] = cache  # type: ignore[index]
+    a = cache.get(trajectory_id)
+    if a is None:
+        a = np.asarray(manifest["trajectories"][trajectory_id]["actions"], dtype=np.float64).reshape(-1, 3)
+        cache[trajectory_id] = a
+    return a
 
 
 def episode_ids(manifest: Mapping[str, Any]) -> list[str]:

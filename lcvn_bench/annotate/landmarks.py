@@ -1,0 +1,182 @@
+"""Landmarks per frame: an offline colour pass (for worlds with known, distinctly coloured landmarks,
+such as the demo world) and a VLM prompt path, both writing the LANDMARKS table; plus the per-segment
+summary the prompts, the template drafter and QA use.
+
+The colour pass is generic: it takes any ``{name: (r, g, b)}`` palette. Without one it uses the
+demo world's ``LANDMARK_PALETTE`` (imported lazily, only when asked for).
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from lcvn_bench.errors import ConfigError, UsageError
+from lcvn_bench.executor import ExecutorConfig
+from lcvn_bench.tables import LANDMARKS, provenance, read_table, table_files, table_to_trajectories, write_table
+
+Palette = Mapping[str, tuple[int, int, int]]
+
+
+@dataclass(frozen=True)
+class ColorConfig:
+    tolerance: float = 40.0  # max Euclidean RGB distance of a pixel to the palette colour
+    min_area_px: int = 24  # connected components smaller than this are noise (at 160x120)
+    min_area_frac: float = 0.0  # alternatively a fraction of the frame area (the larger of the two wins)
+    max_per_name: int = 1  # keep the largest N components of one colour per frame
+
+    def __post_init__(self) -> None:
+        if self.tolerance <= 0 or self.min_area_px < 1:
+            raise ConfigError("landmarks: tolerance must be > 0 and min_area_px >= 1")
+
+
+def demo_palette() -> dict[str, tuple[int, int, int]]:
+    """The demo world's landmark palette."""
+    try:
+        from lcvn_bench.demo.world import LANDMARK_PALETTE
+    except ImportError as exc:  # the demo package is part of lcvn-bench; this guards partial installs
+        raise UsageError("no palette given and the demo world is not available", hint="pass a palette") from exc
+    return dict(LANDMARK_PALETTE)
+
+
+def decode_rgb(jpeg: bytes) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(io.BytesIO(jpeg)) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def detect_colors(rgb: np.ndarray, palette: Palette, config: ColorConfig = ColorConfig()) -> list[dict[str, Any]]:
+    """Palette landmarks visible in one RGB frame (H, W, 3): name, confidence, bbox [x0, y0, x1, y1]."""
+    import cv2
+
+    h, w = rgb.shape[:2]
+    px = rgb.reshape(-1, 3).astype(np.float32)
+    min_area = max(config.min_area_px, int(config.min_area_frac * h * w))
+    names = list(palette)
+    colours = np.asarray([palette[n] for n in names], dtype=np.float32)  # (K, 3)
+    dist = np.linalg.norm(px[:, None, :] - colours[None, :, :], axis=2)  # (H*W, K)
+    nearest = dist.argmin(axis=1)
+    out = []
+    for k, name in enumerate(names):
+        # A pixel belongs to a colour only if that is its nearest palette colour (gray door vs white cabinet).
+        mask = ((nearest == k) & (dist[:, k] <= config.tolerance)).reshape(h, w).astype(np.uint8)
+        if int(mask.sum()) < min_area:
+            continue
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        comps = [(int(stats[i, cv2.CC_STAT_AREA]), i) for i in range(1, n)]
+        comps = sorted((c for c in comps if c[0] >= min_area), reverse=True)[: config.max_per_name]
+        for area, i in comps:
+            x, y, bw, bh = (int(v) for v in stats[i, :4])
+            d = dist[:, k].reshape(h, w)[labels == i].mean()
+            conf = min(1.0, area / (4.0 * min_area)) * (1.0 - 0.5 * float(d) / config.tolerance)
+            out.append({"name": name, "confidence": round(conf, 3), "bbox": [x, y, x + bw, y + bh]})
+    return out
+
+
+def summarize_landmarks(
+    rows: Iterable[Mapping[str, Any]], start: int, stop: int, width: int
+) -> list[dict[str, Any]]:
+    """Per-segment summary: one entry per name with first/last frame (relative to ``start``), the number
+    of frames it is seen in and where it mostly is in view (left / ahead / right)."""
+    by_name: dict[str, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        if start <= r["frame"] < stop:
+            by_name.setdefault(r["name"], []).append(r)
+    out = []
+    for name, rs in by_name.items():
+        frames = sorted({int(r["frame"]) - start for r in rs})
+        centers = [(r["bbox"][0] + r["bbox"][2]) / 2 / max(width, 1) for r in rs if r.get("bbox")]
+        c = float(np.median(centers)) if centers else 0.5
+        side = "left" if c < 0.38 else "right" if c > 0.62 else "ahead"
+        out.append(
+            {"name": name, "first_frame": frames[0], "last_frame": frames[-1], "n_frames": len(frames), "side": side}
+        )
+    out.sort(key=lambda d: (d["first_frame"], d["name"]))
+    return out
+
+
+def read_landmark_rows(path: str | Path | None) -> dict[str, list[dict[str, Any]]]:
+    """LANDMARKS rows grouped by traj_id ({} when no path)."""
+    if path is None:
+        return {}
+    table = read_table(path, "landmarks", columns=["traj_id", "frame", "name", "confidence", "bbox"])
+    out: dict[str, list[dict[str, Any]]] = {}
+    for r in table.to_pylist():
+        out.setdefault(r["traj_id"], []).append(r)
+    return out
+
+
+@dataclass(frozen=True)
+class LandmarkConfig:
+    method: str = "color"  # "color" or a VLM backend name ("qwen", "openai")
+    color: ColorConfig = ColorConfig()
+    frame_stride: int = 4  # VLM: look at every N-th frame
+    max_frames_per_request: int = 16  # VLM: frames per request
+    json_retries: int = 2
+    batch_size: int = 4
+
+
+@dataclass
+class LandmarkReport:
+    trajectories: int = 0
+    frames: int = 0
+    rows: int = 0
+    failed: list[str] = field(default_factory=list)  # "traj_id: why" for VLM requests that failed
+    seconds: float = 0.0
+    out_path: str = ""
+
+
+def _empty_row(traj_id: str) -> dict[str, Any]:
+    return {"traj_id": traj_id}
+
+
+def landmarks_store(
+    store_dir: str | Path,
+    out_path: str | Path,
+    *,
+    config: LandmarkConfig = LandmarkConfig(),
+    palette: Palette | None = None,
+    backend_options: dict[str, Any] | None = None,
+    executor: ExecutorConfig = ExecutorConfig(),
+) -> LandmarkReport:
+    """Find landmarks in every frame of the trajectory store and write the LANDMARKS table."""
+    t0 = time.perf_counter()
+    report = LandmarkReport(out_path=str(out_path))
+    cols: dict[str, list[Any]] = {n: [] for n in LANDMARKS.names}
+
+    def add(traj_id: str, frame: int, name: str, conf: float, bbox: list[int] | None, method: str,
+            model_id: str, prompt_hash: str) -> None:
+        for key, val in zip(LANDMARKS.names, (traj_id, frame, name, conf, bbox, method, model_id, prompt_hash),
+                            strict=True):
+            cols[key].append(val)
+
+    if config.method == "color":
+        pal = dict(palette) if palette is not None else demo_palette()
+        for f in table_files(store_dir):
+            for traj in table_to_trajectories(read_table(f, "trajectories")):
+                report.trajectories += 1
+                for i, jpeg in enumerate(traj.frames_jpeg):
+                    report.frames += 1
+                    for det in detect_colors(decode_rgb(jpeg), pal, config.color):
+                        add(traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", "")
+    else:
+        from lcvn_bench.annotate.vlm_tasks import vlm_landmarks
+
+        for traj_id, frame, name, model_id, phash in vlm_landmarks(
+            store_dir, config, dict(backend_options or {}), executor, report
+        ):
+            add(traj_id, frame, name, 1.0, None, "vlm", model_id, phash)
+    report.rows = len(cols["traj_id"])
+    table = pa.table(cols, schema=LANDMARKS)
+    meta = provenance("landmarks", {"config": config, "palette": palette}, {"store": str(store_dir)})
+    write_table(table, out_path, "landmarks", meta)
+    report.seconds = round(time.perf_counter() - t0, 3)
+    return report

@@ -1,0 +1,367 @@
+"""The predictor interface shared by the baselines and the reference models, and their registry.
+
+A predictor sees one episode at a time (``EpisodeInput``: the start frame, the instruction, its style
+and the source dataset) and returns a ``Prediction``: agent-frame actions (L, 3) in metres / radians,
+whether it stopped, and, when the run declares imagination, the imagined 256x256 RGB frames for the
+teacher-forced one-step queries and the open-loop rollout of scoring.md / protocol lcvn-v1.
+
+What a predictor never sees: the episode's ground-truth poses or its length. The only exception is
+a predictor that declares ``uses_ground_truth`` (the oracle, an upper bound and a scorer check): the
+runner then fills ``EpisodeInput.gt_actions``. Imagination queries carry GT frames and GT actions by
+design (teacher forcing), but only the frames a query is allowed to condition on.
+
+Training data is read from the exported dataset's ``data/train-*.parquet`` with pyarrow, without the
+frame column (the baselines here train on poses and instructions only).
+"""
+
+from __future__ import annotations
+
+import io
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar, get_type_hints
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from numpy.typing import NDArray
+
+from lcvn_bench import geometry
+from lcvn_bench.errors import ConfigError, StoreError, UsageError
+
+F64 = NDArray[np.float64]
+U8 = NDArray[np.uint8]
+
+#: Size of every imagined frame (width, height), as the protocol fixes it.
+IMAGE_SIZE = (256, 256)
+
+
+# --------------------------------------------------------------------------------------------------
+# What a predictor sees and returns
+
+
+@dataclass(frozen=True)
+class ImaginationSpec:
+    """The header's ``imagination`` block: context size k, whether one-step frames are given, rollout n."""
+
+    context_frames: int = 4
+    one_step: bool = True
+    rollout_steps: int = 8
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.context_frames <= 4:
+            raise ConfigError(f"context_frames must be in 1..4 (got {self.context_frames})")
+        if self.rollout_steps < 1:
+            raise ConfigError(f"rollout_steps must be >= 1 (got {self.rollout_steps})")
+
+    def header(self) -> dict[str, Any]:
+        return {
+            "context_frames": self.context_frames,
+            "one_step": self.one_step,
+            "rollout_steps": self.rollout_steps,
+        }
+
+
+@dataclass(frozen=True)
+class OneStepQuery:
+    """Predict GT frame ``t`` from GT frames t-k..t-1 and GT action a_{t-1} (teacher forced)."""
+
+    t: int
+    context: U8  # (k, 256, 256, 3) GT frames t-k..t-1, oldest first
+    action: F64  # (3,) GT agent-frame action a_{t-1}: dx, dy (m), dyaw (rad)
+
+
+@dataclass(frozen=True)
+class RolloutQuery:
+    """Imagine GT frames k..k-1+n recursively from GT frames 0..k-1, feeding back the model's frames.
+
+    Entry i (1-based) of the answer is GT index k-1+i, produced with GT action a_{k-2+i}.
+    """
+
+    context: U8  # (k, 256, 256, 3) GT frames 0..k-1
+    actions: F64  # (n, 3) GT actions a_{k-1} .. a_{k+n-2}
+
+
+@dataclass(frozen=True)
+class ImaginationTask:
+    """The imagination queries of one episode (``rollout`` is None when T < k + n)."""
+
+    spec: ImaginationSpec
+    one_step: tuple[OneStepQuery, ...]
+    rollout: RolloutQuery | None
+
+
+@dataclass(frozen=True)
+class EpisodeInput:
+    """What a predictor sees of one episode."""
+
+    id: str  # "<trajectory_id>#<style>"
+    trajectory_id: str
+    source: str  # source dataset (records.SOURCES, or a custom name)
+    style: str  # records.STYLES
+    instruction: str
+    start_frame_jpeg: bytes | None  # the start observation as stored (JPEG); None if unavailable
+    imagination: ImaginationTask | None = None
+    gt_actions: F64 | None = None  # only for predictors with uses_ground_truth (the oracle)
+
+    def start_frame_rgb(self) -> U8:
+        """The start frame decoded to an (H, W, 3) uint8 RGB array."""
+        if self.start_frame_jpeg is None:
+            raise UsageError(f"episode {self.id} has no start frame")
+        return decode_rgb(self.start_frame_jpeg)
+
+
+@dataclass
+class Prediction:
+    """What a predictor returns for one episode."""
+
+    actions: F64  # (L, 3) agent-frame dx, dy (m), dyaw (rad); the stop step is not included
+    stop: bool = True
+    one_step: dict[int, U8] | None = None  # GT index t -> (256, 256, 3) uint8 frame
+    rollout: list[U8] | None = None  # n frames, entry i is GT index k-1+i
+    extra: dict[str, Any] = field(default_factory=dict)  # written to the episode's "extra"
+
+    def __post_init__(self) -> None:
+        self.actions = np.asarray(self.actions, dtype=np.float64).reshape(-1, 3)
+
+
+@dataclass(frozen=True)
+class TrainingTrajectory:
+    """One training trajectory as the baselines use it: start-frame poses, actions, instructions."""
+
+    id: str
+    source: str
+    xy_m: F64  # (T, 2) in the start pose's frame
+    yaw_rad: F64  # (T,) in the start pose's frame
+    actions: F64  # (T-1, 3) agent-frame actions
+    instructions: dict[str, str]  # style -> text (non-empty only)
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.actions)
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """The usable training trajectories (id order) and the rows skipped, with the reason for each."""
+
+    trajectories: tuple[TrainingTrajectory, ...]
+    skipped: tuple[tuple[str, str], ...] = ()  # (row id, reason)
+    dataset: str = ""
+
+
+# --------------------------------------------------------------------------------------------------
+# The interface
+
+
+class Predictor(ABC):
+    """Base class of every predictor. Subclasses set ``name``/``description`` and a frozen ``Config``."""
+
+    name: ClassVar[str]
+    description: ClassVar[str]
+    #: True when ``fit`` needs the training split.
+    needs_training: ClassVar[bool] = False
+    #: True when the predictor reads ``EpisodeInput.gt_actions`` (the oracle only).
+    uses_ground_truth: ClassVar[bool] = False
+    #: True when the predictor answers imagination queries.
+    imagines: ClassVar[bool] = False
+    #: Trajectories or frames beyond the LCVN training split (pretrained encoders are named instead).
+    uses_external_data: ClassVar[bool] = False
+
+    @dataclass(frozen=True)
+    class Config:
+        pass
+
+    def __init__(self, config: Any = None) -> None:
+        self.config: Any = config if config is not None else type(self).Config()
+
+    def fit(self, train: TrainingSet) -> None:  # noqa: B027 - optional hook
+        """Learn from the training split (optional)."""
+
+    def prepare(self, episodes: Sequence[EpisodeInput]) -> None:  # noqa: B027 - optional hook
+        """Called once with every episode (without imagination queries) before ``predict``: batch work."""
+
+    def imagination_spec(self) -> ImaginationSpec | None:
+        """The header's imagination block, or None when the predictor does not imagine."""
+        return None
+
+    @abstractmethod
+    def predict(self, episode: EpisodeInput) -> Prediction:
+        """Actions (and frames, when imagination is declared) for one episode."""
+
+    def method(self) -> dict[str, Any]:
+        """The header's ``method`` block."""
+        return {
+            "name": self.name,
+            "team": "lcvn-bench",
+            "authors": None,
+            "contact": None,
+            "url": None,
+            "paper": None,
+            "description": self.description,
+            "uses_external_data": self.uses_external_data,
+        }
+
+    def header_extra(self) -> dict[str, Any]:
+        """What the header's ``extra`` records about this run: the resolved config and fitted statistics."""
+        return {"config": _config_dict(self.config)}
+
+
+P = TypeVar("P", bound=type[Predictor])
+
+#: name -> predictor class. Filled by ``register`` (see ``lcvn_bench.baselines.__init__``).
+REGISTRY: dict[str, type[Predictor]] = {}
+
+
+def register(cls: P) -> P:
+    """Class decorator adding a predictor to the registry under its ``name``."""
+    if cls.name in REGISTRY and REGISTRY[cls.name] is not cls:
+        raise ValueError(f"predictor name {cls.name!r} registered twice")
+    REGISTRY[cls.name] = cls
+    return cls
+
+
+def available_predictors() -> list[str]:
+    from lcvn_bench import baselines  # noqa: F401 - importing the package registers the baselines
+
+    return sorted(REGISTRY)
+
+
+def create_predictor(name: str, options: Mapping[str, Any] | None = None) -> Predictor:
+    """Instantiate a registered predictor, building its ``Config`` from ``options`` (strings allowed)."""
+    names = available_predictors()
+    if name not in REGISTRY:
+        raise UsageError(f"unknown baseline {name!r}", hint=f"choose one of {', '.join(names)}")
+    cls = REGISTRY[name]
+    return cls(parse_config(cls.Config, options or {}, what=name))
+
+
+def _config_dict(config: Any) -> dict[str, Any]:
+    return {f.name: getattr(config, f.name) for f in fields(config)} if config is not None else {}
+
+
+_BOOL = {
+    "1": True,
+    "true": True,
+    "yes": True,
+    "on": True,
+    "0": False,
+    "false": False,
+    "no": False,
+    "off": False,
+}
+
+
+def parse_config(config_cls: Callable[..., Any], options: Mapping[str, Any], *, what: str) -> Any:
+    """Build a frozen config dataclass from ``options``; string values are converted to the field types."""
+    hints = get_type_hints(config_cls)
+    known = {f.name for f in fields(config_cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(options) - known)
+    if unknown:
+        opts = ", ".join(sorted(known)) or "none"
+        raise ConfigError(f"{what}: unknown option(s) {', '.join(unknown)}", hint=f"options: {opts}")
+    values: dict[str, Any] = {}
+    for key, raw in options.items():
+        kind = hints[key]
+        try:
+            if not isinstance(raw, str):
+                values[key] = raw
+            elif kind is bool:
+                values[key] = _BOOL[raw.strip().lower()]
+            elif kind is int:
+                values[key] = int(raw)
+            elif kind is float:
+                values[key] = float(raw)
+            else:
+                values[key] = raw
+        except (KeyError, ValueError) as exc:
+            raise ConfigError(
+                f"{what}: option {key}={raw!r} is not a valid {getattr(kind, '__name__', kind)}"
+            ) from exc
+    return config_cls(**values)
+
+
+# --------------------------------------------------------------------------------------------------
+# Images
+
+
+def decode_rgb(jpeg: bytes) -> U8:
+    """Decode an encoded image (JPEG, PNG) to (H, W, 3) uint8 RGB."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(jpeg)) as im:
+        return np.asarray(im.convert("RGB"), dtype=np.uint8)
+
+
+def resize_256(jpeg: bytes) -> U8:
+    """A stored frame as the protocol's GT image: RGB, bicubic, squashed to 256x256 (no crop)."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(jpeg)) as im:
+        rgb = im.convert("RGB")
+        if rgb.size != IMAGE_SIZE:
+            rgb = rgb.resize(IMAGE_SIZE, Image.Resampling.BICUBIC)
+        return np.asarray(rgb, dtype=np.uint8)
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading the training split of an exported dataset
+
+_TRAIN_COLUMNS = ["id", "source", "position_m", "yaw_rad", "instructions"]
+
+
+def split_files(dataset_dir: str | Path, split: str) -> list[Path]:
+    """The Parquet shards ``<dataset_dir>/data/<split>-*.parquet`` of one split, sorted."""
+    return sorted((Path(dataset_dir) / "data").glob(f"{split}-*.parquet"))
+
+
+def load_training(dataset_dir: str | Path, split: str = "train") -> TrainingSet:
+    """Training trajectories (poses in the start frame, actions, instructions), in id order.
+
+    Rows without poses, with fewer than two poses or with non-finite values are skipped and listed in
+    ``TrainingSet.skipped`` (the run records how many, in the predictions header).
+    """
+    files = split_files(dataset_dir, split)
+    if not files:
+        raise UsageError(
+            f"{dataset_dir} has no {split} split (no data/{split}-*.parquet)",
+            hint="pass the exported dataset directory (06_dataset of a build) with --dataset",
+        )
+    out: list[TrainingTrajectory] = []
+    skipped: list[tuple[str, str]] = []
+    for f in files:
+        try:
+            table = pq.read_table(f, columns=_TRAIN_COLUMNS)
+        except (OSError, pa.ArrowInvalid) as exc:
+            raise StoreError(f"{f}: not a readable dataset shard ({exc})") from exc
+        for row in table.to_pylist():
+            pos, yaw = row["position_m"], row["yaw_rad"]
+            if pos is None or yaw is None:
+                skipped.append((row["id"], "no poses"))
+                continue
+            if len(pos) < 2 or len(pos) != len(yaw):
+                skipped.append((row["id"], f"{len(pos)} positions, {len(yaw)} headings (need >= 2, equal)"))
+                continue
+            xy_w = np.asarray(pos, dtype=np.float64).reshape(-1, 2)
+            yaw_w = np.asarray(yaw, dtype=np.float64)
+            if not (np.isfinite(xy_w).all() and np.isfinite(yaw_w).all()):
+                skipped.append((row["id"], "non-finite pose values"))
+                continue
+            xy, psi = geometry.to_start_frame(xy_w, yaw_w)
+            texts = {k: v for k, v in (row["instructions"] or {}).items() if v}
+            out.append(
+                TrainingTrajectory(
+                    id=row["id"],
+                    source=row["source"],
+                    xy_m=xy,
+                    yaw_rad=psi,
+                    actions=geometry.agent_actions(xy, psi),
+                    instructions=texts,
+                )
+            )
+    if not out:
+        raise StoreError(f"{dataset_dir}: the {split} split has no trajectory with usable poses")
+    out.sort(key=lambda t: t.id)
+    return TrainingSet(tuple(out), tuple(sorted(skipped)), dataset=str(dataset_dir))

@@ -1,0 +1,326 @@
+"""Run a registered predictor over a split and write ``predictions.jsonl`` (format version 1).
+
+The episodes come from the split's ground-truth manifest (given, or built from the dataset with the
+scorer's ``manifest_from_dataset``), so the predictions cover exactly the episodes the scorer scores,
+in the manifest's order. A split published without answers (the public test split) has no manifest
+to build; its episodes are then read from the dataset rows (every row x every style with a
+non-empty instruction), which only a predictor that needs neither GT actions nor GT frames can use.
+
+Imagined frames are written as PNGs under ``<out stem>.frames/`` next to the predictions file, one
+folder per episode, with paths relative to the predictions file's directory.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import shutil
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from lcvn_bench import __version__
+from lcvn_bench.baselines.base import (
+    U8,
+    EpisodeInput,
+    ImaginationSpec,
+    ImaginationTask,
+    OneStepQuery,
+    Prediction,
+    Predictor,
+    RolloutQuery,
+    create_predictor,
+    load_training,
+    resize_256,
+    split_files,
+)
+from lcvn_bench.errors import StoreError, UsageError
+from lcvn_bench.hashing import sha256_bytes
+from lcvn_bench.progress import track
+from lcvn_bench.records import SPLITS, STYLES
+from lcvn_bench.tables import atomic_write_bytes
+
+PREDICTIONS_FORMAT = "lcvn-bench/predictions"
+PREDICTIONS_VERSION = 1
+MAX_ACTIONS = 256
+MAX_STEP_M = 10.0
+
+
+# --------------------------------------------------------------------------------------------------
+# Episodes
+
+
+def _manifest_inputs(manifest: Mapping[str, Any], predictor: Predictor) -> list[EpisodeInput]:
+    from lcvn_bench.scoring.manifest import manifest_episodes
+
+    out = []
+    for e in manifest_episodes(manifest, with_frames=True):
+        out.append(
+            EpisodeInput(
+                id=e.id,
+                trajectory_id=e.trajectory_id,
+                source=e.source,
+                style=e.style,
+                instruction=e.instruction,
+                start_frame_jpeg=e.start_frame_jpeg,
+                gt_actions=e.actions.copy() if predictor.uses_ground_truth else None,
+            )
+        )
+    return out
+
+
+def public_inputs(dataset_dir: str | Path, split: str) -> list[EpisodeInput]:
+    """Episodes of a split published without answers: every row x style with an instruction, by id."""
+    files = split_files(dataset_dir, split)
+    if not files:
+        raise UsageError(f"{dataset_dir} has no {split} split (no data/{split}-*.parquet)")
+    out = []
+    for f in files:
+        try:
+            table = pq.read_table(f, columns=["id", "source", "frames", "instructions"])
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"{f}: not a readable dataset shard ({exc})") from exc
+        first = pc.list_element(table.column("frames"), 0)  # only the start frame is published
+        for row, frame in zip(
+            table.select(["id", "source", "instructions"]).to_pylist(), first.to_pylist(), strict=True
+        ):
+            texts = row["instructions"] or {}
+            for style in STYLES:
+                if texts.get(style):
+                    out.append(
+                        EpisodeInput(
+                            id=f"{row['id']}#{style}",
+                            trajectory_id=row["id"],
+                            source=row["source"],
+                            style=style,
+                            instruction=texts[style],
+                            start_frame_jpeg=(frame or {}).get("bytes"),
+                        )
+                    )
+    out.sort(key=lambda e: e.id)
+    return out
+
+
+class _FrameCache:
+    """GT frames of the latest trajectory, resized to 256x256 (a trajectory's episodes are adjacent)."""
+
+    def __init__(self, manifest: Mapping[str, Any]) -> None:
+        self.manifest = manifest
+        self.tid: str | None = None
+        self.frames: list[U8] = []
+
+    def get(self, tid: str) -> list[U8]:
+        from lcvn_bench.scoring.manifest import gt_jpeg_frames
+
+        if tid != self.tid:
+            self.frames = [resize_256(j) for j in gt_jpeg_frames(self.manifest, tid)]
+            self.tid = tid
+        return self.frames
+
+
+def imagination_task(frames: list[U8], actions: np.ndarray, spec: ImaginationSpec) -> ImaginationTask:
+    """The one-step and rollout queries of one episode (scoring.md, predictions format v1)."""
+    k, n, t_frames = spec.context_frames, spec.rollout_steps, len(frames)
+    one_step: tuple[OneStepQuery, ...] = ()
+    if spec.one_step:
+        one_step = tuple(
+            OneStepQuery(t=t, context=np.stack(frames[t - k : t]), action=actions[t - 1].copy())
+            for t in range(k, t_frames)
+        )
+    rollout = None
+    if t_frames >= k + n:
+        rollout = RolloutQuery(context=np.stack(frames[:k]), actions=actions[k - 1 : k - 1 + n].copy())
+    return ImaginationTask(spec=spec, one_step=one_step, rollout=rollout)
+
+
+# --------------------------------------------------------------------------------------------------
+# Output
+
+
+_SAFE = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def episode_dir_name(episode_id: str) -> str:
+    """A file-system-safe, collision-free folder name for an episode's frames."""
+    return f"{_SAFE.sub('_', episode_id)[:80]}-{sha256_bytes(episode_id.encode())[:8]}"
+
+
+def _png(frame: Any) -> bytes:
+    from PIL import Image
+
+    arr = np.asarray(frame)
+    if arr.shape != (256, 256, 3) or arr.dtype != np.uint8:
+        raise ValueError(f"imagined frames must be (256, 256, 3) uint8, got {arr.shape} {arr.dtype}")
+    buf = io.BytesIO()
+    # Level 1: several times faster than the default on camera images, files ~10% larger.
+    Image.fromarray(arr, mode="RGB").save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def _check_actions(eid: str, actions: np.ndarray, name: str) -> None:
+    """Fail early, naming the episode, when a predictor returns what the scorer would reject."""
+    if len(actions) > MAX_ACTIONS:
+        raise ValueError(f"{name}: episode {eid}: {len(actions)} actions (at most {MAX_ACTIONS})")
+    if not np.isfinite(actions).all():
+        raise ValueError(f"{name}: episode {eid}: non-finite action values")
+    if len(actions) and (
+        np.abs(actions[:, 2]).max() > np.pi or np.hypot(actions[:, 0], actions[:, 1]).max() > MAX_STEP_M
+    ):
+        raise ValueError(f"{name}: episode {eid}: |dyaw| > pi or a step longer than {MAX_STEP_M} m")
+
+
+def episode_record(
+    ep: EpisodeInput, pred: Prediction, spec: ImaginationSpec | None, frames_root: Path, base: Path, name: str
+) -> dict[str, Any]:
+    """The JSON object of one episode; writes its imagined frames under ``frames_root``."""
+    _check_actions(ep.id, pred.actions, name)
+    rec: dict[str, Any] = {"id": ep.id, "actions": pred.actions.tolist(), "stop": bool(pred.stop)}
+    if spec is not None:
+        task = ep.imagination
+        folder = frames_root / episode_dir_name(ep.id)
+        folder.mkdir(parents=True, exist_ok=True)
+        encoded: dict[int, tuple[Any, bytes]] = {}  # the same array returned twice is encoded once
+
+        def save(path: Path, frame: Any) -> str:
+            key = id(frame)
+            if key not in encoded:
+                encoded[key] = (frame, _png(frame))  # keep the array alive so its id is not reused
+            # Plain writes: the folder is new for this run and the predictions file is written last.
+            path.write_bytes(encoded[key][1])
+            return path.relative_to(base).as_posix()
+
+        block: dict[str, Any] = {"one_step": None, "rollout": None}
+        if spec.one_step:
+            want = [q.t for q in task.one_step] if task is not None else []
+            got = pred.one_step or {}
+            if sorted(got) != want:
+                raise ValueError(
+                    f"{name}: episode {ep.id}: one-step frames for t={sorted(got)}, expected {want}"
+                )
+            entries = []
+            for t in want:
+                entries.append({"t": t, "frame": save(folder / f"t{t:04d}.png", got[t])})
+            block["one_step"] = entries
+        if task is not None and task.rollout is not None:
+            ro = pred.rollout or []
+            if len(ro) != spec.rollout_steps:
+                raise ValueError(
+                    f"{name}: episode {ep.id}: {len(ro)} rollout frames, expected {spec.rollout_steps}"
+                )
+            block["rollout"] = [save(folder / f"r{i:02d}.png", f) for i, f in enumerate(ro, start=1)]
+        rec["imagination"] = block
+    if pred.extra:
+        rec["extra"] = pred.extra
+    return rec
+
+
+def write_predictions(path: Path, header: Mapping[str, Any], episodes: Iterator[dict[str, Any]]) -> Path:
+    """Write the JSON Lines file: header line, one line per episode, UTF-8, final newline."""
+    lines = [json.dumps(header, ensure_ascii=False, allow_nan=False)]
+    lines += [json.dumps(e, ensure_ascii=False, allow_nan=False) for e in episodes]
+    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode("utf-8"))
+    return path
+
+
+# --------------------------------------------------------------------------------------------------
+# The run
+
+
+def _load_manifest(
+    manifest: Mapping[str, Any] | str | Path | None, dataset_dir: Path, split: str, predictor: Predictor
+) -> Mapping[str, Any] | None:
+    from lcvn_bench.scoring.manifest import load_manifest, manifest_from_dataset
+
+    if isinstance(manifest, Mapping):
+        return manifest
+    if manifest is not None:
+        return load_manifest(manifest)
+    needs_gt = predictor.uses_ground_truth or predictor.imagination_spec() is not None
+    try:
+        return manifest_from_dataset(dataset_dir, split)
+    except UsageError as exc:
+        if "without answers" not in str(exc) or needs_gt:
+            raise
+        return None  # a split without answers: episodes from the dataset rows
+
+
+def run_baseline(
+    name: str,
+    dataset_dir: str | Path,
+    split: str,
+    out_path: str | Path,
+    *,
+    manifest: Mapping[str, Any] | str | Path | None = None,
+    options: Mapping[str, Any] | None = None,
+    train_split: str = "train",
+    predictor: Predictor | None = None,
+) -> Path:
+    """Run baseline ``name`` (or the given ``predictor``) on ``split`` and write ``out_path``.
+
+    ``manifest`` is a manifest object or path (required for the oracle and imagination on a split
+    published without answers); by default it is built from ``dataset_dir``. Returns ``out_path``.
+    """
+    if split not in SPLITS:
+        raise UsageError(f"unknown split {split!r}", hint=f"use one of {', '.join(SPLITS)}")
+    dataset = Path(dataset_dir)
+    if not dataset.is_dir():
+        raise UsageError(f"dataset directory {dataset} does not exist")
+    out = Path(out_path)
+    if out.suffix != ".jsonl":
+        raise UsageError(f"{out}: the predictions file must end in .jsonl")
+    model = predictor or create_predictor(name, options)
+    train_info: dict[str, Any] | None = None
+    if model.needs_training:
+        train = load_training(dataset, train_split)
+        model.fit(train)
+        train_info = {
+            "split": train_split,
+            "n_trajectories": len(train.trajectories),
+            "n_skipped": len(train.skipped),
+            "skipped_first": [f"{i}: {r}" for i, r in train.skipped[:10]],
+        }
+    man = _load_manifest(manifest, dataset, split, model)
+    if man is not None and man.get("split") != split:
+        raise UsageError(f"the manifest is of split {man.get('split')!r}, not {split!r}")
+    spec = model.imagination_spec()
+    inputs = _manifest_inputs(man, model) if man is not None else public_inputs(dataset, split)
+    model.prepare(inputs)
+
+    frames_root = out.parent / f"{out.stem}.frames"
+    if spec is not None:
+        from lcvn_bench.scoring.manifest import has_frames
+
+        if man is None or not has_frames(man):
+            raise UsageError(
+                f"{model.name}: imagination needs the GT frames of {split}", hint="pass --manifest"
+            )
+        shutil.rmtree(frames_root, ignore_errors=True)  # stale frames of an earlier run must not linger
+    cache = _FrameCache(man) if spec is not None and man is not None else None
+
+    def records() -> Iterator[dict[str, Any]]:
+        for ep in track(inputs, total=len(inputs), label=f"{model.name} on {split}"):
+            if cache is not None and spec is not None and man is not None:
+                gt_actions = np.asarray(man["trajectories"][ep.trajectory_id]["actions"], dtype=np.float64)
+                task = imagination_task(cache.get(ep.trajectory_id), gt_actions.reshape(-1, 3), spec)
+                ep = EpisodeInput(**{**ep.__dict__, "imagination": task})
+            yield episode_record(ep, model.predict(ep), spec, frames_root, out.parent, model.name)
+
+    header = {
+        "format": PREDICTIONS_FORMAT,
+        "format_version": PREDICTIONS_VERSION,
+        "split": split,
+        "method": model.method(),
+        "imagination": spec.header() if spec is not None else None,
+        "extra": {
+            "lcvn_bench_version": __version__,
+            "baseline": model.name,
+            "run": {**model.header_extra(), "train": train_info},
+            "manifest_sha256": man.get("sha256") if man is not None else None,
+        },
+    }
+    return write_predictions(out, header, records())

@@ -1,0 +1,1 @@
+"""``lcvn-bench build-dataset``: the whole pipeline in a numbered, resumable work directory."""

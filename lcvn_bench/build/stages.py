@@ -1,0 +1,462 @@
+"""The stages of a build, each a small adapter around the library function that does the work.
+
+A stage declares the stages it reads (``deps``), the part of the build config that changes its output
+(``config``: worker count and executor are never part of it, since outputs do not depend on them), the
+paths it writes (``outputs``) and how to run (``run``, returning the counts for the report).
+"""
+
+from __future__ import annotations
+
+import importlib
+import shutil
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lcvn_bench.build.workdir import WorkDir
+from lcvn_bench.errors import ConfigError, UsageError
+from lcvn_bench.executor import EXECUTORS, ExecutorConfig
+
+VERIFY_MODES = ("none", "labelstudio", "import")
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    out: str
+    raw: str | None = None  # raw root with the sources' layouts; or demo=True
+    demo: bool = False
+    demo_seed: int = 0
+    demo_scale: int = 1
+    demo_max_duration_s: float | None = None  # cap each demo recording (quick smoke builds and tests)
+    split_seed: int = 0
+    segment_backend: str = "heuristic"  # "heuristic" or a VLM backend name
+    landmark_method: str = "color"  # "color" or a VLM backend name
+    backend: str = "template"  # instruction drafting: template | qwen | openai
+    backend_options: tuple[tuple[str, str], ...] = ()  # key=value options of the backend (model, url)
+    verify: str = "none"  # none | labelstudio | import
+    verify_file: str | None = None  # --verify import FILE: a Label Studio JSON export
+    require_verified: bool = False
+    publish_test_answers: bool = False
+    workers: int = 1
+    executor: str = "process"
+    ray_address: str | None = None
+    push_repo: str | None = None
+    push_private: bool = True
+    until: str | None = None
+    from_stage: str | None = None
+    fingerprint: str = "sha256"  # how outputs are digested for the stamps: sha256 | stat
+
+    def __post_init__(self) -> None:
+        if self.demo == bool(self.raw):
+            raise UsageError("give exactly one of --raw RAW_ROOT or --demo")
+        if self.verify not in VERIFY_MODES:
+            raise UsageError(
+                f"unknown --verify mode '{self.verify}'", hint=f"use one of {', '.join(VERIFY_MODES)}"
+            )
+        if (self.verify == "import") != bool(self.verify_file):
+            raise UsageError("--verify import needs the Label Studio export file: --verify import FILE")
+        if self.require_verified and self.verify == "none":
+            raise UsageError(
+                "--require-verified with --verify none: no instruction can be human-verified",
+                hint="review the drafts (--verify labelstudio) or import reviews (--verify import FILE)",
+            )
+        if self.executor not in EXECUTORS:
+            raise UsageError(f"unknown executor '{self.executor}'", hint=f"use one of {', '.join(EXECUTORS)}")
+        if self.workers < 1:
+            raise UsageError("--workers must be at least 1")
+        names = stage_names(self)
+        for opt, val in (("--until", self.until), ("--from", self.from_stage)):
+            if val is not None and val not in names:
+                raise UsageError(
+                    f"{opt} {val}: not a stage of this build", hint=f"stages: {', '.join(names)}"
+                )
+
+    @property
+    def executor_config(self) -> ExecutorConfig:
+        return ExecutorConfig(kind=self.executor, workers=self.workers, ray_address=self.ray_address)
+
+    @property
+    def options(self) -> dict[str, str]:
+        return dict(self.backend_options)
+
+    def public(self) -> dict[str, Any]:
+        """The resolved config as recorded with the outputs (option values that look secret are masked)."""
+        d = asdict(self)
+        d["backend_options"] = {
+            k: ("***" if any(s in k.lower() for s in ("key", "token", "secret", "password")) else v)
+            for k, v in self.backend_options
+        }
+        return d
+
+
+@dataclass
+class Context:
+    config: BuildConfig
+    wd: WorkDir
+    inputs: dict[str, str] = field(default_factory=dict)  # dep stage -> its output digest
+
+    @property
+    def raw_root(self) -> Path:
+        if self.config.demo:
+            return self.wd.raw / "raw"
+        return Path(self.config.raw or "")
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    deps: tuple[str, ...]
+    config: Callable[[BuildConfig], dict[str, Any]]
+    outputs: Callable[[WorkDir], list[Path]]
+    run: Callable[[Context], dict[str, Any]]
+    label: str = ""
+
+
+def _need(module: str, what: str) -> Any:
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        if exc.name and not module.startswith(exc.name) and not exc.name.startswith("lcvn_bench"):
+            raise
+        raise UsageError(
+            f"the {what} stage is not available in this installation ({module} missing)",
+            hint="use --until to stop before it, or install a complete lcvn-bench",
+        ) from exc
+
+
+def _fresh_dir(path: Path) -> Path:
+    """An empty hidden staging folder next to ``path`` (a killed run's leftovers removed)."""
+    stage = path.with_name(f".{path.name}.staging")
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    return stage
+
+
+def _replace_dir(stage: Path, final: Path) -> None:
+    if final.exists():
+        shutil.rmtree(final)
+    stage.rename(final)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Adapters
+
+
+def run_demo(ctx: Context) -> dict[str, Any]:
+    tree = _need("lcvn_bench.demo.tree", "demo")
+    stage = _fresh_dir(ctx.wd.raw)
+    tree.write_demo_tree(
+        stage,
+        seed=ctx.config.demo_seed,
+        scale=ctx.config.demo_scale,
+        workers=ctx.config.workers,
+        max_duration_s=ctx.config.demo_max_duration_s,
+    )
+    _replace_dir(stage, ctx.wd.raw)
+    files = [f for f in (ctx.wd.raw / "raw").rglob("*") if f.is_file()]
+    return {
+        "files": len(files),
+        "bytes": sum(f.stat().st_size for f in files),
+        "raw_root": str(ctx.wd.raw / "raw"),
+    }
+
+
+def run_ingest(ctx: Context) -> dict[str, Any]:
+    pipe = _need("lcvn_bench.ingest.pipeline", "ingest")
+    if not ctx.raw_root.is_dir():
+        raise UsageError(f"{ctx.raw_root}: raw root does not exist", hint="pass --raw RAW_ROOT or --demo")
+    rep = pipe.ingest_tree(ctx.raw_root, ctx.wd.trajectories, executor=ctx.config.executor_config)
+    totals = rep.totals()
+    statuses = Counter(r.status for r in rep.recordings)
+    if not totals["trajectories"]:
+        raise UsageError(
+            f"ingest of {ctx.raw_root} produced no trajectories ({totals['failed']} recordings failed)",
+            hint=f"see {ctx.wd.trajectories / '_report.json'}",
+        )
+    return {
+        **{k: totals[k] for k in ("recordings", "trajectories", "frames", "metres", "failed")},
+        "statuses": dict(sorted(statuses.items())),
+        "failed_recordings": [f"{r.recording_id}: {r.error}" for r in rep.failed][:20],
+        "items": totals["recordings"],
+    }
+
+
+def run_segment(ctx: Context) -> dict[str, Any]:
+    seg = _need("lcvn_bench.annotate.segment", "segment")
+    kwargs: dict[str, Any] = {"backend": ctx.config.segment_backend}
+    rep = seg.segment_store(
+        ctx.wd.trajectories,
+        ctx.wd.segments,
+        **_supported(
+            seg.segment_store,
+            {
+                **kwargs,
+                "executor": ctx.config.executor_config,
+                "backend_options": ctx.config.options if ctx.config.segment_backend != "heuristic" else None,
+            },
+        ),
+    )
+    return _report_dict(rep, ctx.wd.segments, "segments")
+
+
+def run_landmarks(ctx: Context) -> dict[str, Any]:
+    lm = _need("lcvn_bench.annotate.landmarks", "landmarks")
+    cfg = lm.LandmarkConfig(method=ctx.config.landmark_method)
+    rep = lm.landmarks_store(
+        ctx.wd.trajectories,
+        ctx.wd.landmarks,
+        config=cfg,
+        **_supported(
+            lm.landmarks_store,
+            {
+                "executor": ctx.config.executor_config,
+                "backend_options": ctx.config.options if ctx.config.landmark_method != "color" else None,
+            },
+        ),
+    )
+    return _report_dict(rep, ctx.wd.landmarks, "landmarks")
+
+
+def run_annotate(ctx: Context) -> dict[str, Any]:
+    dr = _need("lcvn_bench.annotate.drafting", "annotate")
+    from lcvn_bench.records import STYLES
+
+    rep = dr.annotate_segments(
+        ctx.wd.trajectories,
+        ctx.wd.segments,
+        ctx.wd.drafts,
+        **_supported(
+            dr.annotate_segments,
+            {
+                "styles": STYLES,
+                "backend": ctx.config.backend,
+                "landmarks_path": ctx.wd.landmarks,
+                "executor": ctx.config.executor_config,
+                "backend_options": ctx.config.options,
+            },
+        ),
+    )
+    return _report_dict(rep, ctx.wd.drafts, "instructions")
+
+
+def run_verify(ctx: Context) -> dict[str, Any]:
+    """Carry the drafts into 04_verified, keeping every earlier human decision (``merge_drafts``), then
+    apply reviews (imported file or pulled from Label Studio). With ``--verify none`` every instruction
+    stays a draft, and the report says so."""
+    import pyarrow as pa
+
+    from lcvn_bench.tables import provenance, read_table, write_table
+
+    drafts = read_table(ctx.wd.drafts, "instructions")
+    table = drafts
+    if ctx.wd.verified.is_file():
+        dr = _need("lcvn_bench.annotate.drafting", "annotate")
+        table = dr.merge_drafts(read_table(ctx.wd.verified, "instructions"), drafts)
+    mode = ctx.config.verify
+    if mode == "import":
+        vf = _need("lcvn_bench.verify", "verify")
+        table = _call_import(vf, table, Path(ctx.config.verify_file or ""))
+    elif mode == "labelstudio":
+        vf = _need("lcvn_bench.verify", "verify")
+        table = _call_labelstudio(vf, ctx, table)
+    if not isinstance(table, pa.Table):
+        table = read_table(table, "instructions")
+    meta = provenance("verify", {"mode": mode, "file": ctx.config.verify_file}, ctx.inputs)
+    write_table(table, ctx.wd.verified, "instructions", meta)
+    status = Counter(table.column("status").to_pylist())
+    verified = status.get("accepted", 0) + status.get("edited", 0)
+    out = {
+        "items": table.num_rows,
+        "status": dict(sorted(status.items())),
+        "verified": verified,
+        "mode": mode,
+    }
+    if mode == "none":
+        out["note"] = (
+            f"--verify none: all {status.get('draft', 0)} draft instructions stay 'draft' "
+            "(machine-written, not human-verified)"
+        )
+    return out
+
+
+def _call_import(vf: Any, table: Any, path: Path) -> Any:
+    if not path.is_file():
+        raise UsageError(
+            f"{path}: review export file not found", hint="export the Label Studio project as JSON"
+        )
+    fn = vf.import_reviews
+    return fn(table, path) if "table" in _params(fn) or "instructions" in _params(fn) else fn(path, table)
+
+
+def _call_labelstudio(vf: Any, ctx: Context, table: Any) -> Any:
+    cfg_mod = _need("lcvn_bench.verify.config", "verify")
+    ls = cfg_mod.LabelStudioConfig.from_env()
+    vf.push_for_review(ctx.wd.trajectories, ctx.wd.segments, table, ls)
+    return vf.pull_reviews(table, ls)
+
+
+def run_split(ctx: Context) -> dict[str, Any]:
+    from lcvn_bench.dataset.splits import SplitConfig, split_stage
+
+    rep = split_stage(
+        ctx.wd.segments,
+        ctx.wd.splits,
+        config=SplitConfig(seed=ctx.config.split_seed),
+        instructions_path=ctx.wd.verified,
+    )
+    return {"items": rep["trajectories"], "per_split": rep["per_split"], "recordings": rep["recordings"]}
+
+
+def run_export(ctx: Context) -> dict[str, Any]:
+    from lcvn_bench.dataset.export import ExportConfig, export_dataset
+
+    cfg = ExportConfig(
+        publish_test_answers=ctx.config.publish_test_answers, require_verified=ctx.config.require_verified
+    )
+    rep = export_dataset(
+        ctx.wd.trajectories,
+        ctx.wd.segments,
+        ctx.wd.verified,
+        ctx.wd.splits,
+        ctx.wd.dataset,
+        lcvn_dir=ctx.wd.lcvn,
+        private_dir=ctx.wd.private,
+        config=cfg,
+        build_info={
+            "build_config": ctx.config.public() | {"out": "."},
+            "inputs": ctx.inputs,
+            "split_seed": ctx.config.split_seed,
+        },
+    )
+    return {
+        "items": sum(v["rows"] for v in rep.splits.values()),
+        "splits": {s: v["rows"] for s, v in rep.splits.items()},
+        "instruction_status": rep.instruction_status,
+        "dropped": len(rep.dropped),
+        "notes": rep.notes,
+        "dataset": str(ctx.wd.dataset),
+    }
+
+
+def run_push(ctx: Context) -> dict[str, Any]:
+    from lcvn_bench.dataset.push import PushConfig, push_dataset
+
+    res = push_dataset(
+        ctx.wd.dataset, PushConfig(repo_id=ctx.config.push_repo or "", private=ctx.config.push_private)
+    )
+    return {"items": res.files, "url": res.url, "method": res.method}
+
+
+# ----------------------------------------------------------------------------------------------------
+
+
+def _params(fn: Callable[..., Any]) -> set[str]:
+    import inspect
+
+    return set(inspect.signature(fn).parameters)
+
+
+def _supported(fn: Callable[..., Any], kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments ``fn`` accepts (stages grow options at their own pace); None = leave default."""
+    names = _params(fn)
+    return {k: v for k, v in kwargs.items() if k in names and v is not None}
+
+
+def _report_dict(rep: Any, out_path: Path, kind: str) -> dict[str, Any]:
+    from lcvn_bench.tables import read_table
+
+    d = (
+        rep.to_dict()
+        if hasattr(rep, "to_dict")
+        else (asdict(rep) if hasattr(rep, "__dataclass_fields__") else {})
+    )
+    rows = read_table(out_path, kind).num_rows
+    small = {
+        k: v
+        for k, v in d.items()
+        if isinstance(v, (int, float, str, bool)) or (isinstance(v, list) and len(v) < 20)
+    }
+    return {**small, "items": rows}
+
+
+def _cfg(*keys: str) -> Callable[[BuildConfig], dict[str, Any]]:
+    return lambda c: {
+        k: (getattr(c, k) if k != "backend_options" else c.public()["backend_options"]) for k in keys
+    }
+
+
+STAGES: dict[str, Stage] = {
+    s.name: s
+    for s in (
+        Stage(
+            "demo",
+            (),
+            _cfg("demo_seed", "demo_scale", "demo_max_duration_s"),
+            lambda w: [w.raw],
+            run_demo,
+            "demo world",
+        ),
+        Stage(
+            "ingest",
+            ("demo",),
+            lambda c: {"raw": None if c.demo else str(Path(c.raw or "").resolve())},
+            lambda w: [w.trajectories],
+            run_ingest,
+            "ingest",
+        ),
+        Stage(
+            "segment", ("ingest",), _cfg("segment_backend"), lambda w: [w.segments], run_segment, "segment"
+        ),
+        Stage(
+            "landmarks",
+            ("ingest",),
+            _cfg("landmark_method"),
+            lambda w: [w.landmarks],
+            run_landmarks,
+            "landmarks",
+        ),
+        Stage(
+            "annotate",
+            ("ingest", "segment", "landmarks"),
+            _cfg("backend", "backend_options"),
+            lambda w: [w.drafts],
+            run_annotate,
+            "annotate",
+        ),
+        Stage(
+            "verify",
+            ("annotate",),
+            _cfg("verify", "verify_file"),
+            lambda w: [w.verified],
+            run_verify,
+            "verify",
+        ),
+        Stage("split", ("segment", "verify"), _cfg("split_seed"), lambda w: [w.splits], run_split, "split"),
+        Stage(
+            "export",
+            ("ingest", "segment", "verify", "split"),
+            _cfg("require_verified", "publish_test_answers"),
+            lambda w: [w.dataset, w.lcvn, w.private],
+            run_export,
+            "export",
+        ),
+        Stage("push", ("export",), _cfg("push_repo", "push_private"), lambda w: [], run_push, "push"),
+    )
+}
+
+
+def stage_names(config: BuildConfig) -> list[str]:
+    names = list(STAGES)
+    if not config.demo:
+        names.remove("demo")
+    if not config.push_repo:
+        names.remove("push")
+    return names
+
+
+def check_config(config: BuildConfig) -> None:
+    if config.fingerprint not in ("sha256", "stat"):
+        raise ConfigError(f"fingerprint must be sha256 or stat (got {config.fingerprint!r})")

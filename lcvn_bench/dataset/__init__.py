@@ -1,0 +1,1 @@
+"""Splits, export (Parquet shards + dataset card, LCVN folders, private test ground truth), push, show."""

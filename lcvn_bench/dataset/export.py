@@ -1,0 +1,325 @@
+"""Export a build: Parquet shards + dataset card (06_dataset), LCVN folders (06_lcvn), and the test
+ground truth kept private (06_private).
+
+Every output folder is written into a staging folder next to it and swapped in at the end, so a
+killed export leaves the previous export (or nothing), never a mix; the staging folder of a killed
+run is removed by the next one.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import shutil
+from collections import Counter
+from collections.abc import Iterator, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lcvn_bench import __version__
+from lcvn_bench.dataset.card import render_card
+from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
+from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
+from lcvn_bench.dataset.splits import read_manifests
+from lcvn_bench.errors import ConfigError, Problem, UsageError, ValidationFailed
+from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES, BenchmarkTrajectory
+from lcvn_bench.tables import atomic_write_bytes, provenance, write_table
+
+#: Statuses whose text is published by default (a rejected or failed text is never published).
+PUBLISHABLE: frozenset[str] = frozenset({"draft", "accepted", "edited"})
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    publish_test_answers: bool = False  # True: the test split keeps frames + poses (no leaderboard)
+    require_verified: bool = False  # True: only accepted/edited instructions are published
+    shard_max_bytes: int = 256 << 20  # frame bytes per Parquet shard (before compression)
+    lcvn_folders: bool = True  # also write 06_lcvn through lcvn_bench.lcvn_folder
+    primary_style: str = "concise"  # the LCVN folder's single-string `instruction`
+    pretty_name: str = "LCVN (lcvn-bench build)"
+
+    def __post_init__(self) -> None:
+        if self.primary_style not in STYLES:
+            raise ConfigError(f"primary_style must be one of {STYLES} (got {self.primary_style!r})")
+        if self.shard_max_bytes < 1:
+            raise ConfigError("shard_max_bytes must be positive")
+
+
+@dataclass
+class ExportReport:
+    dataset_dir: str
+    lcvn_dir: str | None
+    private_dir: str | None
+    splits: dict[str, dict[str, Any]] = field(default_factory=dict)
+    instruction_status: dict[str, dict[str, int]] = field(default_factory=dict)
+    dropped: list[dict[str, str]] = field(default_factory=list)  # {id, split, reason}
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _filter_instructions(row: ExportRow, allowed: frozenset[str]) -> ExportRow:
+    """Keep the texts whose status is publishable; statuses stay, so a withheld text is visible."""
+    t = row.traj
+    t.instructions = {
+        s: txt for s, txt in t.instructions.items() if t.instruction_status.get(s) in allowed and txt.strip()
+    }
+    return row
+
+
+def _fresh(path: Path) -> Path:
+    stage = path.with_name(f".{path.name}.staging")
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    return stage
+
+
+def _swap_in(stage: Path, final: Path) -> None:
+    old = final.with_name(f".{final.name}.old")
+    if old.exists():
+        shutil.rmtree(old)
+    if final.exists():
+        final.rename(old)
+    stage.rename(final)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+class _ShardWriter:
+    """Buffers rows of one split and writes shards of about ``max_bytes`` frame bytes each."""
+
+    def __init__(self, out_dir: Path, split: str, max_bytes: int, meta: dict[str, Any]) -> None:
+        self.out_dir, self.split, self.max_bytes, self.meta = out_dir, split, max_bytes, meta
+        self.buf: list[dict[str, Any]] = []
+        self.buf_bytes = 0
+        self.parts: list[Path] = []
+
+    def add(self, row: dict[str, Any]) -> None:
+        self.buf.append(row)
+        self.buf_bytes += sum(len(f["bytes"]) for f in row["frames"])
+        if self.buf_bytes >= self.max_bytes:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.buf:
+            return
+        p = self.out_dir / f".{self.split}-{len(self.parts):05d}.part"
+        write_table(rows_to_table(self.buf), p, "dataset", self.meta)
+        self.parts.append(p)
+        self.buf, self.buf_bytes = [], 0
+
+    def finish(self) -> list[Path]:
+        self.flush()
+        n = len(self.parts)
+        final = []
+        for i, p in enumerate(self.parts):
+            q = self.out_dir / f"{self.split}-{i:05d}-of-{n:05d}.parquet"
+            p.rename(q)
+            final.append(q)
+        return final
+
+
+def export_dataset(
+    store_dir: str | Path,
+    segments_path: str | Path,
+    instructions_path: str | Path | None,
+    splits_dir: str | Path,
+    dataset_dir: str | Path,
+    *,
+    lcvn_dir: str | Path | None = None,
+    private_dir: str | Path | None = None,
+    config: ExportConfig = ExportConfig(),
+    build_info: Mapping[str, Any] | None = None,
+) -> ExportReport:
+    """Write the dataset of a build. ``build_info`` (build config, input hashes, split seed) goes into
+    the card's provenance."""
+    assignment = read_manifests(splits_dir)
+    segments = load_segments(segments_path)
+    instructions = load_instructions(instructions_path)
+    parents = ParentStore(store_dir)
+    missing = sorted(set(segments) - set(assignment))
+    if missing:
+        raise UsageError(
+            f"{splits_dir}: {len(missing)} segment(s) have no split (e.g. '{missing[0]}')",
+            hint="re-run the split stage after segmentation",
+        )
+    allowed = VERIFIED_STATUSES if config.require_verified else PUBLISHABLE
+    info = dict(build_info or {})
+    meta = provenance("export", config, {k: str(v) for k, v in info.get("inputs", {}).items()})
+
+    dataset_dir = Path(dataset_dir)
+    ds_stage = _fresh(dataset_dir)
+    (ds_stage / "data").mkdir()
+    priv_stage = _fresh(Path(private_dir)) if private_dir else None
+    report = ExportReport(
+        str(dataset_dir), str(lcvn_dir) if lcvn_dir else None, str(private_dir) if private_dir else None
+    )
+    status_counts: dict[str, Counter[str]] = {s: Counter() for s in STYLES}
+    kept_by_split: dict[str, list[str]] = {}
+    sources: set[str] = set()
+
+    for split in SPLITS:
+        ids = sorted(i for i, s in assignment.items() if s == split)
+        with_answers = split != "test" or config.publish_test_answers
+        writer = _ShardWriter(ds_stage / "data", split, config.shard_max_bytes, meta)
+        private = (
+            _ShardWriter(priv_stage, f"{split}-full", config.shard_max_bytes, meta)
+            if (priv_stage is not None and not with_answers)
+            else None
+        )
+        kept: list[str] = []
+        n_frames = 0
+        for row in iter_rows(ids, split, segments, parents, instructions):
+            row = _filter_instructions(row, allowed)
+            if not row.traj.instructions:
+                why = "no verified instruction" if config.require_verified else "no publishable instruction"
+                st = ",".join(f"{k}={v}" for k, v in sorted(row.traj.instruction_status.items())) or "none"
+                report.dropped.append({"id": row.traj.id, "split": split, "reason": f"{why} ({st})"})
+                continue
+            for s, st in row.traj.instruction_status.items():
+                if s in row.traj.instructions:
+                    status_counts[s][st] += 1
+            writer.add(to_dataset_row(row, with_answers=with_answers))
+            if private is not None:
+                private.add(to_dataset_row(row, with_answers=True))
+            kept.append(row.traj.id)
+            sources.add(row.traj.source)
+            n_frames += len(row.traj.frames_jpeg)
+        shards = writer.finish()
+        if private is not None:
+            private.finish()
+        kept_by_split[split] = kept
+        report.splits[split] = {
+            "rows": len(kept),
+            "frames": n_frames,
+            "shards": len(shards),
+            "with_answers": with_answers,
+        }
+
+    if sum(v["rows"] for v in report.splits.values()) == 0:
+        shutil.rmtree(ds_stage)
+        if priv_stage is not None:
+            shutil.rmtree(priv_stage)
+        problems = [Problem("E_NO_INSTRUCTION", d["reason"], record=d["id"]) for d in report.dropped[:20]]
+        raise ValidationFailed(
+            "export: no trajectory has a publishable instruction"
+            + (
+                " (--require-verified: nothing is human-verified yet; run the review first)"
+                if config.require_verified
+                else ""
+            ),
+            problems,
+            total=len(report.dropped),
+        )
+
+    report.instruction_status = {s: dict(sorted(c.items())) for s, c in status_counts.items()}
+    card_info = {
+        **report.to_dict(),
+        "package_version": __version__,
+        "pretty_name": config.pretty_name,
+        "require_verified": config.require_verified,
+        "test_with_answers": config.publish_test_answers,
+        "split_seed": info.get("split_seed", "?"),
+        "sources": sorted(sources),
+        "provenance": {"lcvn_bench_version": __version__, "export_config": asdict(config), **info},
+    }
+    atomic_write_bytes(ds_stage / "README.md", render_card(card_info).encode())
+    atomic_write_bytes(
+        ds_stage / "export_report.json",
+        (json.dumps(card_info, indent=2, sort_keys=True, default=str) + "\n").encode(),
+    )
+
+    if priv_stage is not None:
+        report.notes += _write_private_manifests(priv_stage, report, config)
+    if lcvn_dir is not None and config.lcvn_folders:
+        answers = {s: v["with_answers"] for s, v in report.splits.items()}
+        report.notes += _write_lcvn(
+            Path(lcvn_dir), kept_by_split, answers, config, segments, parents, instructions, allowed
+        )
+
+    _swap_in(ds_stage, dataset_dir)
+    if priv_stage is not None and private_dir is not None:
+        _swap_in(priv_stage, Path(private_dir))
+    return report
+
+
+def _rows_of(parquet_files: list[Path]) -> Iterator[ExportRow]:
+    import pyarrow.parquet as pq
+
+    from lcvn_bench.dataset.rows import from_dataset_row
+
+    for f in parquet_files:
+        for batch in pq.ParquetFile(f).iter_batches(batch_size=16):
+            for r in batch.to_pylist():
+                yield from_dataset_row(r)
+
+
+def _write_private_manifests(priv: Path, report: ExportReport, config: ExportConfig) -> list[str]:
+    """Scorer manifests of the withheld splits, from the full private copies."""
+    notes = []
+    try:
+        from lcvn_bench.scoring.manifest import build_manifest, write_manifest
+    except ImportError:
+        return [
+            "06_private: scorer (lcvn_bench.scoring.manifest) not available; only the full Parquet copy written"
+        ]
+    for split, v in report.splits.items():
+        if v["with_answers"] or v["rows"] == 0:
+            continue
+        files = sorted(priv.glob(f"{split}-full-*-of-*.parquet"))
+        manifest = build_manifest((r.traj for r in _rows_of(files)), split, dataset=config.pretty_name)
+        write_manifest(manifest, priv / f"{split}_manifest.json")
+        notes.append(f"06_private/{split}_manifest.json: ground truth of the withheld {split} split")
+    return notes
+
+
+def _lcvn_writer() -> Any:
+    """The LCVN folder writer module (``write_split``), or None when it is not installed."""
+    for name in ("lcvn_bench.lcvnfmt.write", "lcvn_bench.lcvn_folder"):
+        try:
+            return importlib.import_module(name)
+        except ImportError:
+            continue
+    return None
+
+
+def _withhold(t: BenchmarkTrajectory) -> BenchmarkTrajectory:
+    """The published form of a trajectory whose answers are withheld: start frame, no poses."""
+    t.frames_jpeg = t.frames_jpeg[:1]
+    t.xy_m = None
+    t.yaw_rad = None
+    return t
+
+
+def _write_lcvn(
+    root: Path,
+    kept_by_split: Mapping[str, list[str]],
+    with_answers: Mapping[str, bool],
+    config: ExportConfig,
+    segments: Mapping[str, Any],
+    parents: ParentStore,
+    instructions: Mapping[str, Any],
+    allowed: frozenset[str],
+) -> list[str]:
+    writer = _lcvn_writer()
+    if writer is None:
+        return ["06_lcvn: LCVN folder writer not available; folders not written"]
+    stage = _fresh(root)
+    notes = []
+    for split, ids in kept_by_split.items():
+        if not ids:
+            continue
+        rows = iter_rows(ids, split, segments, parents, instructions)
+        trajs = (_filter_instructions(r, allowed).traj for r in rows)
+        if not with_answers[split]:
+            trajs = (_withhold(t) for t in trajs)
+        rep = writer.write_split(stage, split, trajs, primary_style=config.primary_style)
+        if getattr(rep, "fallbacks", None):
+            notes.append(
+                f"06_lcvn/{split}: {len(rep.fallbacks)} folder(s) use another style as `instruction`"
+            )
+    _swap_in(stage, root)
+    return notes

@@ -1,0 +1,128 @@
+"""A tiny synthetic build (trajectory store, segments, instructions) in the real table formats.
+
+Used by the tests of splits, export and show, and handy for trying the export without raw data.
+Frames are small real JPEGs (PIL), poses a smooth path with a turn and a stop.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from lcvn_bench.records import MEAN_STEP_M, STYLES, Trajectory
+from lcvn_bench.tables import INSTRUCTIONS, SEGMENTS, trajectories_to_table, write_table
+
+
+def _jpeg(rgb: tuple[int, int, int], w: int = 32, h: int = 24) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.new("RGB", (w, h), rgb).save(buf, format="JPEG", quality=90)
+    return buf.getvalue()
+
+
+def make_trajectory(traj_id: str, source: str, recording_id: str, n: int, seed: int) -> Trajectory:
+    rng = np.random.default_rng(seed)
+    step = MEAN_STEP_M.get(source, 0.25)
+    turn = np.where(np.arange(n) > n // 2, 0.15, 0.0) * (1 if seed % 2 else -1)
+    yaw = np.cumsum(turn) + rng.uniform(-np.pi, np.pi)
+    speed = np.full(n, step)
+    speed[n // 3 : n // 3 + 2] = 0.0  # a stop
+    xy = np.cumsum(np.stack([np.cos(yaw) * speed, np.sin(yaw) * speed], axis=1), axis=0) + rng.normal(0, 5, 2)
+    frames = [_jpeg((int(20 + 7 * i) % 256, (seed * 37) % 256, 120)) for i in range(n)]
+    return Trajectory(
+        traj_id=traj_id,
+        source=source,
+        recording_id=recording_id,
+        segment_index=int(traj_id.rsplit("_", 1)[-1]),
+        t_ns=np.arange(n, dtype=np.int64) * 250_000_000,
+        xy_m=xy,
+        yaw_rad=np.arctan2(np.sin(yaw), np.cos(yaw)),
+        frames_jpeg=frames,
+        width=32,
+        height=24,
+        step_scale_m=step,
+    )
+
+
+def write_synthetic_build(
+    root: str | Path,
+    recordings: Iterable[tuple[str, str, int]] | None = None,
+    *,
+    statuses: tuple[str, ...] = ("draft",),
+    frames_per_traj: int = 9,
+) -> dict[str, Path]:
+    """Write store/ (one part per recording), segments.parquet and instructions.parquet under ``root``.
+
+    ``recordings``: (source, recording_id, number of processed trajectories); each trajectory is cut
+    into two segments. Instruction statuses cycle through ``statuses``.
+    """
+    root = Path(root)
+    if recordings is None:
+        recordings = [
+            (src, f"{src}/rec{k}", 1 + k % 2)
+            for src in ("go_stanford", "recon", "scand", "huron", "tartan_drive")
+            for k in range(4)
+        ]
+    segs: list[dict[str, object]] = []
+    ins: list[dict[str, object]] = []
+    seed = 0
+    for src, rec, n_traj in recordings:
+        trajs = []
+        for j in range(n_traj):
+            tid = f"{src}_{rec.replace('/', '_')}_{j}"
+            trajs.append(make_trajectory(tid, src, rec, frames_per_traj, seed))
+            seed += 1
+        write_table(
+            trajectories_to_table(trajs),
+            root / "store" / src / f"{rec.replace('/', '_')}.parquet",
+            "trajectories",
+        )
+        for t in trajs:
+            half = len(t) // 2
+            for k, (a, b) in enumerate(((0, half + 1), (half, len(t)))):
+                sid = f"{t.traj_id}_s{k}"
+                segs.append(
+                    dict(
+                        segment_id=sid,
+                        traj_id=t.traj_id,
+                        source=src,
+                        recording_id=rec,
+                        start=a,
+                        stop=b,
+                        method="heuristic",
+                        model_id="",
+                        prompt_hash="",
+                        reason="test",
+                    )
+                )
+                for si, style in enumerate(STYLES):
+                    st = statuses[(len(ins) + si) % len(statuses)]
+                    ins.append(
+                        dict(
+                            segment_id=sid,
+                            style=style,
+                            text=f"{style} instruction for {sid}",
+                            status=st,
+                            producer="human" if st == "edited" else "template",
+                            model_id="",
+                            prompt_hash="",
+                            inputs_hash="",
+                            draft_text=f"{style} draft",
+                            qa_flags=["short"] if si == 2 else [],
+                            raw_output=None,
+                            reviewer=None,
+                            updated_at="2026-01-01T00:00:00Z",
+                        )
+                    )
+    write_table(pa.Table.from_pylist(segs, schema=SEGMENTS), root / "segments.parquet", "segments")
+    write_table(pa.Table.from_pylist(ins, schema=INSTRUCTIONS), root / "instructions.parquet", "instructions")
+    return {
+        "store": root / "store",
+        "segments": root / "segments.parquet",
+        "instructions": root / "instructions.parquet",
+    }

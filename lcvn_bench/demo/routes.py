@@ -1,0 +1,335 @@
+"""Scripted robot routes and the sensor logs recorded along them.
+
+A route is a chain of unicycle primitives (constant linear speed v and turn rate w for a duration):
+straight runs, left and right arcs, pauses (stops), and a reverse stretch. That makes the ground
+truth a continuous-time pose function (``Route.pose_at``), sampled at each sensor's rate. The
+cruise speed is scaled so that the mean distance covered per 0.25 s equals the source's
+``MEAN_STEP_M`` (the datasets' ``metric_waypoint_spacing``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import overload
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lcvn_bench.demo.render import CameraConfig, Renderer
+from lcvn_bench.demo.world import World, build_world
+from lcvn_bench.geometry import wrap
+from lcvn_bench.hashing import seeded_unit
+from lcvn_bench.rawformats.log import SensorLog
+from lcvn_bench.records import MEAN_STEP_M
+
+#: Side of the pure red (255, 0, 0) RGB square in the top-left corner of every TartanDrive frame:
+#: ``max(2, width // 64)`` pixels. Written as bgr8, it proves a reader swaps channels correctly.
+def tartan_mark_side_px(width: int) -> int:
+    return max(2, width // 64)
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    """How one robot of one source records: rates, camera, and the demo / full frame sizes."""
+
+    key: str  # "scand_spot", "scand_jackal", "huron", ...
+    source: str  # records.SOURCES entry
+    camera_hz: float
+    odom_hz: float
+    width: int  # default demo frame size
+    height: int
+    full_width: int  # the real dataset's frame size
+    full_height: int
+    hfov_deg: float = 90.0
+    cam_height_m: float = 0.6
+    fisheye: bool = False
+    open_ground: bool = False  # off-road: no corridors or rooms
+    odom_yaw_offset_rad: float = 0.0  # what the odometry reports minus the driving direction
+
+    @property
+    def mean_step_m(self) -> float:
+        return MEAN_STEP_M[self.source]
+
+
+PROFILES: dict[str, RobotProfile] = {
+    "go_stanford": RobotProfile("go_stanford", "go_stanford", 4.0, 4.0, 160, 120, 160, 120, 70.0, 0.35),
+    "recon": RobotProfile("recon", "recon", 4.0, 4.0, 160, 120, 160, 120, 75.0, 0.5),
+    "scand_spot": RobotProfile("scand_spot", "scand", 15.0, 50.0, 640, 360, 1280, 720, 90.0, 0.7),
+    "scand_jackal": RobotProfile("scand_jackal", "scand", 15.0, 50.0, 320, 240, 640, 480, 75.0, 0.45),
+    "huron": RobotProfile("huron", "huron", 3.0, 20.0, 320, 240, 640, 480, 120.0, 0.9, fisheye=True),
+    "tartan_drive": RobotProfile(
+        "tartan_drive", "tartan_drive", 20.0, 50.0, 256, 128, 1024, 512, 80.0, 1.6,
+        open_ground=True, odom_yaw_offset_rad=-math.pi / 2,
+    ),
+}
+
+
+def profile_for(source: str, robot: str | None = None) -> RobotProfile:
+    """The profile of ``source`` (``robot``: "spot" or "jackal" for SCAND)."""
+    key = f"scand_{robot or 'spot'}" if source == "scand" else source
+    if key not in PROFILES:
+        raise KeyError(f"no demo robot profile for source={source!r} robot={robot!r}")
+    return PROFILES[key]
+
+
+@dataclass
+class Route:
+    """Unicycle primitives; ``kinds`` names each ("straight", "left", "right", "pause", "reverse")."""
+
+    t_start_s: NDArray[np.float64]  # (K,)
+    duration_s: NDArray[np.float64]  # (K,)
+    v_mps: NDArray[np.float64]  # (K,)
+    w_radps: NDArray[np.float64]  # (K,)
+    pose0: NDArray[np.float64]  # (K, 3) pose at each primitive's start
+    kinds: list[str] = field(default_factory=list)
+
+    @property
+    def total_s(self) -> float:
+        return float(self.t_start_s[-1] + self.duration_s[-1])
+
+    @overload
+    def pose_at(self, t_s: float) -> NDArray[np.float64]: ...
+    @overload
+    def pose_at(self, t_s: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def pose_at(self, t_s: float | NDArray[np.float64]) -> NDArray[np.float64]:
+        """Pose(s) (x, y, driving yaw) at time(s) since the route start; clamped to the route ends."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+        k = np.clip(np.searchsorted(self.t_start_s, t, side="right") - 1, 0, len(self.t_start_s) - 1)
+        tau = np.clip(t - self.t_start_s[k], 0.0, self.duration_s[k])
+        out = _advance(self.pose0[k], self.v_mps[k], self.w_radps[k], tau)
+        return out[0] if np.ndim(t_s) == 0 else out
+
+    def stops(self) -> list[tuple[float, float]]:
+        """(start, end) seconds of every pause."""
+        return [
+            (float(s), float(s + d))
+            for s, d, kind in zip(self.t_start_s, self.duration_s, self.kinds, strict=True)
+            if kind == "pause"
+        ]
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "t_start_s": self.t_start_s.round(9).tolist(),
+            "duration_s": self.duration_s.round(9).tolist(),
+            "v_mps": self.v_mps.round(9).tolist(),
+            "w_radps": self.w_radps.round(9).tolist(),
+            "pose0": self.pose0.round(9).tolist(),
+            "kinds": list(self.kinds),
+        }
+
+
+def _advance(p0: NDArray[np.float64], v: NDArray[np.float64], w: NDArray[np.float64], tau: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Exact unicycle integration from poses p0 (N, 3) with constant v, w for tau seconds."""
+    p0 = np.atleast_2d(p0)
+    x0, y0, th0 = p0[:, 0], p0[:, 1], p0[:, 2]
+    th = th0 + w * tau
+    small = np.abs(w) < 1e-9
+    w_safe = np.where(small, 1.0, w)
+    x_arc = x0 + v / w_safe * (np.sin(th) - np.sin(th0))
+    y_arc = y0 - v / w_safe * (np.cos(th) - np.cos(th0))
+    x = np.where(small, x0 + v * tau * np.cos(th0), x_arc)
+    y = np.where(small, y0 + v * tau * np.sin(th0), y_arc)
+    return np.stack([x, y, wrap(th)], axis=1)
+
+
+def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
+    """A seeded route of about ``duration_s`` seconds with straights, both turns, stops and a reverse.
+
+    The script repeats a shuffled block that contains every manoeuvre, so even a short route has
+    all of them. Turns steer back towards the start when the robot wanders far, keeping the world
+    around the route compact.
+    """
+    rng = np.random.default_rng([seed, *map(ord, profile.key)])
+    # Speed factors relative to the cruise speed; the cruise speed is solved for below.
+    block = ["straight", "left", "straight", "pause", "right", "straight", "reverse", "straight", "turn"]
+    kinds: list[str] = ["straight"]
+    durations: list[float] = [float(rng.uniform(5.0, 8.0))]
+    factors: list[float] = [1.0]
+    turn_angles: list[float] = [0.0]
+    t = durations[0]
+    while t < duration_s:
+        order = [block[0]] + [block[i] for i in 1 + rng.permutation(len(block) - 1)]
+        for kind in order:
+            if t >= duration_s:
+                break
+            if kind == "straight":
+                d, f, a = float(rng.uniform(4.0, 9.0)), 1.0, 0.0
+            elif kind in ("left", "right", "turn"):
+                a = float(rng.uniform(math.radians(40), math.radians(110)))
+                d, f = a / 0.45, 0.6  # 0.45 rad/s
+            elif kind == "pause":
+                d, f, a = float(rng.uniform(2.0, 3.5)), 0.0, 0.0
+            else:  # reverse
+                d, f, a = float(rng.uniform(1.5, 2.5)), -0.4, 0.0
+            kinds.append(kind)
+            durations.append(d)
+            factors.append(f)
+            turn_angles.append(a)
+            t += d
+    # Stretch the last primitive (a straight if possible) so the route lasts duration_s exactly.
+    durations[-1] = max(0.5, durations[-1] - (t - duration_s))
+    dur = np.asarray(durations)
+    fac = np.asarray(factors)
+    # Mean |distance| per second = cruise * sum(|f| d) / sum(d); solve for cruise so it equals 4 steps.
+    cruise = profile.mean_step_m * 4.0 * dur.sum() / float((np.abs(fac) * dur).sum())
+    v = fac * cruise
+    w = np.zeros_like(v)
+    reach = 6.0 * cruise  # how far the route may wander before turns steer it home
+    pose = np.zeros(3)
+    pose0 = np.zeros((len(kinds), 3))
+    starts = np.concatenate([[0.0], np.cumsum(dur)[:-1]])
+    for i, kind in enumerate(kinds):
+        pose0[i] = pose
+        if kind in ("left", "right", "turn"):
+            if kind == "turn":
+                home = math.atan2(-pose[1], -pose[0])
+                if math.hypot(pose[0], pose[1]) > reach:
+                    sign = 1.0 if wrap(np.array(home - pose[2])) > 0 else -1.0
+                else:
+                    sign = 1.0 if rng.random() < 0.5 else -1.0
+            else:
+                sign = 1.0 if kind == "left" else -1.0
+            w[i] = sign * turn_angles[i] / dur[i]
+            kinds[i] = "left" if sign > 0 else "right"
+        pose = _advance(pose, v[i : i + 1], w[i : i + 1], dur[i : i + 1])[0]
+    return Route(starts, dur, v, w, pose0, kinds)
+
+
+class RenderedFrames(Sequence[NDArray[np.uint8]]):
+    """Lazy frames: rendered on access, so long high-resolution recordings never sit in memory."""
+
+    def __init__(self, renderer: Renderer, poses: NDArray[np.float64], post: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None) -> None:
+        self.renderer = renderer
+        self.poses = poses
+        self.post = post
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def __getitem__(self, i):  # type: ignore[no-untyped-def,override]
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        x, y, yaw = self.poses[i]
+        img = self.renderer.render(float(x), float(y), float(yaw))
+        return self.post(img) if self.post is not None else img
+
+
+def _mark_red_corner(img: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    s = tartan_mark_side_px(img.shape[1])
+    img[:s, :s] = (255, 0, 0)
+    return img
+
+
+@dataclass
+class DemoRecording:
+    """One recording of the demo: its world, route, stops and the sensor log recorded along it."""
+
+    profile: RobotProfile
+    seed: int
+    world: World
+    route: Route
+    log: SensorLog
+    start_ns: int
+    stop_landmarks: list[str]  # per pause, the id of the landmark placed in view ("" if none fitted)
+
+    def ground_truth(self, sample_hz: float = 10.0) -> dict[str, object]:
+        """The ground-truth sidecar: dense route samples, the route definition, landmarks, stops."""
+        n = int(self.route.total_s * sample_hz) + 1
+        ts = np.arange(n) / sample_hz
+        poses = self.route.pose_at(ts)
+        stops = []
+        for (s0, s1), lm_id in zip(self.route.stops(), self.stop_landmarks, strict=True):
+            entry: dict[str, object] = {
+                "t_start_ns": self.start_ns + round(s0 * 1e9),
+                "t_end_ns": self.start_ns + round(s1 * 1e9),
+                "xy_m": [round(float(v), 6) for v in self.route.pose_at(s0)[:2]],
+                "landmark_id": lm_id,
+            }
+            if lm_id:
+                lm = self.world.landmark(lm_id)
+                entry["landmark_name"] = lm.kind
+                entry["distance_m"] = round(float(np.hypot(*(np.asarray(lm.center_xy_m) - self.route.pose_at(s0)[:2]))), 4)
+            stops.append(entry)
+        return {
+            "robot": self.profile.key,
+            "source": self.profile.source,
+            "seed": self.seed,
+            "start_ns": self.start_ns,
+            "mean_step_m": self.profile.mean_step_m,
+            "odom_yaw_offset_rad": self.profile.odom_yaw_offset_rad,
+            "samples": {
+                "t_ns": [self.start_ns + round(float(t) * 1e9) for t in ts],
+                "x_m": poses[:, 0].round(6).tolist(),
+                "y_m": poses[:, 1].round(6).tolist(),
+                "yaw_rad": poses[:, 2].round(6).tolist(),
+            },
+            "route": self.route.to_json(),
+            "landmarks": [lm.to_json() for lm in self.world.landmarks],
+            "stops": stops,
+        }
+
+
+def _stamps(rng: np.random.Generator, start_ns: int, offset_s: float, hz: float, duration_s: float, jitter_s: float) -> NDArray[np.int64]:
+    n = int(math.floor((duration_s - offset_s) * hz)) + 1
+    base = offset_s + np.arange(n) / hz
+    t = base + rng.uniform(-jitter_s, jitter_s, n) if jitter_s > 0 else base
+    return start_ns + np.round(np.clip(t, 0.0, duration_s) * 1e9).astype(np.int64)
+
+
+def make_recording(
+    source: str,
+    seed: int,
+    duration_s: float,
+    *,
+    robot: str | None = None,
+    width: int | None = None,
+    height: int | None = None,
+    start_ns: int = 1_636_000_000_000_000_000,
+) -> DemoRecording:
+    """Route, world and sensor log of one demo recording. Same arguments, same data (bit for bit)."""
+    profile = profile_for(source, robot)
+    route = make_route(profile, seed, duration_s)
+    dense = route.pose_at(np.arange(0.0, route.total_s + 1e-9, 0.1))
+    stops_t = [s0 for s0, _ in route.stops()]
+    stops = route.pose_at(np.asarray(stops_t)) if stops_t else np.zeros((0, 3))
+    world_seed = int(seeded_unit(f"world/{profile.key}", seed) * 2**31)
+    world, stop_landmarks = build_world(dense[:, :2], stops, world_seed, open_ground=profile.open_ground)
+    camera = CameraConfig(
+        width or profile.width,
+        height or profile.height,
+        hfov_deg=profile.hfov_deg,
+        cam_height_m=profile.cam_height_m,
+        fisheye=profile.fisheye,
+    )
+    rng = np.random.default_rng([seed, 7, *map(ord, profile.key)])
+    if profile.camera_hz == profile.odom_hz:  # ReCon, GO Stanford: one row per tick, no clocks
+        cam_t = odom_t = _stamps(rng, start_ns, 0.0, profile.camera_hz, route.total_s, 0.0)
+    else:
+        cam_t = _stamps(rng, start_ns, 0.05, profile.camera_hz, route.total_s, 0.002)
+        odom_t = _stamps(rng, start_ns, 0.01, profile.odom_hz, route.total_s, 0.001)
+    cam_pose = route.pose_at((cam_t - start_ns) / 1e9)
+    odom_pose = route.pose_at((odom_t - start_ns) / 1e9)
+    post = _mark_red_corner if profile.source == "tartan_drive" else None
+    log = SensorLog(
+        image_t_ns=cam_t,
+        images=RenderedFrames(Renderer(world, camera), cam_pose, post),
+        odom_t_ns=odom_t,
+        odom_xy_m=odom_pose[:, :2],
+        odom_yaw_rad=wrap(odom_pose[:, 2] + profile.odom_yaw_offset_rad),
+    )
+    return DemoRecording(profile, seed, world, route, log, start_ns, stop_landmarks)
+
+
+def make_log(
+    source: str,
+    seed: int = 0,
+    duration_s: float = 20.0,
+    width: int | None = None,
+    height: int | None = None,
+    *,
+    robot: str | None = None,
+) -> SensorLog:
+    """A small ``SensorLog`` of ``source`` for tests (TartanDrive: odometry yaw = driving yaw - pi/2)."""
+    return make_recording(source, seed, duration_s, robot=robot, width=width, height=height).log

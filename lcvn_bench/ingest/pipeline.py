@@ -1,0 +1,289 @@
+"""``ingest_tree`` and ``ingest_recording``: raw recordings -> trajectories in the store.
+
+One raw recording is one work item: read (sample + frames), apply the source's heading offset,
+cut and filter, name, and write ``STORE/<source>/<key>.parquet`` atomically with its provenance
+(resolved config, the raw input's fingerprint, the recording's report). A re-run skips recordings
+whose part file has the same config digest and fingerprint, and a killed run leaves no half file.
+Results come back in input order through ``map_ordered``, so 1 or N workers write the same store.
+"""
+
+from __future__ import annotations
+
+import traceback
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lcvn_bench.errors import LcvnError, StoreError, UsageError
+from lcvn_bench.executor import ExecutorConfig, map_ordered
+from lcvn_bench.geometry import path_length
+from lcvn_bench.hashing import sha256_file, sha256_json
+from lcvn_bench.ingest.config import IngestConfig
+from lcvn_bench.ingest.filters import apply_yaw_offset, motion_step_reasons, segment
+from lcvn_bench.ingest.report import IngestReport, RecordingReport
+from lcvn_bench.progress import track
+from lcvn_bench.records import Trajectory
+from lcvn_bench.sources.base import Samples, SourceReader
+from lcvn_bench.sources.custom_bag import BagPreset
+from lcvn_bench.sources.registry import get_reader, scan_tree
+from lcvn_bench.tables import provenance, read_meta, trajectories_to_table, write_table
+
+REPORT_NAME = "_report.json"
+
+
+def fingerprint(path: Path, method: str = "stat") -> str:
+    """Identity of a raw input: size + mtime (fast) or sha256 of the content; folders over their files."""
+    path = Path(path)
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    parts = []
+    for f in files:
+        rel = f.relative_to(path).as_posix() if path.is_dir() else f.name
+        if method == "sha256":
+            parts.append(f"{rel}:{sha256_file(f)}")
+        else:
+            st = f.stat()
+            parts.append(f"{rel}:{st.st_size}:{st.st_mtime_ns}")
+    return f"{method}:" + sha256_json(parts)
+
+
+def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
+    """Remove samples whose frame repeats the previous sample's (duplicates="drop")."""
+    keep = [0] if len(s.t_ns) else []
+    for k in range(1, len(s.t_ns)):
+        if not (s.image_ordinal[k] >= 0 and s.image_ordinal[k] == s.image_ordinal[k - 1]):
+            keep.append(k)
+    removed = len(s.t_ns) - len(keep)
+    steps: list[str] = []
+    for i0, i1 in zip(keep, keep[1:], strict=False):
+        steps.append(next((r for r in s.step_reasons[i0:i1] if r), ""))
+    idx = np.asarray(keep, dtype=np.int64)
+    out = Samples(
+        t_ns=s.t_ns[idx],
+        xy_m=s.xy_m[idx],
+        yaw_rad=s.yaw_rad[idx],
+        frames=[s.frames[i] for i in keep],
+        frame_reasons=[s.frame_reasons[i] for i in keep],
+        image_ordinal=s.image_ordinal[idx],
+        step_reasons=steps,
+        width=s.width,
+        height=s.height,
+        info=dict(s.info),
+    )
+    return out, removed
+
+
+def build_trajectories(
+    samples: Samples,
+    reader: SourceReader,
+    config: IngestConfig,
+    *,
+    recording_id: str,
+    id_base: str,
+    key: str = "",
+) -> tuple[list[Trajectory], RecordingReport]:
+    """Offset, cut, filter and name the trajectories of one sampled recording."""
+    rep = RecordingReport(source=reader.name, recording_id=recording_id, key=key or id_base, status="written")
+    rep.samples = len(samples.t_ns)
+    rep.info = dict(samples.info)
+    dropped: Counter[str] = Counter()
+    if config.duplicates == "drop":
+        samples, removed = _drop_duplicates(samples)
+        if removed:
+            dropped["duplicate"] += removed
+    yaw = apply_yaw_offset(samples.yaw_rad, reader.yaw_offset_rad)
+    if reader.backward_filter(config) and len(yaw) > 1:
+        motion = motion_step_reasons(
+            samples.xy_m, yaw, min_forward_m=config.min_forward_m, stationary_m=config.stationary_m
+        )
+    else:
+        motion = [""] * max(len(yaw) - 1, 0)
+    steps = [a or b for a, b in zip(samples.step_reasons, motion, strict=True)]
+    seg = segment(samples.frame_reasons, steps, min_steps=config.min_steps, keep_last_frame=config.keep_last_frame)
+    dropped.update(seg.dropped_frames)
+    trajs: list[Trajectory] = []
+    for i, (a, b) in enumerate(seg.segments):
+        ords = samples.image_ordinal[a:b]
+        dup = int(np.sum((ords[1:] == ords[:-1]) & (ords[1:] >= 0)))
+        frames = samples.frames[a:b]
+        assert all(f is not None for f in frames)
+        trajs.append(
+            Trajectory(
+                traj_id=f"{id_base}_{i}",
+                source=reader.name,
+                recording_id=recording_id,
+                segment_index=i,
+                t_ns=samples.t_ns[a:b],
+                xy_m=samples.xy_m[a:b],
+                yaw_rad=yaw[a:b],
+                frames_jpeg=[bytes(f) for f in frames if f is not None],
+                width=samples.width,
+                height=samples.height,
+                step_scale_m=reader.mean_step_m,
+                duplicate_frames=dup,
+                extra={k: str(v) for k, v in samples.info.items()},
+            )
+        )
+    rep.trajectories = len(trajs)
+    rep.frames = sum(len(t) for t in trajs)
+    rep.metres = round(float(sum(path_length(t.xy_m) for t in trajs)), 4)
+    rep.duplicates = sum(t.duplicate_frames for t in trajs)
+    rep.dropped_frames = dict(sorted(dropped.items()))
+    rep.cut_steps = dict(sorted(seg.cut_steps.items()))
+    return trajs, rep
+
+
+def _recording_id(path: Path, raw_root: Path | None) -> str:
+    path = Path(path)
+    if raw_root is not None:
+        try:
+            return path.resolve().relative_to(Path(raw_root).resolve()).as_posix()
+        except ValueError:
+            pass
+    return f"{path.resolve().parent.name}/{path.name}"
+
+
+def ingest_recording(
+    path: Path,
+    source: str,
+    config: IngestConfig = IngestConfig(),
+    *,
+    raw_root: Path | None = None,
+    custom: BagPreset | None = None,
+) -> tuple[list[Trajectory], RecordingReport]:
+    """Trajectories of one recording and its report. Raises ``SourceError`` if it cannot be read."""
+    path = Path(path)
+    if not path.exists():
+        raise UsageError(f"{path}: no such file or folder")
+    reader = get_reader(source, custom)
+    samples = reader.read(path, config)
+    return build_trajectories(
+        samples, reader, config, recording_id=_recording_id(path, raw_root), id_base=reader.id_base(path)
+    )
+
+
+@dataclass(frozen=True)
+class _Item:
+    source: str
+    path: str
+    recording_id: str
+    key: str
+    out_path: str
+    config: IngestConfig
+    custom: BagPreset | None
+    fingerprint: str
+
+
+def _meta(item: _Item, rep: RecordingReport) -> dict[str, Any]:
+    prov = provenance("ingest", item.config, {item.recording_id: item.fingerprint})
+    prov["ingest"] = {
+        "config_digest": item.config.digest(),
+        "source": item.source,
+        "recording_id": item.recording_id,
+        "report": rep.to_dict(),
+    }
+    return prov
+
+
+def _cached(item: _Item) -> RecordingReport | None:
+    out = Path(item.out_path)
+    if not out.is_file():
+        return None
+    try:
+        meta = read_meta(out)
+    except StoreError:
+        return None
+    ing = meta.get("ingest", {})
+    if ing.get("config_digest") != item.config.digest() or meta.get("inputs") != {item.recording_id: item.fingerprint}:
+        return None
+    rep = RecordingReport.from_dict(ing.get("report", {}))
+    rep.status = "cached"
+    return rep
+
+
+def _run_item(item: _Item) -> RecordingReport:
+    """One work item (module level: runs in a worker process)."""
+    cached = _cached(item)
+    if cached is not None:
+        return cached
+    try:
+        trajs, rep = ingest_recording(
+            Path(item.path), item.source, item.config, custom=item.custom, raw_root=None
+        )
+    except LcvnError as exc:
+        return RecordingReport(item.source, item.recording_id, item.key, "failed", error=str(exc))
+    except Exception as exc:  # a bug or an unforeseen damage: keep the run going, say what happened
+        tb = traceback.extract_tb(exc.__traceback__)[-1]
+        where = f"{Path(tb.filename).name}:{tb.lineno}"
+        return RecordingReport(
+            item.source, item.recording_id, item.key, "failed", error=f"{item.path}: {type(exc).__name__}: {exc} ({where})"
+        )
+    for t in trajs:
+        t.recording_id = item.recording_id
+    rep.recording_id = item.recording_id
+    rep.key = item.key
+    write_table(trajectories_to_table(trajs), item.out_path, "trajectories", _meta(item, rep))
+    return rep
+
+
+def ingest_tree(
+    raw_root: Path,
+    store_dir: Path,
+    *,
+    sources: list[str] | None = None,
+    config: IngestConfig = IngestConfig(),
+    executor: ExecutorConfig = ExecutorConfig(),
+    custom: BagPreset | None = None,
+    report_path: Path | None = None,
+) -> IngestReport:
+    """Ingest every recording found under ``raw_root`` into ``store_dir`` (resumable, parallel)."""
+    raw_root, store_dir = Path(raw_root), Path(store_dir)
+    found, unmatched = scan_tree(raw_root, custom)
+    known = {"go_stanford", "recon", "scand", "huron", "tartan_drive", *([custom.name] if custom else [])}
+    if sources:
+        bad = sorted(set(sources) - known)
+        if bad:
+            raise UsageError(f"unknown source(s) {', '.join(bad)}", hint=f"known: {', '.join(sorted(known))}")
+        found = {k: v for k, v in found.items() if k in sources}
+    if not any(found.values()):
+        raise UsageError(
+            f"{raw_root}: no recordings of {', '.join(sources or sorted(known))} found",
+            hint="expected layouts: random_mdps/*.bag, recon_release/*.hdf5, <session>/<8digits>.bag, "
+            "<date>_heightmaps_<n>/*.bag, <traj>/<i>.jpg + traj_data.pkl (see `lcvn-bench inspect`)",
+        )
+    items: list[_Item] = []
+    reports: list[RecordingReport | None] = []
+    seen: dict[tuple[str, str], str] = {}
+    for source in sorted(found):
+        reader = get_reader(source, custom)
+        for path in found[source]:
+            rid = _recording_id(path, raw_root)
+            key = reader.id_base(path)
+            if (source, key) in seen:
+                reports.append(
+                    RecordingReport(source, rid, key, "skipped", error=f"same recording key as {seen[(source, key)]}")
+                )
+                continue
+            seen[(source, key)] = rid
+            items.append(
+                _Item(
+                    source=source,
+                    path=str(path),
+                    recording_id=rid,
+                    key=key,
+                    out_path=str(store_dir / source / f"{key}.parquet"),
+                    config=config,
+                    custom=custom,
+                    fingerprint=fingerprint(path, config.fingerprint),
+                )
+            )
+            reports.append(None)
+    done = iter(track(map_ordered(_run_item, items, executor), total=len(items), label="ingest"))
+    recs = [r if r is not None else next(done) for r in reports]
+    for path, why in unmatched:
+        recs.append(RecordingReport("", _recording_id(path, raw_root), "", "unmatched", error=why))
+    report = IngestReport(recordings=recs, config=config.to_dict(), store=str(store_dir))
+    report.write(report_path or store_dir / REPORT_NAME)
+    return report

@@ -1,0 +1,1 @@
+"""The released LCVN folder format: reader, writer and import into this project's tables."""

@@ -1,0 +1,217 @@
+"""Leaderboard entries: one JSON file per scored submission under ``leaderboard/entries/``.
+
+An entry is the scorer's ``leaderboard_entry(scores)`` (method block of the predictions header,
+navigation and imagination summaries, protocol name + file hash, manifest and predictions hashes,
+split, date) wrapped with its own format name and version and the lcvn-bench version that scored it.
+``add_entry`` refuses what the board must not show: an unknown protocol or a protocol file whose
+hash differs from the shipped one, a compat length policy, the train split, a malformed score, and
+a second entry with the same (method, split, predictions hash).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from lcvn_bench.errors import StoreError, UsageError
+from lcvn_bench.hashing import sha256_file
+from lcvn_bench.records import SPLITS
+from lcvn_bench.tables import atomic_write_bytes
+
+ENTRY_FORMAT = "lcvn-bench/leaderboard-entry"
+ENTRY_VERSION = 1
+#: Splits a board shows (train is never scored for the board).
+BOARD_SPLITS: tuple[str, ...] = tuple(s for s in SPLITS if s != "train")
+NAV_METRICS = ("ate_m", "rpe_m", "rpe_rot_deg", "fde_m", "sr", "ate_steps", "fde_steps", "stop_rate")
+ENTRY_KEYS = {
+    "entry_format", "entry_version", "method", "split", "protocol", "scorer", "lcvn_bench_version",
+    "manifest_sha256", "predictions_sha256", "length_policy", "metrics", "skipped_metrics", "date",
+}  # fmt: skip
+_HEX64 = re.compile(r"^[0-9a-f]{64}$")
+
+
+def _slug(text: str) -> str:
+    s = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+    return s[:60] or "method"
+
+
+def entry_filename(entry: Mapping[str, Any]) -> str:
+    """``<split>--<method slug>--<first 12 hex of the predictions hash>.json``."""
+    return f"{entry['split']}--{_slug(entry['method']['name'])}--{entry['predictions_sha256'][:12]}.json"
+
+
+def entry_key(entry: Mapping[str, Any]) -> tuple[str, str, str]:
+    """What makes an entry unique: (method name, split, predictions hash)."""
+    return (entry["method"]["name"], entry["split"], entry["predictions_sha256"])
+
+
+def _known_protocol(protocol: Any, where: str) -> None:
+    from lcvn_bench.scoring.protocol import load_protocol
+
+    if not isinstance(protocol, Mapping) or not isinstance(protocol.get("name"), str):
+        raise StoreError(f"{where}: no protocol name")
+    try:
+        shipped = load_protocol(protocol["name"])
+    except UsageError as exc:
+        raise StoreError(f"{where}: unknown protocol {protocol['name']!r}") from exc
+    if protocol.get("sha256") != shipped.sha256:
+        raise StoreError(
+            f"{where}: protocol {shipped.name} hash {str(protocol.get('sha256'))[:12]}... is not the shipped "
+            f"file's ({shipped.sha256[:12]}...)",
+            hint="score with an unmodified lcvn-bench",
+        )
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def validate_entry(entry: Any, where: str) -> dict[str, Any]:
+    """Check an entry's structure and values; raises StoreError naming ``where`` and the field."""
+    if not isinstance(entry, dict):
+        raise StoreError(f"{where}: an entry must be a JSON object")
+    if entry.get("entry_format") != ENTRY_FORMAT or entry.get("entry_version") != ENTRY_VERSION:
+        raise StoreError(f"{where}: not a {ENTRY_FORMAT} v{ENTRY_VERSION} file")
+    missing = sorted(ENTRY_KEYS - set(entry))
+    unknown = sorted(set(entry) - ENTRY_KEYS)
+    if missing or unknown:
+        raise StoreError(f"{where}: missing key(s) {missing}, unknown key(s) {unknown}")
+    method = entry["method"]
+    if not isinstance(method, dict) or not isinstance(method.get("name"), str) or not method["name"].strip():
+        raise StoreError(f"{where}: method.name must be a non-empty string")
+    if entry["split"] not in BOARD_SPLITS:
+        raise StoreError(f"{where}: split {entry['split']!r} is not on the board", hint=f"use {BOARD_SPLITS}")
+    _known_protocol(entry["protocol"], where)
+    if entry["length_policy"] != "hold":
+        raise StoreError(f"{where}: length policy {entry['length_policy']!r}; the board uses 'hold' only")
+    for key in ("manifest_sha256", "predictions_sha256"):
+        if not isinstance(entry[key], str) or not _HEX64.match(entry[key]):
+            raise StoreError(f"{where}: {key} must be 64 lower-case hex digits")
+    metrics = entry["metrics"]
+    nav = metrics.get("navigation") if isinstance(metrics, dict) else None
+    if not isinstance(nav, dict):
+        raise StoreError(f"{where}: metrics.navigation is missing")
+    for k in NAV_METRICS:
+        if not _number(nav.get(k)):
+            raise StoreError(f"{where}: metrics.navigation.{k} must be a finite number, got {nav.get(k)!r}")
+    if not isinstance(nav.get("n_episodes"), int) or nav["n_episodes"] < 1:
+        raise StoreError(f"{where}: metrics.navigation.n_episodes must be a positive integer")
+    im = metrics.get("imagination")
+    if im is not None:
+        if not isinstance(im, dict):
+            raise StoreError(f"{where}: metrics.imagination must be an object or null")
+        for k, v in im.items():
+            if v is not None and not _number(v):
+                raise StoreError(f"{where}: metrics.imagination.{k} must be a finite number or null")
+    if not isinstance(entry["date"], str) or not re.match(r"^\d{4}-\d{2}-\d{2}", entry["date"]):
+        raise StoreError(f"{where}: date must be an ISO 8601 date")
+    return entry
+
+
+def entry_from_scores(scores: Mapping[str, Any], *, imagination_extra: bool = True) -> dict[str, Any]:
+    """The entry of a scores.json object (via the scorer's ``leaderboard_entry``), validated."""
+    from lcvn_bench.scoring.score import leaderboard_entry
+
+    for key in ("split", "protocol", "navigation", "manifest_sha256", "predictions_sha256", "date"):
+        if key not in scores:
+            raise UsageError(
+                f"not a scores.json object: no '{key}'", hint="pass the output of `lcvn-bench score`"
+            )
+    if not scores.get("method") or not isinstance(scores["method"], Mapping):
+        raise UsageError("scores.json has no method block (the predictions header's 'method')")
+    base = leaderboard_entry(scores)
+    im = scores.get("imagination")
+    if imagination_extra and im is not None and base["metrics"]["imagination"] is not None:
+        # The context size and counts tell a reader what the image numbers average over.
+        base["metrics"]["imagination"] = {
+            **base["metrics"]["imagination"],
+            "context_frames": im.get("context_frames"),
+            "n_one_step_frames": im.get("n_one_step_frames"),
+            "n_rollout_episodes": im.get("n_rollout_episodes"),
+        }
+    scorer = base.get("scorer") or {}
+    entry = {
+        "entry_format": ENTRY_FORMAT,
+        "entry_version": ENTRY_VERSION,
+        **base,
+        "lcvn_bench_version": scorer.get("version"),
+    }
+    return validate_entry(entry, "scores")
+
+
+def load_entries(entries_dir: str | Path) -> list[dict[str, Any]]:
+    """Every ``*.json`` entry under ``entries_dir`` (sorted by file name), validated."""
+    d = Path(entries_dir)
+    if not d.is_dir():
+        raise UsageError(f"entries directory {d} does not exist", hint="create it or pass --entries DIR")
+    out = []
+    seen: dict[tuple[str, str, str], str] = {}
+    for f in sorted(d.glob("*.json")):
+        try:
+            entry = json.loads(f.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise StoreError(f"{f}: not a readable JSON entry ({exc})") from exc
+        validate_entry(entry, str(f))
+        key = entry_key(entry)
+        if key in seen:
+            raise StoreError(f"{f}: duplicates {seen[key]} (same method, split and predictions hash)")
+        seen[key] = f.name
+        out.append(entry)
+    return out
+
+
+def entry_json(entry: Mapping[str, Any]) -> bytes:
+    """The stored bytes of an entry: sorted keys, two-space indent, final newline (stable diffs)."""
+    return (json.dumps(entry, sort_keys=True, indent=2, ensure_ascii=False, allow_nan=False) + "\n").encode()
+
+
+def add_entry(
+    scores_path: str | Path,
+    entries_dir: str | Path,
+    *,
+    predictions_path: str | Path | None = None,
+) -> Path:
+    """Validate a scores.json and store it as a new entry; returns the entry file.
+
+    ``predictions_path``, when given, must hash to the scores' predictions SHA-256 (a check that the
+    scores belong to the file being submitted).
+    """
+    p = Path(scores_path)
+    try:
+        scores = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise UsageError(f"{p} does not exist") from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UsageError(f"{p}: not a readable scores.json ({exc})") from exc
+    if not isinstance(scores, dict):
+        raise UsageError(f"{p}: not a scores.json object")
+    try:
+        entry = entry_from_scores(scores)
+    except StoreError as exc:
+        raise UsageError(f"{p}: {exc.message}", hint=exc.hint) from exc
+    if predictions_path is not None:
+        digest = sha256_file(predictions_path)
+        if digest != entry["predictions_sha256"]:
+            raise UsageError(
+                f"{predictions_path} (sha256 {digest[:12]}...) is not the file {p} scored "
+                f"({entry['predictions_sha256'][:12]}...)"
+            )
+    d = Path(entries_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    existing = load_entries(d)
+    for e in existing:
+        if entry_key(e) == entry_key(entry):
+            raise UsageError(
+                f"an entry for method {entry['method']['name']!r} on {entry['split']} with predictions "
+                f"{entry['predictions_sha256'][:12]}... already exists",
+                hint="each predictions file is entered once",
+            )
+    out = d / entry_filename(entry)
+    if out.exists():
+        raise UsageError(f"{out} already exists")
+    atomic_write_bytes(out, entry_json(entry))
+    return out

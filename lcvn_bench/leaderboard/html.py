@@ -1,0 +1,288 @@
+"""The board as one self-contained HTML page: inline CSS and JS, inline SVG plots, no external assets.
+
+Tables sort by clicking a header (numbers numerically, missing values last). Each (split, manifest)
+group gets an SVG scatter of SR against ATE. The paper's rows are in their own, visibly marked
+section and never in the plots or the ranked tables. The output is deterministic: fixed number
+formats, no render time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from html import escape
+from typing import Any
+
+from lcvn_bench.leaderboard.paper import (
+    TABLE1,
+    TABLE1_HEADLINE,
+    TABLE1_SPLITS,
+    TABLE2,
+    TABLE2_HEADLINE,
+    TABLE2_METRICS,
+    TABLE2_SPLIT,
+    paper_rows,
+)
+from lcvn_bench.leaderboard.render import (
+    IMG_COLUMNS,
+    NAV_COLUMNS,
+    PAPER_HEADING,
+    PAPER_JSON,
+    Group,
+    fmt,
+    groups,
+    protocol_line,
+    value,
+)
+
+CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2rem auto;max-width:72rem}
+body{padding:0 1rem;color:#1b1f24;line-height:1.45}
+h1{font-size:1.7rem;margin-bottom:.2rem}
+h2{margin-top:2.2rem;border-bottom:1px solid #d0d7de;padding-bottom:.2rem}
+table{border-collapse:collapse;margin:.6rem 0 1rem;font-size:.9rem}
+th,td{padding:.3rem .55rem;border-bottom:1px solid #e5e8eb;text-align:right;white-space:nowrap}
+th{background:#f3f5f7;cursor:pointer;user-select:none}
+th.sorted-asc::after{content:" \\25B2"}
+th.sorted-desc::after{content:" \\25BC"}
+td.text,th.text{text-align:left}
+code{font-size:.85em}
+.note{color:#57606a;font-size:.9rem}
+section.paper{background:#fbf7ec;border:2px dashed #b08900;padding:.4rem 1.2rem 1rem;margin-top:2.5rem}
+section.paper h2{border-color:#b08900}
+.banner{font-weight:600;color:#7a5b00}
+svg text{font-size:11px;fill:#1b1f24}
+svg .axis{stroke:#57606a}
+svg .grid{stroke:#e5e8eb}
+svg circle{fill:#0969da;fill-opacity:.8}
+"""
+
+JS = """
+(function(){
+  function cell(tr,i){var td=tr.children[i];var v=td.getAttribute('data-v');return v===null?td.textContent:v;}
+  document.querySelectorAll('table.sortable').forEach(function(table){
+    var ths=table.querySelectorAll('thead th');
+    ths.forEach(function(th,i){
+      th.addEventListener('click',function(){
+        var num=th.getAttribute('data-type')==='num';
+        var asc=!th.classList.contains('sorted-asc');
+        ths.forEach(function(o){o.classList.remove('sorted-asc','sorted-desc');});
+        th.classList.add(asc?'sorted-asc':'sorted-desc');
+        var body=table.tBodies[0];var rows=Array.prototype.slice.call(body.rows);
+        rows.sort(function(a,b){
+          var x=cell(a,i),y=cell(b,i);
+          if(num){
+            var ex=(x===''),ey=(y==='');if(ex||ey){return ex===ey?0:(ex?1:-1);}
+            x=parseFloat(x);y=parseFloat(y);return asc?x-y:y-x;
+          }
+          return asc?x.localeCompare(y):y.localeCompare(x);
+        });
+        rows.forEach(function(r){body.appendChild(r);});
+      });
+    });
+  });
+})();
+"""
+
+
+def _num_attr(v: Any) -> str:
+    """The sort key of a numeric cell: a fixed repr (deterministic), empty for missing."""
+    if v is None:
+        return ""
+    return repr(float(v))
+
+
+def _th(label: str, numeric: bool) -> str:
+    cls = "" if numeric else ' class="text"'
+    return f'<th data-type="{"num" if numeric else "text"}"{cls}>{escape(label)}</th>'
+
+
+def _method_html(e: Mapping[str, Any]) -> str:
+    m = e["method"]
+    name = escape(m["name"])
+    url = m.get("url")
+    if isinstance(url, str) and url.startswith("https://"):
+        name = f'<a href="{escape(url, quote=True)}" rel="nofollow">{name}</a>'
+    if m.get("uses_external_data"):
+        name += " <small>(external data)</small>"
+    desc = m.get("description")
+    title = f' title="{escape(desc, quote=True)}"' if isinstance(desc, str) and desc else ""
+    return f'<td class="text" data-v="{escape(m["name"], quote=True)}"{title}>{name}</td>'
+
+
+def _ranked_table(
+    g: Group, entries: Sequence[Mapping[str, Any]], columns: Sequence[Any], with_date: bool
+) -> str:
+    head = [_th("#", True), _th("Method", False), *(_th(c.label, True) for c in columns)]
+    if with_date:
+        head.append(_th("Date", False))
+    head.append(_th("Predictions", False))
+    body = []
+    for rank, e in enumerate(entries, start=1):
+        tds = [f'<td data-v="{rank}">{rank}</td>', _method_html(e)]
+        for c in columns:
+            v = value(e, c.key)
+            tds.append(f'<td data-v="{_num_attr(v)}">{escape(fmt(v, c.digits))}</td>')
+        if with_date:
+            tds.append(f'<td class="text">{escape(e["date"][:10])}</td>')
+        tds.append(f'<td class="text"><code>{escape(e["predictions_sha256"][:12])}</code></td>')
+        body.append("<tr>" + "".join(tds) + "</tr>")
+    return (
+        '<table class="sortable"><thead><tr>'
+        + "".join(head)
+        + "</tr></thead><tbody>\n"
+        + "\n".join(body)
+        + "\n</tbody></table>"
+    )
+
+
+def _nice_max(v: float) -> float:
+    """A round axis maximum >= v (1, 2, 2.5 or 5 times a power of ten)."""
+    if v <= 0 or not math.isfinite(v):
+        return 1.0
+    p = 10 ** math.floor(math.log10(v))
+    for m in (1, 2, 2.5, 5, 10):
+        if v <= m * p + 1e-12:
+            return m * p
+    return 10 * p
+
+
+def _g(x: float) -> str:
+    return f"{x:.1f}"
+
+
+def scatter_svg(g: Group) -> str:
+    """SR (y, 0..1) against ATE in metres (x, 0..nice max) for one group's entries."""
+    w, h, left, right, top, bottom = 560, 300, 52, 150, 14, 40
+    pw, ph = w - left - right, h - top - bottom
+    ates = [float(e["metrics"]["navigation"]["ate_m"]) for e in g.entries]
+    xmax = _nice_max(max(ates) * 1.05 if ates else 1.0)
+    parts = [
+        f'<svg width="{w}" height="{h}" viewBox="0 0 {w} {h}" '
+        f'role="img" aria-label="SR against ATE, {escape(g.title, quote=True)}">'
+    ]
+    for i in range(6):
+        fx = i / 5
+        x = left + fx * pw
+        y = top + ph - fx * ph
+        parts.append(f'<line class="grid" x1="{_g(x)}" y1="{top}" x2="{_g(x)}" y2="{top + ph}"/>')
+        parts.append(f'<line class="grid" x1="{left}" y1="{_g(y)}" x2="{left + pw}" y2="{_g(y)}"/>')
+        parts.append(f'<text x="{_g(x)}" y="{top + ph + 14}" text-anchor="middle">{xmax * fx:.3g}</text>')
+        parts.append(f'<text x="{left - 6}" y="{_g(y + 4)}" text-anchor="end">{fx:.1f}</text>')
+    parts.append(f'<line class="axis" x1="{left}" y1="{top + ph}" x2="{left + pw}" y2="{top + ph}"/>')
+    parts.append(f'<line class="axis" x1="{left}" y1="{top}" x2="{left}" y2="{top + ph}"/>')
+    parts.append(
+        f'<text x="{_g(left + pw / 2)}" y="{h - 6}" text-anchor="middle">ATE (m), lower is better</text>'
+    )
+    parts.append(
+        f'<text x="14" y="{_g(top + ph / 2)}" text-anchor="middle" '
+        f'transform="rotate(-90 14 {_g(top + ph / 2)})">SR, higher is better</text>'
+    )
+    for e in g.entries:
+        nav = e["metrics"]["navigation"]
+        x = left + min(float(nav["ate_m"]) / xmax, 1.0) * pw
+        y = top + ph - min(max(float(nav["sr"]), 0.0), 1.0) * ph
+        name = escape(e["method"]["name"])
+        parts.append(
+            f'<circle cx="{_g(x)}" cy="{_g(y)}" r="4.5"><title>{name}: SR {nav["sr"]:.3f}, '
+            f"ATE {nav['ate_m']:.3f} m</title></circle>"
+        )
+        parts.append(f'<text x="{_g(x + 7)}" y="{_g(y - 6)}">{name}</text>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def _paper_html() -> str:
+    data = paper_rows()
+    out = [
+        '<section class="paper" id="paper">',
+        f"<h2>{escape(PAPER_HEADING)}</h2>",
+        f'<p class="banner">{escape(data["note"])}</p>',
+        f'<p class="note">Source: <em>{escape(data["paper"]["title"])}</em> '
+        f"({escape(data['paper']['authors'])}, {escape(data['paper']['date'])}). Rows as printed; "
+        f"<code>{escape(PAPER_JSON)}</code> holds each value with its table and column. "
+        "Bold: the configuration the paper selects.</p>",
+        "<h3>Paper Table 1 (tab:planning_sota): navigation, as reported</h3>",
+    ]
+    head = [_th("Method (paper)", False), _th("k", True)]
+    for s in TABLE1_SPLITS:
+        head += [_th(f"{s} ATE", True), _th(f"{s} RPE", True), _th(f"{s} SR", True)]
+    rows = []
+    for method, k, vals in TABLE1:
+        label = escape(method)
+        if (method, k) in TABLE1_HEADLINE:
+            label = f"<strong>{label}</strong>"
+        tds = [
+            f'<td class="text" data-v="{escape(method, quote=True)}">{label}</td>',
+            f'<td data-v="{k}">{k}</td>',
+        ]
+        tds += [f'<td data-v="{v!r}">{v:.2f}</td>' for v in vals]
+        rows.append("<tr>" + "".join(tds) + "</tr>")
+    out.append(
+        '<table class="sortable paper-table"><thead><tr>'
+        + "".join(head)
+        + "</tr></thead><tbody>\n"
+        + "\n".join(rows)
+        + "\n</tbody></table>"
+    )
+    out.append(
+        f"<h3>Paper Table 2 (tab:frame_generation): imagination on {escape(TABLE2_SPLIT)}, as reported</h3>"
+    )
+    head = [_th("Method (paper)", False), _th("k", True), *(_th(m, True) for m in TABLE2_METRICS)]
+    rows = []
+    for method, k, vals in TABLE2:
+        label = escape(method)
+        if (method, k) in TABLE2_HEADLINE:
+            label = f"<strong>{label}</strong>"
+        tds = [
+            f'<td class="text" data-v="{escape(method, quote=True)}">{label}</td>',
+            f'<td data-v="{k}">{k}</td>',
+        ]
+        tds += [f'<td data-v="{v!r}">{v:.3f}</td>' for v in vals]
+        rows.append("<tr>" + "".join(tds) + "</tr>")
+    out.append(
+        '<table class="sortable paper-table"><thead><tr>'
+        + "".join(head)
+        + "</tr></thead><tbody>\n"
+        + "\n".join(rows)
+        + "\n</tbody></table>"
+    )
+    out.append("</section>")
+    return "\n".join(out)
+
+
+def render_html(entries: Sequence[Mapping[str, Any]]) -> str:
+    """The board as a self-contained HTML page (``leaderboard/index.html``)."""
+    body = [
+        "<h1>LCVN leaderboard</h1>",
+        '<p class="note">Language-conditioned visual navigation: from one start frame and an instruction, '
+        "predict the whole trajectory (and, optionally, imagine the frames along it). Scored with "
+        f"<code>lcvn-bench score</code> under {escape(protocol_line(entries)).replace('`', '')}, length "
+        "policy <code>hold</code>. Generated by <code>lcvn-bench leaderboard build</code> from "
+        "<code>entries/</code>; click a column header to sort.</p>",
+    ]
+    gs = groups(entries)
+    if not gs:
+        body.append("<p><em>No scored entries yet.</em></p>")
+    for g in gs:
+        n_ep = g.entries[0]["metrics"]["navigation"]["n_episodes"]
+        body.append(f"<h2>Navigation: {escape(g.title)}</h2>")
+        body.append(
+            f'<p class="note">Ground truth: manifest <code>{escape(g.manifest_sha256[:12])}</code>, {n_ep} '
+            "episodes. Ranked by SR, then ATE.</p>"
+        )
+        body.append(_ranked_table(g, g.entries, NAV_COLUMNS, with_date=True))
+        body.append(scatter_svg(g))
+        if g.imagination:
+            body.append(f"<h3>Imagination: {escape(g.title)}</h3>")
+            body.append(_ranked_table(g, g.imagination, IMG_COLUMNS, with_date=False))
+    body.append(_paper_html())
+    return (
+        "<!DOCTYPE html>\n"
+        '<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+        "<title>LCVN leaderboard</title>\n"
+        f"<style>{CSS.strip()}</style>\n</head>\n<body>\n"
+        + "\n".join(body)
+        + f"\n<script>{JS.strip()}</script>\n</body>\n</html>\n"
+    )

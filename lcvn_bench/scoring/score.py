@@ -1,0 +1,189 @@
+"""Score a predictions file against a manifest under protocol lcvn-v1: the ``scores.json`` object."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import platform
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from lcvn_bench import __version__
+from lcvn_bench.errors import StoreError, UsageError
+from lcvn_bench.scoring.manifest import gt_actions as _gt_actions
+from lcvn_bench.scoring.manifest import validate_manifest
+from lcvn_bench.scoring.navigation import LENGTH_POLICIES, NavigationBatch, navigation_metrics
+from lcvn_bench.scoring.protocol import load_protocol
+from lcvn_bench.scoring.validate import Predictions, read_predictions
+
+if TYPE_CHECKING:  # perceptual imports torch lazily
+    from lcvn_bench.scoring.perceptual import FrameMetric, PerceptualWeights
+
+NAV_KEYS = ("ate_m", "rpe_m", "rpe_rot_deg", "fde_m", "sr", "ate_steps", "fde_steps")
+
+
+def _mean(x: np.ndarray) -> float:
+    return float(np.mean(x)) if len(x) else float("nan")
+
+
+def _nav_summary(nav: NavigationBatch, sel: np.ndarray, stop: np.ndarray) -> dict[str, Any]:
+    return {
+        "n_episodes": int(sel.sum()),
+        "ate_m": _mean(nav.ate_m[sel]),
+        "rpe_m": _mean(nav.rpe_m[sel]),
+        "rpe_rot_deg": _mean(nav.rpe_rot_deg[sel]),
+        "fde_m": _mean(nav.fde_m[sel]),
+        "sr": _mean(nav.success[sel].astype(np.float64)),
+        "ate_steps": _mean(nav.ate_steps[sel]),
+        "fde_steps": _mean(nav.fde_steps[sel]),
+        "stop_rate": _mean(stop[sel].astype(np.float64)),
+        "mean_pred_steps": _mean(nav.pred_steps[sel].astype(np.float64)),
+        "mean_gt_steps": _mean(nav.gt_steps[sel].astype(np.float64)),
+    }
+
+
+@dataclass
+class ScoreDetails:
+    scores: dict[str, Any]
+    rows: list[dict[str, Any]] = field(default_factory=list)  # per episode, manifest order
+    predictions: Predictions | None = None
+
+
+def _package_versions(names: Sequence[str]) -> dict[str, str | None]:
+    out: dict[str, str | None] = {}
+    for n in names:
+        try:
+            out[n] = metadata.version(n)
+        except metadata.PackageNotFoundError:
+            out[n] = None
+    return out
+
+
+def score_predictions(
+    predictions_path: str | Path,
+    manifest: Mapping[str, Any],
+    *,
+    length_policy: str = "hold",
+    weights: PerceptualWeights | None = None,
+    strict_weights: bool = False,
+) -> dict[str, Any]:
+    """Validate and score ``predictions_path``; returns the scores.json object.
+
+    Raises ``ValidationFailed`` (exit 2) for a rejected file, ``EnvironmentProblem`` (exit 3) for missing
+    perceptual weights with ``strict_weights``.
+    """
+    return score_with_details(predictions_path, manifest, length_policy=length_policy, weights=weights,
+                              strict_weights=strict_weights).scores
+
+
+def score_with_details(
+    predictions_path: str | Path,
+    manifest: Mapping[str, Any],
+    *,
+    length_policy: str = "hold",
+    weights: PerceptualWeights | None = None,
+    strict_weights: bool = False,
+    frame_metrics: Mapping[str, FrameMetric] | None = None,
+) -> ScoreDetails:
+    """As ``score_predictions`` plus per-episode rows. ``frame_metrics`` replaces the LPIPS/DreamSim
+    builders (tests); an unverified metric is never reported."""
+    if length_policy not in LENGTH_POLICIES:
+        raise UsageError(f"unknown length policy {length_policy!r}", hint="use hold (default) or truncate")
+    proto = load_protocol()
+    validate_manifest(manifest)
+    if manifest["protocol"]["name"] != proto.name:
+        raise StoreError(f"manifest is for protocol {manifest['protocol']['name']}, this scorer implements {proto.name}")
+    preds = read_predictions(predictions_path, manifest)
+
+    eps = manifest["episodes"]
+    trajs = manifest["trajectories"]
+    sbar = manifest["mean_step_m"]
+    pred_actions = [preds.episodes[e["id"]].actions for e in eps]
+    gt_actions = [_gt_actions(manifest, e["trajectory"]) for e in eps]
+    src = np.array([trajs[e["trajectory"]]["source"] for e in eps])
+    style = np.array([e["style"] for e in eps])
+    mstep = np.array([sbar[s] for s in src], dtype=np.float64)
+    stop = np.array([preds.episodes[e["id"]].stop for e in eps], dtype=bool)
+    nav = navigation_metrics(pred_actions, gt_actions, mstep, length_policy=length_policy)
+
+    all_sel = np.ones(len(eps), dtype=bool)
+    navigation = _nav_summary(nav, all_sel, stop)
+    navigation["by_style"] = {s: _nav_summary(nav, style == s, stop) for s in proto.styles if (style == s).any()}
+    navigation["by_source"] = {s: _nav_summary(nav, src == s, stop) for s in sorted(set(src.tolist()))}
+
+    rows = []
+    for i, e in enumerate(eps):
+        rows.append({
+            "id": e["id"], "source": src[i], "style": style[i], "gt_steps": int(nav.gt_steps[i]),
+            "pred_steps": int(nav.pred_steps[i]), "stop": bool(stop[i]), "ate_m": float(nav.ate_m[i]),
+            "rpe_m": float(nav.rpe_m[i]), "rpe_rot_deg": float(nav.rpe_rot_deg[i]), "fde_m": float(nav.fde_m[i]),
+            "success": bool(nav.success[i]), "ate_steps": float(nav.ate_steps[i]),
+            "fde_steps": float(nav.fde_steps[i]), "mean_step_m": float(mstep[i]),
+        })
+
+    skipped: dict[str, str] = {}
+    env_weights: dict[str, dict[str, str]] = {}
+    imagination = None
+    packages = ["numpy", "pyarrow", "pillow"]
+    if preds.imagination is not None:
+        from lcvn_bench.scoring.imagination_score import score_imagination  # lazy: not for navigation-only
+
+        imagination, skipped, env_weights = score_imagination(
+            preds, manifest, rows, weights=weights, strict_weights=strict_weights, frame_metrics=frame_metrics
+        )
+        packages += ["torch", "lpips", "dreamsim"]
+    elif strict_weights:
+        pass  # nothing perceptual to compute: the flag has no effect
+
+    scores: dict[str, Any] = {
+        "protocol": proto.record(),
+        "scorer": {"name": "lcvn-bench", "version": __version__},
+        "split": manifest["split"],
+        "manifest_sha256": manifest["sha256"],
+        "predictions_sha256": preds.sha256,
+        "length_policy": length_policy,
+        "leaderboard_eligible": length_policy == "hold",
+        "n_episodes": len(eps),
+        "n_excluded_trajectories": len(manifest.get("excluded", [])),
+        "mean_step_m": dict(sbar),
+        "method": preds.header.get("method"),
+        "navigation": navigation,
+        "imagination": imagination,
+        "skipped_metrics": skipped,
+        "environment": {
+            "python": platform.python_version(),
+            "packages": _package_versions(packages),
+            "weights": env_weights,
+        },
+        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
+    return ScoreDetails(scores=scores, rows=rows, predictions=preds)
+
+
+def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:
+    """The leaderboard record of a scored submission (method block + metrics + hashes)."""
+    if not scores.get("leaderboard_eligible"):
+        raise UsageError(f"length policy {scores.get('length_policy')!r} is a compat mode; leaderboard entries need 'hold'")
+    nav = {k: scores["navigation"][k] for k in (*NAV_KEYS, "stop_rate", "n_episodes")}
+    im = scores.get("imagination")
+    return {
+        "method": scores.get("method"),
+        "split": scores["split"],
+        "protocol": scores["protocol"],
+        "scorer": scores["scorer"],
+        "manifest_sha256": scores["manifest_sha256"],
+        "predictions_sha256": scores["predictions_sha256"],
+        "length_policy": scores["length_policy"],
+        "metrics": {"navigation": nav, "imagination": None if im is None else im.get("summary")},
+        "skipped_metrics": scores.get("skipped_metrics", {}),
+        "date": scores["date"],
+    }
+
+
+
+
+__all__ = ["ScoreDetails", "leaderboard_entry", "score_predictions", "score_with_details"]

@@ -1,0 +1,179 @@
+"""ROS1 ``.bag`` and ROS2 ``.db3`` / ``.mcap`` access through ``rosbags.highlevel.AnyReader``.
+
+Only the connections a reader needs are read and only sampled messages are deserialised. Topic
+names are compared without their leading slash (real bags have both spellings). If the bag's type
+definitions as a whole cannot be loaded (a custom message type whose definition does not parse or
+whose hash does not match), the bag is re-opened with the plain rosbag1/rosbag2 reader and a type
+store built from the needed connections only, so an unknown distractor type never stops a recording.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from lcvn_bench.errors import SourceError
+
+BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+
+
+def norm_topic(topic: str) -> str:
+    return "/" + topic.strip().lstrip("/")
+
+
+def is_ros2_dir(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def is_bag_path(path: Path) -> bool:
+    return (path.is_file() and path.suffix in BAG_SUFFIXES) or is_ros2_dir(path)
+
+
+def _bag_error(path: Path, exc: BaseException) -> SourceError:
+    text = " ".join(str(a) for a in exc.args) or type(exc).__name__
+    low = text.lower()
+    if "not indexed" in low or "reindex" in low:
+        return SourceError(
+            f"{path}: unindexed bag (recording was not closed cleanly)",
+            hint="run `rosbag reindex` on it, or `rosbags-convert` it, then ingest again",
+        )
+    if any(w in low for w in ("truncat", "not enough bytes", "damaged", "unexpected end", "eof")):
+        return SourceError(f"{path}: truncated or damaged bag ({text})", hint="re-download or reindex it")
+    return SourceError(f"{path}: not a readable bag ({text})", hint="check it with `lcvn-bench inspect`")
+
+
+class _NeededTypesBag:
+    """Plain rosbag1/rosbag2 reader with a type store limited to the needed connections."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.rosbag1 import Reader as Reader1
+        from rosbags.rosbag2 import Reader as Reader2
+
+        self.is2 = path.suffix != ".bag"
+        self.reader: Any = Reader2(path) if self.is2 else Reader1(path)
+        self.typestore: Any = None
+
+    def __enter__(self) -> _NeededTypesBag:
+        self.reader.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.reader.close()
+
+    @property
+    def connections(self) -> list[Any]:
+        return list(self.reader.connections)
+
+    @property
+    def start_time(self) -> int:
+        return int(self.reader.start_time)
+
+    def prepare(self, needed: Sequence[Any]) -> None:
+        from rosbags.interfaces import MessageDefinitionFormat
+        from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+        store = get_typestore(Stores.ROS2_HUMBLE if self.is2 else Stores.ROS1_NOETIC)
+        typs: dict[str, Any] = {}
+        for conn in needed:
+            if conn.msgdef.format == MessageDefinitionFormat.MSG and conn.msgdef.data:
+                typs.update(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+            elif conn.msgdef.format == MessageDefinitionFormat.IDL and conn.msgdef.data:
+                typs.update(get_types_from_idl(conn.msgdef.data))
+        store.register(typs)
+        self.typestore = store
+
+    def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
+        yield from self.reader.messages(connections=list(connections))
+
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        if self.is2:
+            return self.typestore.deserialize_cdr(raw, msgtype)
+        return self.typestore.deserialize_ros1(raw, msgtype)
+
+
+class _AnyBag:
+    """``AnyReader`` behind the small interface the readers use."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        self.reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
+
+    def __enter__(self) -> _AnyBag:
+        self.reader.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.reader.close()
+
+    @property
+    def connections(self) -> list[Any]:
+        return list(self.reader.connections)
+
+    @property
+    def start_time(self) -> int:
+        return int(self.reader.start_time)
+
+    def prepare(self, needed: Sequence[Any]) -> None:
+        pass
+
+    def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
+        yield from self.reader.messages(connections=list(connections))
+
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        return self.reader.deserialize(raw, msgtype)
+
+
+@contextmanager
+def open_bag(path: Path) -> Iterator[Any]:
+    """Open a bag; errors become one ``SourceError`` naming the file and the fix."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.typesys import TypesysError
+
+    path = Path(path)
+    bag: Any
+    try:
+        bag = _AnyBag(path)
+        bag.__enter__()
+    except AnyReaderError as exc:
+        text = " ".join(map(str, exc.args)).lower()
+        if not any(w in text for w in ("hash mismatch", "type", "parse", "definition")):
+            raise _bag_error(path, exc) from None
+        try:  # a custom type's definition broke the whole-bag type store: read only what we need
+            bag = _NeededTypesBag(path)
+            bag.__enter__()
+        except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError) as exc2:
+            raise _bag_error(path, exc2) from None
+    except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError, KeyError) as exc:
+        raise _bag_error(path, exc) from None
+    try:
+        yield bag
+    finally:
+        try:
+            bag.__exit__(None, None, None)
+        except Exception:  # closing a half-read damaged bag must not mask the real error
+            pass
+
+
+def topic_table(bag: Any) -> dict[str, tuple[str, int]]:
+    """Normalised topic -> (message type, message count), over all connections."""
+    out: dict[str, tuple[str, int]] = {}
+    for c in bag.connections:
+        name = norm_topic(c.topic)
+        typ, n = out.get(name, (c.msgtype, 0))
+        out[name] = (typ, n + int(c.msgcount))
+    return out
+
+
+def pick_topic(bag: Any, candidates: Sequence[str]) -> tuple[str, list[Any]] | None:
+    """First candidate topic that has messages (reference rule), with its connections."""
+    for cand in candidates:
+        conns = [c for c in bag.connections if norm_topic(c.topic) == norm_topic(cand)]
+        if sum(int(c.msgcount) for c in conns) > 0:
+            return norm_topic(cand), conns
+    return None

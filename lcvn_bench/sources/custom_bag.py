@@ -1,0 +1,305 @@
+"""Bag recordings of any robot: one image topic, one pose topic, a heading offset, a mean step.
+
+The three bag sources (SCAND, HuRoN, TartanDrive) are presets of ``BagPreset``; a user's robot is
+one more preset loaded from a small TOML or JSON file (``load_custom_config``, format in
+docs/ingestion.md). ``read_bag_samples`` does the work for all of them in one streaming pass:
+sample times on the fixed grid, latest-before image and pose, decode only sampled frames.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lcvn_bench.errors import ConfigError, SourceError
+from lcvn_bench.geometry import yaw_from_quaternion
+from lcvn_bench.ingest.config import IngestConfig
+from lcvn_bench.ingest.filters import stamp_step_reasons
+from lcvn_bench.ingest.images import FrameError, FrameSpec, process_jpeg, process_raw
+from lcvn_bench.ingest.sampling import stream_latest_before
+from lcvn_bench.sources.bagread import is_ros2_dir, open_bag, pick_topic, topic_table
+from lcvn_bench.sources.base import Samples
+
+IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
+POSE_TYPES = {
+    "nav_msgs/msg/Odometry": "odometry",
+    "geometry_msgs/msg/PoseStamped": "pose_stamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped": "pose_cov_stamped",
+    "geometry_msgs/msg/TransformStamped": "transform_stamped",
+    "tf2_msgs/msg/TFMessage": "tf",
+}
+
+
+@dataclass(frozen=True)
+class BagPreset:
+    """Everything that differs between bag sources."""
+
+    name: str  # source name stored with each trajectory
+    image_topics: tuple[str, ...]  # candidates, first with messages wins
+    pose_topics: tuple[str, ...]
+    yaw_offset_rad: float = 0.0
+    mean_step_m: float = 1.0
+    # trajectory id prefix; None = the bag's parent folder name (reference: "<parent>_<stem>_<i>")
+    id_prefix: str | None = None
+    parent_frame: str = ""  # for /tf poses: the fixed frame (e.g. "odom")
+    child_frame: str = ""  # for /tf poses: the robot frame (e.g. "base_link")
+    geometry: str = "crop"  # per-source default image geometry ("crop" / "squeeze")
+    extra: dict[str, str] = field(default_factory=dict)
+
+    def id_base(self, path: Path) -> str:
+        stem = path.name if is_ros2_dir(path) else path.stem
+        prefix = self.id_prefix if self.id_prefix is not None else path.resolve().parent.name
+        return f"{prefix}_{stem}" if prefix else stem
+
+
+def _stamp_ns(header: Any) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _strip(frame: str) -> str:
+    return frame.strip().lstrip("/")
+
+
+def pose_of(msg: Any, kind: str, preset: BagPreset) -> tuple[float, float, float, int] | None:
+    """(x, y, yaw from quaternion, header stamp ns) of a pose message; None if a /tf message does not
+    hold the configured parent -> child transform."""
+    if kind == "odometry" or kind == "pose_cov_stamped":
+        p, q, st = msg.pose.pose.position, msg.pose.pose.orientation, _stamp_ns(msg.header)
+    elif kind == "pose_stamped":
+        p, q, st = msg.pose.position, msg.pose.orientation, _stamp_ns(msg.header)
+    elif kind == "transform_stamped":
+        p, q, st = msg.transform.translation, msg.transform.rotation, _stamp_ns(msg.header)
+    elif kind == "tf":
+        for tr in msg.transforms:
+            if _strip(tr.child_frame_id) == _strip(preset.child_frame) and (
+                not preset.parent_frame or _strip(tr.header.frame_id) == _strip(preset.parent_frame)
+            ):
+                p, q, st = tr.transform.translation, tr.transform.rotation, _stamp_ns(tr.header)
+                break
+        else:
+            return None
+    else:  # pragma: no cover - kinds come from POSE_TYPES
+        raise ValueError(kind)
+    yaw = float(yaw_from_quaternion(q.x, q.y, q.z, q.w))
+    return float(p.x), float(p.y), yaw, st
+
+
+def frame_spec(config: IngestConfig, geometry: str | None = None) -> FrameSpec:
+    return FrameSpec(
+        width=config.width,
+        height=config.height,
+        geometry=geometry or "crop",
+        jpeg_quality=config.jpeg_quality,
+        reduced_decode=config.reduced_decode,
+    )
+
+
+def _process_image(msg: Any, msgtype: str, spec: FrameSpec) -> bytes:
+    if msgtype.endswith("CompressedImage"):
+        return process_jpeg(bytes(msg.data), spec)
+    return process_raw(msg.encoding, int(msg.height), int(msg.width), int(msg.step), msg.data, spec)
+
+
+def read_bag_samples(path: Path, preset: BagPreset, config: IngestConfig, geometry: str | None = None) -> Samples:
+    """Sample one bag: grid from the bag-wide start, latest-before image and pose per grid time."""
+    path = Path(path)
+    spec = frame_spec(config, geometry or preset.geometry)
+    max_stale_ns = round(config.max_stale_s * 1e9)
+    with open_bag(path) as bag:
+        topics = topic_table(bag)
+        img = pick_topic(bag, preset.image_topics)
+        pose = pick_topic(bag, preset.pose_topics)
+        missing = [
+            f"image topic ({', '.join(preset.image_topics)})" if img is None else "",
+            f"pose topic ({', '.join(preset.pose_topics)})" if pose is None else "",
+        ]
+        if img is None or pose is None:
+            have = ", ".join(f"{t} [{n}]" for t, (_, n) in sorted(topics.items()))
+            raise SourceError(
+                f"{path}: missing topic: no messages on any {' or '.join(m for m in missing if m)}",
+                hint=f"topics in the bag: {have or 'none'}; for another robot use --config",
+            )
+        img_topic, img_conns = img
+        pose_topic, pose_conns = pose
+        img_type, pose_type = img_conns[0].msgtype, pose_conns[0].msgtype
+        if img_type not in IMAGE_TYPES:
+            raise SourceError(f"{path}: image topic {img_topic} has type {img_type}, expected one of {IMAGE_TYPES}")
+        kind = POSE_TYPES.get(pose_type)
+        if kind is None:
+            raise SourceError(
+                f"{path}: pose topic {pose_topic} has type {pose_type}", hint=f"supported: {', '.join(POSE_TYPES)}"
+            )
+        if kind == "tf" and not preset.child_frame:
+            raise ConfigError(f"{path}: pose topic {pose_topic} is /tf: set child_frame (and parent_frame)")
+        bag.prepare([*img_conns, *pose_conns])
+        img_ids = {id(c) for c in img_conns}
+
+        def events() -> Any:
+            for conn, t_ns, raw in bag.messages([*img_conns, *pose_conns]):
+                if id(conn) in img_ids:
+                    yield 0, t_ns, raw
+                elif kind == "tf":  # /tf carries many frames: only messages with our transform count
+                    got = pose_of(bag.deserialize(raw, pose_type), kind, preset)
+                    if got is not None:
+                        yield 1, t_ns, got
+                else:
+                    yield 1, t_ns, raw
+
+        t_list: list[int] = []
+        xy: list[tuple[float, float]] = []
+        yaw: list[float] = []
+        frames: list[bytes | None] = []
+        reasons: list[str] = []
+        img_ord: list[int] = []
+        pose_ord: list[int] = []
+        img_stamp: list[int] = []
+        pose_stamp: list[int] = []
+        cache_img: tuple[int, bytes | None, str, int] = (-1, None, "", 0)
+        cache_pose: tuple[int, tuple[float, float, float, int] | None] = (-1, None)
+        try:
+            for _, t_k, (li, lp) in stream_latest_before(events(), bag.start_time, config.period_ns, 2):
+                if li is None or lp is None:
+                    continue  # before the first message of one stream: no sample (as the reference)
+                if cache_img[0] != li.ordinal:
+                    msg = bag.deserialize(li.payload, img_type)
+                    try:
+                        cache_img = (li.ordinal, _process_image(msg, img_type, spec), "", _stamp_ns(msg.header))
+                    except FrameError:
+                        cache_img = (li.ordinal, None, "corrupt_jpeg", _stamp_ns(msg.header))
+                if cache_pose[0] != lp.ordinal:
+                    got = lp.payload if kind == "tf" else pose_of(bag.deserialize(lp.payload, pose_type), kind, preset)
+                    cache_pose = (lp.ordinal, got)
+                p = cache_pose[1]
+                assert p is not None
+                reason = cache_img[2]
+                if t_k - li.t_ns > max_stale_ns or t_k - lp.t_ns > max_stale_ns:
+                    reason = "time_gap"
+                elif not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
+                    reason = "nan_pose"
+                t_list.append(t_k)
+                xy.append((p[0], p[1]))
+                yaw.append(p[2])
+                frames.append(cache_img[1] if not reason else None)
+                reasons.append(reason)
+                img_ord.append(li.ordinal)
+                pose_ord.append(lp.ordinal)
+                img_stamp.append(cache_img[3])
+                pose_stamp.append(p[3])
+        except SourceError:
+            raise
+        except Exception as exc:  # rosbags / lz4 / struct errors while reading chunks
+            from lcvn_bench.sources.bagread import _bag_error
+
+            if isinstance(exc, (AssertionError, NameError, TypeError)):
+                raise
+            raise _bag_error(path, exc) from None
+    io = np.asarray(img_ord, dtype=np.int64)
+    po = np.asarray(pose_ord, dtype=np.int64)
+    steps_img = stamp_step_reasons(io, np.asarray(img_stamp, dtype=np.int64))
+    steps_pose = stamp_step_reasons(po, np.asarray(pose_stamp, dtype=np.int64))
+    step_reasons = [a or b for a, b in zip(steps_pose, steps_img, strict=True)]
+    return Samples(
+        t_ns=np.asarray(t_list, dtype=np.int64),
+        xy_m=np.asarray(xy, dtype=np.float64).reshape(-1, 2),
+        yaw_rad=np.asarray(yaw, dtype=np.float64),
+        frames=frames,
+        frame_reasons=reasons,
+        image_ordinal=io,
+        step_reasons=step_reasons,
+        width=spec.width,
+        height=spec.height,
+        info={"image_topic": img_topic, "pose_topic": pose_topic, "image_type": img_type, "pose_type": pose_type},
+    )
+
+
+# --- user config files -------------------------------------------------------------------------
+
+_CUSTOM_KEYS = {
+    "name",
+    "image_topic",
+    "image_topics",
+    "pose_topic",
+    "pose_topics",
+    "parent_frame",
+    "child_frame",
+    "yaw_offset_rad",
+    "yaw_offset_deg",
+    "mean_step_m",
+    "id_prefix",
+    "geometry",
+}
+
+
+def preset_from_dict(data: dict[str, Any], where: str = "config") -> BagPreset:
+    """A ``BagPreset`` from a config file's ``[source]`` table (see docs/ingestion.md)."""
+    unknown = sorted(set(data) - _CUSTOM_KEYS)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)} in [source]", hint=f"known: {', '.join(sorted(_CUSTOM_KEYS))}")
+
+    def topics(one: str, many: str) -> tuple[str, ...]:
+        got = data.get(many) or ([data[one]] if one in data else [])
+        if not got or not all(isinstance(t, str) and t.strip() for t in got):
+            raise ConfigError(f"{where}: [source] needs '{one}' (or a list '{many}')")
+        return tuple(got)
+
+    name = str(data.get("name", "custom"))
+    if not name.replace("_", "").isalnum():
+        raise ConfigError(f"{where}: source name '{name}' must be letters, digits and underscores")
+    if "yaw_offset_rad" in data and "yaw_offset_deg" in data:
+        raise ConfigError(f"{where}: give yaw_offset_rad or yaw_offset_deg, not both")
+    offset = float(data.get("yaw_offset_rad", math.radians(float(data.get("yaw_offset_deg", 0.0)))))
+    step = float(data.get("mean_step_m", 0.0))
+    if not step > 0:
+        raise ConfigError(f"{where}: [source] needs mean_step_m > 0 (the robot's mean step at the sampling rate)")
+    geometry = str(data.get("geometry", "crop"))
+    if geometry not in ("crop", "squeeze"):
+        raise ConfigError(f"{where}: geometry must be 'crop' or 'squeeze'")
+    return BagPreset(
+        name=name,
+        image_topics=topics("image_topic", "image_topics"),
+        pose_topics=topics("pose_topic", "pose_topics"),
+        yaw_offset_rad=offset,
+        mean_step_m=step,
+        id_prefix=str(data.get("id_prefix", name)),
+        parent_frame=str(data.get("parent_frame", "")),
+        child_frame=str(data.get("child_frame", "")),
+        geometry=geometry,
+    )
+
+
+def load_config_file(path: Path) -> dict[str, Any]:
+    """Parse a TOML (``.toml``) or JSON (``.json``) config file into a dict."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
+    try:
+        if path.suffix == ".json":
+            data = json.loads(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except (ValueError, ImportError) as exc:
+        raise ConfigError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'} ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a table/object at the top level")
+    return data
+
+
+def load_custom_config(path: Path, base: IngestConfig | None = None) -> tuple[BagPreset | None, IngestConfig]:
+    """A config file: optional ``[source]`` (a custom bag robot) and optional ``[ingest]`` (IngestConfig
+    overrides). Returns (preset or None, resolved IngestConfig)."""
+    data = load_config_file(path)
+    unknown = sorted(set(data) - {"source", "ingest"})
+    if unknown:
+        raise ConfigError(f"{path}: unknown top-level key(s) {', '.join(unknown)}", hint="use [source] and [ingest]")
+    preset = preset_from_dict(data["source"], str(path)) if "source" in data else None
+    cfg = IngestConfig.from_dict(dict(data.get("ingest", {})), base) if "ingest" in data else (base or IngestConfig())
+    return preset, cfg

@@ -1,0 +1,136 @@
+"""GO Stanford: already-processed folders ``<traj>/<i>.jpg`` + ``traj_data.pkl`` (no timestamps).
+
+The pickle is downloaded data, so it is loaded with a restricted unpickler that builds only numpy
+arrays and plain builtins (no code can run). ``position`` is (T, 2); ``yaw`` is (T,) or (T, 1).
+A folder without ``traj_data.pkl`` is reported and skipped. Ids: the folder name.
+"""
+
+from __future__ import annotations
+
+import io
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lcvn_bench.errors import SourceError
+from lcvn_bench.ingest.config import IngestConfig
+from lcvn_bench.ingest.images import FrameError, process_jpeg
+from lcvn_bench.sources.base import Samples, synthetic_times
+from lcvn_bench.sources.custom_bag import frame_spec
+from lcvn_bench.sources.specs import SPECS, TRAJ_PICKLE
+
+SPEC = SPECS["go_stanford"]
+
+_ALLOWED = {
+    ("numpy", "ndarray"),
+    ("numpy", "dtype"),
+    ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"),
+    ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "scalar"),
+    ("numpy.core.numeric", "_frombuffer"),
+    ("numpy._core.numeric", "_frombuffer"),
+    ("_codecs", "encode"),
+    ("builtins", "dict"),
+    ("builtins", "list"),
+    ("builtins", "tuple"),
+    ("builtins", "set"),
+    ("builtins", "frozenset"),
+    ("builtins", "bytearray"),
+    ("builtins", "complex"),
+    ("builtins", "slice"),
+    ("builtins", "range"),
+}
+
+
+class RestrictedUnpickler(pickle.Unpickler):
+    """Unpickler that resolves only numpy array reconstruction and builtin containers."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in _ALLOWED:
+            return super().find_class(module, name)
+        if module == "numpy" and name in np.sctypeDict:  # numpy scalar types (float64, ...)
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"refusing to load {module}.{name} (only numpy arrays and builtins)")
+
+
+def restricted_load(data: bytes) -> Any:
+    return RestrictedUnpickler(io.BytesIO(data)).load()
+
+
+def frame_files(folder: Path) -> list[Path]:
+    """``<i>.jpg`` files sorted by integer stem (the official loaders' order)."""
+    return sorted((p for p in folder.glob("*.jpg") if p.stem.isdigit()), key=lambda p: int(p.stem))
+
+
+@dataclass(frozen=True)
+class GoStanfordReader:
+    name: str = SPEC.name
+    yaw_offset_rad: float = SPEC.yaw_offset_rad
+    mean_step_m: float = SPEC.mean_step_m
+
+    def id_base(self, path: Path) -> str:
+        return Path(path).name
+
+    def backward_filter(self, config: IngestConfig) -> bool:
+        return config.backward_filter
+
+    def read(self, path: Path, config: IngestConfig) -> Samples:
+        folder = Path(path)
+        pkl = folder / TRAJ_PICKLE
+        if not pkl.is_file():
+            raise SourceError(f"{folder}: no {TRAJ_PICKLE} next to the frames", hint="folder skipped; re-extract it")
+        try:
+            data = restricted_load(pkl.read_bytes())
+        except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, ImportError) as exc:
+            raise SourceError(f"{pkl}: not a loadable trajectory pickle ({exc})") from None
+        if not isinstance(data, dict) or "position" not in data or "yaw" not in data:
+            raise SourceError(f"{pkl}: expected a dict with 'position' and 'yaw'")
+        pos = np.asarray(data["position"], dtype=np.float64)
+        yaw = np.asarray(data["yaw"], dtype=np.float64)
+        if yaw.ndim == 2 and yaw.shape[1] == 1:
+            yaw = yaw[:, 0]  # some folders store yaw as (T, 1)
+        if pos.ndim != 2 or pos.shape[1] != 2 or yaw.ndim != 1:
+            raise SourceError(f"{pkl}: position {pos.shape} / yaw {yaw.shape}, expected (T, 2) / (T,) or (T, 1)")
+        files = frame_files(folder)
+        by_index = {int(f.stem): f for f in files}
+        n = min(len(pos), len(yaw))
+        spec = frame_spec(config)
+        frames: list[bytes | None] = []
+        reasons: list[str] = []
+        for k in range(n):
+            if not (np.all(np.isfinite(pos[k])) and np.isfinite(yaw[k])):
+                frames.append(None)
+                reasons.append("nan_pose")
+                continue
+            if k not in by_index:
+                frames.append(None)
+                reasons.append("missing_frame")
+                continue
+            try:
+                frames.append(process_jpeg(by_index[k].read_bytes(), spec))
+                reasons.append("")
+            except FrameError:
+                frames.append(None)
+                reasons.append("corrupt_jpeg")
+        info = {"native_rate_hz": str(SPEC.native_rate_hz)}
+        if not (len(pos) == len(yaw) == len(files)):
+            info["length_mismatch"] = f"frames {len(files)}, position {len(pos)}, yaw {len(yaw)}; used {n}"
+        return Samples(
+            t_ns=synthetic_times(n, SPEC.native_rate_hz or 4.0),
+            xy_m=pos[:n],
+            yaw_rad=yaw[:n],
+            frames=frames,
+            frame_reasons=reasons,
+            image_ordinal=np.arange(n),
+            step_reasons=[""] * max(n - 1, 0),
+            width=spec.width,
+            height=spec.height,
+            info=info,
+        )
+
+
+READER = GoStanfordReader()

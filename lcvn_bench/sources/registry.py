@@ -1,0 +1,155 @@
+"""Source name -> reader, and which layout a raw file or folder matches.
+
+``detect_sources(raw_root)`` walks a raw tree and groups recordings by source from their layout
+(folder and file names, as the datasets are distributed); where names are ambiguous (a bag in a
+folder that says nothing) the bag's topics decide. ``match_layout(path)`` answers for one path and
+says why, for ``lcvn-bench inspect``.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from lcvn_bench.errors import UsageError
+from lcvn_bench.sources import go_stanford, huron, recon, scand, tartan_drive
+from lcvn_bench.sources._bagsource import BagSourceReader
+from lcvn_bench.sources.bagread import BAG_SUFFIXES, is_ros2_dir, norm_topic
+from lcvn_bench.sources.base import SourceReader
+from lcvn_bench.sources.custom_bag import BagPreset
+from lcvn_bench.sources.specs import SPECS, TRAJ_PICKLE
+
+READERS: dict[str, SourceReader] = {
+    "go_stanford": go_stanford.READER,
+    "recon": recon.READER,
+    "scand": scand.READER,
+    "huron": huron.READER,
+    "tartan_drive": tartan_drive.READER,
+}
+
+_TARTAN_DIR = re.compile(r"^\d{8}_heightmaps_\d+$")
+_HURON_STEM = re.compile(r"^\d{8}$")
+_BAG_PRESETS = {"scand": scand.PRESET, "huron": huron.PRESET, "tartan_drive": tartan_drive.PRESET}
+
+
+def get_reader(name: str, custom: BagPreset | None = None) -> SourceReader:
+    """The reader registered under ``name`` (or the custom bag preset of that name)."""
+    if custom is not None and name == custom.name:
+        return BagSourceReader(custom)
+    try:
+        return READERS[name]
+    except KeyError:
+        known = ", ".join([*READERS, *([custom.name] if custom else [])])
+        raise UsageError(f"unknown source '{name}'", hint=f"known sources: {known}") from None
+
+
+def _bag_stem(path: Path) -> str:
+    return path.name if path.is_dir() else path.stem
+
+
+def _topics_of(path: Path) -> set[str] | None:
+    """Topics with messages in a bag, or None when it cannot be opened."""
+    from lcvn_bench.errors import SourceError
+    from lcvn_bench.sources.bagread import open_bag
+
+    try:
+        with open_bag(path) as bag:
+            return {norm_topic(c.topic) for c in bag.connections if int(c.msgcount) > 0}
+    except SourceError:
+        return None
+
+
+def _source_by_topics(topics: set[str], custom: BagPreset | None) -> tuple[str | None, str]:
+    presets = dict(_BAG_PRESETS)
+    if custom is not None:
+        presets = {custom.name: custom, **presets}
+    for name, p in presets.items():
+        img = [t for t in p.image_topics if norm_topic(t) in topics]
+        pose = [t for t in p.pose_topics if norm_topic(t) in topics]
+        if img and pose:
+            return name, f"topics {img[0]} + {pose[0]} are {name}'s"
+    return None, "no known image + pose topic pair among the bag's topics"
+
+
+def match_layout(path: Path, custom: BagPreset | None = None, *, check_topics: bool = True) -> tuple[str | None, str]:
+    """Which source's layout ``path`` (a file or folder) matches, and why (or why none)."""
+    path = Path(path)
+    if not path.exists():
+        return None, f"{path} does not exist"
+    parent = path.parent.name
+    if path.is_dir() and not is_ros2_dir(path):
+        jpgs = [p for p in path.glob("*.jpg") if p.stem.isdigit()]
+        if (path / TRAJ_PICKLE).is_file():
+            return "go_stanford", f"folder with {TRAJ_PICKLE} and {len(jpgs)} <i>.jpg frames (GO Stanford layout)"
+        if jpgs:
+            return "go_stanford", f"folder of {len(jpgs)} <i>.jpg frames but no {TRAJ_PICKLE} (GO Stanford layout, incomplete)"
+        return None, "folder without <i>.jpg frames, a bag or metadata.yaml"
+    if path.suffix in (".hdf5", ".h5"):
+        if parent == "recon_release" or path.name.startswith("jackal_"):
+            why = "in recon_release/" if parent == "recon_release" else "named jackal_*"
+            return "recon", f"HDF5 file {why} (ReCon layout)"
+        return None, "HDF5 file outside recon_release/ and not named jackal_*.hdf5"
+    if path.suffix in BAG_SUFFIXES or is_ros2_dir(path):
+        if parent == "random_mdps":
+            return "scand", "bag in random_mdps/ (SCAND layout)"
+        if _TARTAN_DIR.match(parent):
+            return "tartan_drive", f"bag in {parent}/ (<date>_heightmaps_<n>, TartanDrive layout)"
+        if _HURON_STEM.match(_bag_stem(path)) and custom is None:
+            return "huron", f"bag named {_bag_stem(path)} (8 digits) in a session folder (HuRoN layout)"
+        if not check_topics:
+            return None, "bag whose folder and name match no source layout"
+        topics = _topics_of(path)
+        if topics is None:
+            return None, "bag that cannot be opened (see `lcvn-bench ingest` report for the error)"
+        name, why = _source_by_topics(topics, custom)
+        return name, f"bag whose folder and name match no layout; {why}"
+    if parent == "recon_release":
+        return "recon", "file in recon_release/ (ReCon layout; it is not HDF5 and will be reported)"
+    return None, f"'{path.suffix or path.name}' is not a bag, HDF5 file or frame folder"
+
+
+def detect_sources(raw_root: Path, custom: BagPreset | None = None) -> dict[str, list[Path]]:
+    """Recordings under ``raw_root`` grouped by source name (sorted paths; known sources only)."""
+    return scan_tree(raw_root, custom)[0]
+
+
+def scan_tree(
+    raw_root: Path, custom: BagPreset | None = None
+) -> tuple[dict[str, list[Path]], list[tuple[Path, str]]]:
+    """(recordings by source, [(candidate that matched no layout, why)]) under ``raw_root``."""
+    raw_root = Path(raw_root)
+    if not raw_root.exists():
+        raise UsageError(f"{raw_root}: no such directory", hint="give the folder holding the raw recordings")
+    found: dict[str, list[Path]] = {}
+    candidates: list[Path] = []
+    roots = [raw_root] if raw_root.is_dir() else [raw_root]
+    if raw_root.is_file():
+        candidates = [raw_root]
+        roots = []
+    for root in roots:
+        for d in sorted([root, *[p for p in root.rglob("*") if p.is_dir()]]):
+            if any(is_ros2_dir(a) for a in [d, *d.parents] if a != d) or any(
+                part.startswith(".") for part in d.relative_to(raw_root).parts
+            ):
+                continue
+            if is_ros2_dir(d):
+                candidates.append(d)
+                continue
+            if (d / TRAJ_PICKLE).is_file() or any(p.stem.isdigit() for p in d.glob("*.jpg")):
+                candidates.append(d)
+            for f in sorted(d.iterdir()):
+                if f.is_file() and not f.name.startswith(".") and (
+                    f.suffix in (*BAG_SUFFIXES, ".hdf5", ".h5") or d.name == "recon_release"
+                ):
+                    candidates.append(f)
+    unmatched: list[tuple[Path, str]] = []
+    for c in candidates:
+        name, why = match_layout(c, custom)
+        if name is not None:
+            found.setdefault(name, []).append(c)
+        else:
+            unmatched.append((c, why))
+    return {k: sorted(v) for k, v in sorted(found.items())}, unmatched
+
+
+__all__ = ["READERS", "SPECS", "detect_sources", "get_reader", "match_layout", "scan_tree"]

@@ -1,0 +1,181 @@
+"""The review round trip against a real Label Studio server.
+
+Uses LCVN_BENCH_LS_URL / LCVN_BENCH_LS_TOKEN / LCVN_BENCH_LS_ROOT when set (CI starts the server with
+scripts/labelstudio-server.sh and exports them); otherwise starts one server for the session with that
+script in a temporary data directory and stops it by its PID at the end.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import uuid
+from pathlib import Path
+
+import httpx
+import pyarrow as pa
+import pytest
+from verify_data import SEGMENT_IDS, choice, instructions_rows, textarea, write_inputs
+
+from lcvn_bench.records import STYLES
+from lcvn_bench.tables import INSTRUCTIONS, read_table, write_table
+from lcvn_bench.verify.client import Server, pull_reviews, push_for_review
+from lcvn_bench.verify.config import LabelStudioConfig
+from lcvn_bench.verify.merge import merge_redraft
+from lcvn_bench.verify.stats import review_stats
+
+pytestmark = pytest.mark.labelstudio
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "labelstudio-server.sh"
+
+
+@pytest.fixture(scope="session")
+def ls_env(tmp_path_factory):
+    if os.environ.get("LCVN_BENCH_LS_URL") and os.environ.get("LCVN_BENCH_LS_TOKEN"):
+        root = os.environ.get("LCVN_BENCH_LS_ROOT")
+        assert root, "LCVN_BENCH_LS_ROOT must name the server's local-files document root"
+        yield {
+            "url": os.environ["LCVN_BENCH_LS_URL"],
+            "token": os.environ["LCVN_BENCH_LS_TOKEN"],
+            "root": root,
+        }
+        return
+    data = tmp_path_factory.mktemp("labelstudio")
+    started = subprocess.run(
+        [str(SCRIPT), "start", "--data-dir", str(data)], capture_output=True, text=True, timeout=400
+    )
+    assert started.returncode == 0, f"server did not start: {started.stderr[-2000:]}"
+    env = dict(
+        line.removeprefix("export ").split("=", 1) for line in started.stdout.splitlines() if "=" in line
+    )
+    try:
+        yield {
+            "url": env["LCVN_BENCH_LS_URL"],
+            "token": env["LCVN_BENCH_LS_TOKEN"],
+            "root": env["LCVN_BENCH_LS_ROOT"],
+        }
+    finally:
+        subprocess.run([str(SCRIPT), "stop", "--data-dir", str(data)], capture_output=True, timeout=60)
+
+
+def _rows(path):
+    return {(r["segment_id"], r["style"]): r for r in read_table(path, "instructions").to_pylist()}
+
+
+def _tasks(server, pid):
+    return {t["data"]["segment_id"]: t for t in server.iter_tasks(pid)}
+
+
+def test_push_review_pull_redraft(ls_env, tmp_path) -> None:
+    cfg = LabelStudioConfig(
+        url=ls_env["url"], token=ls_env["token"], project_title=f"lcvn-test-{uuid.uuid4().hex[:8]}"
+    )
+    root = Path(ls_env["root"])
+    paths = write_inputs(tmp_path / "w")
+    args = (paths["segments"], paths["store"])
+
+    first = push_for_review(paths["instructions"], *args, config=cfg, frames_root=root)
+    assert (first.project_created, first.created, first.frames_written) == (True, 3, 3 * 12)
+    again = push_for_review(paths["instructions"], *args, config=cfg, frames_root=root)
+    assert (again.project_created, again.created, again.unchanged, again.frames_written) == (False, 0, 3, 0)
+
+    server = Server(cfg)
+    pid = first.project_id
+    tasks = _tasks(server, pid)
+    assert sorted(tasks) == sorted(SEGMENT_IDS)
+    # Frames come through local-files serving with the token.
+    url = cfg.url + tasks["traj_b_0_s0"]["data"]["frames"][0]
+    r = httpx.get(url, headers=server.client._client_wrapper.get_headers(), timeout=30)
+    assert r.status_code == 200 and r.content[:2] == b"\xff\xd8"
+
+    # A changed draft of an unreviewed task replaces its prediction in place.
+    rows = instructions_rows()
+    for row in rows:
+        if row["segment_id"] == "traj_b_0_s0" and row["style"] == "concise":
+            row.update(text="Go straight to the end of the path.", inputs_hash="v1b")
+    changed = write_table(
+        pa.Table.from_pylist(rows, schema=INSTRUCTIONS), tmp_path / "changed.parquet", "instructions"
+    )
+    upd = push_for_review(changed, *args, config=cfg, frames_root=root)
+    assert (upd.created, upd.updated, upd.unchanged) == (0, 1, 2)
+    tasks = _tasks(server, pid)
+    assert len(tasks) == 3
+    preds = tasks["traj_b_0_s0"]["predictions"]
+    assert len(preds) == 1
+    texts = {x["from_name"]: x["value"]["text"][0] for x in preds[0]["result"] if x["type"] == "textarea"}
+    assert texts["text_concise"] == "Go straight to the end of the path."
+
+    # Reviews as the UI's submit makes them: accept one task, edit in one, reject in one.
+    a0, a1, b0 = (tasks[s]["id"] for s in SEGMENT_IDS)
+    server.client.annotations.create(
+        id=a0,
+        result=[choice(s, "accept") for s in STYLES]
+        + [textarea(s, f"{s} draft v1 for traj_a_0_s0") for s in STYLES],
+    )
+    server.client.annotations.create(
+        id=a1,
+        result=[
+            textarea("concise", "Walk ahead, then turn left."),
+            choice("concise", "edited"),
+            choice("intricate", "accept"),
+            choice("landmark", "accept"),
+        ],
+    )
+    server.client.annotations.create(
+        id=b0,
+        result=[choice("concise", "accept"), choice("intricate", "accept"), choice("landmark", "reject")],
+    )
+    pulled = tmp_path / "04_verified" / "instructions.parquet"
+    rep = pull_reviews(changed, config=cfg, out_path=pulled)
+    assert rep.complete and rep.tasks_fetched == 3 and rep.tasks_reviewed == 3
+    assert rep.merge["changed"] == {"accepted": 7, "edited": 1, "rejected": 1}
+    got = _rows(pulled)
+    edit = got[("traj_a_0_s1", "concise")]
+    assert (edit["status"], edit["text"], edit["draft_text"]) == (
+        "edited",
+        "Walk ahead, then turn left.",
+        "concise draft v1 for traj_a_0_s1",
+    )
+    assert edit["reviewer"] == "admin@lcvn-bench.local" or "@" in edit["reviewer"]
+    assert got[("traj_b_0_s0", "concise")]["text"] == "Go straight to the end of the path."
+    assert got[("traj_b_0_s0", "landmark")]["status"] == "rejected"
+    assert push_for_review(pulled, *args, config=cfg, frames_root=root).tasks_built == 0  # nothing left
+
+    # Re-draft everything; the drafting stage's merge keeps verified rows, only the rejected one is new.
+    v2 = pa.Table.from_pylist(instructions_rows(version="v2"), schema=INSTRUCTIONS)
+    raw_v2 = write_table(v2, tmp_path / "v2_raw.parquet", "instructions")
+    merged = write_table(
+        merge_redraft(read_table(pulled, "instructions"), v2), tmp_path / "v2.parquet", "instructions"
+    )
+    # Pulling the old reviews into the raw re-draft keeps the human edit too.
+    raw_pulled = tmp_path / "v2_raw_pulled.parquet"
+    pull_reviews(raw_v2, config=cfg, out_path=raw_pulled)
+    assert _rows(raw_pulled)[("traj_a_0_s1", "concise")]["text"] == "Walk ahead, then turn left."
+    assert _rows(raw_pulled)[("traj_b_0_s0", "landmark")]["text"] == "landmark draft v2 for traj_b_0_s0"
+
+    redo = push_for_review(merged, *args, config=cfg, frames_root=root)
+    assert (redo.created, redo.updated, redo.tasks_built) == (1, 0, 1)
+    tasks = [t for t in server.iter_tasks(pid) if t["data"]["segment_id"] == "traj_b_0_s0"]
+    new = next(t for t in tasks if not t["annotations"])
+    pre = {x["from_name"]: x["value"] for x in new["predictions"][0]["result"]}
+    assert pre["verdict_concise"] == {"choices": ["accept"]} and "verdict_landmark" not in pre
+    server.client.annotations.create(
+        id=new["id"],
+        result=[
+            choice("concise", "accept"),
+            choice("intricate", "accept"),
+            textarea("landmark", "landmark draft v2 for traj_b_0_s0"),
+            choice("landmark", "accept"),
+        ],
+    )
+    final = tmp_path / "final.parquet"
+    rep = pull_reviews(merged, config=cfg, out_path=final)
+    got = _rows(final)
+    assert got[("traj_a_0_s1", "concise")]["text"] == "Walk ahead, then turn left."  # the human edit is kept
+    assert got[("traj_a_0_s1", "concise")]["status"] == "edited"
+    assert (got[("traj_b_0_s0", "landmark")]["status"], got[("traj_b_0_s0", "landmark")]["text"]) == (
+        "accepted",
+        "landmark draft v2 for traj_b_0_s0",
+    )
+    assert all(r["status"] in ("accepted", "edited") for r in got.values())
+    st = review_stats(final)
+    assert st["overall"]["accepted"] == 8 and st["overall"]["edited"] == 1 and st["overall"]["pending"] == 0

@@ -1,0 +1,52 @@
+"""``lcvn-bench --help`` (and the help of light commands) must not import the heavy optional packages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+HEAVY = ("torch", "transformers", "datasets", "label_studio_sdk")
+
+_PROBE = r"""
+import json, sys
+from lcvn_bench.cli.main import main
+try:
+    main(json.loads(sys.argv[1]))
+except SystemExit as exc:
+    code = exc.code
+else:
+    code = 0
+heavy = json.loads(sys.argv[2])
+print("\n@@" + json.dumps({"code": code, "loaded": sorted(m for m in heavy if m in sys.modules)}))
+"""
+
+
+def _probe(argv: list[str], modules: tuple[str, ...] = HEAVY) -> dict:
+    proc = subprocess.run(
+        [sys.executable, "-c", _PROBE, json.dumps(argv), json.dumps(modules)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    help_text, _, tail = proc.stdout.rpartition("\n@@")
+    result = json.loads(tail)
+    result["help"] = help_text
+    return result
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["inspect", "--help"]])
+def test_help_does_not_import_heavy_packages(argv: list[str]) -> None:
+    result = _probe(argv)
+    assert result["code"] == 0
+    assert "Usage" in result["help"]
+    assert result["loaded"] == [], f"`lcvn-bench {' '.join(argv)}` imported {result['loaded']}"
+
+
+def test_probe_detects_imported_modules() -> None:
+    """The probe itself works: modules the CLI does import are reported."""
+    result = _probe(["--help"], modules=("typer", "click", "not_a_module_xyz"))
+    assert result["loaded"] == ["click", "typer"]
