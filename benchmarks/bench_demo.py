@@ -52,8 +52,10 @@ def bench_tree(workers: int, keep: Path | None) -> None:
     frames = sum(r["frames"] for r in manifest["recordings"])
     size = sum(r["bytes"] for r in manifest["recordings"]) / 1e6
     print(f"\ndefault demo tree: {len(manifest['recordings'])} recordings, {frames} frames, {size:.1f} MB")
-    print(f"wall time {total:.1f} s with {workers} workers (target < {TARGET_TREE_S:.0f} s): "
-          f"{'OK' if total < TARGET_TREE_S else 'SLOWER THAN TARGET'}; {frames / total:.0f} frames written/s")
+    print(
+        f"wall time {total:.1f} s with {workers} workers (target < {TARGET_TREE_S:.0f} s): "
+        f"{'OK' if total < TARGET_TREE_S else 'SLOWER THAN TARGET'}; {frames / total:.0f} frames written/s"
+    )
     slow = sorted(manifest["recording_seconds"].items(), key=lambda kv: -kv[1])[:3]
     print("slowest recordings: " + ", ".join(f"{Path(k).name} {v:.1f}s" for k, v in slow))
     if keep is None:

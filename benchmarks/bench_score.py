@@ -28,10 +28,23 @@ def _synthetic(n: int, seed: int = 0) -> list[BenchmarkTrajectory]:
     out = []
     for i in range(n):
         t = int(rng.integers(10, 60))
-        acts = np.column_stack([rng.uniform(0.1, 0.5, t - 1), rng.normal(0, 0.05, t - 1), rng.normal(0, 0.2, t - 1)])
+        acts = np.column_stack(
+            [rng.uniform(0.1, 0.5, t - 1), rng.normal(0, 0.05, t - 1), rng.normal(0, 0.2, t - 1)]
+        )
         xy, yaw = geometry.integrate_actions(acts)
-        out.append(BenchmarkTrajectory(f"recon_bench_{i:05d}", "recon", f"rec{i}", "test", xy, yaw, [b""] * t, 0.25,
-                                       {"concise": "go"}))
+        out.append(
+            BenchmarkTrajectory(
+                f"recon_bench_{i:05d}",
+                "recon",
+                f"rec{i}",
+                "test",
+                xy,
+                yaw,
+                [b""] * t,
+                0.25,
+                {"concise": "go"},
+            )
+        )
     return out
 
 
@@ -53,7 +66,9 @@ def main() -> int:
     t0 = time.perf_counter()
     navigation_metrics(pred, gt, np.full(len(pred), 0.25))
     t_metrics = time.perf_counter() - t0
-    print(f"navigation scoring of {s['n_episodes']} episodes (mean {np.mean([len(a) for a in gt]):.1f} steps):")
+    print(
+        f"navigation scoring of {s['n_episodes']} episodes (mean {np.mean([len(a) for a in gt]):.1f} steps):"
+    )
     print(f"  end to end (parse + validate + metrics): {t_full:.3f} s   target < 1 s")
     print(f"  metrics only:                            {t_metrics:.3f} s")
 
@@ -74,14 +89,27 @@ def main() -> int:
         return (time.perf_counter() - t) / reps * 1e3, v
 
     ours_ms, ours_v = timed(lambda: (ssim(a, b), psnr(a, b)))
-    sk_ms, sk_v = timed(lambda: (structural_similarity(a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False,
-                                                       data_range=1, channel_axis=-1),
-                                 peak_signal_noise_ratio(a, b, data_range=1)))
+    sk_ms, sk_v = timed(
+        lambda: (
+            structural_similarity(
+                a,
+                b,
+                gaussian_weights=True,
+                sigma=1.5,
+                use_sample_covariance=False,
+                data_range=1,
+                channel_axis=-1,
+            ),
+            peak_signal_noise_ratio(a, b, data_range=1),
+        )
+    )
     print("SSIM + PSNR per 256x256x3 pair (float64):")
     print(f"  lcvn-bench:   {ours_ms:.2f} ms   SSIM {ours_v[0]:.12f}  PSNR {ours_v[1]:.9f}")
     print(f"  scikit-image: {sk_ms:.2f} ms   SSIM {sk_v[0]:.12f}  PSNR {sk_v[1]:.9f}")
-    print(f"  speed-up {sk_ms / ours_ms:.2f}x (target >= 3x); |dSSIM| = {abs(ours_v[0] - sk_v[0]):.2e}, "
-          f"|dPSNR| = {abs(ours_v[1] - sk_v[1]):.2e}")
+    print(
+        f"  speed-up {sk_ms / ours_ms:.2f}x (target >= 3x); |dSSIM| = {abs(ours_v[0] - sk_v[0]):.2e}, "
+        f"|dPSNR| = {abs(ours_v[1] - sk_v[1]):.2e}"
+    )
     return 0
 
 

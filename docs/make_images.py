@@ -33,7 +33,16 @@ def _frames_strip(rec: DemoRecording, n: int = 4, height: int = 150) -> np.ndarr
         img = _bgr(rec.log.images[int(np.argmin(np.abs(stamps - t)))])
         w = round(img.shape[1] * height / img.shape[0])
         tile = cv2.resize(img, (w, height), interpolation=cv2.INTER_AREA)
-        cv2.putText(tile, f"t={t:.1f}s", (4, height - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(
+            tile,
+            f"t={t:.1f}s",
+            (4, height - 6),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            (255, 255, 255),
+            1,
+            cv2.LINE_AA,
+        )
         tiles.append(np.pad(tile, ((0, 0), (0, 4), (0, 0)), constant_values=255))
     return np.hstack(tiles)
 
@@ -43,10 +52,14 @@ def _map(rec: DemoRecording, px_per_m: float = 9.0) -> np.ndarray:
     w, h = int((xmax - xmin) * px_per_m) + 1, int((ymax - ymin) * px_per_m) + 1
 
     def px(xy: np.ndarray) -> np.ndarray:  # y up in the world, down in the image
-        return np.stack([(xy[..., 0] - xmin) * px_per_m, (ymax - xy[..., 1]) * px_per_m], -1).round().astype(np.int32)
+        return (
+            np.stack([(xy[..., 0] - xmin) * px_per_m, (ymax - xy[..., 1]) * px_per_m], -1)
+            .round()
+            .astype(np.int32)
+        )
 
     img = np.full((h, w, 3), 245, np.uint8)
-    wall = tuple(int(c) for c in _bgr(np.uint8([[WALL_RGB]]))[0, 0] * 0.6)
+    wall = tuple(int(c * 0.6) for c in WALL_RGB[::-1])
     for s, is_wall in zip(rec.world.segments, rec.world.is_wall, strict=True):
         if is_wall:
             a, b = px(s[:2]), px(s[2:])
@@ -69,8 +82,22 @@ def _map(rec: DemoRecording, px_per_m: float = 9.0) -> np.ndarray:
             lm = rec.world.landmark(lm_id)
             q = px(np.asarray(lm.center_xy_m))
             cv2.line(img, tuple(map(int, p)), tuple(map(int, q)), (0, 0, 0), 1, cv2.LINE_AA)
-            cv2.putText(img, f"stop: {lm.kind}", (int(q[0]) + 8, int(q[1]) - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "start", (int(start[0]) + 8, int(start[1]) + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 100, 0), 1, cv2.LINE_AA)
+            label = f"stop: {lm.kind}"
+            (tw, _), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+            x = int(q[0]) + 8 if int(q[0]) + 8 + tw < w else int(q[0]) - 8 - tw  # keep labels inside
+            cv2.putText(
+                img, label, (x, int(q[1]) - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
+            )
+    cv2.putText(
+        img,
+        "start",
+        (int(start[0]) + 8, int(start[1]) + 4),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.45,
+        (0, 100, 0),
+        1,
+        cv2.LINE_AA,
+    )
     return img
 
 
@@ -87,7 +114,7 @@ def main() -> None:
         if spec.source == "recon":
             cv2.imwrite(str(OUT / "demo_map_recon.png"), _map(rec, px_per_m=14.0))
         if spec.source == "scand" and spec.robot == "spot":
-            cv2.imwrite(str(OUT / "demo_map_scand_spot.png"), _map(rec, px_per_m=7.0))
+            cv2.imwrite(str(OUT / "demo_map_scand_spot.png"), _map(rec, px_per_m=9.0))
     print(f"wrote {len(list(OUT.glob('demo_*.png')))} images to {OUT}")
 
 

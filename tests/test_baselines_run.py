@@ -50,7 +50,9 @@ def _lines(path: Path) -> list[dict]:
 
 
 @pytest.mark.parametrize("name", ["stand-still", "straight", "oracle", "copy-last-frame"])
-def test_every_baseline_writes_a_file_the_scorer_accepts(name: str, dataset: Path, manifest: dict, tmp_path: Path) -> None:
+def test_every_baseline_writes_a_file_the_scorer_accepts(
+    name: str, dataset: Path, manifest: dict, tmp_path: Path
+) -> None:
     out = run_baseline(name, dataset, "val_seen", tmp_path / f"{name}.jsonl", manifest=manifest)
     preds = read_predictions(out, manifest)  # raises ValidationFailed on any problem
     assert sorted(preds.episodes) == sorted(e["id"] for e in manifest["episodes"])
@@ -61,7 +63,9 @@ def test_every_baseline_writes_a_file_the_scorer_accepts(name: str, dataset: Pat
 
 
 def test_oracle_is_the_ceiling_through_the_real_scorer(dataset: Path, manifest: dict, tmp_path: Path) -> None:
-    out = run_baseline("oracle", dataset, "val_seen", tmp_path / "oracle.jsonl")  # manifest built from the dataset
+    out = run_baseline(
+        "oracle", dataset, "val_seen", tmp_path / "oracle.jsonl"
+    )  # manifest built from the dataset
     nav = score_predictions(out, manifest)["navigation"]
     assert nav["ate_m"] == pytest.approx(0.0, abs=1e-12)
     assert nav["rpe_m"] == pytest.approx(0.0, abs=1e-12)
@@ -73,21 +77,29 @@ def test_standstill_ate_is_the_rms_of_the_gt_positions(dataset: Path, manifest: 
     assert all(e["actions"] == [] and e["stop"] is True for e in _lines(out)[1:])
     scores = score_predictions(out, manifest)
     # Under the hold policy a stopped agent stays at the origin for all T poses: ATE = RMS ||p_t||.
-    per_traj = [math.sqrt(float(np.mean(np.sum(_start_frame_xy(r) ** 2, axis=1)))) for r in _rows(dataset, "val_seen")]
+    per_traj = [
+        math.sqrt(float(np.mean(np.sum(_start_frame_xy(r) ** 2, axis=1)))) for r in _rows(dataset, "val_seen")
+    ]
     expected = float(np.mean(per_traj))  # three styles per trajectory: the same mean
     assert scores["navigation"]["ate_m"] == pytest.approx(expected, rel=1e-9)
 
 
-def test_straight_uses_training_step_and_length_per_source(dataset: Path, manifest: dict, tmp_path: Path) -> None:
+def test_straight_uses_training_step_and_length_per_source(
+    dataset: Path, manifest: dict, tmp_path: Path
+) -> None:
     out = run_baseline("straight", dataset, "val_seen", tmp_path / "st.jsonl", manifest=manifest)
     train = _rows(dataset, "train")
     expected = {}
     for source in {s for s, _ in TRAIN}:
         rs = [r for r in train if r["source"] == source]
-        steps = np.concatenate([np.linalg.norm(np.diff(np.asarray(r["position_m"]), axis=0), axis=1) for r in rs])
+        steps = np.concatenate(
+            [np.linalg.norm(np.diff(np.asarray(r["position_m"]), axis=0), axis=1) for r in rs]
+        )
         lengths = sorted(len(r["position_m"]) - 1 for r in rs)
-        median = lengths[len(lengths) // 2] if len(lengths) % 2 else math.floor(
-            (lengths[len(lengths) // 2 - 1] + lengths[len(lengths) // 2]) / 2 + 0.5
+        median = (
+            lengths[len(lengths) // 2]
+            if len(lengths) % 2
+            else math.floor((lengths[len(lengths) // 2 - 1] + lengths[len(lengths) // 2]) / 2 + 0.5)
         )
         expected[source] = (float(steps.mean()), median)
     for e in _lines(out)[1:]:
@@ -112,7 +124,9 @@ def test_straight_falls_back_to_pooled_stats_for_an_unseen_source(dataset: Path,
     assert {len(e["actions"]) for e in _lines(pooled_only)[1:]} == {pooled["median_steps"]}
 
 
-def test_copy_last_frame_imagines_the_last_context_frame(dataset: Path, manifest: dict, tmp_path: Path) -> None:
+def test_copy_last_frame_imagines_the_last_context_frame(
+    dataset: Path, manifest: dict, tmp_path: Path
+) -> None:
     out = run_baseline(
         "copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=manifest,
         options={"context_frames": "2", "rollout_steps": "3"},
@@ -144,28 +158,38 @@ def test_copy_last_frame_imagines_the_last_context_frame(dataset: Path, manifest
     assert scores["imagination"]["n_one_step_frames"] == sum(len(e["imagination"]["one_step"]) for e in eps)
 
 
-def test_copy_last_frame_omits_the_rollout_when_the_episode_is_too_short(dataset: Path, manifest: dict, tmp_path: Path) -> None:
-    out = run_baseline("copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=manifest)  # k 4, n 8
+def test_copy_last_frame_omits_the_rollout_when_the_episode_is_too_short(
+    dataset: Path, manifest: dict, tmp_path: Path
+) -> None:
+    out = run_baseline(
+        "copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=manifest
+    )  # k 4, n 8
     eps = {e["id"].split("#")[0]: e for e in _lines(out)[1:]}
     assert eps["recon_traj101_s0"]["imagination"]["rollout"] is None  # T = 7 < 12
     assert len(eps["go_stanford_traj100_s0"]["imagination"]["rollout"]) == 8  # T = 13
     read_predictions(out, manifest)
 
 
-def test_rerun_is_byte_identical_and_clears_stale_frames(dataset: Path, manifest: dict, tmp_path: Path) -> None:
+def test_rerun_is_byte_identical_and_clears_stale_frames(
+    dataset: Path, manifest: dict, tmp_path: Path
+) -> None:
     out = tmp_path / "c.jsonl"
-    run_baseline("copy-last-frame", dataset, "val_seen", out, manifest=manifest, options={"context_frames": 1})
+    run_baseline(
+        "copy-last-frame", dataset, "val_seen", out, manifest=manifest, options={"context_frames": 1}
+    )
     first = out.read_bytes()
     stray = tmp_path / "c.frames" / "stray.png"
     stray.write_bytes(b"x")
-    run_baseline("copy-last-frame", dataset, "val_seen", out, manifest=manifest, options={"context_frames": 1})
+    run_baseline(
+        "copy-last-frame", dataset, "val_seen", out, manifest=manifest, options={"context_frames": 1}
+    )
     assert out.read_bytes() == first and not stray.exists()
 
 
 def test_a_saved_manifest_works_like_the_built_one(dataset: Path, manifest: dict, tmp_path: Path) -> None:
     path = write_manifest(manifest, tmp_path / "val_seen.manifest.json")
     out = run_baseline("copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=path)
-    assert score_predictions(out, manifest)["n_episodes"] == 3 * len(VAL_SEEN)
+    assert len(read_predictions(out, manifest).episodes) == 3 * len(VAL_SEEN)
 
 
 def test_test_split_without_answers(dataset: Path, tmp_path: Path) -> None:
@@ -185,7 +209,7 @@ def test_bad_requests_are_one_line_errors(dataset: Path, tmp_path: Path) -> None
         create_predictor("straight", {"speed": "1"})
     with pytest.raises(ConfigError, match="not a valid"):
         create_predictor("copy-last-frame", {"context_frames": "two"})
-    with pytest.raises(ConfigError, match="1..4"):
+    with pytest.raises(ConfigError, match=r"1\.\.4"):
         create_predictor("copy-last-frame", {"context_frames": "5"}).imagination_spec()
     with pytest.raises(UsageError, match="no train split"):
         run_baseline("straight", tmp_path, "val_seen", tmp_path / "x.jsonl")

@@ -11,7 +11,9 @@ import h5py
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
+from typer.testing import CliRunner
 
+from lcvn_bench.cli.main import app
 from lcvn_bench.demo.render import CameraConfig, Renderer
 from lcvn_bench.demo.routes import PROFILES, make_log, make_recording, make_route
 from lcvn_bench.demo.tree import write_demo_tree
@@ -29,10 +31,13 @@ from lcvn_bench.records import MEAN_STEP_M, SOURCES
 
 def _world(landmarks: list[Landmark], walls: list[tuple[float, float, float, float]]) -> World:
     seg = [np.asarray(walls, float).reshape(-1, 4)] + [lm.segments() for lm in landmarks]
-    rgb = [np.tile(np.uint8(WALL_RGB), (len(walls), 1))] + [np.tile(np.uint8(lm.rgb), (4, 1)) for lm in landmarks]
+    rgb = [np.tile(np.asarray(WALL_RGB, np.uint8), (len(walls), 1))]
+    rgb += [np.tile(np.asarray(lm.rgb, np.uint8), (4, 1)) for lm in landmarks]
     hgt = [np.full(len(walls), 3.0)] + [np.full(4, lm.height_m) for lm in landmarks]
     wall = [np.ones(len(walls), bool)] + [np.zeros(4, bool) for _ in landmarks]
-    return World(np.concatenate(seg), np.concatenate(rgb), np.concatenate(hgt), np.concatenate(wall), landmarks)
+    return World(
+        np.concatenate(seg), np.concatenate(rgb), np.concatenate(hgt), np.concatenate(wall), landmarks
+    )
 
 
 def _near(img: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
@@ -53,7 +58,16 @@ def test_palette_is_distinct_from_background_and_itself() -> None:
     for i, a in enumerate(colours):
         for b in colours[i + 1 :] + background:
             assert np.abs(np.subtract(a, b)).max() >= 40, (a, b)
-    assert {"red stall", "gray door", "white cabinet", "green tree", "glass office", "yellow sign", "blue bench", "brown crate"} <= set(LANDMARK_PALETTE)
+    assert {
+        "red stall",
+        "gray door",
+        "white cabinet",
+        "green tree",
+        "glass office",
+        "yellow sign",
+        "blue bench",
+        "brown crate",
+    } <= set(LANDMARK_PALETTE)
 
 
 def test_wall_grows_when_moving_towards_it() -> None:
@@ -104,9 +118,9 @@ def test_stops_are_near_visible_landmarks() -> None:
         img = r.render(*rec.route.pose_at(t0))
         seen += _near(img, lm.rgb).sum() > 30
     assert seen == len(stops)
-    gt = rec.ground_truth()
-    assert [s["landmark_id"] for s in gt["stops"]] == rec.stop_landmarks
-    assert all(s["distance_m"] < 6 for s in gt["stops"])
+    gt_stops: list[dict] = rec.ground_truth()["stops"]  # type: ignore[assignment]
+    assert [s["landmark_id"] for s in gt_stops] == rec.stop_landmarks
+    assert all(s["distance_m"] < 6 for s in gt_stops)
 
 
 @pytest.mark.parametrize("source", SOURCES)
@@ -154,9 +168,14 @@ def test_tartan_drive_log_has_yaw_offset() -> None:
 
 @pytest.fixture(scope="module")
 def trees(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict]:
+    """One short tree through the library, the same one through ``lcvn-bench demo``."""
     a, b = tmp_path_factory.mktemp("demo_a"), tmp_path_factory.mktemp("demo_b")
     manifest = write_demo_tree(a, seed=3, max_duration_s=5.0, workers=1)
-    write_demo_tree(b, seed=3, max_duration_s=5.0, workers=1)
+    result = CliRunner().invoke(
+        app, ["demo", str(b), "--seed", "3", "--max-duration", "5", "--workers", "1"], standalone_mode=False
+    )
+    assert result.exit_code == 0, result.output
+    assert "tartan_drive" in result.output and "wrote" in result.output
     return a, b, manifest
 
 
@@ -180,7 +199,9 @@ def test_demo_tree_layout_and_quirks(trees) -> None:
     # SCAND Jackal: empty /odom, early distractor.
     with AnyReader([next((raw / "scand" / "random_mdps").glob("A_Jackal_*.bag"))]) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
-        first_cam = min(t for _, t, _ in r.messages(connections=[c for c in r.connections if "camera" in c.topic]))
+        first_cam = min(
+            t for _, t, _ in r.messages(connections=[c for c in r.connections if "camera" in c.topic])
+        )
         assert counts["/odom"] == 0 and r.start_time < first_cam
     # ReCon: one file that is not HDF5, the others with extra groups.
     recon = sorted((raw / "recon" / "recon_release").glob("jackal_*.hdf5"))

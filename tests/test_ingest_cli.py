@@ -32,7 +32,9 @@ def raw(tmp_path):
 
 
 def test_ingest_ok_size_rate_and_report(raw, tmp_path, capsys):
-    code, out, _ = _run(["ingest", str(raw), "--out", str(tmp_path / "st"), "--size", "320x240", "--rate", "5"], capsys)
+    code, out, _ = _run(
+        ["ingest", str(raw), "--out", str(tmp_path / "st"), "--size", "320x240", "--rate", "5"], capsys
+    )
     assert code == 0
     assert "random_mdps/A_Spot_c.bag" in out and "written" in out
     trajs = table_to_trajectories(read_table(tmp_path / "st", "trajectories"))
@@ -44,16 +46,27 @@ def test_ingest_ok_size_rate_and_report(raw, tmp_path, capsys):
 
 
 def test_ingest_partial_failure_exit_4_and_source_filter(raw, tmp_path, capsys):
-    write_go_stanford_folder(raw / "go" / "no5_2", FlatFrames(5, 16, 12), np.zeros((5, 2)), np.zeros(5), omit_pickle=True)
-    code, out, _ = _run(["ingest", str(raw), "--out", str(tmp_path / "st"), "--source", "go_stanford"], capsys)
+    write_go_stanford_folder(
+        raw / "go" / "no5_2", FlatFrames(5, 16, 12), np.zeros((5, 2)), np.zeros(5), omit_pickle=True
+    )
+    code, out, _ = _run(
+        ["ingest", str(raw), "--out", str(tmp_path / "st"), "--source", "go_stanford"], capsys
+    )
     assert code == 4
     assert "failed" in out and "no traj_data.pkl" in out and "A_Spot_c" not in out
-    code2, out2, _ = _run(["ingest", str(raw), "--out", str(tmp_path / "st"), "--source", "go_stanford"], capsys)
+    code2, out2, _ = _run(
+        ["ingest", str(raw), "--out", str(tmp_path / "st"), "--source", "go_stanford"], capsys
+    )
     assert code2 == 4 and "cached" in out2
 
 
 @pytest.mark.parametrize(
-    "extra, msg", [(["--size", "big"], "WIDTHxHEIGHT"), (["--source", "kitti"], "unknown source"), (["--rate", "0"], "rate_hz")]
+    "extra, msg",
+    [
+        (["--size", "big"], "WIDTHxHEIGHT"),
+        (["--source", "kitti"], "unknown source"),
+        (["--rate", "0"], "rate_hz"),
+    ],
 )
 def test_ingest_usage_errors_one_line(raw, tmp_path, capsys, extra, msg):
     code, _, err = _run(["ingest", str(raw), "--out", str(tmp_path / "st"), *extra], capsys)

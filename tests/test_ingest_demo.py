@@ -67,7 +67,10 @@ def test_every_recording_is_detected_and_ingested(demo, store):
     assert len(status) == sum(len(v) for v in found.values())
     failed = {r.recording_id: r.error for r in report.failed}
     # exactly the two broken-on-purpose recordings fail, each with a one-line reason
-    assert set(failed) == {"go_stanford/sim2h_0_1", "recon/recon_release/jackal_2019-08-08-09-30-00_0_r00.hdf5"}
+    assert set(failed) == {
+        "go_stanford/sim2h_0_1",
+        "recon/recon_release/jackal_2019-08-08-09-30-00_0_r00.hdf5",
+    }
     assert "no traj_data.pkl" in failed["go_stanford/sim2h_0_1"]
     assert "not an HDF5 file" in next(v for k, v in failed.items() if k.startswith("recon"))
     for r in report.recordings:
@@ -152,7 +155,9 @@ def test_ros1_and_ros2_copies_give_identical_trajectories(demo):
 def test_one_and_two_workers_write_identical_stores(demo, store, tmp_path):
     st1, _ = store
     st2 = tmp_path / "st2"
-    ingest_tree(demo / "raw", st2, sources=["scand", "recon", "go_stanford"], executor=ExecutorConfig(workers=2))
+    ingest_tree(
+        demo / "raw", st2, sources=["scand", "recon", "go_stanford"], executor=ExecutorConfig(workers=2)
+    )
     files2 = sorted(p.relative_to(st2) for p in st2.rglob("*.parquet"))
     assert files2 and all((st1 / f).is_file() for f in files2)
     for f in files2:
@@ -173,7 +178,7 @@ def test_rerun_is_resumable(demo, tmp_path):
     assert {r.status for r in third.recordings} == {"written", "failed"}
     meta = read_meta(next((st / "go_stanford").glob("*.parquet")))
     assert meta["config"]["min_steps"] == 5 and meta["stage"] == "ingest"
-    assert list(meta["inputs"].values())[0].startswith("stat:")
+    assert next(iter(meta["inputs"].values())).startswith("stat:")
     # no temporary files are left behind
     assert not [p for p in st.rglob("*") if p.name.startswith(".")]
 
@@ -181,5 +186,11 @@ def test_rerun_is_resumable(demo, tmp_path):
 def test_part_files_are_plain_trajectory_tables(store):
     st, _ = store
     for f in st.rglob("*.parquet"):
-        assert f.parent.parent == st and f.parent.name in ("go_stanford", "recon", "scand", "huron", "tartan_drive")
+        assert f.parent.parent == st and f.parent.name in (
+            "go_stanford",
+            "recon",
+            "scand",
+            "huron",
+            "tartan_drive",
+        )
         assert pq.read_schema(f).names[0] == "traj_id"

@@ -49,7 +49,10 @@ def test_streaming_matches_vectorised_on_random_streams():
     rng = np.random.default_rng(3)
     a = np.sort(rng.integers(0, 10_000, 300))
     b = np.sort(rng.integers(100, 10_000, 80))
-    msgs = sorted([(0, int(t), i) for i, t in enumerate(a)] + [(1, int(t), i) for i, t in enumerate(b)], key=lambda m: m[1])
+    msgs = sorted(
+        [(0, int(t), i) for i, t in enumerate(a)] + [(1, int(t), i) for i, t in enumerate(b)],
+        key=lambda m: m[1],
+    )
     start, period = 0, 37
     out = list(stream_latest_before(msgs, start, period, 2))
     grid = np.array([t for _, t, _ in out])
@@ -178,7 +181,9 @@ def test_process_jpeg_crops_centre_and_keeps_rgb():
 
 def test_reduced_decode_close_to_full_decode():
     rng = np.random.default_rng(0)
-    base = cv2.resize(rng.integers(0, 255, (45, 80, 3), dtype=np.uint8), (1280, 720), interpolation=cv2.INTER_CUBIC)
+    base = cv2.resize(
+        rng.integers(0, 255, (45, 80, 3), dtype=np.uint8), (1280, 720), interpolation=cv2.INTER_CUBIC
+    )
     data = _jpeg(base)
     fast = _rgb(process_jpeg(data, FrameSpec(160, 120)))
     slow = _rgb(process_jpeg(data, FrameSpec(160, 120, reduced_decode=False)))

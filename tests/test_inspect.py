@@ -191,6 +191,7 @@ def test_ros2_dir_and_file(tmp_path: Path, storage: str) -> None:
     ros1 = write_ros1(tmp_path / "ros1" / "random_mdps" / "A_Spot_Test_0.bag")
     info = inspect_recording(d)
     assert info.kind == "ros2" and storage in info.format and "v8" in info.format
+    assert info.indexed is (True if storage == "mcap" else None)
     assert info.layout == "scand"
     _assert_topics_agree(info, d)
     _check_rates(info)
@@ -206,6 +207,17 @@ def test_ros2_dir_and_file(tmp_path: Path, storage: str) -> None:
     assert [(t.name, t.msgtype, t.count, t.first_ns, t.last_ns) for t in r1.topics] == [
         (t.name, t.msgtype, t.count, t.first_ns, t.last_ns) for t in info.topics
     ]
+
+
+def test_mcap_without_summary_is_reported_unindexed(tmp_path: Path) -> None:
+    d = write_ros2(tmp_path / "random_mdps" / "A_Spot_Test_0", "mcap")
+    (f,) = d.glob("*.mcap")
+    data = bytearray(f.read_bytes())
+    data[-37 + 9 : -37 + 17] = b"\0" * 8  # footer summary_start = 0: what a crashed recorder leaves
+    f.write_bytes(bytes(data))
+    info = inspect_recording(d)
+    assert info.indexed is False
+    _assert_topics_agree(info, d)  # rosbags scans the records; the counts still agree
 
 
 def _write_recon(path: Path, n: int = 9, *, yaw: bool = True) -> Path:

@@ -28,6 +28,13 @@ pytestmark = pytest.mark.labelstudio
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "labelstudio-server.sh"
 
 
+class _Env(dict):
+    """The server's settings; its repr (shown in pytest failure reports) leaves the token out."""
+
+    def __repr__(self) -> str:
+        return f"<Label Studio at {self.get('url')}, token hidden>"
+
+
 @pytest.fixture(scope="session")
 def ls_env(tmp_path_factory):
     if os.environ.get("LCVN_BENCH_LS_URL") and os.environ.get("LCVN_BENCH_LS_TOKEN"):
@@ -74,7 +81,7 @@ def test_push_review_pull_redraft(ls_env, tmp_path) -> None:
     args = (paths["segments"], paths["store"])
 
     first = push_for_review(paths["instructions"], *args, config=cfg, frames_root=root)
-    assert (first.project_created, first.created, first.frames_written) == (True, 3, 3 * 12)
+    assert (first.project_created, first.created, first.frames_written) == (True, 3, 12 + 12 + 16)
     again = push_for_review(paths["instructions"], *args, config=cfg, frames_root=root)
     assert (again.project_created, again.created, again.unchanged, again.frames_written) == (False, 0, 3, 0)
 
@@ -179,3 +186,32 @@ def test_push_review_pull_redraft(ls_env, tmp_path) -> None:
     assert all(r["status"] in ("accepted", "edited") for r in got.values())
     st = review_stats(final)
     assert st["overall"]["accepted"] == 8 and st["overall"]["edited"] == 1 and st["overall"]["pending"] == 0
+
+
+def test_personal_access_token_works_and_stays_hidden(ls_env, tmp_path) -> None:
+    """A personal access token (JWT refresh token) is exchanged by the SDK for access tokens."""
+    legacy = LabelStudioConfig(url=ls_env["url"], token=ls_env["token"])
+    pat = Server(legacy).client.tokens.create().token
+    try:
+        assert pat.startswith("eyJ")
+        cfg = LabelStudioConfig(
+            url=ls_env["url"], token=pat, project_title=f"lcvn-pat-{uuid.uuid4().hex[:8]}"
+        )
+        paths = write_inputs(tmp_path / "w")
+        rep = push_for_review(
+            paths["instructions"],
+            paths["segments"],
+            paths["store"],
+            config=cfg,
+            frames_root=Path(ls_env["root"]),
+        )
+        assert rep.created == 3
+        assert pat not in repr(rep.to_dict()) and pat not in repr(cfg)
+        pulled = pull_reviews(paths["instructions"], config=cfg, out_path=tmp_path / "o.parquet")
+        assert pulled.tasks_fetched == 3 and pat not in repr(pulled.to_dict())
+        bad = LabelStudioConfig(url=ls_env["url"], token=pat[:-4] + "AAAA", project_title=cfg.project_title)
+        with pytest.raises(Exception) as err:  # noqa: B017 - a tampered JWT fails in the SDK or the server
+            pull_reviews(paths["instructions"], config=bad, out_path=tmp_path / "x.parquet")
+        assert pat[:-4] not in str(err.value)
+    finally:
+        Server(legacy).client.tokens.blacklist(refresh=pat)

@@ -429,6 +429,12 @@ def test_import_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert rc == 0
     assert "imported 1 trajectories" in capsys.readouterr().out
     assert read_table(tmp_path / "store" / "01_trajectories", "trajectories").num_rows == 1
+    _write_raw_folder(root / "val_seen" / "random_mdps_bad_0", _release_pickle(2, ["x"]), ["0.jpg", "1.jpg"])
+    rc = app(args=["import-lcvn", str(root), "--out", str(tmp_path / "store")], standalone_mode=False)
+    assert rc == 4  # one folder skipped
+    assert "E_INSTRUCTION_TYPE" in capsys.readouterr().err
+    with pytest.raises(ValidationFailed):
+        app(args=["import-lcvn", str(root), "--out", str(tmp_path / "s3"), "--strict"], standalone_mode=False)
     with pytest.raises(UsageError):
         app(
             args=["import-lcvn", str(tmp_path / "nothing"), "--out", str(tmp_path / "s2")],
@@ -451,3 +457,14 @@ def test_unreadable_pickle_is_reported(tmp_path: Path, monkeypatch: pytest.Monke
         monkeypatch.setattr(Path, "read_bytes", denied)
     with pytest.raises(ValidationFailed, match="E_PICKLE_UNREADABLE"):
         read_split(tmp_path, "train")
+
+
+def test_non_jpeg_frame_is_reported_when_read(tmp_path: Path) -> None:
+    _write_raw_folder(tmp_path / "train" / "random_mdps_a_0", _release_pickle(2), ["0.jpg", "1.jpg"])
+    _write_raw_folder(tmp_path / "train" / "random_mdps_b_0", _release_pickle(2), ["0.jpg", "1.jpg"])
+    (tmp_path / "train" / "random_mdps_a_0" / "1.jpg").write_bytes(b"\x89PNG\r\n\x1a\n")
+    with pytest.raises(ValidationFailed, match="E_FRAME_NOT_JPEG"):
+        list(read_split(tmp_path, "train"))
+    rep = LcvnFolderReport(root="", split="")
+    assert [t.id for t in read_split(tmp_path, "train", strict=False, report=rep)] == ["random_mdps_b_0"]
+    assert rep.ok == 1 and rep.bad_folders == ["train/random_mdps_a_0"]

@@ -50,3 +50,44 @@ def test_probe_detects_imported_modules() -> None:
     """The probe itself works: modules the CLI does import are reported."""
     result = _probe(["--help"], modules=("typer", "click", "not_a_module_xyz"))
     assert result["loaded"] == ["click", "typer"]
+
+
+_PROBE_MODULE = r"""
+import json, sys, importlib
+import typer
+mod = importlib.import_module(sys.argv[1])
+app = typer.Typer()
+app.callback()(lambda: None)
+mod.register(app)
+try:
+    app(args=json.loads(sys.argv[2]))
+except SystemExit as exc:
+    code = exc.code
+else:
+    code = 0
+heavy = json.loads(sys.argv[3])
+print("\n@@" + json.dumps({"code": code, "loaded": sorted(m for m in heavy if m in sys.modules)}))
+"""
+
+
+@pytest.mark.parametrize(
+    "module, argv",
+    [
+        ("lcvn_bench.cli.lcvn_folder", ["import-lcvn", "--help"]),
+        ("lcvn_bench.cli.inspect", ["inspect", "--help"]),
+    ],
+)
+def test_command_module_help_is_light(module: str, argv: list[str]) -> None:
+    """Command groups not (yet) on the root app: their help alone stays light too."""
+    mods = (*HEAVY, "rosbags", "h5py", "pyarrow")
+    proc = subprocess.run(
+        [sys.executable, "-c", _PROBE_MODULE, module, json.dumps(argv), json.dumps(mods)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    help_text, _, tail = proc.stdout.rpartition("\n@@")
+    result = json.loads(tail)
+    assert result["code"] == 0 and "Usage" in help_text
+    assert result["loaded"] == []

@@ -80,12 +80,24 @@ class FakeHub:
                         hub.branches.add(parts[5])
                         return self._send(200, {})
                     if op == "tree":
-                        return self._send(200, [{"type": "file", "path": p, "size": len(b), "oid": "0" * 40}
-                                                for p, b in hub.files.items()])
+                        return self._send(
+                            200,
+                            [
+                                {"type": "file", "path": p, "size": len(b), "oid": "0" * 40}
+                                for p, b in hub.files.items()
+                            ],
+                        )
                     if op == "preupload":
                         files = json.loads(body)["files"]
-                        return self._send(200, {"files": [{"path": f["path"], "uploadMode": "regular",
-                                                           "shouldIgnore": False} for f in files]})
+                        return self._send(
+                            200,
+                            {
+                                "files": [
+                                    {"path": f["path"], "uploadMode": "regular", "shouldIgnore": False}
+                                    for f in files
+                                ]
+                            },
+                        )
                     if op == "commit":
                         for line in body.decode().splitlines():
                             o = json.loads(line)
@@ -93,8 +105,13 @@ class FakeHub:
                                 hub.files[o["value"]["path"]] = base64.b64decode(o["value"]["content"])
                             elif o["key"] == "deletedFile":
                                 hub.files.pop(o["value"]["path"], None)
-                        return self._send(200, {"commitUrl": f"{base}/datasets/org/lcvn/commit/{'a' * 40}",
-                                                "commitOid": "a" * 40})
+                        return self._send(
+                            200,
+                            {
+                                "commitUrl": f"{base}/datasets/org/lcvn/commit/{'a' * 40}",
+                                "commitOid": "a" * 40,
+                            },
+                        )
                 return self._send(404, {"error": f"fake hub: no {method} {path}"})
 
         self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
@@ -110,8 +127,14 @@ class FakeHub:
 def dataset_dir(tmp_path):
     p = write_synthetic_build(tmp_path / "in")
     split_stage(p["segments"], tmp_path / "05")
-    export_dataset(p["store"], p["segments"], p["instructions"], tmp_path / "05", tmp_path / "ds",
-                   private_dir=tmp_path / "priv")
+    export_dataset(
+        p["store"],
+        p["segments"],
+        p["instructions"],
+        tmp_path / "05",
+        tmp_path / "ds",
+        private_dir=tmp_path / "priv",
+    )
     return tmp_path / "ds"
 
 
@@ -125,10 +148,14 @@ def hub():
 def test_upload_folder_through_the_real_client(dataset_dir, hub):
     res = push_dataset(dataset_dir, PushConfig("org/lcvn", endpoint=hub.endpoint, revision="v1"), token=TOKEN)
     assert res.method == "upload_folder" and res.commits == 1
-    assert hub.repos["org/lcvn"]["type"] == "dataset" and hub.repos["org/lcvn"]["private"] is True
+    created = hub.repos["org/lcvn"]
+    assert created["type"] == "dataset"
+    assert created.get("visibility") == "private" or created.get("private") is True
     assert hub.branches == {"v1"}
     assert ("POST", "/api/datasets/org/lcvn/commit/v1") in hub.requests
-    local = {f.relative_to(dataset_dir).as_posix(): f.read_bytes() for f in dataset_dir.rglob("*") if f.is_file()}
+    local = {
+        f.relative_to(dataset_dir).as_posix(): f.read_bytes() for f in dataset_dir.rglob("*") if f.is_file()
+    }
     assert hub.files == local  # every file arrived, byte for byte, nothing else
     assert hub.auth == {f"Bearer {TOKEN}"}
     assert "configs:" in hub.validated["content"]
@@ -197,7 +224,9 @@ class RecordingApi:
         self.calls.append(("create_branch", kw))
 
     def list_repo_tree(self, repo_id, **kw):
-        return [SimpleNamespace(path=p, size=1, lfs=SimpleNamespace(sha256=s)) for p, s in self.remote.items()]
+        return [
+            SimpleNamespace(path=p, size=1, lfs=SimpleNamespace(sha256=s)) for p, s in self.remote.items()
+        ]
 
     def create_commit(self, repo_id, operations, **kw):
         ops = [(type(o).__name__, o.path_in_repo) for o in operations]
@@ -214,8 +243,12 @@ def test_batched_push_resumes_and_opens_one_pr(dataset_dir):
     assert res.method == "batched" and res.skipped == 1 and res.pr_url == "https://hub/pr/1"
     commits = [kw for name, kw in api.calls if name == "create_commit"]
     uploaded = [p for c in commits for kind, p in c["ops"] if kind == "CommitOperationAdd"]
-    assert f"data/{shards[0].name}" not in uploaded and set(uploaded) >= {f"data/{s.name}" for s in shards[1:]}
-    assert commits[-1]["ops"][-2:] == [("CommitOperationAdd", "README.md"),
-                                       ("CommitOperationDelete", "data/old-00000-of-00001.parquet")]
+    assert f"data/{shards[0].name}" not in uploaded and set(uploaded) >= {
+        f"data/{s.name}" for s in shards[1:]
+    }
+    assert commits[-1]["ops"][-2:] == [
+        ("CommitOperationAdd", "README.md"),
+        ("CommitOperationDelete", "data/old-00000-of-00001.parquet"),
+    ]
     assert commits[0]["create_pr"] is True and all(c["revision"] == "refs/pr/1" for c in commits[1:])
     assert not any(name == "create_branch" for name, _ in api.calls)  # a PR needs no branch

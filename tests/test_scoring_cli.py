@@ -23,8 +23,20 @@ def _run(argv: list[str]) -> int:
 def test_score_writes_all_outputs(tmp_path: Path) -> None:
     m, mpath = make_manifest(tmp_path, n=8)
     p = write_lines(tmp_path / "p.jsonl", [header(team="t"), *noisy_episodes(m, 1)])
-    rc = _run(["score", str(p), "--manifest", str(mpath), "--episodes-csv", str(tmp_path / "e.csv"),
-               "--leaderboard-entry", str(tmp_path / "lb.json"), "--plots", str(tmp_path / "plots")])
+    rc = _run(
+        [
+            "score",
+            str(p),
+            "--manifest",
+            str(mpath),
+            "--episodes-csv",
+            str(tmp_path / "e.csv"),
+            "--leaderboard-entry",
+            str(tmp_path / "lb.json"),
+            "--plots",
+            str(tmp_path / "plots"),
+        ]
+    )
     assert rc == 0
     s = json.loads((tmp_path / "scores.json").read_text())
     assert s["protocol"] == {"name": "lcvn-v1", "sha256": load_protocol().sha256}
@@ -34,7 +46,10 @@ def test_score_writes_all_outputs(tmp_path: Path) -> None:
     lb = json.loads((tmp_path / "lb.json").read_text())
     assert lb["method"]["team"] == "t" and lb["metrics"]["navigation"]["ate_m"] == s["navigation"]["ate_m"]
     assert sorted(f.name for f in (tmp_path / "plots").iterdir()) == [
-        "best_trajectory.png", "median_trajectory.png", "worst_trajectory.png"]
+        "best_trajectory.png",
+        "median_trajectory.png",
+        "worst_trajectory.png",
+    ]
 
 
 def test_plots_include_filmstrips_with_imagination(tmp_path: Path) -> None:
@@ -53,6 +68,21 @@ def test_score_from_dataset_dir_and_option_errors(tmp_path: Path, capsys: pytest
     p = write_lines(tmp_path / "p.jsonl", [header(), *noisy_episodes(m, 2)])
     assert _run(["score", str(p), "--dataset", str(tmp_path / "ds"), "--split", "val_seen"]) == 0
     assert _run(["score", str(p)]) == 2
-    assert _run(["score", str(p), "--dataset", str(tmp_path / "ds"), "--split", "val_seen",
-                 "--length-policy", "truncate", "--leaderboard-entry", str(tmp_path / "x.json")]) == 2
+    assert (
+        _run(
+            [
+                "score",
+                str(p),
+                "--dataset",
+                str(tmp_path / "ds"),
+                "--split",
+                "val_seen",
+                "--length-policy",
+                "truncate",
+                "--leaderboard-entry",
+                str(tmp_path / "x.json"),
+            ]
+        )
+        == 2
+    )
     assert "Traceback" not in capsys.readouterr().err

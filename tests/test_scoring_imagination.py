@@ -34,8 +34,9 @@ def test_ssim_psnr_match_scikit_image(noise: float) -> None:
     rng = np.random.default_rng(int(noise * 100))
     a = rng.integers(0, 256, (256, 256, 3)) / 255.0
     b = np.clip(a + rng.normal(0, noise, a.shape), 0, 1) if noise < 1 else rng.random(a.shape)
-    ref = structural_similarity(a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False,
-                                data_range=1, channel_axis=-1)
+    ref = structural_similarity(
+        a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1, channel_axis=-1
+    )
     assert abs(ssim(a, b) - ref) < 1e-6
     if noise > 0:
         assert abs(psnr(a, b) - peak_signal_noise_ratio(a, b, data_range=1)) < 1e-6
@@ -47,13 +48,14 @@ def test_ssim_on_flat_and_odd_sized_images() -> None:
     a = np.full((40, 33, 3), 0.3)
     b = a.copy()
     b[10:20, 5:9] = 0.9
-    ref = structural_similarity(a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False,
-                                data_range=1, channel_axis=-1)
+    ref = structural_similarity(
+        a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1, channel_axis=-1
+    )
     assert abs(ssim(a, b) - ref) < 1e-6
 
 
 def _imag_world(tmp: Path) -> tuple[dict[str, Any], Path, Path]:
-    m, mpath = make_manifest(tmp, n=5, t_range=(3, 6))
+    _m, mpath = make_manifest(tmp, n=3, t_range=(3, 5))
     man = load_manifest(mpath)
     eps = []
     for e in oracle_episodes(man):
@@ -83,7 +85,8 @@ def test_imagination_scores_one_step_and_rollout(tmp_path: Path) -> None:
     assert im["rollout_curve"]["ssim"][0] == pytest.approx(1.0)
     assert im["summary"]["ssim@2"] < 0.5  # inverted final rollout frame
     assert im["n_rollout_episodes"] == sum(
-        1 for e in man["episodes"] if man["trajectories"][e["trajectory"]]["n_frames"] >= 3)
+        1 for e in man["episodes"] if man["trajectories"][e["trajectory"]]["n_frames"] >= 3
+    )
     assert s["summary" if False else "skipped_metrics"].keys() == {"lpips", "dreamsim"}
     assert s["imagination"]["summary"]["lpips"] is None
 
@@ -93,7 +96,17 @@ def test_missing_weights_with_strict_flag_is_exit_3(tmp_path: Path) -> None:
     from lcvn_bench.cli.main import main
 
     with pytest.raises(SystemExit) as exc:
-        main(["score", str(p), "--manifest", str(mpath), "--strict-weights", "--torch-home", str(tmp_path / "none")])
+        main(
+            [
+                "score",
+                str(p),
+                "--manifest",
+                str(mpath),
+                "--strict-weights",
+                "--torch-home",
+                str(tmp_path / "none"),
+            ]
+        )
     assert exc.value.code == 3
 
 

@@ -37,7 +37,9 @@ def test_episodes_poses_actions_and_mean_steps() -> None:
         assert np.array_equal(np.asarray(tr["xy_m"]), xy) and tr["xy_m"][0] == [0.0, 0.0]
         assert np.array_equal(np.asarray(tr["actions"]), geometry.agent_actions(xy, yaw))
     for src in ("recon", "scand"):
-        steps = np.concatenate([np.linalg.norm(np.diff(t.xy_m, axis=0), axis=1) for t in trajs if t.source == src])
+        steps = np.concatenate(
+            [np.linalg.norm(np.diff(t.xy_m, axis=0), axis=1) for t in trajs if t.source == src]
+        )
         assert m["mean_step_m"][src] == pytest.approx(steps.mean(), rel=1e-12)
     ep = next(manifest_episodes(m))
     assert ep.start_frame_jpeg == next(t for t in trajs if t.id == ep.trajectory_id).frames_jpeg[0]
@@ -46,14 +48,40 @@ def test_episodes_poses_actions_and_mean_steps() -> None:
 def test_exclusions_are_listed_with_reasons() -> None:
     trajs = synth_trajectories(4, seed=1)
     bad = [
-        BenchmarkTrajectory("short", "recon", "r", "val_seen", np.zeros((1, 2)), np.zeros(1), [b"x"], 0.25, {"concise": "a"}),
-        BenchmarkTrajectory("nanpose", "recon", "r", "val_seen", np.array([[0, 0], [np.nan, 1]]), np.zeros(2), [b"", b""], 0.25, {"concise": "a"}),
-        BenchmarkTrajectory("still", "recon", "r", "val_seen", np.ones((5, 2)), np.linspace(0, 1, 5), [b""] * 5, 0.25, {"concise": "a"}),
+        BenchmarkTrajectory(
+            "short", "recon", "r", "val_seen", np.zeros((1, 2)), np.zeros(1), [b"x"], 0.25, {"concise": "a"}
+        ),
+        BenchmarkTrajectory(
+            "nanpose",
+            "recon",
+            "r",
+            "val_seen",
+            np.array([[0, 0], [np.nan, 1]]),
+            np.zeros(2),
+            [b"", b""],
+            0.25,
+            {"concise": "a"},
+        ),
+        BenchmarkTrajectory(
+            "still",
+            "recon",
+            "r",
+            "val_seen",
+            np.ones((5, 2)),
+            np.linspace(0, 1, 5),
+            [b""] * 5,
+            0.25,
+            {"concise": "a"},
+        ),
     ]
     m = build_manifest(trajs + bad, "val_seen")
     reasons = {e["id"]: e["reason"] for e in m["excluded"]}
     assert set(reasons) == {"short", "nanpose", "still"}
-    assert "fewer than 2" in reasons["short"] and "non-finite" in reasons["nanpose"] and "zero motion" in reasons["still"]
+    assert (
+        "fewer than 2" in reasons["short"]
+        and "non-finite" in reasons["nanpose"]
+        and "zero motion" in reasons["still"]
+    )
     assert not any(e["trajectory"] in reasons for e in m["episodes"])
 
 
@@ -83,12 +111,24 @@ def test_from_exported_dataset_dir(tmp_path: Path) -> None:
         manifest_from_dataset(tmp_path, "val_unseen")
 
 
-def test_manifest_command_writes_a_loadable_manifest(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_manifest_command_writes_a_loadable_manifest(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from lcvn_bench.cli.main import main
 
     write_dataset(tmp_path / "ds", "val_seen", synth_trajectories(3, seed=7))
     with pytest.raises(SystemExit) as exc:
-        main(["manifest", "--dataset", str(tmp_path / "ds"), "--split", "val_seen", "--out", str(tmp_path / "m.json")])
+        main(
+            [
+                "manifest",
+                "--dataset",
+                str(tmp_path / "ds"),
+                "--split",
+                "val_seen",
+                "--out",
+                str(tmp_path / "m.json"),
+            ]
+        )
     assert exc.value.code == 0
     assert load_manifest(tmp_path / "m.json")["n_episodes"] == 1 + 2 + 3
 
@@ -98,9 +138,17 @@ def _tiny_lcvn_reader(root: Path, split: str) -> Iterator[BenchmarkTrajectory]:
     for d in sorted((root / split).iterdir()):
         data = pickle.loads((d / "traj_data.pkl").read_bytes())
         n = len(data["position"])
-        yield BenchmarkTrajectory(d.name, data["source"], d.name, split, np.asarray(data["position"]),
-                                  np.asarray(data["yaw"]), [(d / f"{i}.jpg").read_bytes() for i in range(n)],
-                                  0.25, dict(data["instructions"]))
+        yield BenchmarkTrajectory(
+            d.name,
+            data["source"],
+            d.name,
+            split,
+            np.asarray(data["position"]),
+            np.asarray(data["yaw"]),
+            [(d / f"{i}.jpg").read_bytes() for i in range(n)],
+            0.25,
+            dict(data["instructions"]),
+        )
 
 
 def test_from_lcvn_folder_split_through_late_import(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -110,8 +158,11 @@ def test_from_lcvn_folder_split_through_late_import(tmp_path: Path, monkeypatch:
             d.mkdir(parents=True)
             for i, f in enumerate(t.frames_jpeg):
                 (d / f"{i}.jpg").write_bytes(f)
-            (d / "traj_data.pkl").write_bytes(pickle.dumps({"position": t.xy_m, "yaw": t.yaw_rad, "source": t.source,
-                                                            "instructions": t.instructions}))
+            (d / "traj_data.pkl").write_bytes(
+                pickle.dumps(
+                    {"position": t.xy_m, "yaw": t.yaw_rad, "source": t.source, "instructions": t.instructions}
+                )
+            )
     if "lcvn_bench.lcvn_folder" not in sys.modules:
         try:
             import lcvn_bench.lcvn_folder  # noqa: F401  (the real reader, once it exists)

@@ -40,9 +40,11 @@ def _loop_metrics(pred, gt, sbar, policy):
     ate = math.sqrt(sum((ph[i][0] - pg[i][0]) ** 2 + (ph[i][1] - pg[i][1]) ** 2 for i in range(n)) / n)
     se = sr = 0.0
     for i in range(n - 1):
+
         def rel(p, i=i):
             dx, dy, c, s = p[i + 1][0] - p[i][0], p[i + 1][1] - p[i][1], math.cos(p[i][2]), math.sin(p[i][2])
             return c * dx + s * dy, -s * dx + c * dy
+
         (ax, ay), (bx, by) = rel(ph), rel(pg)
         se += (ax - bx) ** 2 + (ay - by) ** 2
         sr += _wrap(_wrap(ph[i + 1][2] - ph[i][2]) - _wrap(pg[i + 1][2] - pg[i][2])) ** 2
@@ -59,7 +61,9 @@ def test_metrics_match_plain_loop_implementation(policy: str) -> None:
     for _ in range(60):
         T = int(rng.integers(2, 30))
         L = int(rng.integers(0, 40))
-        gts.append(np.column_stack([rng.uniform(0, 1, T - 1), rng.normal(0, 0.2, T - 1), rng.uniform(-3, 3, T - 1)]))
+        gts.append(
+            np.column_stack([rng.uniform(0, 1, T - 1), rng.normal(0, 0.2, T - 1), rng.uniform(-3, 3, T - 1)])
+        )
         preds.append(np.column_stack([rng.normal(0.3, 0.3, L), rng.normal(0, 0.3, L), rng.uniform(-3, 3, L)]))
         sbars.append(float(rng.uniform(0.1, 2.0)))
     nav = navigation_metrics(preds, gts, sbars, length_policy=policy)
@@ -82,7 +86,7 @@ def test_batch_integration_is_bitwise_geometry_integrate_actions() -> None:
     for i, a in enumerate(acts):
         gxy, gyaw = geometry.integrate_actions(a)
         assert np.array_equal(xy[i, : len(a) + 1], gxy) and np.array_equal(yaw[i, : len(a) + 1], gyaw)
-        assert np.array_equal(xy[i, len(a):], np.repeat(gxy[-1:], 20 - len(a) + 1, 0))  # hold
+        assert np.array_equal(xy[i, len(a) :], np.repeat(gxy[-1:], 20 - len(a) + 1, 0))  # hold
 
 
 def test_integrating_gt_actions_reproduces_gt_poses(tmp_path: Path) -> None:
@@ -108,9 +112,11 @@ def test_gt_oracle_scores_zero_error_and_full_success(tmp_path: Path) -> None:
 
 
 def test_hold_penalises_stopping_early_where_truncate_does_not(tmp_path: Path) -> None:
-    m, mpath = make_manifest(tmp_path, n=6, t_range=(8, 12))
-    eps = [{"id": e["id"], "actions": m["trajectories"][e["trajectory"]]["actions"][:2], "stop": True}
-           for e in m["episodes"]]
+    m, _mpath = make_manifest(tmp_path, n=6, t_range=(8, 12))
+    eps = [
+        {"id": e["id"], "actions": m["trajectories"][e["trajectory"]]["actions"][:2], "stop": True}
+        for e in m["episodes"]
+    ]
     p = write_predictions(tmp_path / "short.jsonl", header(), eps)
     hold = score_predictions(p, m)
     trunc = score_predictions(p, m, length_policy="truncate")
@@ -131,7 +137,9 @@ def test_aggregates_are_means_over_all_episodes_and_breakdowns(tmp_path: Path) -
         sel = [r for r in det.rows if r["source"] == src]
         assert block["n_episodes"] == len(sel)
         assert block["fde_steps"] == pytest.approx(np.mean([r["fde_m"] / m["mean_step_m"][src] for r in sel]))
-    assert det.scores["navigation"]["mean_gt_steps"] == pytest.approx(np.mean([r["gt_steps"] for r in det.rows]))
+    assert det.scores["navigation"]["mean_gt_steps"] == pytest.approx(
+        np.mean([r["gt_steps"] for r in det.rows])
+    )
 
 
 def test_success_threshold_is_strict() -> None:

@@ -27,21 +27,38 @@ def jpeg(rng: np.random.Generator, w: int = 40, h: int = 30) -> bytes:
     return buf.getvalue()
 
 
-def synth_trajectories(n: int, seed: int = 0, split: str = "val_seen", t_range: tuple[int, int] = (3, 14),
-                       sources: tuple[str, ...] = ("recon", "scand"), frames: bool = True) -> list[BenchmarkTrajectory]:
+def synth_trajectories(
+    n: int,
+    seed: int = 0,
+    split: str = "val_seen",
+    t_range: tuple[int, int] = (3, 14),
+    sources: tuple[str, ...] = ("recon", "scand"),
+    frames: bool = True,
+) -> list[BenchmarkTrajectory]:
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
         src = sources[i % len(sources)]
         t = int(rng.integers(*t_range))
-        acts = np.column_stack([rng.uniform(0.05, 0.5, t - 1), rng.normal(0, 0.05, t - 1), rng.normal(0, 0.2, t - 1)])
+        acts = np.column_stack(
+            [rng.uniform(0.05, 0.5, t - 1), rng.normal(0, 0.05, t - 1), rng.normal(0, 0.2, t - 1)]
+        )
         xy, yaw = geometry.integrate_actions(acts, rng.normal(0, 50, 2), float(rng.uniform(-np.pi, np.pi)))
         styles = STYLES[: 1 + i % 3]
-        out.append(BenchmarkTrajectory(
-            id=f"{src}_traj_{split}_{i:04d}", source=src, recording_id=f"{src}/rec{i}", split=split,
-            xy_m=xy, yaw_rad=yaw, frames_jpeg=[jpeg(rng) for _ in range(t)] if frames else [b""] * t,
-            step_scale_m=MEAN_STEP_M[src], instructions={s: f"{s} instruction {i}" for s in styles},
-            instruction_status={s: "accepted" for s in styles}))
+        out.append(
+            BenchmarkTrajectory(
+                id=f"{src}_traj_{split}_{i:04d}",
+                source=src,
+                recording_id=f"{src}/rec{i}",
+                split=split,
+                xy_m=xy,
+                yaw_rad=yaw,
+                frames_jpeg=[jpeg(rng) for _ in range(t)] if frames else [b""] * t,
+                step_scale_m=MEAN_STEP_M[src],
+                instructions={s: f"{s} instruction {i}" for s in styles},
+                instruction_status={s: "accepted" for s in styles},
+            )
+        )
     return out
 
 
@@ -71,19 +88,31 @@ def write_dataset(root: Path, split: str, trajs: list[BenchmarkTrajectory], answ
 
 def make_manifest(tmp: Path, n: int = 12, seed: int = 0, **kw: Any) -> tuple[dict[str, Any], Path]:
     trajs = synth_trajectories(n, seed, **kw)
-    m = build_manifest(trajs, "val_seen", dataset="synthetic", other_split_ids={"test": ["recon_traj_test_9999"]})
+    m = build_manifest(
+        trajs, "val_seen", dataset="synthetic", other_split_ids={"test": ["recon_traj_test_9999"]}
+    )
     path = write_manifest(m, tmp / "val_seen.manifest.json")
     return m, path
 
 
-def header(split: str = "val_seen", imagination: dict[str, Any] | None = None, **method: Any) -> dict[str, Any]:
-    return {"format": "lcvn-bench/predictions", "format_version": 1, "split": split,
-            "method": {"name": "test-method", **method}, "imagination": imagination, "extra": {}}
+def header(
+    split: str = "val_seen", imagination: dict[str, Any] | None = None, **method: Any
+) -> dict[str, Any]:
+    return {
+        "format": "lcvn-bench/predictions",
+        "format_version": 1,
+        "split": split,
+        "method": {"name": "test-method", **method},
+        "imagination": imagination,
+        "extra": {},
+    }
 
 
 def oracle_episodes(m: dict[str, Any]) -> list[dict[str, Any]]:
-    return [{"id": e["id"], "actions": m["trajectories"][e["trajectory"]]["actions"], "stop": True}
-            for e in m["episodes"]]
+    return [
+        {"id": e["id"], "actions": m["trajectories"][e["trajectory"]]["actions"], "stop": True}
+        for e in m["episodes"]
+    ]
 
 
 def noisy_episodes(m: dict[str, Any], seed: int) -> list[dict[str, Any]]:
@@ -102,17 +131,24 @@ def write_lines(path: Path, objs: list[Any]) -> Path:
     return path
 
 
-def png(path: Path, arr: np.ndarray | None = None, size: tuple[int, int] = (256, 256), mode: str = "RGB",
-        seed: int = 0) -> Path:
+def png(
+    path: Path,
+    arr: np.ndarray | None = None,
+    size: tuple[int, int] = (256, 256),
+    mode: str = "RGB",
+    seed: int = 0,
+) -> Path:
     if arr is None:
         # smooth gradients compress well (fast to write) and still differ between seeds
         yy, xx = np.mgrid[0 : size[1], 0 : size[0]]
-        arr = np.stack([(xx + seed) % 256, (yy * 2 + seed) % 256, (xx + yy + 3 * seed) % 256], -1).astype(np.uint8)
+        arr = np.stack([(xx + seed) % 256, (yy * 2 + seed) % 256, (xx + yy + 3 * seed) % 256], -1).astype(
+            np.uint8
+        )
     img = Image.fromarray(arr)
     if mode != "RGB":
         img = img.convert(mode)
     path.parent.mkdir(parents=True, exist_ok=True)
-    img.save(path, format="PNG")
+    img.save(path, format="PNG", compress_level=1)  # fast to write
     return path
 
 

@@ -31,7 +31,10 @@ def spot(tmp_path_factory):
     log = make_log(cam_hz=15, odom_hz=50, size=(320, 180))
     bag = root / "random_mdps" / "A_Spot_Test.bag"
     write_scand_bag(
-        bag, log, robot="spot", copies=[(root / "ros2" / "A_Spot_Test_db3", "sqlite3"), (root / "ros2" / "A_Spot_Test_mcap", "mcap")]
+        bag,
+        log,
+        robot="spot",
+        copies=[(root / "ros2" / "A_Spot_Test_db3", "sqlite3"), (root / "ros2" / "A_Spot_Test_mcap", "mcap")],
     )
     return root, bag, log
 
@@ -114,7 +117,9 @@ def test_tartan_offset_raw_bgr8_and_unknown_type(tmp_path, monkeypatch):
     write_tartan_drive_bag(bag, log, imu_hz=100)
     seen: list[str] = []
     orig = bagread._AnyBag.deserialize
-    monkeypatch.setattr(bagread._AnyBag, "deserialize", lambda self, raw, typ: (seen.append(typ), orig(self, raw, typ))[1])
+    monkeypatch.setattr(
+        bagread._AnyBag, "deserialize", lambda self, raw, typ: (seen.append(typ), orig(self, raw, typ))[1]
+    )
     trajs, rep = ingest_recording(bag, "tartan_drive")
     assert "racepak_msgs/msg/rp_controls" not in seen and "sensor_msgs/msg/Imu" not in seen
     assert trajs[0].traj_id == "20210902_heightmaps_1_20210902_29_0"
@@ -127,7 +132,9 @@ def test_tartan_offset_raw_bgr8_and_unknown_type(tmp_path, monkeypatch):
     rgb = np.asarray(Image.open(io.BytesIO(trajs[0].frames_jpeg[0])).convert("RGB")).astype(int)
     assert rgb[60, 10, 0] > 200 and rgb[60, 10, 2] < 60
     # without the offset almost every step looks backwards (or sideways) and nearly nothing survives
-    no_offset = BagSourceReader(tartan_drive.PRESET.__class__(**{**tartan_drive.PRESET.__dict__, "yaw_offset_rad": 0.0}))
+    no_offset = BagSourceReader(
+        tartan_drive.PRESET.__class__(**{**tartan_drive.PRESET.__dict__, "yaw_offset_rad": 0.0})
+    )
     samples = no_offset.read(bag, IngestConfig())
     _, rep0 = build_trajectories(samples, no_offset, IngestConfig(), recording_id="x", id_base="x")
     # (only the left arc survives: there the -90 degree heading still has a positive forward part)
@@ -175,7 +182,7 @@ def test_bag_without_topics_reports_missing_topic(tmp_path):
     log = make_log(duration_s=4)
     bag = tmp_path / "x" / "00000001.bag"
     write_huron_bag(bag, log)
-    with pytest.raises(SourceError, match="missing topic.*image topic"):
+    with pytest.raises(SourceError, match=r"missing topic.*image topic"):
         ingest_recording(bag, "scand")
 
 

@@ -33,7 +33,13 @@ def _grey(jpeg):
 def test_recon_rows_extra_groups_and_synthetic_4hz(tmp_path):
     xy, yaw = _rows()
     pos = np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
-    f = write_recon_hdf5(tmp_path / "recon_release" / "jackal_2019-08-06-14-12-43_19_r00.hdf5", FlatFrames(len(xy), 160, 120), pos, yaw, yaw_2d=True)
+    f = write_recon_hdf5(
+        tmp_path / "recon_release" / "jackal_2019-08-06-14-12-43_19_r00.hdf5",
+        FlatFrames(len(xy), 160, 120),
+        pos,
+        yaw,
+        yaw_2d=True,
+    )
     with h5py.File(f) as h:
         assert "collision" in h and "gps" in h and h["jackal/yaw"].shape == (len(xy), 1)
     trajs, rep = ingest_recording(f, "recon")
@@ -45,14 +51,20 @@ def test_recon_rows_extra_groups_and_synthetic_4hz(tmp_path):
         assert np.allclose([_grey(j) for j in t.frames_jpeg], [level_of(i) for i in k], atol=2)
     # the paper's backward filter is applied to ReCon by default: the reverse stretch is cut
     assert rep.cut_steps.get("backwards", 0) > 0
-    whole, rep_ref = ingest_recording(f, "recon", IngestConfig(recon_backward_filter=False))
+    whole, _ = ingest_recording(f, "recon", IngestConfig(recon_backward_filter=False))
     assert len(whole) == 1 and len(whole[0]) == len(xy)  # reference: the whole file, one trajectory
 
 
 def test_recon_nul_padding_and_frames_at_output_size_kept(tmp_path):
     xy, yaw = _rows(20)
     jpegs = [encode_jpeg(FlatFrames(20, 160, 120)[i]) for i in range(20)]
-    f = write_recon_hdf5(tmp_path / "recon_release" / "jackal_a_1_r00.hdf5", jpegs, np.c_[xy, np.zeros(20)], yaw, extra_groups=False)
+    f = write_recon_hdf5(
+        tmp_path / "recon_release" / "jackal_a_1_r00.hdf5",
+        jpegs,
+        np.c_[xy, np.zeros(20)],
+        yaw,
+        extra_groups=False,
+    )
     trajs, _ = ingest_recording(f, "recon")
     k = trajs[0].t_ns // 250_000_000
     assert trajs[0].frames_jpeg == [jpegs[i] for i in k]  # NUL padding stripped, bytes unchanged
@@ -63,7 +75,13 @@ def test_recon_nan_pose_and_corrupt_row(tmp_path):
     xy[10] = np.nan
     jpegs = [encode_jpeg(FlatFrames(40, 160, 120)[i]) for i in range(40)]
     jpegs[25] = jpegs[25][: len(jpegs[25]) // 3]
-    f = write_recon_hdf5(tmp_path / "recon_release" / "jackal_b_1_r00.hdf5", jpegs, np.c_[xy, np.zeros(40)], yaw, extra_groups=False)
+    f = write_recon_hdf5(
+        tmp_path / "recon_release" / "jackal_b_1_r00.hdf5",
+        jpegs,
+        np.c_[xy, np.zeros(40)],
+        yaw,
+        extra_groups=False,
+    )
     trajs, rep = ingest_recording(f, "recon", IngestConfig(recon_backward_filter=False))
     assert rep.dropped_frames["nan_pose"] == 1 and rep.dropped_frames["corrupt_jpeg"] == 1
     assert [(int(t.t_ns[0]) // 250_000_000, len(t)) for t in trajs] == [(0, 10), (11, 14), (26, 14)]
@@ -77,7 +95,9 @@ def test_recon_not_hdf5_is_reported(tmp_path):
 
 def test_go_stanford_yaw_t1_and_ids(tmp_path):
     xy, yaw = _rows(60)
-    folder = write_go_stanford_folder(tmp_path / "no29vc_35", FlatFrames(60, 160, 120), xy, yaw, yaw_shape_t1=True)
+    folder = write_go_stanford_folder(
+        tmp_path / "no29vc_35", FlatFrames(60, 160, 120), xy, yaw, yaw_shape_t1=True
+    )
     trajs, rep = ingest_recording(folder, "go_stanford")
     assert trajs[0].traj_id == "no29vc_35_0" and trajs[0].step_scale_m == 0.12
     for t in trajs:
@@ -88,8 +108,10 @@ def test_go_stanford_yaw_t1_and_ids(tmp_path):
 
 def test_go_stanford_missing_pickle_is_reported(tmp_path):
     xy, yaw = _rows(10)
-    folder = write_go_stanford_folder(tmp_path / "sim22h_0", FlatFrames(10, 160, 120), xy, yaw, omit_pickle=True)
-    with pytest.raises(SourceError, match="no traj_data.pkl"):
+    folder = write_go_stanford_folder(
+        tmp_path / "sim22h_0", FlatFrames(10, 160, 120), xy, yaw, omit_pickle=True
+    )
+    with pytest.raises(SourceError, match=r"no traj_data\.pkl"):
         ingest_recording(folder, "go_stanford")
 
 
@@ -99,7 +121,9 @@ class _Evil:
 
 
 def test_restricted_unpickler_allows_arrays_refuses_code():
-    ok = restricted_load(pickle.dumps({"position": np.zeros((3, 2)), "yaw": np.ones(3, np.float32), "n": [1, 2.0]}))
+    ok = restricted_load(
+        pickle.dumps({"position": np.zeros((3, 2)), "yaw": np.ones(3, np.float32), "n": [1, 2.0]})
+    )
     assert ok["position"].shape == (3, 2) and ok["yaw"].dtype == np.float32
     for proto in (2, 5):
         assert restricted_load(pickle.dumps(np.arange(4), protocol=proto)).tolist() == [0, 1, 2, 3]

@@ -24,10 +24,17 @@ def test_detect_each_native_layout(tmp_path):
     write_scand_bag(tmp_path / "scand" / "random_mdps" / "A_Spot_x.bag", log)
     write_huron_bag(tmp_path / "huron" / "Feb-21-2023-s" / "00000003.bag", log)
     write_tartan_drive_bag(tmp_path / "td" / "20210902_heightmaps_1" / "20210902_4.bag", log, imu_hz=20)
-    write_recon_hdf5(tmp_path / "recon_release" / "jackal_a_0_r00.hdf5", FlatFrames(4, 16, 12), np.zeros((4, 3)), np.zeros(4))
+    write_recon_hdf5(
+        tmp_path / "recon_release" / "jackal_a_0_r00.hdf5",
+        FlatFrames(4, 16, 12),
+        np.zeros((4, 3)),
+        np.zeros(4),
+    )
     write_not_hdf5(tmp_path / "recon_release" / "jackal_b_0_r00.hdf5")
     write_go_stanford_folder(tmp_path / "go" / "no3_1", FlatFrames(4, 16, 12), np.zeros((4, 2)), np.zeros(4))
-    write_go_stanford_folder(tmp_path / "go" / "no3_2", FlatFrames(4, 16, 12), np.zeros((4, 2)), np.zeros(4), omit_pickle=True)
+    write_go_stanford_folder(
+        tmp_path / "go" / "no3_2", FlatFrames(4, 16, 12), np.zeros((4, 2)), np.zeros(4), omit_pickle=True
+    )
     # a bag in a folder that says nothing: its topics decide (these are HuRoN's)
     write_huron_bag(tmp_path / "misc" / "run.bag", log)
     (tmp_path / "misc" / "notes.txt").write_text("x")
@@ -65,6 +72,8 @@ def test_match_layout_says_why_not(tmp_path):
 def test_custom_preset_claims_its_bags(tmp_path):
     log = make_log(duration_s=3, size=(64, 48))
     write_huron_bag(tmp_path / "mine" / "00000001.bag", log)  # 8 digits, but the user says it is theirs
-    preset = BagPreset("mybot", ("/fisheye_image/compressed",), ("/odometry",), mean_step_m=0.3, id_prefix="mybot")
+    preset = BagPreset(
+        "mybot", ("/fisheye_image/compressed",), ("/odometry",), mean_step_m=0.3, id_prefix="mybot"
+    )
     found = detect_sources(tmp_path, custom=preset)
     assert list(found) == ["mybot"]

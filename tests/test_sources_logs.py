@@ -16,7 +16,14 @@ from lcvn_bench.rawformats.log import SensorLog
 T0_NS = 1_650_000_000_000_000_000
 
 # (duration s, speed m/s, turn rate rad/s): forward, left arc, stop, reverse, right arc, forward
-SEGMENTS = [(5.0, 1.0, 0.0), (4.0, 1.0, 0.4), (2.0, 0.0, 0.0), (2.0, -0.6, 0.0), (4.0, 1.0, -0.5), (5.0, 1.0, 0.0)]
+SEGMENTS = [
+    (5.0, 1.0, 0.0),
+    (4.0, 1.0, 0.4),
+    (2.0, 0.0, 0.0),
+    (2.0, -0.6, 0.0),
+    (4.0, 1.0, -0.5),
+    (5.0, 1.0, 0.0),
+]
 DURATION_S = sum(s[0] for s in SEGMENTS)
 
 

@@ -61,7 +61,9 @@ def test_time_gap_in_camera_cuts(tmp_path):
     assert len(trajs) == 2
     assert trajs[0].t_ns[-1] < log.image_t_ns[0] + 3.5e9 < trajs[1].t_ns[0]
     # the frames before the gap are not duplicated across it
-    _, rep_loose = ingest_recording(tmp_path / "random_mdps" / "g.bag", "scand", IngestConfig(max_stale_s=3.0))
+    _, rep_loose = ingest_recording(
+        tmp_path / "random_mdps" / "g.bag", "scand", IngestConfig(max_stale_s=3.0)
+    )
     assert rep_loose.dropped_frames.get("time_gap", 0) == 0 and rep_loose.duplicates >= 6
 
 
@@ -108,7 +110,9 @@ def test_broken_custom_type_definition_does_not_stop_the_bag(tmp_path):
     out = tmp_path / "random_mdps" / "typed.bag"
     with Reader(path) as r, Writer(out) as w:
         conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=ts) for c in r.connections}
-        vendor = w.add_connection("racepak/rp_vendor", "vendor_msgs/msg/Blob", msgdef="float32 value\n", md5sum="0" * 32)
+        vendor = w.add_connection(
+            "racepak/rp_vendor", "vendor_msgs/msg/Blob", msgdef="float32 value\n", md5sum="0" * 32
+        )
         for c, t, raw in r.messages():
             w.write(conns[c.id], t, raw)
         w.write(vendor, r.start_time, b"\0\0\0\0")
@@ -116,7 +120,7 @@ def test_broken_custom_type_definition_does_not_stop_the_bag(tmp_path):
 
     with pytest.raises(AnyReaderError, match="hash mismatch"), AnyReader([out]):
         pass
-    trajs, rep = ingest_recording(out, "scand")
+    trajs, _ = ingest_recording(out, "scand")
     ref, _ = ingest_recording(path, "scand")
     assert len(trajs) == len(ref) >= 1
     for a, b in zip(trajs, ref, strict=True):
@@ -127,7 +131,9 @@ def test_topics_without_leading_slash_match(tmp_path):
     log = make_log(duration_s=6)
     img = compressed_image_stream("image_raw/compressed", log, "camera")
     odom = odometry_stream("odom", log)
-    trajs, rep = ingest_recording(_spot(tmp_path / "random_mdps" / "ns.bag", log, img=img, odom=odom), "scand")
+    trajs, rep = ingest_recording(
+        _spot(tmp_path / "random_mdps" / "ns.bag", log, img=img, odom=odom), "scand"
+    )
     assert trajs and rep.info["image_topic"] == "/image_raw/compressed"
 
 
@@ -136,7 +142,9 @@ def _pose_stamped_stream(topic, log):
         T = ts.types
         q = (0.0, 0.0, math.sin(log.odom_yaw_rad[i] / 2), math.cos(log.odom_yaw_rad[i] / 2))
         pose = T["geometry_msgs/msg/Pose"](
-            position=T["geometry_msgs/msg/Point"](x=float(log.odom_xy_m[i, 0]), y=float(log.odom_xy_m[i, 1]), z=0.0),
+            position=T["geometry_msgs/msg/Point"](
+                x=float(log.odom_xy_m[i, 0]), y=float(log.odom_xy_m[i, 1]), z=0.0
+            ),
             orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
         )
         return T["geometry_msgs/msg/PoseStamped"](header=header(ts, stamp, "map", seq), pose=pose)
@@ -147,12 +155,16 @@ def _pose_stamped_stream(topic, log):
 def test_custom_robot_toml_pose_stamped(tmp_path):
     log = make_log(duration_s=8, yaw_offset_rad=math.radians(-90))
     bags = tmp_path / "raw" / "site_a"
-    streams = [compressed_image_stream("/front/image/compressed", log, "cam"), _pose_stamped_stream("/slam/pose", log)]
+    streams = [
+        compressed_image_stream("/front/image/compressed", log, "cam"),
+        _pose_stamped_stream("/slam/pose", log),
+    ]
     write_bag(targets(bags / "run_01.bag", None), streams)
     cfg = tmp_path / "robot.toml"
     cfg.write_text(
         '[source]\nname = "myrobot"\nimage_topic = "/front/image/compressed"\npose_topic = "/slam/pose"\n'
-        'yaw_offset_deg = 90\nmean_step_m = 0.3\nid_prefix = "myrobot"\n\n[ingest]\nwidth = 320\nheight = 240\n'
+        'yaw_offset_deg = 90\nmean_step_m = 0.3\nid_prefix = "myrobot"\n\n'
+        "[ingest]\nwidth = 320\nheight = 240\n"
     )
     preset, config = load_custom_config(cfg)
     assert preset is not None and config.width == 320
@@ -175,7 +187,20 @@ def test_custom_robot_json_tf(tmp_path):
     ]
     write_bag(targets(tmp_path / "tfbot" / "a.bag", None), streams)
     cfg = tmp_path / "tf.json"
-    cfg.write_text(json.dumps({"source": {"name": "tfbot", "image_topic": "/cam/compressed", "pose_topic": "/tf", "parent_frame": "odom", "child_frame": "base_link", "mean_step_m": 0.25}}))
+    cfg.write_text(
+        json.dumps(
+            {
+                "source": {
+                    "name": "tfbot",
+                    "image_topic": "/cam/compressed",
+                    "pose_topic": "/tf",
+                    "parent_frame": "odom",
+                    "child_frame": "base_link",
+                    "mean_step_m": 0.25,
+                }
+            }
+        )
+    )
     preset, config = load_custom_config(cfg)
     trajs, rep = ingest_recording(tmp_path / "tfbot" / "a.bag", "tfbot", config, custom=preset)
     assert trajs and rep.info["pose_type"] == "tf2_msgs/msg/TFMessage"
@@ -184,7 +209,9 @@ def test_custom_robot_json_tf(tmp_path):
         idx = np.searchsorted(log.odom_t_ns, t.t_ns, side="right") - 1
         assert np.allclose(t.xy_m, log.odom_xy_m[idx], atol=0.05)
     bad = tmp_path / "bad.toml"
-    bad.write_text('[source]\nname = "x"\nimage_topic = "/cam/compressed"\npose_topic = "/tf"\nmean_step_m = 0.2\n')
+    bad.write_text(
+        '[source]\nname = "x"\nimage_topic = "/cam/compressed"\npose_topic = "/tf"\nmean_step_m = 0.2\n'
+    )
     preset_bad, _ = load_custom_config(bad)
     with pytest.raises(ConfigError, match="child_frame"):
         ingest_recording(tmp_path / "tfbot" / "a.bag", "x", config, custom=preset_bad)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import pyarrow as pa
 import pytest
@@ -13,7 +13,7 @@ from lcvn_bench.verify.stats import levenshtein, normalised_edit_distance, pairw
 
 
 def ref_distance(a: str, b: str) -> int:
-    @lru_cache(maxsize=None)
+    @cache
     def d(i: int, j: int) -> int:
         if i == 0 or j == 0:
             return i + j

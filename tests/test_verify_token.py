@@ -38,7 +38,7 @@ def test_config_repr_and_public_hide_the_token(monkeypatch) -> None:
 class _EchoAuth(BaseHTTPRequestHandler):
     """A server that rejects every request and echoes the credentials it got (the worst case)."""
 
-    def do_GET(self) -> None:  # noqa: N802
+    def do_GET(self) -> None:
         body = json.dumps({"detail": f"invalid token: {self.headers.get('Authorization')}"}).encode()
         self.send_response(401)
         self.send_header("Content-Type", "application/json")

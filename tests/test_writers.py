@@ -40,6 +40,12 @@ def _topics(path: Path) -> dict[str, tuple[str, int]]:
         return {c.topic: (c.msgtype, c.msgcount) for c in r.connections}
 
 
+def _decode(data: object) -> np.ndarray:
+    img = cv2.imdecode(np.asarray(data, np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None, "not a JPEG"
+    return img
+
+
 @pytest.fixture(scope="module")
 def spot_log():
     return make_log("scand", seed=1, duration_s=6.0, width=128, height=72, robot="spot")
@@ -57,7 +63,7 @@ def test_scand_spot_bag_matches_log(tmp_path: Path, spot_log) -> None:
     hdr = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in imgs]
     np.testing.assert_array_equal(hdr, t_img)  # header stamp = record time
     assert imgs[0].format == JPEG_FORMAT
-    frame = cv2.imdecode(np.asarray(imgs[3].data), cv2.IMREAD_COLOR)[:, :, ::-1]
+    frame = _decode(imgs[3].data)[:, :, ::-1]
     assert frame.shape == (72, 128, 3)  # 16:9
     # JPEG is lossy: compare with the rendered frame loosely.
     assert np.abs(frame.astype(int) - spot_log.images[3].astype(int)).mean() < 6
@@ -127,7 +133,7 @@ def test_huron_bag(tmp_path: Path) -> None:
     t_odo, _ = _read(bag, "/odometry")
     assert 2.7 < 1e9 / np.median(np.diff(t_img)) < 3.3
     assert 18 < 1e9 / np.median(np.diff(t_odo)) < 22
-    frame = cv2.imdecode(np.asarray(imgs[5].data), cv2.IMREAD_COLOR)
+    frame = _decode(imgs[5].data)
     assert frame.shape == (72, 96, 3)
     assert frame[:3, :3].max() < 10 and frame[36, 48].max() > 30  # circular fisheye mask
 
@@ -169,7 +175,7 @@ def test_recon_hdf5_layout(tmp_path: Path) -> None:
         size, short = rgb.dtype.itemsize, int(np.argmin(lengths))
         chunk = rows.tobytes()[short * size : (short + 1) * size]  # the stored, padded row
         assert chunk.endswith(b"\0") and chunk.rstrip(b"\0") == rows[short]
-        img = cv2.imdecode(np.frombuffer(rows[1], np.uint8), cv2.IMREAD_COLOR)
+        img = _decode(np.frombuffer(rows[1], np.uint8))
         assert img.shape == (120, 160, 3)
         assert f["jackal/position"].shape == (n, 3) and f["jackal/position"].dtype == np.float64
         assert f["jackal/yaw"].shape == (n,) and f["jackal/yaw"].dtype == np.float64
@@ -179,7 +185,14 @@ def test_recon_hdf5_layout(tmp_path: Path) -> None:
         assert not [x for x in names if "time" in x or "stamp" in x]
         for g in ("collision/any", "gps/latlong", "commands/linear_velocity", "lidar", "images/thermal"):
             assert g in f, g
-    p2 = write_recon_hdf5(tmp_path / "b.hdf5", [bytes(r) for r in rows[:3]], np.zeros((3, 3)), np.zeros(3), yaw_2d=True, extra_groups=False)
+    p2 = write_recon_hdf5(
+        tmp_path / "b.hdf5",
+        [bytes(r) for r in rows[:3]],
+        np.zeros((3, 3)),
+        np.zeros(3),
+        yaw_2d=True,
+        extra_groups=False,
+    )
     with h5py.File(p2, "r") as f:
         assert f["jackal/yaw"].shape == (3, 1) and "lidar" not in f
     bad = write_not_hdf5(tmp_path / "broken.hdf5")
@@ -195,9 +208,13 @@ def test_go_stanford_folders(tmp_path: Path) -> None:
     assert traj["position"].shape == (n, 2) and traj["position"].dtype == np.float64
     assert traj["yaw"].shape == (n,) and traj["yaw"].dtype == np.float64
     np.testing.assert_array_equal(traj["yaw"], log.odom_yaw_rad)
-    d2 = write_go_stanford_folder(tmp_path / "t1", log.images[:4], log.odom_xy_m[:4], log.odom_yaw_rad[:4], yaw_shape_t1=True)
+    d2 = write_go_stanford_folder(
+        tmp_path / "t1", log.images[:4], log.odom_xy_m[:4], log.odom_yaw_rad[:4], yaw_shape_t1=True
+    )
     assert pickle.loads((d2 / "traj_data.pkl").read_bytes())["yaw"].shape == (4, 1)
-    d3 = write_go_stanford_folder(tmp_path / "nop", log.images[:4], log.odom_xy_m[:4], log.odom_yaw_rad[:4], omit_pickle=True)
+    d3 = write_go_stanford_folder(
+        tmp_path / "nop", log.images[:4], log.odom_xy_m[:4], log.odom_yaw_rad[:4], omit_pickle=True
+    )
     assert not (d3 / "traj_data.pkl").exists() and len(list(d3.glob("*.jpg"))) == 4
 
 
@@ -205,7 +222,11 @@ def test_writers_are_deterministic(tmp_path: Path) -> None:
     log = make_log("scand", seed=8, duration_s=3.0, width=64, height=36, robot="spot")
     rlog = make_log("recon", seed=8, duration_s=4.0)
     for k in ("a", "b"):
-        write_scand_bag(tmp_path / k / "x.bag", log, copies=[(tmp_path / k / "db", "sqlite3"), (tmp_path / k / "mc", "mcap")])
+        write_scand_bag(
+            tmp_path / k / "x.bag",
+            log,
+            copies=[(tmp_path / k / "db", "sqlite3"), (tmp_path / k / "mc", "mcap")],
+        )
         write_recon_from_log(tmp_path / k / "x.hdf5", rlog)
         if k == "a":
             time.sleep(1.1)  # file times would differ by a second

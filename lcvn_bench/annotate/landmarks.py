@@ -27,14 +27,20 @@ Palette = Mapping[str, tuple[int, int, int]]
 
 @dataclass(frozen=True)
 class ColorConfig:
-    tolerance: float = 40.0  # max Euclidean RGB distance of a pixel to the palette colour
+    # A pixel p matches palette colour c when p is close to the line through c scaled by shading:
+    # min over s in [min_shade, max_shade] of |p - s c| <= tolerance. Rendered (and real) surfaces are
+    # the base colour times a shading factor (face orientation, distance), so plain RGB distance
+    # would miss the darker faces of bright colours.
+    tolerance: float = 22.0
+    min_shade: float = 0.62  # floor: keeps a dark floor from matching a gray landmark
+    max_shade: float = 1.1
     min_area_px: int = 24  # connected components smaller than this are noise (at 160x120)
     min_area_frac: float = 0.0  # alternatively a fraction of the frame area (the larger of the two wins)
     max_per_name: int = 1  # keep the largest N components of one colour per frame
 
     def __post_init__(self) -> None:
-        if self.tolerance <= 0 or self.min_area_px < 1:
-            raise ConfigError("landmarks: tolerance must be > 0 and min_area_px >= 1")
+        if self.tolerance <= 0 or self.min_area_px < 1 or not 0 < self.min_shade <= self.max_shade:
+            raise ConfigError("landmarks: need tolerance > 0, min_area_px >= 1, 0 < min_shade <= max_shade")
 
 
 def demo_palette() -> dict[str, tuple[int, int, int]]:
@@ -53,31 +59,54 @@ def decode_rgb(jpeg: bytes) -> np.ndarray:
         return np.asarray(im.convert("RGB"))
 
 
+_LUT_BITS = 5  # 32 levels per channel: 32768-entry lookup table, finer than JPEG noise matters
+
+
+def _palette_lut(palette: Palette, config: ColorConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per quantised RGB value: index of the matching palette colour (-1 none) and its residual."""
+    q = 1 << _LUT_BITS
+    step = 256 // q
+    grid = (np.arange(q) * step + step / 2).astype(np.float64)
+    px = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)  # (q^3, 3)
+    cols = np.asarray(list(palette.values()), dtype=np.float64)  # (K, 3)
+    s = np.clip(px @ cols.T / np.maximum((cols**2).sum(1), 1.0), config.min_shade, config.max_shade)  # (q^3, K)
+    resid = np.linalg.norm(px[:, None, :] - s[..., None] * cols[None], axis=2)
+    best = resid.argmin(axis=1)
+    r = resid[np.arange(len(px)), best]
+    return np.where(r <= config.tolerance, best, -1).astype(np.int16), r.astype(np.float32)
+
+
+_LUT_CACHE: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+
 def detect_colors(rgb: np.ndarray, palette: Palette, config: ColorConfig = ColorConfig()) -> list[dict[str, Any]]:
     """Palette landmarks visible in one RGB frame (H, W, 3): name, confidence, bbox [x0, y0, x1, y1]."""
     import cv2
 
+    key = repr((sorted(palette.items()), config))
+    if key not in _LUT_CACHE:
+        _LUT_CACHE[key] = _palette_lut(palette, config)
+    lut, resid = _LUT_CACHE[key]
     h, w = rgb.shape[:2]
-    px = rgb.reshape(-1, 3).astype(np.float32)
+    shift = 8 - _LUT_BITS
+    q = rgb >> shift
+    code = (q[..., 0].astype(np.int32) << (2 * _LUT_BITS)) | (q[..., 1].astype(np.int32) << _LUT_BITS) | q[..., 2]
+    label = lut[code]  # (H, W) palette index or -1
     min_area = max(config.min_area_px, int(config.min_area_frac * h * w))
     names = list(palette)
-    colours = np.asarray([palette[n] for n in names], dtype=np.float32)  # (K, 3)
-    dist = np.linalg.norm(px[:, None, :] - colours[None, :, :], axis=2)  # (H*W, K)
-    nearest = dist.argmin(axis=1)
     out = []
-    for k, name in enumerate(names):
-        # A pixel belongs to a colour only if that is its nearest palette colour (gray door vs white cabinet).
-        mask = ((nearest == k) & (dist[:, k] <= config.tolerance)).reshape(h, w).astype(np.uint8)
-        if int(mask.sum()) < min_area:
+    present, counts = np.unique(label[label >= 0], return_counts=True)
+    for k, count in zip(present, counts, strict=True):
+        if count < min_area:
             continue
+        mask = (label == k).astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        comps = [(int(stats[i, cv2.CC_STAT_AREA]), i) for i in range(1, n)]
-        comps = sorted((c for c in comps if c[0] >= min_area), reverse=True)[: config.max_per_name]
-        for area, i in comps:
+        comps = sorted(((int(stats[i, cv2.CC_STAT_AREA]), i) for i in range(1, n)), reverse=True)
+        for area, i in [c for c in comps if c[0] >= min_area][: config.max_per_name]:
             x, y, bw, bh = (int(v) for v in stats[i, :4])
-            d = dist[:, k].reshape(h, w)[labels == i].mean()
-            conf = min(1.0, area / (4.0 * min_area)) * (1.0 - 0.5 * float(d) / config.tolerance)
-            out.append({"name": name, "confidence": round(conf, 3), "bbox": [x, y, x + bw, y + bh]})
+            d = float(resid[code[labels == i]].mean())
+            conf = min(1.0, area / (4.0 * min_area)) * (1.0 - 0.5 * d / config.tolerance)
+            out.append({"name": names[int(k)], "confidence": round(conf, 3), "bbox": [x, y, x + bw, y + bh]})
     return out
 
 
@@ -132,10 +161,6 @@ class LandmarkReport:
     failed: list[str] = field(default_factory=list)  # "traj_id: why" for VLM requests that failed
     seconds: float = 0.0
     out_path: str = ""
-
-
-def _empty_row(traj_id: str) -> dict[str, Any]:
-    return {"traj_id": traj_id}
 
 
 def landmarks_store(

@@ -56,6 +56,10 @@ def default_cache_dir() -> Path:
     return Path(root) / "retrieval"
 
 
+#: Loaded (tokenizer, model) per model directory: a process that runs several predictors loads once.
+_LOADED: dict[str, tuple[Any, Any]] = {}
+
+
 class SentenceEncoder:
     """Mean-pooled, L2-normalised sentence embeddings from a local transformers model directory."""
 
@@ -84,8 +88,11 @@ class SentenceEncoder:
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         transformers = require("transformers", extra="models", purpose="the retrieval baseline")
         self._torch = require("torch", extra="models", purpose="the retrieval baseline")
-        self._tokenizer = transformers.AutoTokenizer.from_pretrained(str(self.model_path))
-        self._model = transformers.AutoModel.from_pretrained(str(self.model_path)).eval()
+        key = str(self.model_path.resolve())
+        if key not in _LOADED:
+            tokenizer = transformers.AutoTokenizer.from_pretrained(key)
+            _LOADED[key] = (tokenizer, transformers.AutoModel.from_pretrained(key).eval())
+        self._tokenizer, self._model = _LOADED[key]
 
     def encode(self, texts: Sequence[str]) -> np.ndarray:
         """(N, D) float32 unit vectors, in the order of ``texts``."""

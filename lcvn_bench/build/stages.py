@@ -243,29 +243,48 @@ def run_annotate(ctx: Context) -> dict[str, Any]:
 
 
 def run_verify(ctx: Context) -> dict[str, Any]:
-    """Carry the drafts into 04_verified, keeping every earlier human decision (``merge_drafts``), then
-    apply reviews (imported file or pulled from Label Studio). With ``--verify none`` every instruction
-    stays a draft, and the report says so."""
-    import pyarrow as pa
-
+    """Carry the drafts into 04_verified, keeping every earlier human decision (``merge_drafts``: a
+    verified row is never overwritten by a new draft), then apply reviews (an imported Label Studio
+    export, or pushed to and pulled from a Label Studio server). With ``--verify none`` every
+    instruction stays a draft, and the report says so. Re-running is idempotent."""
     from lcvn_bench.tables import provenance, read_table, write_table
 
+    dr = _need("lcvn_bench.annotate.drafting", "annotate")
     drafts = read_table(ctx.wd.drafts, "instructions")
-    table = drafts
-    if ctx.wd.verified.is_file():
-        dr = _need("lcvn_bench.annotate.drafting", "annotate")
-        table = dr.merge_drafts(read_table(ctx.wd.verified, "instructions"), drafts)
+    table = (
+        dr.merge_drafts(read_table(ctx.wd.verified, "instructions"), drafts)
+        if ctx.wd.verified.is_file()
+        else drafts
+    )
     mode = ctx.config.verify
-    if mode == "import":
-        vf = _need("lcvn_bench.verify", "verify")
-        table = _call_import(vf, table, Path(ctx.config.verify_file or ""))
-    elif mode == "labelstudio":
-        vf = _need("lcvn_bench.verify", "verify")
-        table = _call_labelstudio(vf, ctx, table)
-    if not isinstance(table, pa.Table):
-        table = read_table(table, "instructions")
     meta = provenance("verify", {"mode": mode, "file": ctx.config.verify_file}, ctx.inputs)
     write_table(table, ctx.wd.verified, "instructions", meta)
+    extra: dict[str, Any] = {}
+    if mode == "import":
+        off = _need("lcvn_bench.verify.offline", "verify")
+        path = Path(ctx.config.verify_file or "")
+        if not path.is_file():
+            raise UsageError(
+                f"{path}: review export file not found", hint="export the Label Studio project as JSON"
+            )
+        extra["import"] = _small(off.import_reviews(path, ctx.wd.verified, ctx.wd.verified))
+    elif mode == "labelstudio":
+        cl = _need("lcvn_bench.verify.client", "verify")
+        cfg_mod = _need("lcvn_bench.verify.config", "verify")
+        ls = cfg_mod.LabelStudioConfig.from_env()
+        root = cfg_mod.frames_root_from_env()
+        if root is None:
+            raise UsageError(
+                "--verify labelstudio needs the server's local-files document root",
+                hint="set LCVN_BENCH_LS_ROOT (see docs/building-the-dataset.md, Label Studio set-up)",
+            )
+        extra["push"] = _small(
+            cl.push_for_review(
+                ctx.wd.verified, ctx.wd.segments, ctx.wd.trajectories, config=ls, frames_root=root
+            )
+        )
+        extra["pull"] = _small(cl.pull_reviews(ctx.wd.verified, config=ls, out_path=ctx.wd.verified))
+    table = read_table(ctx.wd.verified, "instructions")
     status = Counter(table.column("status").to_pylist())
     verified = status.get("accepted", 0) + status.get("edited", 0)
     out = {
@@ -273,29 +292,23 @@ def run_verify(ctx: Context) -> dict[str, Any]:
         "status": dict(sorted(status.items())),
         "verified": verified,
         "mode": mode,
+        **extra,
     }
-    if mode == "none":
+    if status.get("draft", 0):
         out["note"] = (
-            f"--verify none: all {status.get('draft', 0)} draft instructions stay 'draft' "
-            "(machine-written, not human-verified)"
+            f"{status.get('draft', 0)} of {table.num_rows} instructions are machine drafts, not human-verified "
+            f"(status 'draft'; --verify {mode})"
         )
     return out
 
 
-def _call_import(vf: Any, table: Any, path: Path) -> Any:
-    if not path.is_file():
-        raise UsageError(
-            f"{path}: review export file not found", hint="export the Label Studio project as JSON"
-        )
-    fn = vf.import_reviews
-    return fn(table, path) if "table" in _params(fn) or "instructions" in _params(fn) else fn(path, table)
-
-
-def _call_labelstudio(vf: Any, ctx: Context, table: Any) -> Any:
-    cfg_mod = _need("lcvn_bench.verify.config", "verify")
-    ls = cfg_mod.LabelStudioConfig.from_env()
-    vf.push_for_review(ctx.wd.trajectories, ctx.wd.segments, table, ls)
-    return vf.pull_reviews(table, ls)
+def _small(rep: Any) -> dict[str, Any]:
+    d = (
+        rep.to_dict()
+        if hasattr(rep, "to_dict")
+        else (asdict(rep) if hasattr(rep, "__dataclass_fields__") else {})
+    )
+    return {k: v for k, v in d.items() if isinstance(v, (int, float, str, bool)) or v is None}
 
 
 def run_split(ctx: Context) -> dict[str, Any]:

@@ -94,8 +94,9 @@ def _files(path: Path) -> list[Path]:
 
 
 def digest_outputs(paths: list[Path], mode: str = "sha256") -> str:
-    """Digest of a stage's outputs: every file's relative path with its content hash ("sha256") or its
-    size and modification time ("stat", for stores too large to re-read on every run)."""
+    """Digest of a stage's outputs: every file's relative path with its content hash ("sha256"; for
+    Parquet the table contents) or its size and modification time ("stat", for stores too large to
+    re-read on every run)."""
     entries = []
     for p in paths:
         for f in _files(p):
@@ -103,6 +104,11 @@ def digest_outputs(paths: list[Path], mode: str = "sha256") -> str:
             if mode == "stat":
                 st = f.stat()
                 entries.append([rel, st.st_size, st.st_mtime_ns])
+            elif f.suffix == ".parquet":
+                # the table's contents, not its metadata (which names the paths it was made from)
+                from lcvn_bench.build.compare import table_digest
+
+                entries.append([rel, table_digest(f)])
             else:
                 entries.append([rel, sha256_file(f)])
         if not p.exists():

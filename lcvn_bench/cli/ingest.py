@@ -13,17 +13,31 @@ def register(app: typer.Typer) -> None:
     @app.command("ingest")
     def ingest(
         raw_root: Path = typer.Argument(..., help="Folder holding raw recordings in their native layouts."),
-        out: Path = typer.Option(..., "--out", "-o", help="Trajectory store to write (STORE/<source>/<key>.parquet)."),
+        out: Path = typer.Option(
+            ..., "--out", "-o", help="Trajectory store to write (STORE/<source>/<key>.parquet)."
+        ),
         source: list[str] = typer.Option(
-            [], "--source", "-s", help="Only this source (repeatable): go_stanford, recon, scand, huron, tartan_drive."
+            [],
+            "--source",
+            "-s",
+            help="Only this source (repeatable): go_stanford, recon, scand, huron, tartan_drive.",
         ),
-        workers: int = typer.Option(1, "--workers", "-j", help="Recordings processed in parallel (process pool)."),
+        workers: int = typer.Option(
+            1, "--workers", "-j", help="Recordings processed in parallel (process pool)."
+        ),
         config: Path | None = typer.Option(
-            None, "--config", "-c", help="TOML/JSON file: [source] for another robot's bags, [ingest] option overrides."
+            None,
+            "--config",
+            "-c",
+            help="TOML/JSON file: [source] for another robot's bags, [ingest] option overrides.",
         ),
-        size: str | None = typer.Option(None, "--size", help="Output frame size WIDTHxHEIGHT (default 160x120)."),
+        size: str | None = typer.Option(
+            None, "--size", help="Output frame size WIDTHxHEIGHT (default 160x120)."
+        ),
         rate: float | None = typer.Option(None, "--rate", help="Sampling rate for bags, Hz (default 4)."),
-        report: Path | None = typer.Option(None, "--report", help="Where to write the JSON report (default STORE/_report.json)."),
+        report: Path | None = typer.Option(
+            None, "--report", help="Where to write the JSON report (default STORE/_report.json)."
+        ),
     ) -> int:
         """Ingest raw recordings (bags, ReCon HDF5, GO Stanford folders) into normalised trajectories.
 

@@ -7,11 +7,22 @@ from pathlib import Path
 
 import typer
 
+_HELP = (
+    "Show what a recording holds, like `rosbag info`, and which source layout it matches.\n\n"
+    "Topics/datasets, message types, counts, rates (Hz from the median interval), duration, UTC "
+    "time range, size, compression and indexing, plus a check against the matched source's "
+    "expected topics. For a folder, every recording beneath it is summarised per source. "
+    "Unreadable files (truncated, unindexed, not a bag or HDF5) get a one-line error; exit code "
+    "4 if any under a folder is unreadable.\n\n"
+    "Example: lcvn-bench inspect "
+    "demo/raw/scand/random_mdps/A_Spot_Library_Fountain_Tue_Nov_9_35.bag"
+)
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
 
-    @app.command("inspect")
+    @app.command("inspect", help=_HELP)
     def inspect_cmd(
         path: Path = typer.Argument(
             ...,
@@ -23,15 +34,6 @@ def register(app: typer.Typer) -> None:
             False, "--all", help="In a folder, list every recording (default: 10 per source)."
         ),
     ) -> int:
-        """Show what a recording holds, like `rosbag info`, and which source layout it matches.
-
-        Topics/datasets, message types, counts, rates (Hz from the median interval), duration, UTC time
-        range, size, compression and indexing, plus a check against the matched source's expected topics.
-        For a folder, every recording beneath it is summarised per source. Unreadable files (truncated,
-        unindexed, not a bag or HDF5) get a one-line error; exit code 4 if any under a folder is unreadable.
-
-        Example: lcvn-bench inspect demo/raw/scand/random_mdps/A_Spot_Library_Fountain_Tue_Nov_9_35.bag
-        """
         from lcvn_bench.inspect import inspect_path, render
 
         result = inspect_path(path)

@@ -6,11 +6,22 @@ from pathlib import Path
 
 import typer
 
+_HELP = (
+    "Import a released LCVN folder tree so later stages can start from the release.\n\n"
+    "Validates every folder (traj_data.pkl loaded with a restricted unpickler, len(delta) == "
+    "T-1, frames named 0.jpg..n.jpg, a single-string instruction) and writes trajectories "
+    "(synthetic 4 Hz clock), one whole-trajectory segment each, the instructions as "
+    'human-verified rows (producer "lcvn-release") and the release\'s split manifests. Bad '
+    "folders are skipped and listed in OUT/reports/import-lcvn.json. Exit code 0: all imported; "
+    "4: some folders were skipped.\n\n"
+    "Example: lcvn-bench import-lcvn ~/data/lcvn --out work/"
+)
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
 
-    @app.command("import-lcvn")
+    @app.command("import-lcvn", help=_HELP)
     def import_lcvn_cmd(
         root: Path = typer.Argument(
             ..., help="LCVN release root holding {train,val_seen,val_unseen,test}/<trajectory_id>/ folders."
@@ -33,16 +44,6 @@ def register(app: typer.Typer) -> None:
             False, "--strict", help="Reject the whole import if any folder is bad (default: skip and report)."
         ),
     ) -> int:
-        """Import a released LCVN folder tree so later stages can start from the release.
-
-        Validates every folder (traj_data.pkl loaded with a restricted unpickler, len(delta) == T-1,
-        frames named 0.jpg..n.jpg, a single-string instruction) and writes trajectories (synthetic 4 Hz
-        clock), one whole-trajectory segment each, the instructions as human-verified rows (producer
-        "lcvn-release") and the release's split manifests. Bad folders are skipped and listed in
-        OUT/reports/import-lcvn.json. Exit code 0: all imported; 4: some folders were skipped.
-
-        Example: lcvn-bench import-lcvn ~/data/lcvn --out work/
-        """
         from lcvn_bench.lcvn_folder import ImportConfig, import_lcvn
 
         cfg = ImportConfig(default_style=default_style, strict=strict)

@@ -25,6 +25,9 @@ def add(
     predictions: Path | None = typer.Option(
         None, "--predictions", help="The scored predictions.jsonl: checked against the scores' hash."
     ),
+    exist_ok: bool = typer.Option(
+        False, "--exist-ok", help="Succeed without change when this exact submission is already entered."
+    ),
 ) -> None:
     """Validate a scores.json and add it as an entry (known protocol hash, no duplicate submission).
 
@@ -32,8 +35,8 @@ def add(
     """
     from lcvn_bench.leaderboard.entries import add_entry
 
-    path = add_entry(scores, entries, predictions_path=predictions)
-    typer.echo(f"added {path}")
+    path = add_entry(scores, entries, predictions_path=predictions, exist_ok=exist_ok)
+    typer.echo(f"entry {path}")
 
 
 @board.command("build")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import sys
 
-import click
 import typer
 
 from lcvn_bench import __version__
@@ -17,6 +16,7 @@ from lcvn_bench.cli import (
     demo,
     ingest,
     inspect,
+    lcvn_folder,
     leaderboard,
     score,
     verify,
@@ -52,7 +52,19 @@ def _root(
     pass
 
 
-for _module in (demo, inspect, ingest, annotate, verify, build, dataset, score, baseline, leaderboard):
+for _module in (
+    demo,
+    inspect,
+    ingest,
+    lcvn_folder,
+    annotate,
+    verify,
+    build,
+    dataset,
+    score,
+    baseline,
+    leaderboard,
+):
     _module.register(app)
 
 
@@ -63,12 +75,16 @@ def main(argv: list[str] | None = None) -> None:
     except LcvnError as exc:
         print(f"lcvn-bench: error: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)
-    except click.exceptions.Exit as exc:
+    except typer.Exit as exc:
         sys.exit(exc.exit_code)
-    except click.exceptions.Abort:
+    except typer.Abort:
         print("lcvn-bench: aborted", file=sys.stderr)
         sys.exit(130)
-    except click.ClickException as exc:
-        exc.show()
+    except typer.TyperException as exc:  # usage errors: typer prints them with a hint to --help
+        show = getattr(exc, "show", None)
+        if show is not None:
+            show()
+        else:
+            print(f"lcvn-bench: error: {exc.format_message()}", file=sys.stderr)
         sys.exit(exc.exit_code)
     sys.exit(rc if isinstance(rc, int) else 0)

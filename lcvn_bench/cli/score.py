@@ -12,19 +12,53 @@ def register(app: typer.Typer) -> None:
 
     @app.command("score")
     def score(
-        predictions: Path = typer.Argument(..., help="predictions.jsonl (header line + one line per episode)."),
-        dataset: Path | None = typer.Option(None, "--dataset", help="Dataset dir (data/<split>-*.parquet or LCVN folders)."),
-        split: str | None = typer.Option(None, "--split", help="Split to score: val_seen, val_unseen, test, train."),
-        manifest: Path | None = typer.Option(None, "--manifest", help="Ground-truth manifest JSON (e.g. the private test manifest)."),
-        out: Path | None = typer.Option(None, "--out", help="Where to write scores.json (default: next to the predictions)."),
-        episodes_csv: Path | None = typer.Option(None, "--episodes-csv", help="Also write per-episode metrics as CSV."),
-        leaderboard_entry: Path | None = typer.Option(None, "--leaderboard-entry", help="Also write a leaderboard entry JSON."),
-        plots: Path | None = typer.Option(None, "--plots", help="Write best/median/worst episode plots (PNG) here."),
-        length_policy: str = typer.Option("hold", "--length-policy", help="hold (protocol) or truncate (compat only, never for leaderboards)."),
-        torch_home: Path | None = typer.Option(None, "--torch-home", help="TORCH_HOME holding hub/checkpoints/alexnet-owt-7be5be79.pth (LPIPS). Env: LCVN_BENCH_TORCH_HOME."),
-        lpips_weights: Path | None = typer.Option(None, "--lpips-weights", help="LPIPS linear-layer weights (default: the file shipped with lpips)."),
-        dreamsim_cache: Path | None = typer.Option(None, "--dreamsim-cache", help="DreamSim cache_dir with the ensemble checkpoints. Env: LCVN_BENCH_DREAMSIM_CACHE."),
-        strict_weights: bool = typer.Option(False, "--strict-weights", help="Fail (exit 3) instead of skipping LPIPS/DreamSim when weights are missing."),
+        predictions: Path = typer.Argument(
+            ..., help="predictions.jsonl (header line + one line per episode)."
+        ),
+        dataset: Path | None = typer.Option(
+            None, "--dataset", help="Dataset dir (data/<split>-*.parquet or LCVN folders)."
+        ),
+        split: str | None = typer.Option(
+            None, "--split", help="Split to score: val_seen, val_unseen, test, train."
+        ),
+        manifest: Path | None = typer.Option(
+            None, "--manifest", help="Ground-truth manifest JSON (e.g. the private test manifest)."
+        ),
+        out: Path | None = typer.Option(
+            None, "--out", help="Where to write scores.json (default: next to the predictions)."
+        ),
+        episodes_csv: Path | None = typer.Option(
+            None, "--episodes-csv", help="Also write per-episode metrics as CSV."
+        ),
+        leaderboard_entry: Path | None = typer.Option(
+            None, "--leaderboard-entry", help="Also write a leaderboard entry JSON."
+        ),
+        plots: Path | None = typer.Option(
+            None, "--plots", help="Write best/median/worst episode plots (PNG) here."
+        ),
+        length_policy: str = typer.Option(
+            "hold",
+            "--length-policy",
+            help="hold (protocol) or truncate (compat only, never for leaderboards).",
+        ),
+        torch_home: Path | None = typer.Option(
+            None,
+            "--torch-home",
+            help="TORCH_HOME: hub/checkpoints/alexnet-owt-7be5be79.pth (LPIPS). Env LCVN_BENCH_TORCH_HOME.",
+        ),
+        lpips_weights: Path | None = typer.Option(
+            None, "--lpips-weights", help="LPIPS linear-layer weights (default: the file shipped with lpips)."
+        ),
+        dreamsim_cache: Path | None = typer.Option(
+            None,
+            "--dreamsim-cache",
+            help="DreamSim cache_dir with the ensemble checkpoints. Env: LCVN_BENCH_DREAMSIM_CACHE.",
+        ),
+        strict_weights: bool = typer.Option(
+            False,
+            "--strict-weights",
+            help="Fail (exit 3) instead of skipping LPIPS/DreamSim when weights are missing.",
+        ),
         device: str = typer.Option("cpu", "--device", help="torch device for LPIPS/DreamSim."),
     ) -> int:
         """Score predictions under protocol lcvn-v1 and write scores.json.
@@ -37,18 +71,36 @@ def register(app: typer.Typer) -> None:
         """
         from lcvn_bench.scoring.cli_impl import run_score
 
-        return run_score(predictions=predictions, dataset=dataset, split=split, manifest=manifest, out=out,
-                         episodes_csv=episodes_csv, leaderboard_entry=leaderboard_entry, plots=plots,
-                         length_policy=length_policy, torch_home=torch_home, lpips_weights=lpips_weights,
-                         dreamsim_cache=dreamsim_cache, strict_weights=strict_weights, device=device)
+        return run_score(
+            predictions=predictions,
+            dataset=dataset,
+            split=split,
+            manifest=manifest,
+            out=out,
+            episodes_csv=episodes_csv,
+            leaderboard_entry=leaderboard_entry,
+            plots=plots,
+            length_policy=length_policy,
+            torch_home=torch_home,
+            lpips_weights=lpips_weights,
+            dreamsim_cache=dreamsim_cache,
+            strict_weights=strict_weights,
+            device=device,
+        )
 
     @app.command("manifest")
     def manifest_cmd(
-        dataset: Path = typer.Option(..., "--dataset", help="Dataset dir (data/<split>-*.parquet or LCVN folders)."),
+        dataset: Path = typer.Option(
+            ..., "--dataset", help="Dataset dir (data/<split>-*.parquet or LCVN folders)."
+        ),
         split: str = typer.Option(..., "--split", help="Split to build the ground truth of."),
-        out: Path = typer.Option(..., "--out", help="Manifest JSON to write (frames go to <name>.frames.parquet beside it)."),
+        out: Path = typer.Option(
+            ..., "--out", help="Manifest JSON to write (frames go to <name>.frames.parquet beside it)."
+        ),
     ) -> int:
-        """Build the ground-truth manifest of a split (episodes, start-frame poses, GT actions, s̄, exclusions).
+        """Build the ground-truth manifest of a split (episodes, start-frame poses, GT actions, s̄).
+
+        Excluded trajectories are listed in it with their reasons.
 
         Example: lcvn-bench manifest --dataset out/06_dataset --split val_seen --out val_seen.manifest.json
         """

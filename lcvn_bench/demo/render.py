@@ -51,7 +51,8 @@ class Renderer:
         if camera.fisheye:
             side = max(camera.width, camera.height)
             self._inner = Renderer(
-                world, CameraConfig(side, side, hfov_deg=camera.fisheye_fov_deg, cam_height_m=camera.cam_height_m)
+                world,
+                CameraConfig(side, side, hfov_deg=camera.fisheye_fov_deg, cam_height_m=camera.cam_height_m),
             )
         else:
             self._inner = self
@@ -66,6 +67,8 @@ class Renderer:
         self._height = world.height_m.astype(np.float64)
         self._is_wall = world.is_wall
         self._ends = seg.reshape(-1, 2, 2)
+        self._a32 = self._a.astype(np.float32)
+        self._e32 = self._e.astype(np.float32)
 
     # ---- per-camera tables -------------------------------------------------------------------
     @cached_property
@@ -83,7 +86,12 @@ class Renderer:
 
     @cached_property
     def _rows(self) -> NDArray[np.float64]:
-        return (np.arange(self.camera.height) + 0.5)[:, None]
+        rows: NDArray[np.float64] = (np.arange(self.camera.height, dtype=np.float64) + 0.5)[:, None]
+        return rows
+
+    @cached_property
+    def _rows16(self) -> NDArray[np.int16]:
+        return np.arange(self.camera.height, dtype=np.int16)[:, None]
 
     @cached_property
     def _background(self) -> NDArray[np.uint8]:
@@ -174,39 +182,59 @@ class Renderer:
         vis = self._visible(x, y, yaw)
         if len(vis):
             self._draw_walls(img, vis, x, y, dx, dy)
-        return cv2.cvtColor(img.view(np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB)  # fast unpack
+        # cvtColor unpacks 4 -> 3 channels ~50x faster than a strided numpy copy.
+        return np.asarray(cv2.cvtColor(img.view(np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB), np.uint8)
 
-    def _draw_walls(self, img: NDArray[np.uint32], vis: NDArray[np.intp], x: float, y: float, dx: NDArray[np.float64], dy: NDArray[np.float64]) -> None:
+    def _draw_walls(
+        self,
+        img: NDArray[np.uint32],
+        vis: NDArray[np.intp],
+        x: float,
+        y: float,
+        dx: NDArray[np.float64],
+        dy: NDArray[np.float64],
+    ) -> None:
         cam = self.camera
         h, w = cam.height, cam.width
-        a, e = self._a[vis], self._e[vis]
+        # Ray / segment intersection for all columns x visible segments, in float32 (half the
+        # memory traffic; millimetre precision at a few hundred metres is plenty for pixels).
+        a, e = self._a32[vis], self._e32[vis]
         height = self._height[vis]
-        # Ray / segment intersection for all columns x visible segments.
-        ax, ay = a[:, 0] - x, a[:, 1] - y
+        ax, ay = a[:, 0] - np.float32(x), a[:, 1] - np.float32(y)
         ex, ey = e[:, 0], e[:, 1]
-        denom = dx[:, None] * ey[None, :] - dy[:, None] * ex[None, :]
+        cx, cy = dx.astype(np.float32)[:, None], dy.astype(np.float32)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / denom
+            inv = np.float32(1.0) / (cx * ey - cy * ex)
             t = (ax * ey - ay * ex)[None, :] * inv
-            u = (ax[None, :] * dy[:, None] - ay[None, :] * dx[:, None]) * inv
+            u = (ax[None, :] * cy - ay[None, :] * cx) * inv
             t[~((t > 1e-3) & (u >= 0.0) & (u <= 1.0))] = np.inf  # NaN fails every test too
         cols = np.arange(w)
         idx1 = np.argmin(t, axis=1)
-        t1 = t[cols, idx1]
-        t2 = np.where(height[None, :] > height[idx1][:, None] + 1e-6, t, np.inf)
-        idx2 = np.argmin(t2, axis=1)
+        t1 = t[cols, idx1].astype(np.float64)
+        h1 = height[idx1]
+        # Second layer: the nearest taller segment, only needed where something taller exists.
+        idx2 = np.zeros(w, np.intp)
+        t2 = np.full(w, np.inf)
+        sub = np.flatnonzero(np.isfinite(t1) & (h1 < height.max() - 1e-6))
+        if len(sub):
+            ts = np.where(height[None, :] > h1[sub, None] + 1e-6, t[sub], np.float32(np.inf))
+            idx2[sub] = np.argmin(ts, axis=1)
+            t2[sub] = ts[np.arange(len(sub)), idx2[sub]]
         cos_a = self._cos_a
-        for local, tt in ((idx2, t2[cols, idx2]), (idx1, t1)):
+        for local, tt in ((idx2, t2), (idx1, t1)):
             hit = np.isfinite(tt)
             if not hit.any():
                 continue
             idx = vis[local]
-            uu = u[cols, local]
+            uu = u[cols, local].astype(np.float64)
             z = np.where(hit, tt * cos_a, 1.0)
             scale = self._focal / np.maximum(z, 1e-3)
-            top = np.where(hit, h / 2 - (self._height[idx] - cam.cam_height_m) * scale, h + 1.0)
+            # Row r (centre r + 0.5) is covered when top <= r + 0.5 < bottom.
+            top = h / 2 - (self._height[idx] - cam.cam_height_m) * scale
             bottom = h / 2 + cam.cam_height_m * scale
-            mask = (self._rows >= top[None, :]) & (self._rows < bottom[None, :])
+            r_lo = np.clip(np.ceil(top - 0.5), 0, h).astype(np.int16)
+            r_hi = np.where(hit, np.clip(np.ceil(bottom - 0.5), 0, h), 0).astype(np.int16)
+            mask = (self._rows16 >= r_lo[None, :]) & (self._rows16 < r_hi[None, :])
             # 1 m panels with a dark seam on walls; distance dims everything a little.
             along = uu * self._len[idx]
             wall = self._is_wall[idx]
@@ -218,6 +246,8 @@ class Renderer:
             np.copyto(img, packed[None, :], where=mask)
 
 
-def render(world: World, pose: tuple[float, float, float], width: int, height: int, fov_deg: float = 90.0) -> NDArray[np.uint8]:
+def render(
+    world: World, pose: tuple[float, float, float], width: int, height: int, fov_deg: float = 90.0
+) -> NDArray[np.uint8]:
     """Convenience: one frame from ``pose`` = (x, y, yaw) with a fresh pinhole renderer."""
     return Renderer(world, CameraConfig(width, height, hfov_deg=fov_deg)).render(*pose)

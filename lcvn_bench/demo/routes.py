@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import overload
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from lcvn_bench.demo.render import CameraConfig, Renderer
 from lcvn_bench.demo.world import World, build_world
@@ -23,6 +23,7 @@ from lcvn_bench.geometry import wrap
 from lcvn_bench.hashing import seeded_unit
 from lcvn_bench.rawformats.log import SensorLog
 from lcvn_bench.records import MEAN_STEP_M
+
 
 #: Side of the pure red (255, 0, 0) RGB square in the top-left corner of every TartanDrive frame:
 #: ``max(2, width // 64)`` pixels. Written as bgr8, it proves a reader swaps channels correctly.
@@ -60,8 +61,18 @@ PROFILES: dict[str, RobotProfile] = {
     "scand_jackal": RobotProfile("scand_jackal", "scand", 15.0, 50.0, 320, 240, 640, 480, 75.0, 0.45),
     "huron": RobotProfile("huron", "huron", 3.0, 20.0, 320, 240, 640, 480, 120.0, 0.9, fisheye=True),
     "tartan_drive": RobotProfile(
-        "tartan_drive", "tartan_drive", 20.0, 50.0, 256, 128, 1024, 512, 80.0, 1.6,
-        open_ground=True, odom_yaw_offset_rad=-math.pi / 2,
+        "tartan_drive",
+        "tartan_drive",
+        20.0,
+        50.0,
+        256,
+        128,
+        1024,
+        512,
+        80.0,
+        1.6,
+        open_ground=True,
+        odom_yaw_offset_rad=-math.pi / 2,
     ),
 }
 
@@ -89,11 +100,7 @@ class Route:
     def total_s(self) -> float:
         return float(self.t_start_s[-1] + self.duration_s[-1])
 
-    @overload
-    def pose_at(self, t_s: float) -> NDArray[np.float64]: ...
-    @overload
-    def pose_at(self, t_s: NDArray[np.float64]) -> NDArray[np.float64]: ...
-    def pose_at(self, t_s: float | NDArray[np.float64]) -> NDArray[np.float64]:
+    def pose_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Pose(s) (x, y, driving yaw) at time(s) since the route start; clamped to the route ends."""
         t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
         k = np.clip(np.searchsorted(self.t_start_s, t, side="right") - 1, 0, len(self.t_start_s) - 1)
@@ -120,7 +127,9 @@ class Route:
         }
 
 
-def _advance(p0: NDArray[np.float64], v: NDArray[np.float64], w: NDArray[np.float64], tau: NDArray[np.float64]) -> NDArray[np.float64]:
+def _advance(
+    p0: NDArray[np.float64], v: NDArray[np.float64], w: NDArray[np.float64], tau: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Exact unicycle integration from poses p0 (N, 3) with constant v, w for tau seconds."""
     p0 = np.atleast_2d(p0)
     x0, y0, th0 = p0[:, 0], p0[:, 1], p0[:, 2]
@@ -143,7 +152,18 @@ def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
     """
     rng = np.random.default_rng([seed, *map(ord, profile.key)])
     # Speed factors relative to the cruise speed; the cruise speed is solved for below.
-    block = ["straight", "left", "straight", "pause", "right", "straight", "reverse", "straight", "turn"]
+    block = [
+        "straight",
+        "left",
+        "straight",
+        "pause",
+        "right",
+        "straight",
+        "reverse",
+        "straight",
+        "turn",
+        "pause",
+    ]
     kinds: list[str] = ["straight"]
     durations: list[float] = [float(rng.uniform(5.0, 8.0))]
     factors: list[float] = [1.0]
@@ -154,6 +174,8 @@ def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
         for kind in order:
             if t >= duration_s:
                 break
+            if kind == "pause" and kinds[-1] in ("pause", "reverse"):
+                kind = "straight"  # one stop at a time, each with its own landmark in view
             if kind == "straight":
                 d, f, a = float(rng.uniform(4.0, 9.0)), 1.0, 0.0
             elif kind in ("left", "right", "turn"):
@@ -200,7 +222,12 @@ def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
 class RenderedFrames(Sequence[NDArray[np.uint8]]):
     """Lazy frames: rendered on access, so long high-resolution recordings never sit in memory."""
 
-    def __init__(self, renderer: Renderer, poses: NDArray[np.float64], post: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None) -> None:
+    def __init__(
+        self,
+        renderer: Renderer,
+        poses: NDArray[np.float64],
+        post: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None,
+    ) -> None:
         self.renderer = renderer
         self.poses = poses
         self.post = post
@@ -208,7 +235,11 @@ class RenderedFrames(Sequence[NDArray[np.uint8]]):
     def __len__(self) -> int:
         return len(self.poses)
 
-    def __getitem__(self, i):  # type: ignore[no-untyped-def,override]
+    @overload
+    def __getitem__(self, i: int) -> NDArray[np.uint8]: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[NDArray[np.uint8]]: ...
+    def __getitem__(self, i: int | slice) -> NDArray[np.uint8] | list[NDArray[np.uint8]]:
         if isinstance(i, slice):
             return [self[j] for j in range(*i.indices(len(self)))]
         x, y, yaw = self.poses[i]
@@ -250,7 +281,9 @@ class DemoRecording:
             if lm_id:
                 lm = self.world.landmark(lm_id)
                 entry["landmark_name"] = lm.kind
-                entry["distance_m"] = round(float(np.hypot(*(np.asarray(lm.center_xy_m) - self.route.pose_at(s0)[:2]))), 4)
+                entry["distance_m"] = round(
+                    float(np.hypot(*(np.asarray(lm.center_xy_m) - self.route.pose_at(s0)[:2]))), 4
+                )
             stops.append(entry)
         return {
             "robot": self.profile.key,
@@ -271,8 +304,10 @@ class DemoRecording:
         }
 
 
-def _stamps(rng: np.random.Generator, start_ns: int, offset_s: float, hz: float, duration_s: float, jitter_s: float) -> NDArray[np.int64]:
-    n = int(math.floor((duration_s - offset_s) * hz)) + 1
+def _stamps(
+    rng: np.random.Generator, start_ns: int, offset_s: float, hz: float, duration_s: float, jitter_s: float
+) -> NDArray[np.int64]:
+    n = math.floor((duration_s - offset_s) * hz) + 1
     base = offset_s + np.arange(n) / hz
     t = base + rng.uniform(-jitter_s, jitter_s, n) if jitter_s > 0 else base
     return start_ns + np.round(np.clip(t, 0.0, duration_s) * 1e9).astype(np.int64)

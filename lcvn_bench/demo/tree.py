@@ -44,25 +44,43 @@ class RecordingSpec:
 
 #: The default tree (scale 1). Names follow the real datasets so reference ids come out right.
 DEFAULT_RECORDINGS: tuple[RecordingSpec, ...] = (
-    RecordingSpec("scand", "random_mdps/A_Spot_Library_Fountain_Tue_Nov_9_35.bag", 60.0, "spot", "2021-11-09T15:12:03"),
     RecordingSpec(
-        "scand", "random_mdps/A_Jackal_Speedway_Fri_Oct_29_12.bag", 60.0, "jackal", "2021-10-29T18:40:21",
+        "scand", "random_mdps/A_Spot_Library_Fountain_Tue_Nov_9_35.bag", 60.0, "spot", "2021-11-09T15:12:03"
+    ),
+    RecordingSpec(
+        "scand",
+        "random_mdps/A_Jackal_Speedway_Fri_Oct_29_12.bag",
+        60.0,
+        "jackal",
+        "2021-10-29T18:40:21",
         ("empty_odom_topic", "early_distractor", "ros2_copies"),
     ),
     RecordingSpec("huron", "Feb-21-2023-demo1/00000001.bag", 60.0, start_utc="2023-02-21T10:00:00"),
     RecordingSpec("huron", "Feb-21-2023-demo1/00000002.bag", 60.0, start_utc="2023-02-21T10:01:00"),
     RecordingSpec("huron", "Mar-03-2023-demo2/00000001.bag", 90.0, start_utc="2023-03-03T14:30:00"),
     RecordingSpec(
-        "tartan_drive", "20210902_heightmaps_1/20210902_1.bag", 60.0, start_utc="2021-09-02T16:00:00",
+        "tartan_drive",
+        "20210902_heightmaps_1/20210902_1.bag",
+        60.0,
+        start_utc="2021-09-02T16:00:00",
         quirks=("yaw_offset", "imu_distractor", "unknown_type", "bgr8_red_mark"),
     ),
     RecordingSpec(
-        "tartan_drive", "20210902_heightmaps_1/20210902_2.bag", 60.0, start_utc="2021-09-02T16:05:00",
+        "tartan_drive",
+        "20210902_heightmaps_1/20210902_2.bag",
+        60.0,
+        start_utc="2021-09-02T16:05:00",
         quirks=("yaw_offset", "imu_distractor", "unknown_type", "bgr8_red_mark"),
     ),
-    RecordingSpec("recon", "recon_release/jackal_2019-08-06-14-12-43_0_r00.hdf5", 90.0, quirks=("extra_groups",)),
-    RecordingSpec("recon", "recon_release/jackal_2019-08-06-14-12-43_1_r00.hdf5", 60.0, quirks=("extra_groups",)),
-    RecordingSpec("recon", "recon_release/jackal_2019-08-07-10-03-11_0_r01.hdf5", 60.0, quirks=("extra_groups",)),
+    RecordingSpec(
+        "recon", "recon_release/jackal_2019-08-06-14-12-43_0_r00.hdf5", 90.0, quirks=("extra_groups",)
+    ),
+    RecordingSpec(
+        "recon", "recon_release/jackal_2019-08-06-14-12-43_1_r00.hdf5", 60.0, quirks=("extra_groups",)
+    ),
+    RecordingSpec(
+        "recon", "recon_release/jackal_2019-08-07-10-03-11_0_r01.hdf5", 60.0, quirks=("extra_groups",)
+    ),
     RecordingSpec("recon", "recon_release/jackal_2019-08-08-09-30-00_0_r00.hdf5", 0.0, quirks=("not_hdf5",)),
     RecordingSpec("go_stanford", "no1vc_0_0", 60.0),
     RecordingSpec("go_stanford", "no1vc_1_0", 45.0, quirks=("yaw_t1",)),
@@ -110,10 +128,14 @@ def _ros2_dirs(out_dir: Path, spec: RecordingSpec) -> list[tuple[Path, str]]:
     return [(out_dir / "ros2" / spec.source / fmt / stem_dir, fmt) for fmt in ("sqlite3", "mcap")]
 
 
-def demo_recording(spec: RecordingSpec, index: int, seed: int = 0, scale: int = 1, duration_s: float | None = None) -> DemoRecording:
+def demo_recording(
+    spec: RecordingSpec, index: int, seed: int = 0, scale: int = 1, duration_s: float | None = None
+) -> DemoRecording:
     """The recording the demo tree writes for ``spec`` (its ``index`` in the tree), without writing it."""
     profile = profile_for(spec.source, spec.robot)
-    width, height = (profile.full_width, profile.full_height) if scale >= 2 else (profile.width, profile.height)
+    width, height = (
+        (profile.full_width, profile.full_height) if scale >= 2 else (profile.width, profile.height)
+    )
     return make_recording(
         spec.source,
         seed * 1000 + index,
@@ -144,11 +166,15 @@ def _write_one(job: _Job) -> dict[str, Any]:
     }
     if "not_hdf5" in spec.quirks:
         write_not_hdf5(target)
-        entry.update(frames=0, odom=0, bytes=target.stat().st_size, ground_truth=None, seconds=time.perf_counter() - t0)
+        entry.update(
+            frames=0, odom=0, bytes=target.stat().st_size, ground_truth=None, seconds=time.perf_counter() - t0
+        )
         return entry
     rec = demo_recording(spec, job.index, job.seed, job.scale, job.duration_s)
     profile = rec.profile
-    width, height = (profile.full_width, profile.full_height) if job.scale >= 2 else (profile.width, profile.height)
+    width, height = (
+        (profile.full_width, profile.full_height) if job.scale >= 2 else (profile.width, profile.height)
+    )
     log = rec.log
     copies: list[tuple[Path, str]] = _ros2_dirs(out_dir, spec) if "ros2_copies" in spec.quirks else []
     if spec.source == "scand":
@@ -160,16 +186,24 @@ def _write_one(job: _Job) -> dict[str, Any]:
     elif spec.source == "recon":
         write_recon_from_log(target, log, seed=job.seed * 1000 + job.index)
     elif spec.source == "go_stanford":
-        write_go_stanford_from_log(target, log, yaw_shape_t1="yaw_t1" in spec.quirks, omit_pickle="no_pickle" in spec.quirks)
+        write_go_stanford_from_log(
+            target, log, yaw_shape_t1="yaw_t1" in spec.quirks, omit_pickle="no_pickle" in spec.quirks
+        )
     else:
         raise UsageError(f"demo has no writer for source {spec.source!r}")
     rel = Path(spec.rel_path)
     gt_path = out_dir / "ground_truth" / spec.source / (rel.parent / rel.stem).with_suffix(".json")
     gt = rec.ground_truth()
-    gt.update(recording=spec.rel_path, raw_path=entry["path"], width=width, height=height, quirks=list(spec.quirks))
+    gt.update(
+        recording=spec.rel_path, raw_path=entry["path"], width=width, height=height, quirks=list(spec.quirks)
+    )
     gt_path.parent.mkdir(parents=True, exist_ok=True)
     gt_path.write_text(json.dumps(gt, sort_keys=True) + "\n")
-    size = target.stat().st_size if target.is_file() else sum(p.stat().st_size for p in target.rglob("*") if p.is_file())
+    size = (
+        target.stat().st_size
+        if target.is_file()
+        else sum(p.stat().st_size for p in target.rglob("*") if p.is_file())
+    )
     entry.update(
         robot=profile.key,
         frames=len(log.image_t_ns),
@@ -214,7 +248,10 @@ def write_demo_tree(
         raise UsageError(f"max_duration_s must be at least 5 s (got {max_duration_s})")
     config = DemoConfig(seed=seed, scale=scale, workers=workers, max_duration_s=max_duration_s)
     t0 = time.perf_counter()
-    jobs = [_Job(spec, i, seed, scale, config.duration_s(spec), str(out)) for i, spec in enumerate(config.recordings)]
+    jobs = [
+        _Job(spec, i, seed, scale, config.duration_s(spec), str(out))
+        for i, spec in enumerate(config.recordings)
+    ]
     # Longest first so two workers finish together; results come back in input order.
     order = sorted(range(len(jobs)), key=lambda i: -_cost(jobs[i].spec))
     pending = map_ordered(_write_one, [jobs[i] for i in order], ExecutorConfig("process", workers))

@@ -10,6 +10,7 @@ stall" really has the red stall in view.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,21 +124,34 @@ def _point_segment_distance(points: NDArray[np.float64], seg: NDArray[np.float64
     return np.sqrt(((p - q) ** 2).sum(-1))
 
 
-def _box_clear(center: NDArray[np.float64], size: tuple[float, float], route_xy: NDArray[np.float64], clearance: float) -> bool:
+def _box_clear(
+    center: NDArray[np.float64], size: tuple[float, float], route_xy: NDArray[np.float64], clearance: float
+) -> bool:
     """True if an axis-aligned box keeps ``clearance`` from every route point."""
     d = np.abs(route_xy - center) - np.asarray(size) / 2
     outside = np.sqrt((np.maximum(d, 0.0) ** 2).sum(-1))
     return bool(outside.min() > clearance)
 
 
-def _cut_wall(x0: float, y0: float, x1: float, y1: float, route_xy: NDArray[np.float64], clearance: float, piece_m: float = 0.5) -> list[tuple[float, float, float, float]]:
-    """Split a wall into ``piece_m`` pieces, drop the ones near the route, merge runs back together."""
+def _cut_wall(
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    keep_out: list[tuple[NDArray[np.float64], float]],
+    piece_m: float = 0.5,
+) -> list[tuple[float, float, float, float]]:
+    """Split a wall into ``piece_m`` pieces, drop those within the clearance of any keep-out point
+    set (points (P, 2), clearance m), and merge the surviving runs back together."""
     length = float(np.hypot(x1 - x0, y1 - y0))
     n = max(1, round(length / piece_m))
     ts = np.linspace(0.0, 1.0, n + 1)
     pts = np.stack([x0 + (x1 - x0) * ts, y0 + (y1 - y0) * ts], axis=1)
     pieces = np.concatenate([pts[:-1], pts[1:]], axis=1)
-    keep = _point_segment_distance(route_xy, pieces).min(axis=0) > clearance
+    keep = np.ones(n, bool)
+    for points, clearance in keep_out:
+        if len(points):
+            keep &= _point_segment_distance(points, pieces).min(axis=0) > clearance
     out: list[tuple[float, float, float, float]] = []
     start = None
     for i in range(n + 1):
@@ -145,9 +159,9 @@ def _cut_wall(x0: float, y0: float, x1: float, y1: float, route_xy: NDArray[np.f
             if start is None:
                 start = i
         elif start is not None:
-            out.append((*pts[start], *pts[i]))
+            out.append((float(pts[start, 0]), float(pts[start, 1]), float(pts[i, 0]), float(pts[i, 1])))
             start = None
-    return [tuple(float(v) for v in s) for s in out]  # type: ignore[misc]
+    return out
 
 
 def build_world(
@@ -173,7 +187,12 @@ def build_world(
     span_x = xmax - xmin
     walls: list[tuple[float, float, float, float]] = []
     # Outer boundary: always kept whole (the route never comes near it thanks to the margin).
-    walls += [(xmin, ymin, xmax, ymin), (xmax, ymin, xmax, ymax), (xmax, ymax, xmin, ymax), (xmin, ymax, xmin, ymin)]
+    walls += [
+        (xmin, ymin, xmax, ymin),
+        (xmax, ymin, xmax, ymax),
+        (xmax, ymax, xmin, ymax),
+        (xmin, ymax, xmin, ymin),
+    ]
     inner: list[tuple[float, float, float, float]] = []
     if not open_ground:
         x_a, x_b = xmin + span_x / 3, xmin + 2 * span_x / 3
@@ -191,17 +210,13 @@ def build_world(
         gx = np.arange(x_a, x_b + 1e-6, cell)
         gy = np.arange(ymin, ymax + 1e-6, cell)
         for x in gx:
-            for y0, y1 in zip(gy[:-1], gy[1:], strict=False):
+            for y0, y1 in itertools.pairwise(gy):
                 gap = float(rng.uniform(y0 + 1.0, y1 - 2.0))
                 inner += [(x, y0, x, gap), (x, gap + 1.2, x, y1)]
         for y in gy[1:-1]:
-            for x0, x1 in zip(gx[:-1], gx[1:], strict=False):
+            for x0, x1 in itertools.pairwise(gx):
                 gap = float(rng.uniform(x0 + 1.0, x1 - 2.0))
                 inner += [(x0, y, gap, y), (gap + 1.2, y, x1, y)]
-    kept: list[tuple[float, float, float, float]] = list(walls)
-    for w in inner:
-        kept += _cut_wall(*w, route_xy, clearance_m)
-
     landmarks: list[Landmark] = []
     counts: dict[str, int] = {}
 
@@ -220,13 +235,23 @@ def build_world(
 
     def overlaps(center: NDArray[np.float64], size: tuple[float, float]) -> bool:
         for lm in landmarks:
-            if np.all(np.abs(center - np.asarray(lm.center_xy_m)) < (np.asarray(size) + lm.size_xy_m) / 2 + 0.3):
+            if np.all(
+                np.abs(center - np.asarray(lm.center_xy_m)) < (np.asarray(size) + lm.size_xy_m) / 2 + 0.3
+            ):
                 return True
         return False
+
+    def near_sight(center: NDArray[np.float64], size: tuple[float, float]) -> bool:
+        """In the line of sight of an earlier stop (back-to-back stops share a pose)."""
+        if not sight:
+            return False
+        pts = np.concatenate(sight)
+        return float(np.hypot(*(pts - center).T).min()) < float(np.hypot(*size)) / 2 + 0.4
 
     kinds = list(LANDMARK_PALETTE)
     order = [kinds[i] for i in rng.permutation(len(kinds))]
     stop_landmarks: list[str] = []
+    sight: list[NDArray[np.float64]] = []
     for k, (sx, sy, syaw) in enumerate(stops_xyyaw):
         kind = order[k % len(order)]
         size = LANDMARK_SIZE_M[kind]
@@ -234,15 +259,36 @@ def build_world(
         # In view: a few metres ahead, a little to one side; try both sides and a few distances.
         for ahead in (2.6, 3.2, 3.8, 4.6, 2.2):
             for side in (1.4, -1.4, 1.9, -1.9, 2.5, -2.5):
-                c = np.array([sx, sy]) + ahead * np.array([np.cos(syaw), np.sin(syaw)]) + side * np.array(
-                    [-np.sin(syaw), np.cos(syaw)]
+                c = (
+                    np.array([sx, sy])
+                    + ahead * np.array([np.cos(syaw), np.sin(syaw)])
+                    + side * np.array([-np.sin(syaw), np.cos(syaw)])
                 )
-                if _box_clear(c, size, route_xy, 0.45) and not overlaps(c, size):
+                if _box_clear(c, size, route_xy, 0.45) and not overlaps(c, size) and not near_sight(c, size):
                     placed = add(kind, c)
                     break
             if placed is not None:
                 break
         stop_landmarks.append(placed.id if placed is not None else "")
+        if placed is not None:  # keep the line of sight from the stop to its landmark free
+            c = np.asarray(placed.center_xy_m)
+            sight.append(np.linspace([sx, sy], c, 12))
+    # Walls are cut where they come near the route, a stop's line of sight, or a landmark.
+    sight_xy = np.concatenate(sight) if sight else np.zeros((0, 2))
+    boxes_xy = np.concatenate([lm.segments()[:, :2] for lm in landmarks] + [np.zeros((0, 2))])
+    keep_out = [(route_xy, clearance_m), (sight_xy, 0.4), (boxes_xy, 0.5)]
+    kept: list[tuple[float, float, float, float]] = list(walls)
+    for w in inner:
+        kept += _cut_wall(*w, keep_out)
+    kept_arr = np.asarray(kept, dtype=np.float64).reshape(-1, 4)
+
+    def blocked(center: NDArray[np.float64], size: tuple[float, float]) -> bool:
+        """Too close to a wall, or in a stop's line of sight."""
+        radius = float(np.hypot(*size)) / 2
+        if _point_segment_distance(center[None], kept_arr).min() < radius + 0.2:
+            return True
+        return bool(len(sight_xy)) and float(np.hypot(*(sight_xy - center).T).min()) < radius + 0.4
+
     # Scatter more: every kind at least once, trees and crates on the open ground.
     extra = [*kinds, "green tree", "green tree", "green tree", "brown crate", "yellow sign"]
     n_extra = len(extra) + int(span_x * (ymax - ymin) / 150.0)
@@ -250,13 +296,17 @@ def build_world(
         kind = extra[i] if i < len(extra) else ("green tree" if rng.random() < 0.6 else "brown crate")
         size = LANDMARK_SIZE_M[kind]
         for _ in range(30):
-            lo = xmin + 1.5 if not (kind in ("green tree", "brown crate")) or open_ground else xmin + 2 * span_x / 3
+            lo = (
+                xmin + 1.5
+                if kind not in ("green tree", "brown crate") or open_ground
+                else xmin + 2 * span_x / 3
+            )
             c = np.array([rng.uniform(lo, xmax - 1.5), rng.uniform(ymin + 1.5, ymax - 1.5)])
-            if _box_clear(c, size, route_xy, clearance_m) and not overlaps(c, size):
+            if _box_clear(c, size, route_xy, clearance_m) and not overlaps(c, size) and not blocked(c, size):
                 add(kind, c)
                 break
 
-    seg = [np.asarray(kept, dtype=np.float64).reshape(-1, 4)]
+    seg: list[NDArray[np.float64]] = [kept_arr]
     rgb = [np.tile(np.asarray(WALL_RGB, np.uint8), (len(kept), 1))]
     hgt = [np.full(len(kept), WALL_HEIGHT_M)]
     wall = [np.ones(len(kept), bool)]

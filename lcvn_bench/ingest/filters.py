@@ -85,9 +85,7 @@ def segment(
     n = len(frame_reasons)
     if len(step_reasons) != max(n - 1, 0):
         raise ValueError("step_reasons must have one entry per step (T-1)")
-    usable = [
-        not step_reasons[k] and not frame_reasons[k] and not frame_reasons[k + 1] for k in range(n - 1)
-    ]
+    usable = [not step_reasons[k] and not frame_reasons[k] and not frame_reasons[k + 1] for k in range(n - 1)]
     cut_steps: Counter[str] = Counter(
         r for k, r in enumerate(step_reasons) if r and not frame_reasons[k] and not frame_reasons[k + 1]
     )

@@ -8,12 +8,21 @@ any JPEG reader). Raw ``sensor_msgs/Image`` buffers are converted to BGR by thei
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-_REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+#: An OpenCV image (H, W, 3) uint8 BGR; typed loosely because cv2's stubs return generic arrays.
+Frame = NDArray[Any]
+
+_REDUCED = {
+    1: cv2.IMREAD_COLOR,
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+    8: cv2.IMREAD_REDUCED_COLOR_8,
+}
 
 
 class FrameError(ValueError):
@@ -86,7 +95,7 @@ def _looks_complete(data: bytes) -> bool:
     return data[:2] == b"\xff\xd8" and b"\xff\xd9" in tail
 
 
-def geometry(bgr: NDArray[np.uint8], spec: FrameSpec) -> NDArray[np.uint8]:
+def geometry(bgr: Frame, spec: FrameSpec) -> Frame:
     """Crop (or not) then resize a BGR frame to the output size."""
     h, w = bgr.shape[:2]
     if spec.geometry == "crop":
@@ -97,14 +106,14 @@ def geometry(bgr: NDArray[np.uint8], spec: FrameSpec) -> NDArray[np.uint8]:
     return cv2.resize(bgr, (spec.width, spec.height), interpolation=cv2.INTER_AREA)
 
 
-def encode(bgr: NDArray[np.uint8], spec: FrameSpec) -> bytes:
+def encode(bgr: Frame, spec: FrameSpec) -> bytes:
     ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, spec.jpeg_quality])
     if not ok:  # pragma: no cover - cv2 encodes any uint8 BGR array
         raise FrameError("JPEG encoding failed")
     return buf.tobytes()
 
 
-def decode_jpeg(data: bytes, spec: FrameSpec) -> NDArray[np.uint8]:
+def decode_jpeg(data: bytes, spec: FrameSpec) -> Frame:
     """Decode a JPEG to BGR, at 1/2, 1/4 or 1/8 size when the output allows it."""
     data = bytes(data)
     if not _looks_complete(data):
@@ -130,12 +139,16 @@ def _is_plain_jpeg(data: bytes) -> bool:
     return data[:2] == b"\xff\xd8"
 
 
-def raw_to_bgr(encoding: str, height: int, width: int, step: int, data: NDArray[np.uint8] | bytes) -> NDArray[np.uint8]:
+def raw_to_bgr(
+    encoding: str, height: int, width: int, step: int, data: Frame | bytes
+) -> Frame:
     """A ``sensor_msgs/Image`` buffer -> BGR uint8 (H, W, 3)."""
     enc = encoding.lower()
     channels = {"bgr8": 3, "rgb8": 3, "bgra8": 4, "rgba8": 4, "mono8": 1, "8uc1": 1, "8uc3": 3}.get(enc)
     if channels is None:
-        raise FrameError(f"raw image encoding '{encoding}' is not supported (bgr8, rgb8, bgra8, rgba8, mono8)")
+        raise FrameError(
+            f"raw image encoding '{encoding}' is not supported (bgr8, rgb8, bgra8, rgba8, mono8)"
+        )
     buf = np.frombuffer(data, dtype=np.uint8) if isinstance(data, (bytes, bytearray, memoryview)) else data
     if step < width * channels or len(buf) < step * height:
         raise FrameError(f"raw image buffer too short: {len(buf)} bytes for {width}x{height} {encoding}")
@@ -152,6 +165,8 @@ def raw_to_bgr(encoding: str, height: int, width: int, step: int, data: NDArray[
     return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
 
 
-def process_raw(encoding: str, height: int, width: int, step: int, data: NDArray[np.uint8] | bytes, spec: FrameSpec) -> bytes:
+def process_raw(
+    encoding: str, height: int, width: int, step: int, data: Frame | bytes, spec: FrameSpec
+) -> bytes:
     """A raw image message's fields -> output JPEG."""
     return encode(geometry(raw_to_bgr(encoding, height, width, step, data), spec), spec)

@@ -9,6 +9,7 @@ Results come back in input order through ``map_ordered``, so 1 or N workers writ
 
 from __future__ import annotations
 
+import itertools
 import traceback
 from collections import Counter
 from dataclasses import dataclass
@@ -57,7 +58,7 @@ def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
             keep.append(k)
     removed = len(s.t_ns) - len(keep)
     steps: list[str] = []
-    for i0, i1 in zip(keep, keep[1:], strict=False):
+    for i0, i1 in itertools.pairwise(keep):
         steps.append(next((r for r in s.step_reasons[i0:i1] if r), ""))
     idx = np.asarray(keep, dtype=np.int64)
     out = Samples(
@@ -101,7 +102,9 @@ def build_trajectories(
     else:
         motion = [""] * max(len(yaw) - 1, 0)
     steps = [a or b for a, b in zip(samples.step_reasons, motion, strict=True)]
-    seg = segment(samples.frame_reasons, steps, min_steps=config.min_steps, keep_last_frame=config.keep_last_frame)
+    seg = segment(
+        samples.frame_reasons, steps, min_steps=config.min_steps, keep_last_frame=config.keep_last_frame
+    )
     dropped.update(seg.dropped_frames)
     trajs: list[Trajectory] = []
     for i, (a, b) in enumerate(seg.segments):
@@ -196,7 +199,9 @@ def _cached(item: _Item) -> RecordingReport | None:
     except StoreError:
         return None
     ing = meta.get("ingest", {})
-    if ing.get("config_digest") != item.config.digest() or meta.get("inputs") != {item.recording_id: item.fingerprint}:
+    if ing.get("config_digest") != item.config.digest() or meta.get("inputs") != {
+        item.recording_id: item.fingerprint
+    }:
         return None
     rep = RecordingReport.from_dict(ing.get("report", {}))
     rep.status = "cached"
@@ -218,7 +223,11 @@ def _run_item(item: _Item) -> RecordingReport:
         tb = traceback.extract_tb(exc.__traceback__)[-1]
         where = f"{Path(tb.filename).name}:{tb.lineno}"
         return RecordingReport(
-            item.source, item.recording_id, item.key, "failed", error=f"{item.path}: {type(exc).__name__}: {exc} ({where})"
+            item.source,
+            item.recording_id,
+            item.key,
+            "failed",
+            error=f"{item.path}: {type(exc).__name__}: {exc} ({where})",
         )
     for t in trajs:
         t.recording_id = item.recording_id
@@ -241,6 +250,8 @@ def ingest_tree(
     """Ingest every recording found under ``raw_root`` into ``store_dir`` (resumable, parallel)."""
     raw_root, store_dir = Path(raw_root), Path(store_dir)
     found, unmatched = scan_tree(raw_root, custom)
+    if raw_root.is_file():  # one recording given directly: ids relative to its folder
+        raw_root = raw_root.parent
     known = {"go_stanford", "recon", "scand", "huron", "tartan_drive", *([custom.name] if custom else [])}
     if sources:
         bad = sorted(set(sources) - known)
@@ -263,7 +274,9 @@ def ingest_tree(
             key = reader.id_base(path)
             if (source, key) in seen:
                 reports.append(
-                    RecordingReport(source, rid, key, "skipped", error=f"same recording key as {seen[(source, key)]}")
+                    RecordingReport(
+                        source, rid, key, "skipped", error=f"same recording key as {seen[(source, key)]}"
+                    )
                 )
                 continue
             seen[(source, key)] = rid

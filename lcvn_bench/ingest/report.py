@@ -97,7 +97,10 @@ class IngestReport:
 
     def render(self) -> str:
         """A plain-text table, one line per recording, then totals."""
-        head = f"{'source':<13} {'recording':<46} {'status':<8} {'traj':>4} {'frames':>6} {'metres':>8} {'dup':>4}  dropped / error"
+        head = (
+            f"{'source':<13} {'recording':<46} {'status':<8} {'traj':>4} {'frames':>6} {'metres':>8} "
+            f"{'dup':>4}  dropped / error"
+        )
         lines = [head, "-" * len(head)]
         for r in self.recordings:
             rid = r.recording_id if len(r.recording_id) <= 46 else "…" + r.recording_id[-45:]

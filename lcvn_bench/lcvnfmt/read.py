@@ -238,13 +238,7 @@ def _frames(folder: Path, n: int | None) -> list[Path]:
             + (f", missing {missing[:5]}" if missing else "")
             + "; write exactly 0.jpg .. {T-1}.jpg, one per row of 'position'",
         )
-    paths = [by_index[i] for i in range(want)]
-    for p in paths:
-        with open(p, "rb") as f:
-            head = f.read(2)
-        if head != _JPEG_MAGIC:
-            raise _Bad("E_FRAME_NOT_JPEG", f"{p.name} is not a JPEG file")
-    return paths
+    return [by_index[i] for i in range(want)]
 
 
 def scan_split(
@@ -292,14 +286,35 @@ def validate_split(root: str | Path, split: str, *, default_style: str = "concis
     return scan_split(root, split, default_style=default_style)[1]
 
 
-def _load_frames(entries: list[_Entry]) -> Iterator[BenchmarkTrajectory]:
+def _load_frames(
+    root: str, entries: list[_Entry], report: LcvnFolderReport, strict: bool
+) -> Iterator[BenchmarkTrajectory]:
+    # Frame contents are checked here, as they are read, not in the validation pass: opening every
+    # frame twice would double the cost of a read (see benchmarks/lcvn_folder_io.py).
     for e in entries:
         frames = []
+        bad = None
         for p in e.frame_paths:
             try:
-                frames.append(p.read_bytes())
+                data = p.read_bytes()
             except OSError as exc:
                 raise SourceError(f"{p}: cannot read frame ({exc.strerror})") from exc
+            if not data.startswith(_JPEG_MAGIC):
+                bad = Problem(
+                    code="E_FRAME_NOT_JPEG",
+                    message=f"{p.name} is not a JPEG file; frames must be JPEG bytes",
+                    record=f"{e.traj.split}/{e.traj.id}",
+                )
+                break
+            frames.append(data)
+        if bad is not None:
+            if strict:
+                raise ValidationFailed(source=root, problems=[bad])
+            report.problems.append(bad)
+            report.ok -= 1
+            report.per_source[e.traj.source] -= 1
+            report.withheld -= int(not e.traj.has_answers)
+            continue
         e.traj.frames_jpeg = frames
         yield e.traj
 
@@ -314,7 +329,8 @@ def read_split(
 ) -> Iterator[BenchmarkTrajectory]:
     """Trajectories of ``root/split``, in folder-name order, with their frames (JPEG bytes unchanged).
 
-    All folders are validated when this is called (not when iteration starts). ``strict``: any bad
+    All folders are validated when this is called (not when iteration starts); frame contents (JPEG
+    bytes) are checked as they are read: in ``strict`` mode a non-JPEG frame raises then. ``strict``: any bad
     folder raises one ``ValidationFailed`` listing them all; otherwise bad folders are skipped and
     listed in ``report`` (pass an ``LcvnFolderReport`` to receive it). ``default_style`` is the style
     a bare ``instruction`` is filed under when the pickle has no ``instructions`` dict. Source comes
@@ -324,6 +340,7 @@ def read_split(
     entries, rep = scan_split(root, split, default_style=default_style)
     if report is not None:
         report.__dict__.update(rep.__dict__)
+        rep = report
     if strict and rep.problems:
         raise ValidationFailed(source=str(root), problems=rep.problems[:50], total=len(rep.problems))
-    return _load_frames(entries)
+    return _load_frames(str(root), entries, rep, strict)

@@ -143,6 +143,13 @@ def entry_from_scores(scores: Mapping[str, Any], *, imagination_extra: bool = Tr
     return validate_entry(entry, "scores")
 
 
+def _read_entry(f: Path) -> Any:
+    try:
+        return json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise StoreError(f"{f}: not a readable JSON entry ({exc})") from exc
+
+
 def load_entries(entries_dir: str | Path) -> list[dict[str, Any]]:
     """Every ``*.json`` entry under ``entries_dir`` (sorted by file name), validated."""
     d = Path(entries_dir)
@@ -151,11 +158,7 @@ def load_entries(entries_dir: str | Path) -> list[dict[str, Any]]:
     out = []
     seen: dict[tuple[str, str, str], str] = {}
     for f in sorted(d.glob("*.json")):
-        try:
-            entry = json.loads(f.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise StoreError(f"{f}: not a readable JSON entry ({exc})") from exc
-        validate_entry(entry, str(f))
+        entry = validate_entry(_read_entry(f), str(f))
         key = entry_key(entry)
         if key in seen:
             raise StoreError(f"{f}: duplicates {seen[key]} (same method, split and predictions hash)")
@@ -174,11 +177,14 @@ def add_entry(
     entries_dir: str | Path,
     *,
     predictions_path: str | Path | None = None,
+    exist_ok: bool = False,
 ) -> Path:
     """Validate a scores.json and store it as a new entry; returns the entry file.
 
     ``predictions_path``, when given, must hash to the scores' predictions SHA-256 (a check that the
-    scores belong to the file being submitted).
+    scores belong to the file being submitted). ``exist_ok`` returns the existing entry file instead
+    of failing when the same (method, split, predictions hash) is already entered (re-runs of a
+    deterministic baseline), leaving it untouched.
     """
     p = Path(scores_path)
     try:
@@ -202,9 +208,11 @@ def add_entry(
             )
     d = Path(entries_dir)
     d.mkdir(parents=True, exist_ok=True)
-    existing = load_entries(d)
-    for e in existing:
+    for f in sorted(d.glob("*.json")):
+        e = validate_entry(_read_entry(f), str(f))
         if entry_key(e) == entry_key(entry):
+            if exist_ok:
+                return f
             raise UsageError(
                 f"an entry for method {entry['method']['name']!r} on {entry['split']} with predictions "
                 f"{entry['predictions_sha256'][:12]}... already exists",

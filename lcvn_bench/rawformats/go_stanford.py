@@ -37,7 +37,9 @@ def write_go_stanford_folder(
     xy_arr = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     yaw_arr = np.asarray(yaw, dtype=np.float64).reshape(-1)
     if not (len(images) == len(xy_arr) == len(yaw_arr)):
-        raise ValueError(f"{out.name}: {len(images)} images, {len(xy_arr)} positions, {len(yaw_arr)} yaws: lengths differ")
+        raise ValueError(
+            f"{out.name}: {len(images)} images, {len(xy_arr)} positions, {len(yaw_arr)} yaws: lengths differ"
+        )
     out.mkdir(parents=True, exist_ok=True)
     for i in range(len(images)):
         img = images[i]
@@ -49,8 +51,12 @@ def write_go_stanford_folder(
     return out
 
 
-def write_go_stanford_from_log(dir: Path | str, log: SensorLog, *, yaw_shape_t1: bool = False, omit_pickle: bool = False) -> Path:
+def write_go_stanford_from_log(
+    dir: Path | str, log: SensorLog, *, yaw_shape_t1: bool = False, omit_pickle: bool = False
+) -> Path:
     """``write_go_stanford_folder`` from a log with one odometry row per frame (stamps dropped)."""
     if len(log.image_t_ns) != len(log.odom_t_ns):
         raise ValueError("GO Stanford pairs one frame with one pose: the log needs as many frames as poses")
-    return write_go_stanford_folder(dir, log.images, log.odom_xy_m, log.odom_yaw_rad, yaw_shape_t1=yaw_shape_t1, omit_pickle=omit_pickle)
+    return write_go_stanford_folder(
+        dir, log.images, log.odom_xy_m, log.odom_yaw_rad, yaw_shape_t1=yaw_shape_t1, omit_pickle=omit_pickle
+    )

@@ -58,7 +58,9 @@ def write_recon_hdf5(
     yaw_arr = np.asarray(yaw, dtype=np.float64).reshape(-1)
     n = len(pos)
     if len(frames) != n or len(yaw_arr) != n:
-        raise ValueError(f"{path.name}: {len(frames)} frames, {n} positions, {len(yaw_arr)} yaws: lengths differ")
+        raise ValueError(
+            f"{path.name}: {len(frames)} frames, {n} positions, {len(yaw_arr)} yaws: lengths differ"
+        )
     jpegs = [f if isinstance(f, bytes | bytearray) else encode_jpeg(f, jpeg_quality) for f in frames]
     width = max((len(j) for j in jpegs), default=1)
     images = np.array(jpegs, dtype=f"S{width}")  # numpy pads every row with NULs to `width`
@@ -73,13 +75,17 @@ def write_recon_hdf5(
         if extra_groups:
             step = np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1) if n > 1 else np.zeros(0)
             _dataset(jackal, "linear_velocity", np.concatenate([step * 4.0, [0.0]])[:n])
-            _dataset(jackal, "angular_velocity", np.concatenate([np.diff(np.unwrap(yaw_arr)) * 4.0, [0.0]])[:n])
+            _dataset(
+                jackal, "angular_velocity", np.concatenate([np.diff(np.unwrap(yaw_arr)) * 4.0, [0.0]])[:n]
+            )
             _dataset(img, "thermal", rng.integers(7000, 9000, (n, 32, 32), dtype=np.uint16))
             col = _group(f, "collision")
             for name in ("any", "physical", "close", "flipped", "stuck"):
                 _dataset(col, name, np.zeros(n, dtype=bool))
             gps = _group(f, "gps")
-            _dataset(gps, "latlong", np.stack([37.915 + pos[:, 0] * 9e-6, -122.334 + pos[:, 1] * 1.1e-5], axis=1))
+            _dataset(
+                gps, "latlong", np.stack([37.915 + pos[:, 0] * 9e-6, -122.334 + pos[:, 1] * 1.1e-5], axis=1)
+            )
             _dataset(gps, "utm", pos[:, :2] + np.array([561000.0, 4196000.0]))
             cmd = _group(f, "commands")
             _dataset(cmd, "linear_velocity", np.full(n, 1.0))
@@ -88,12 +94,16 @@ def write_recon_hdf5(
     return path
 
 
-def write_recon_from_log(path: Path | str, log: SensorLog, *, yaw_2d: bool = False, jpeg_quality: int = 90, seed: int = 0) -> Path:
+def write_recon_from_log(
+    path: Path | str, log: SensorLog, *, yaw_2d: bool = False, jpeg_quality: int = 90, seed: int = 0
+) -> Path:
     """``write_recon_hdf5`` from a log sampled at 4 Hz with one odometry row per frame (stamps dropped)."""
     if len(log.image_t_ns) != len(log.odom_t_ns):
         raise ValueError("ReCon rows pair one frame with one pose: the log needs as many frames as poses")
     pos = np.concatenate([log.odom_xy_m, np.zeros((len(log.odom_xy_m), 1))], axis=1)
-    return write_recon_hdf5(path, log.images, pos, log.odom_yaw_rad, yaw_2d=yaw_2d, jpeg_quality=jpeg_quality, seed=seed)
+    return write_recon_hdf5(
+        path, log.images, pos, log.odom_yaw_rad, yaw_2d=yaw_2d, jpeg_quality=jpeg_quality, seed=seed
+    )
 
 
 def write_not_hdf5(path: Path | str) -> Path:

@@ -61,7 +61,9 @@ class Target:
     fmt: str  # one of ROS_FORMATS
 
 
-def targets(path: Path | str, ros2: str | None, copies: Sequence[tuple[Path | str, str]] = ()) -> list[Target]:
+def targets(
+    path: Path | str, ros2: str | None, copies: Sequence[tuple[Path | str, str]] = ()
+) -> list[Target]:
     """The main target (``ros2=None``: a ROS1 .bag at path; "sqlite3"/"mcap": a rosbag2 dir) + copies."""
     out = [Target(Path(path), ros2 or "ros1")]
     out += [Target(Path(p), f) for p, f in copies]
@@ -185,19 +187,32 @@ def _vec3(ts: Any, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> object:
 
 def encode_jpeg(rgb: NDArray[np.uint8], quality: int = 90) -> bytes:
     """JPEG bytes of an RGB frame (libjpeg through OpenCV; deterministic for the same pixels)."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    ok, buf = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, quality],
+    )
     if not ok:
         raise ValueError("JPEG encoding failed")
     return buf.tobytes()
 
 
-def compressed_image_stream(topic: str, log: SensorLog, frame_id: str, *, quality: int = 90, post: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None) -> Stream:
+def compressed_image_stream(
+    topic: str,
+    log: SensorLog,
+    frame_id: str,
+    *,
+    quality: int = 90,
+    post: Callable[[NDArray[np.uint8]], NDArray[np.uint8]] | None = None,
+) -> Stream:
     def payload(i: int) -> NDArray[np.uint8]:
         img = log.images[i]
         return np.frombuffer(encode_jpeg(post(img) if post else img, quality), np.uint8)
 
     def build(ts: Any, data: NDArray[np.uint8], stamp: int, seq: int) -> object:
-        return ts.types["sensor_msgs/msg/CompressedImage"](header=header(ts, stamp, frame_id, seq), format=JPEG_FORMAT, data=data)
+        return ts.types["sensor_msgs/msg/CompressedImage"](
+            header=header(ts, stamp, frame_id, seq), format=JPEG_FORMAT, data=data
+        )
 
     return Stream(topic, "sensor_msgs/msg/CompressedImage", log.image_t_ns, payload, build)
 
@@ -211,8 +226,13 @@ def raw_image_stream(topic: str, log: SensorLog, frame_id: str) -> Stream:
     def build(ts: Any, bgr: NDArray[np.uint8], stamp: int, seq: int) -> object:
         h, w = bgr.shape[:2]
         return ts.types["sensor_msgs/msg/Image"](
-            header=header(ts, stamp, frame_id, seq), height=h, width=w, encoding="bgr8",
-            is_bigendian=0, step=w * 3, data=bgr.reshape(-1),
+            header=header(ts, stamp, frame_id, seq),
+            height=h,
+            width=w,
+            encoding="bgr8",
+            is_bigendian=0,
+            step=w * 3,
+            data=bgr.reshape(-1),
         )
 
     return Stream(topic, "sensor_msgs/msg/Image", log.image_t_ns, payload, build)
@@ -231,14 +251,19 @@ def _velocities(log: SensorLog) -> tuple[NDArray[np.float64], NDArray[np.float64
     return vx_w * np.cos(yaw) + vy_w * np.sin(yaw), dyaw
 
 
-def odometry_stream(topic: str, log: SensorLog, frame_id: str = "odom", child_frame_id: str = "base_link") -> Stream:
-    """``nav_msgs/msg/Odometry``: pose from the log (quaternion from ``odom_yaw_rad``), twist by differences."""
+def odometry_stream(
+    topic: str, log: SensorLog, frame_id: str = "odom", child_frame_id: str = "base_link"
+) -> Stream:
+    """``nav_msgs/msg/Odometry``: pose from the log (quaternion from ``odom_yaw_rad``), twist from
+    finite differences."""
     v, w = _velocities(log)
 
     def build(ts: Any, i: int, stamp: int, seq: int) -> object:
         T = ts.types
         pose = T["geometry_msgs/msg/Pose"](
-            position=T["geometry_msgs/msg/Point"](x=float(log.odom_xy_m[i, 0]), y=float(log.odom_xy_m[i, 1]), z=0.0),
+            position=T["geometry_msgs/msg/Point"](
+                x=float(log.odom_xy_m[i, 0]), y=float(log.odom_xy_m[i, 1]), z=0.0
+            ),
             orientation=_quat(ts, float(log.odom_yaw_rad[i])),
         )
         twist = T["geometry_msgs/msg/Twist"](linear=_vec3(ts, float(v[i])), angular=_vec3(ts, z=float(w[i])))
@@ -266,34 +291,54 @@ def _interp_yaw(log: SensorLog, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:
 def imu_stream(topic: str, log: SensorLog, t_ns: NDArray[np.int64], frame_id: str = "imu") -> Stream:
     """``sensor_msgs/msg/Imu`` with orientation and turn rate interpolated from the odometry."""
     yaw = _interp_yaw(log, t_ns)
-    rate = np.gradient(yaw) / np.maximum(np.gradient(t_ns.astype(np.float64) / 1e9), 1e-6) if len(t_ns) > 1 else np.zeros(len(t_ns))
+    rate = (
+        np.gradient(yaw) / np.maximum(np.gradient(t_ns.astype(np.float64) / 1e9), 1e-6)
+        if len(t_ns) > 1
+        else np.zeros(len(t_ns))
+    )
     cov = np.zeros(9, np.float64)
 
     def build(ts: Any, i: int, stamp: int, seq: int) -> object:
         return ts.types["sensor_msgs/msg/Imu"](
-            header=header(ts, stamp, frame_id, seq), orientation=_quat(ts, float(yaw[i])), orientation_covariance=cov,
-            angular_velocity=_vec3(ts, z=float(rate[i])), angular_velocity_covariance=cov,
-            linear_acceleration=_vec3(ts, z=9.81), linear_acceleration_covariance=cov,
+            header=header(ts, stamp, frame_id, seq),
+            orientation=_quat(ts, float(yaw[i])),
+            orientation_covariance=cov,
+            angular_velocity=_vec3(ts, z=float(rate[i])),
+            angular_velocity_covariance=cov,
+            linear_acceleration=_vec3(ts, z=9.81),
+            linear_acceleration_covariance=cov,
         )
 
     return Stream(topic, "sensor_msgs/msg/Imu", t_ns, lambda i: i, build)
 
 
-def laser_scan_stream(topic: str, t_ns: NDArray[np.int64], seed: int, frame_id: str = "laser", n_beams: int = 270) -> Stream:
+def laser_scan_stream(
+    topic: str, t_ns: NDArray[np.int64], seed: int, frame_id: str = "laser", n_beams: int = 270
+) -> Stream:
     rng = np.random.default_rng(seed)
     ranges = rng.uniform(0.5, 12.0, (len(t_ns), n_beams)).astype(np.float32)
     empty = np.zeros(0, np.float32)
 
     def build(ts: Any, i: int, stamp: int, seq: int) -> object:
         return ts.types["sensor_msgs/msg/LaserScan"](
-            header=header(ts, stamp, frame_id, seq), angle_min=-2.35, angle_max=2.35, angle_increment=4.7 / n_beams,
-            time_increment=0.0, scan_time=0.1, range_min=0.1, range_max=30.0, ranges=ranges[i], intensities=empty,
+            header=header(ts, stamp, frame_id, seq),
+            angle_min=-2.35,
+            angle_max=2.35,
+            angle_increment=4.7 / n_beams,
+            time_increment=0.0,
+            scan_time=0.1,
+            range_min=0.1,
+            range_max=30.0,
+            ranges=ranges[i],
+            intensities=empty,
         )
 
     return Stream(topic, "sensor_msgs/msg/LaserScan", t_ns, lambda i: i, build)
 
 
-def tf_stream(topic: str, log: SensorLog, t_ns: NDArray[np.int64], parent: str = "odom", child: str = "base_link") -> Stream:
+def tf_stream(
+    topic: str, log: SensorLog, t_ns: NDArray[np.int64], parent: str = "odom", child: str = "base_link"
+) -> Stream:
     """``tf2_msgs/msg/TFMessage`` odom -> base_link (a type Noetic's standard store lacks)."""
     x = np.interp(t_ns.astype(np.float64), log.odom_t_ns.astype(np.float64), log.odom_xy_m[:, 0])
     y = np.interp(t_ns.astype(np.float64), log.odom_t_ns.astype(np.float64), log.odom_xy_m[:, 1])
@@ -302,25 +347,40 @@ def tf_stream(topic: str, log: SensorLog, t_ns: NDArray[np.int64], parent: str =
     def build(ts: Any, i: int, stamp: int, seq: int) -> object:
         T = ts.types
         tr = T["geometry_msgs/msg/TransformStamped"](
-            header=header(ts, stamp, parent, seq), child_frame_id=child,
-            transform=T["geometry_msgs/msg/Transform"](translation=_vec3(ts, float(x[i]), float(y[i])), rotation=_quat(ts, float(yaw[i]))),
+            header=header(ts, stamp, parent, seq),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=_vec3(ts, float(x[i]), float(y[i])), rotation=_quat(ts, float(yaw[i]))
+            ),
         )
         return T["tf2_msgs/msg/TFMessage"](transforms=[tr])
 
     return Stream(topic, "tf2_msgs/msg/TFMessage", t_ns, lambda i: i, build)
 
 
-def point_cloud_stream(topic: str, t_ns: NDArray[np.int64], seed: int, frame_id: str = "velodyne", n_points: int = 64) -> Stream:
+def point_cloud_stream(
+    topic: str, t_ns: NDArray[np.int64], seed: int, frame_id: str = "velodyne", n_points: int = 64
+) -> Stream:
     """A tiny ``sensor_msgs/msg/PointCloud2`` (x, y, z float32) standing in for the lidar."""
     rng = np.random.default_rng(seed)
     pts = rng.uniform(-10, 10, (len(t_ns), n_points, 3)).astype(np.float32)
 
     def build(ts: Any, i: int, stamp: int, seq: int) -> object:
         T = ts.types
-        fields = [T["sensor_msgs/msg/PointField"](name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate("xyz")]
+        fields = [
+            T["sensor_msgs/msg/PointField"](name=n, offset=4 * k, datatype=7, count=1)
+            for k, n in enumerate("xyz")
+        ]
         return T["sensor_msgs/msg/PointCloud2"](
-            header=header(ts, stamp, frame_id, seq), height=1, width=n_points, fields=fields, is_bigendian=False,
-            point_step=12, row_step=12 * n_points, data=pts[i].reshape(-1).view(np.uint8), is_dense=True,
+            header=header(ts, stamp, frame_id, seq),
+            height=1,
+            width=n_points,
+            fields=fields,
+            is_bigendian=False,
+            point_step=12,
+            row_step=12 * n_points,
+            data=pts[i].reshape(-1).view(np.uint8),
+            is_dense=True,
         )
 
     return Stream(topic, "sensor_msgs/msg/PointCloud2", t_ns, lambda i: i, build)
@@ -334,7 +394,9 @@ def twist_stream(topic: str, log: SensorLog, t_ns: NDArray[np.int64]) -> Stream:
     vi, wi = np.interp(tt, to, v), np.interp(tt, to, w)
 
     def build(ts: Any, i: int, stamp: int, seq: int) -> object:
-        return ts.types["geometry_msgs/msg/Twist"](linear=_vec3(ts, float(vi[i])), angular=_vec3(ts, z=float(wi[i])))
+        return ts.types["geometry_msgs/msg/Twist"](
+            linear=_vec3(ts, float(vi[i])), angular=_vec3(ts, z=float(wi[i]))
+        )
 
     return Stream(topic, "geometry_msgs/msg/Twist", t_ns, lambda i: i, build)
 

@@ -54,12 +54,16 @@ def write_scand_bag(
             compressed_image_stream("/image_raw/compressed", log, "camera", quality=jpeg_quality),
             odometry_stream("/odom", log, "odom", child_frame_id=""),
             tf_stream("/tf", log, ticks(start, end, 10.0), "odom", "body"),
-            point_cloud_stream("/velodyne_points", ticks(start + 20_000_000, end, 10.0), seed=len(log.odom_t_ns)),
+            point_cloud_stream(
+                "/velodyne_points", ticks(start + 20_000_000, end, 10.0), seed=len(log.odom_t_ns)
+            ),
         ]
     else:
         lead = int(JACKAL_SCAN_LEAD_S * 1e9)
         streams = [
-            compressed_image_stream("/camera/rgb/image_raw/compressed", log, "camera_rgb_optical_frame", quality=jpeg_quality),
+            compressed_image_stream(
+                "/camera/rgb/image_raw/compressed", log, "camera_rgb_optical_frame", quality=jpeg_quality
+            ),
             odometry_stream("/jackal_velocity_controller/odom", log, "odom", "base_link"),
             laser_scan_stream("/scan", ticks(start - lead, end, 10.0), seed=len(log.odom_t_ns)),
             tf_stream("/tf", log, ticks(start, end, 10.0)),

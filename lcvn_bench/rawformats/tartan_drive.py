@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,10 +37,12 @@ def _racepak_stream(t_ns: np.ndarray, seed: int) -> Stream:
     rng = np.random.default_rng(seed)
     vals = rng.uniform(0.0, 1.0, (len(t_ns), 3))
 
-    def build(ts, i, stamp, seq):  # type: ignore[no-untyped-def]
+    def build(ts: Any, i: int, stamp: int, seq: int) -> object:
         return ts.types[RACEPAK_TYPE](
             header=header(ts, stamp, "racepak", seq),
-            throttle=float(vals[i, 0]), brake=float(vals[i, 1]), steering=float(vals[i, 2] - 0.5),
+            throttle=float(vals[i, 0]),
+            brake=float(vals[i, 1]),
+            steering=float(vals[i, 2] - 0.5),
         )
 
     return Stream("/racepak/rp_controls", RACEPAK_TYPE, t_ns, lambda i: i, build)
@@ -65,4 +68,9 @@ def write_tartan_drive_bag(
         imu_stream("/multisense/imu/imu_data", log, ticks(start, end, imu_hz), "multisense/imu"),
         _racepak_stream(ticks(start, end, 20.0), seed=len(log.odom_t_ns)),
     ]
-    return write_bag(targets(path, ros2, copies), streams, extra_msgdefs={RACEPAK_TYPE: RACEPAK_MSGDEF}, compression=compression)
+    return write_bag(
+        targets(path, ros2, copies),
+        streams,
+        extra_msgdefs={RACEPAK_TYPE: RACEPAK_MSGDEF},
+        compression=compression,
+    )

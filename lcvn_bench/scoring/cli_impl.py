@@ -22,10 +22,23 @@ def _manifest_for(dataset: Path | None, split: str | None, manifest: Path | None
     return manifest_from_dataset(dataset, split)
 
 
-def run_score(*, predictions: Path, dataset: Path | None, split: str | None, manifest: Path | None,
-              out: Path | None, episodes_csv: Path | None, leaderboard_entry: Path | None, plots: Path | None,
-              length_policy: str, torch_home: Path | None, lpips_weights: Path | None,
-              dreamsim_cache: Path | None, strict_weights: bool, device: str) -> int:
+def run_score(
+    *,
+    predictions: Path,
+    dataset: Path | None,
+    split: str | None,
+    manifest: Path | None,
+    out: Path | None,
+    episodes_csv: Path | None,
+    leaderboard_entry: Path | None,
+    plots: Path | None,
+    length_policy: str,
+    torch_home: Path | None,
+    lpips_weights: Path | None,
+    dreamsim_cache: Path | None,
+    strict_weights: bool,
+    device: str,
+) -> int:
     from lcvn_bench.scoring.output import write_episodes_csv, write_json
     from lcvn_bench.scoring.perceptual import PerceptualWeights
     from lcvn_bench.scoring.score import leaderboard_entry as make_entry
@@ -35,13 +48,17 @@ def run_score(*, predictions: Path, dataset: Path | None, split: str | None, man
         raise UsageError("--leaderboard-entry needs --length-policy hold (truncate is a compat mode)")
     m = _manifest_for(dataset, split, manifest)
     weights = PerceptualWeights.resolve(torch_home, lpips_weights, dreamsim_cache, device)
-    det = score_with_details(predictions, m, length_policy=length_policy, weights=weights,
-                             strict_weights=strict_weights)
+    det = score_with_details(
+        predictions, m, length_policy=length_policy, weights=weights, strict_weights=strict_weights
+    )
     out = out or predictions.parent / "scores.json"
     write_json(det.scores, out)
     nav = det.scores["navigation"]
-    typer.echo(f"scored {det.scores['n_episodes']} episodes ({det.scores['split']}, {det.scores['protocol']['name']}, "
-               f"{length_policy}): ATE {nav['ate_m']:.4f} m  RPE {nav['rpe_m']:.4f} m  SR {nav['sr']:.4f} -> {out}")
+    typer.echo(
+        f"scored {det.scores['n_episodes']} episodes "
+        f"({det.scores['split']}, {det.scores['protocol']['name']}, "
+        f"{length_policy}): ATE {nav['ate_m']:.4f} m  RPE {nav['rpe_m']:.4f} m  SR {nav['sr']:.4f} -> {out}"
+    )
     im = det.scores.get("imagination")
     if im:
         s = im["summary"]
@@ -65,6 +82,8 @@ def run_manifest(*, dataset: Path, split: str, out: Path) -> int:
 
     m = manifest_from_dataset(dataset, split)
     write_manifest(m, out)
-    typer.echo(f"manifest of {split}: {m['n_episodes']} episodes from {len(m['trajectories'])} trajectories, "
-               f"{len(m['excluded'])} excluded; sha256 {m['sha256'][:16]}... -> {out}")
+    typer.echo(
+        f"manifest of {split}: {m['n_episodes']} episodes from {len(m['trajectories'])} trajectories, "
+        f"{len(m['excluded'])} excluded; sha256 {m['sha256'][:16]}... -> {out}"
+    )
     return 0

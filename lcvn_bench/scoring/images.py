@@ -37,7 +37,10 @@ def check_png(path: Path) -> tuple[str, str] | None:
             with Image.open(path, formats=["PNG"]) as im:
                 w, h = im.size
                 if w * h > int(lim["max_image_pixels"]):
-                    return "E_IMAGE_BOMB", f"declares {w}x{h} pixels (over the {lim['max_image_pixels']} cap); refusing to decode"
+                    return (
+                        "E_IMAGE_BOMB",
+                        f"declares {w}x{h} pixels (over the {lim['max_image_pixels']} cap); not decoded",
+                    )
                 if getattr(im, "is_animated", False) or getattr(im, "n_frames", 1) > 1:
                     return "E_IMAGE_ANIMATED", "animated PNG; write one still frame per file"
                 if im.mode != "RGB":

@@ -20,8 +20,9 @@ if TYPE_CHECKING:
 _BATCH = 32
 
 
-def _perceptual_metrics(weights: PerceptualWeights | None, strict: bool,
-                        override: Mapping[str, FrameMetric] | None) -> tuple[dict[str, Any], dict[str, str], dict[str, dict[str, str]]]:
+def _perceptual_metrics(
+    weights: PerceptualWeights | None, strict: bool, override: Mapping[str, FrameMetric] | None
+) -> tuple[dict[str, Any], dict[str, str], dict[str, dict[str, str]]]:
     """Build the usable perceptual metrics; return (metrics, skipped reasons, weight hashes)."""
     skipped: dict[str, str] = {}
     hashes: dict[str, dict[str, str]] = {}
@@ -43,13 +44,17 @@ def _perceptual_metrics(weights: PerceptualWeights | None, strict: bool,
     from lcvn_bench.scoring import perceptual as pc
 
     w = weights or pc.PerceptualWeights.resolve()
-    for name, check_fn, build_fn in (("lpips", pc.check_lpips_weights, pc.build_lpips),
-                                     ("dreamsim", pc.check_dreamsim_weights, pc.build_dreamsim)):
+    for name, check_fn, build_fn in (
+        ("lpips", pc.check_lpips_weights, pc.build_lpips),
+        ("dreamsim", pc.check_dreamsim_weights, pc.build_dreamsim),
+    ):
         chk = check_fn(w)
         if not chk.ok:
             if strict:
-                raise EnvironmentProblem(f"{name} cannot be computed: {chk.reason}",
-                                         hint="give the weight locations, or drop --strict-weights to skip it")
+                raise EnvironmentProblem(
+                    f"{name} cannot be computed: {chk.reason}",
+                    hint="give the weight locations, or drop --strict-weights to skip it",
+                )
             skipped[name] = chk.reason
             continue
         metrics[name] = build_fn(w, chk)
@@ -61,14 +66,22 @@ def _summ(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
-def score_imagination(preds: Predictions, manifest: Mapping[str, Any], rows: list[dict[str, Any]], *,
-                      weights: PerceptualWeights | None, strict_weights: bool,
-                      frame_metrics: Mapping[str, FrameMetric] | None) -> tuple[dict[str, Any], dict[str, str], dict[str, dict[str, str]]]:
+def score_imagination(
+    preds: Predictions,
+    manifest: Mapping[str, Any],
+    rows: list[dict[str, Any]],
+    *,
+    weights: PerceptualWeights | None,
+    strict_weights: bool,
+    frame_metrics: Mapping[str, FrameMetric] | None,
+) -> tuple[dict[str, Any], dict[str, str], dict[str, dict[str, str]]]:
     spec = preds.imagination
     assert spec is not None
     if not has_frames(manifest):
-        raise UsageError("imagination is declared but the manifest holds no GT frames",
-                         hint="keep <manifest>.frames.parquet next to the manifest JSON")
+        raise UsageError(
+            "imagination is declared but the manifest holds no GT frames",
+            hint="keep <manifest>.frames.parquet next to the manifest JSON",
+        )
     proto = load_protocol()
     metrics, skipped, hashes = _perceptual_metrics(weights, strict_weights, frame_metrics)
     names = ["ssim", "psnr", *metrics]
@@ -103,7 +116,9 @@ def score_imagination(preds: Predictions, manifest: Mapping[str, Any], rows: lis
         if cached_tid != e["trajectory"]:
             jpegs = gt_jpeg_frames(manifest, e["trajectory"])
             if len(jpegs) != manifest["trajectories"][e["trajectory"]]["n_frames"]:
-                raise StoreError(f"manifest has {len(jpegs)} GT frames for {e['trajectory']}, expected one per pose")
+                raise StoreError(
+                    f"manifest has {len(jpegs)} GT frames for {e['trajectory']}, expected one per pose"
+                )
             gt_frames = [gt_frame_rgb(j) for j in jpegs]
             cached_tid = e["trajectory"]
         items: list[tuple[str, int, int, Any]] = []
@@ -115,7 +130,9 @@ def score_imagination(preds: Predictions, manifest: Mapping[str, Any], rows: lis
             try:
                 img = load_png_rgb(p)
             except (OSError, ValueError, SyntaxError) as exc:
-                problems.append(Problem("E_IMAGE_UNREADABLE", f"{p}: cannot decode the PNG ({exc})", ep.line, ep.id))
+                problems.append(
+                    Problem("E_IMAGE_UNREADABLE", f"{p}: cannot decode the PNG ({exc})", ep.line, ep.id)
+                )
                 continue
             gt = gt_frames[gt_index]
             s, q = ssim(img, gt), psnr(img, gt)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from typing import Any
 
 
@@ -30,22 +29,30 @@ def _constant(name: str) -> Any:
     raise StrictJsonError("E_JSON_NONFINITE", f"{name} is not valid JSON; write a finite number")
 
 
-def _float(text: str) -> float:
-    v = float(text)
-    if math.isinf(v):
-        raise StrictJsonError("E_JSON_OVERFLOW", f"number {text[:40]} overflows to infinity in float64")
-    return v
+_DECODER = json.JSONDecoder(object_pairs_hook=_pairs, parse_constant=_constant)
 
 
-_DECODER = json.JSONDecoder(object_pairs_hook=_pairs, parse_constant=_constant, parse_float=_float)
-_FAST = json.JSONDecoder(object_pairs_hook=_pairs, parse_constant=_constant)
-# A JSON number can only overflow float64 with an exponent or with hundreds of digits; lines without
-# either are parsed by the C float parser (the per-number Python hook costs ~3x on large files).
-_MAY_OVERFLOW = re.compile(r"[0-9][eE]|[0-9]{300}")
+def _overflowed(obj: Any, skip: frozenset[str]) -> bool:
+    if type(obj) is float:
+        return math.isinf(obj)
+    if type(obj) is dict:
+        return any(k not in skip and _overflowed(v, skip) for k, v in obj.items())
+    if type(obj) is list:
+        return any(_overflowed(v, skip) for v in obj)
+    return False
 
 
-def loads_strict(text: str) -> Any:
-    """Parse one JSON document; raises ``json.JSONDecodeError`` or ``StrictJsonError``."""
-    if _MAY_OVERFLOW.search(text):
-        return _DECODER.decode(text)
-    return _FAST.decode(text)
+def loads_strict(text: str, numeric_keys: frozenset[str] = frozenset()) -> Any:
+    """Parse one JSON document; raises ``json.JSONDecodeError`` or ``StrictJsonError``.
+
+    Numbers are parsed by the C parser; a float that overflowed (1e400 -> inf; NaN/Infinity
+    literals are refused by the parser hook) is searched for afterwards, except under top-level
+    ``numeric_keys``, whose arrays the caller checks with numpy (a per-number Python hook would
+    triple the parse time of a large file).
+    """
+    obj = _DECODER.decode(text)
+    if _overflowed(obj, numeric_keys if type(obj) is dict else frozenset()):
+        raise StrictJsonError(
+            "E_JSON_OVERFLOW", "a number overflows to infinity in float64; write a finite number"
+        )
+    return obj

@@ -91,6 +91,7 @@ def build_manifest(
         if reason is not None:
             excluded.append({"id": t.id, "reason": reason})
             continue
+        assert t.xy_m is not None and t.yaw_rad is not None  # has_answers checked above
         xy, yaw = geometry.to_start_frame(t.xy_m, t.yaw_rad)
         actions = geometry.agent_actions(xy, yaw)
         step_m = np.linalg.norm(np.diff(xy, axis=0), axis=1)
@@ -111,7 +112,9 @@ def build_manifest(
         if keep_frames:
             frames[t.id] = list(t.frames_jpeg)
         for s in present:
-            episodes.append({"id": f"{t.id}#{s}", "trajectory": t.id, "style": s, "instruction": t.instructions[s]})
+            episodes.append(
+                {"id": f"{t.id}#{s}", "trajectory": t.id, "style": s, "instruction": t.instructions[s]}
+            )
     if not episodes:
         raise StoreError(f"split {split!r} has no scorable episode ({len(excluded)} trajectories excluded)")
     episodes.sort(key=lambda e: e["id"])
@@ -158,8 +161,10 @@ def write_manifest(manifest: Mapping[str, Any], path: str | Path) -> Path:
         frames = {tid: gt_jpeg_frames(manifest, tid) for tid in manifest["trajectories"]}
     if frames:
         ids = sorted(frames)
-        table = pa.table({"trajectory_id": ids, "frames": [frames[i] for i in ids]},
-                         schema=pa.schema([("trajectory_id", pa.string()), ("frames", pa.list_(pa.binary()))]))
+        table = pa.table(
+            {"trajectory_id": ids, "frames": [frames[i] for i in ids]},
+            schema=pa.schema([("trajectory_id", pa.string()), ("frames", pa.list_(pa.binary()))]),
+        )
         side = sidecar_path(path)
         side.parent.mkdir(parents=True, exist_ok=True)
         tmp = side.with_name(side.name + ".tmp")
@@ -178,8 +183,10 @@ def validate_manifest(m: Mapping[str, Any], source: str = "manifest") -> None:
             raise StoreError(f"{source}: manifest lacks '{key}'")
     # Hashing a large manifest costs ~1 s: a dict built or loaded here carries its verified hash.
     if m.get("_verified_sha256") != m["sha256"] and m["sha256"] != manifest_sha256(m):
-        raise StoreError(f"{source}: manifest SHA-256 does not match its content (edited or corrupt)",
-                         hint="rebuild it with `lcvn-bench manifest`")
+        raise StoreError(
+            f"{source}: manifest SHA-256 does not match its content (edited or corrupt)",
+            hint="rebuild it with `lcvn-bench manifest`",
+        )
     proto = load_protocol(m["protocol"]["name"])
     if proto.sha256 != m["protocol"]["sha256"]:
         raise StoreError(f"{source}: built with a different {proto.name} protocol file")
@@ -282,12 +289,18 @@ def gt_jpeg_frames(manifest: Mapping[str, Any], trajectory_id: str) -> list[byte
     else:
         side = manifest.get("_frames_path")
         if not side:
-            raise UsageError("the manifest has no GT frames (frames sidecar missing)",
-                             hint="keep <manifest>.frames.parquet next to the manifest JSON")
+            raise UsageError(
+                "the manifest has no GT frames (frames sidecar missing)",
+                hint="keep <manifest>.frames.parquet next to the manifest JSON",
+            )
         cache = manifest.get("_frames_cache")
         if cache is None:
             table = pq.read_table(side)
-            cache = dict(zip(table.column("trajectory_id").to_pylist(), table.column("frames").to_pylist(), strict=True))
+            cache = dict(
+                zip(
+                    table.column("trajectory_id").to_pylist(), table.column("frames").to_pylist(), strict=True
+                )
+            )
             manifest["_frames_cache"] = cache  # type: ignore[index]
         frames = list(cache.get(trajectory_id, []))
     if _frames_digest(frames) != manifest["trajectories"][trajectory_id]["frames_sha256"]:
@@ -363,13 +376,21 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
         raise UsageError(f"dataset directory {d} does not exist")
     files = _parquet_split_files(d, split)
     if files:
-        return build_manifest(_iter_parquet(files), split, dataset=str(d), other_split_ids=_other_ids_parquet(d, split))
+        return build_manifest(
+            _iter_parquet(files), split, dataset=str(d), other_split_ids=_other_ids_parquet(d, split)
+        )
     if (d / split).is_dir():
         try:
             from lcvn_bench.lcvn_folder import read_split  # late import: another module of the project
         except ImportError as exc:
-            raise UsageError(f"{d}/{split} is an LCVN folder split, but this build cannot read that format") from exc
-        others = {s: sorted(p.name for p in (d / s).iterdir() if p.is_dir()) for s in SPLITS if s != split and (d / s).is_dir()}
+            raise UsageError(
+                f"{d}/{split} is an LCVN folder split, but this build cannot read that format"
+            ) from exc
+        others = {
+            s: sorted(p.name for p in (d / s).iterdir() if p.is_dir())
+            for s in SPLITS
+            if s != split and (d / s).is_dir()
+        }
         return build_manifest(read_split(d, split), split, dataset=str(d), other_split_ids=others)
     raise UsageError(
         f"{d} holds no split {split!r}",

@@ -3,7 +3,8 @@
 Episodes of different lengths are packed into (E, N_max) arrays. Predicted actions are padded with
 zero actions, which is exactly the ``hold`` policy (a stopped agent stays where it stopped); GT poses
 are the integration of the manifest's GT actions (equal to the stored start-frame poses to ~1e-12 m),
-padded with zero actions too, so the GT oracle scores ATE = RPE = 0 exactly. The batch integration performs the same floating-point operations
+padded with zero actions too, so the GT oracle scores ATE = RPE = 0 exactly. The batch integration performs
+the same floating-point operations
 in the same order as ``geometry.integrate_actions`` (cumulative yaw, rotate, cumulative sum), so both
 give bit-identical poses; a test checks it.
 """

@@ -53,13 +53,22 @@ class PerceptualWeights:
     device: str = "cpu"
 
     @classmethod
-    def resolve(cls, torch_home: str | Path | None = None, lpips_weights: str | Path | None = None,
-                dreamsim_cache: str | Path | None = None, device: str = "cpu") -> PerceptualWeights:
+    def resolve(
+        cls,
+        torch_home: str | Path | None = None,
+        lpips_weights: str | Path | None = None,
+        dreamsim_cache: str | Path | None = None,
+        device: str = "cpu",
+    ) -> PerceptualWeights:
         """Options first, then LCVN_BENCH_TORCH_HOME / LCVN_BENCH_DREAMSIM_CACHE."""
         th = torch_home or os.environ.get("LCVN_BENCH_TORCH_HOME") or None
         dc = dreamsim_cache or os.environ.get("LCVN_BENCH_DREAMSIM_CACHE") or None
-        return cls(Path(th) if th else None, Path(lpips_weights) if lpips_weights else None,
-                   Path(dc) if dc else None, device)
+        return cls(
+            Path(th) if th else None,
+            Path(lpips_weights) if lpips_weights else None,
+            Path(dc) if dc else None,
+            device,
+        )
 
 
 @dataclass
@@ -78,7 +87,9 @@ def _packaged_lpips_linear() -> Path | None:
 
 def check_lpips_weights(w: PerceptualWeights) -> WeightCheck:
     if importlib.util.find_spec("lpips") is None or importlib.util.find_spec("torch") is None:
-        return WeightCheck(False, reason="packages lpips/torch not installed (pip install 'lcvn-bench[perceptual]')")
+        return WeightCheck(
+            False, reason="packages lpips/torch not installed (pip install 'lcvn-bench[perceptual]')"
+        )
     if w.torch_home is None:
         return WeightCheck(False, reason="no AlexNet weights given (--torch-home or LCVN_BENCH_TORCH_HOME)")
     files = [w.torch_home / "hub" / "checkpoints" / ALEXNET_FILE, w.lpips_weights or _packaged_lpips_linear()]
@@ -90,9 +101,13 @@ def check_lpips_weights(w: PerceptualWeights) -> WeightCheck:
 
 def check_dreamsim_weights(w: PerceptualWeights) -> WeightCheck:
     if importlib.util.find_spec("dreamsim") is None or importlib.util.find_spec("torch") is None:
-        return WeightCheck(False, reason="packages dreamsim/torch not installed (pip install 'lcvn-bench[perceptual]')")
+        return WeightCheck(
+            False, reason="packages dreamsim/torch not installed (pip install 'lcvn-bench[perceptual]')"
+        )
     if w.dreamsim_cache is None:
-        return WeightCheck(False, reason="no DreamSim cache given (--dreamsim-cache or LCVN_BENCH_DREAMSIM_CACHE)")
+        return WeightCheck(
+            False, reason="no DreamSim cache given (--dreamsim-cache or LCVN_BENCH_DREAMSIM_CACHE)"
+        )
     root = w.dreamsim_cache
     need = [root / f for f in DREAMSIM_FILES]
     adapters = [root / f for f in DREAMSIM_ADAPTER if (root / f).is_file()]
@@ -113,8 +128,10 @@ def _offline_torch_hub(hub_dir: Path | None) -> Iterator[None]:
     old_dl = hub.download_url_to_file
 
     def _no_download(url: str, *a: Any, **k: Any) -> None:
-        raise EnvironmentProblem(f"weights would be downloaded from {url}; downloads are disabled",
-                                 hint="put the file in the weight folder given to the scorer")
+        raise EnvironmentProblem(
+            f"weights would be downloaded from {url}; downloads are disabled",
+            hint="put the file in the weight folder given to the scorer",
+        )
 
     hub.download_url_to_file = _no_download
     try:
@@ -151,8 +168,14 @@ class LpipsMetric(FrameMetric):
     def distances(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         torch = require("torch", extra="perceptual", purpose="LPIPS")
         with torch.no_grad():
-            ta = torch.from_numpy(np.ascontiguousarray(a.transpose(0, 3, 1, 2))).float().to(self.device) * 2 - 1
-            tb = torch.from_numpy(np.ascontiguousarray(b.transpose(0, 3, 1, 2))).float().to(self.device) * 2 - 1
+            ta = (
+                torch.from_numpy(np.ascontiguousarray(a.transpose(0, 3, 1, 2))).float().to(self.device) * 2
+                - 1
+            )
+            tb = (
+                torch.from_numpy(np.ascontiguousarray(b.transpose(0, 3, 1, 2))).float().to(self.device) * 2
+                - 1
+            )
             d = self.module(ta, tb)
         return d.reshape(-1).double().cpu().numpy()
 
@@ -176,8 +199,12 @@ def build_lpips(w: PerceptualWeights, check: WeightCheck) -> LpipsMetric:
     lpips = require("lpips", extra="perceptual", purpose="LPIPS")
     assert w.torch_home is not None
     with _offline_torch_hub(w.torch_home / "hub"):
-        model = lpips.LPIPS(net="alex", version="0.1", model_path=str(w.lpips_weights) if w.lpips_weights else None,
-                            verbose=False)
+        model = lpips.LPIPS(
+            net="alex",
+            version="0.1",
+            model_path=str(w.lpips_weights) if w.lpips_weights else None,
+            verbose=False,
+        )
     return LpipsMetric(model.eval().to(w.device), verified=True, files=check.files, device=w.device)
 
 
@@ -188,6 +215,7 @@ def build_dreamsim(w: PerceptualWeights, check: WeightCheck) -> DreamSimMetric:
     dreamsim = require("dreamsim", extra="perceptual", purpose="DreamSim")
     assert w.dreamsim_cache is not None
     with _offline_torch_hub(w.dreamsim_cache), contextlib.redirect_stdout(None):
-        model, _ = dreamsim.dreamsim(pretrained=True, device=w.device, cache_dir=str(w.dreamsim_cache),
-                                     dreamsim_type="ensemble")
+        model, _ = dreamsim.dreamsim(
+            pretrained=True, device=w.device, cache_dir=str(w.dreamsim_cache), dreamsim_type="ensemble"
+        )
     return DreamSimMetric(model, verified=True, files=check.files, device=w.device)

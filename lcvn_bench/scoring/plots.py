@@ -52,7 +52,9 @@ def _filmstrip(pred: list[np.ndarray], real: list[np.ndarray], tile: int = 128) 
     img = Image.new("RGB", (tile * len(pred), tile * 2 + 20), "white")
     for i, (a, b) in enumerate(zip(pred, real, strict=True)):
         for row, arr in ((0, a), (1, b)):
-            im = Image.fromarray(np.round(arr * 255).astype(np.uint8)).resize((tile, tile), Image.Resampling.BICUBIC)
+            im = Image.fromarray(np.round(arr * 255).astype(np.uint8)).resize(
+                (tile, tile), Image.Resampling.BICUBIC
+            )
             img.paste(im, (i * tile, 20 + row * tile))
     ImageDraw.Draw(img).text((4, 4), "top: imagined   bottom: real", fill="black")
     return img

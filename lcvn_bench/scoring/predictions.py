@@ -13,12 +13,21 @@ from lcvn_bench.scoring.validate import FORMAT_VERSION, PREDICTIONS_FORMAT
 from lcvn_bench.tables import atomic_write_bytes
 
 
-def make_header(split: str, method: Mapping[str, Any], imagination: Mapping[str, Any] | None = None,
-                extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def make_header(
+    split: str,
+    method: Mapping[str, Any],
+    imagination: Mapping[str, Any] | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
     """A valid header: ``method`` needs at least ``name``."""
-    return {"format": PREDICTIONS_FORMAT, "format_version": FORMAT_VERSION, "split": split,
-            "method": dict(method), "imagination": None if imagination is None else dict(imagination),
-            "extra": dict(extra or {})}
+    return {
+        "format": PREDICTIONS_FORMAT,
+        "format_version": FORMAT_VERSION,
+        "split": split,
+        "method": dict(method),
+        "imagination": None if imagination is None else dict(imagination),
+        "extra": dict(extra or {}),
+    }
 
 
 def _clean(obj: Any) -> Any:
@@ -33,7 +42,9 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
-def write_predictions(path: str | Path, header: Mapping[str, Any], episodes: Iterable[Mapping[str, Any]]) -> Path:
+def write_predictions(
+    path: str | Path, header: Mapping[str, Any], episodes: Iterable[Mapping[str, Any]]
+) -> Path:
     """Write header + one line per episode (``{"id", "actions", "stop", ...}``), atomically.
 
     ``header`` may be a full header or the output of ``make_header``; numpy arrays are converted.

@@ -76,8 +76,13 @@ def score_predictions(
     Raises ``ValidationFailed`` (exit 2) for a rejected file, ``EnvironmentProblem`` (exit 3) for missing
     perceptual weights with ``strict_weights``.
     """
-    return score_with_details(predictions_path, manifest, length_policy=length_policy, weights=weights,
-                              strict_weights=strict_weights).scores
+    return score_with_details(
+        predictions_path,
+        manifest,
+        length_policy=length_policy,
+        weights=weights,
+        strict_weights=strict_weights,
+    ).scores
 
 
 def score_with_details(
@@ -96,7 +101,9 @@ def score_with_details(
     proto = load_protocol()
     validate_manifest(manifest)
     if manifest["protocol"]["name"] != proto.name:
-        raise StoreError(f"manifest is for protocol {manifest['protocol']['name']}, this scorer implements {proto.name}")
+        raise StoreError(
+            f"manifest is for protocol {manifest['protocol']['name']}, this scorer implements {proto.name}"
+        )
     preds = read_predictions(predictions_path, manifest)
 
     eps = manifest["episodes"]
@@ -112,18 +119,31 @@ def score_with_details(
 
     all_sel = np.ones(len(eps), dtype=bool)
     navigation = _nav_summary(nav, all_sel, stop)
-    navigation["by_style"] = {s: _nav_summary(nav, style == s, stop) for s in proto.styles if (style == s).any()}
+    navigation["by_style"] = {
+        s: _nav_summary(nav, style == s, stop) for s in proto.styles if (style == s).any()
+    }
     navigation["by_source"] = {s: _nav_summary(nav, src == s, stop) for s in sorted(set(src.tolist()))}
 
     rows = []
     for i, e in enumerate(eps):
-        rows.append({
-            "id": e["id"], "source": src[i], "style": style[i], "gt_steps": int(nav.gt_steps[i]),
-            "pred_steps": int(nav.pred_steps[i]), "stop": bool(stop[i]), "ate_m": float(nav.ate_m[i]),
-            "rpe_m": float(nav.rpe_m[i]), "rpe_rot_deg": float(nav.rpe_rot_deg[i]), "fde_m": float(nav.fde_m[i]),
-            "success": bool(nav.success[i]), "ate_steps": float(nav.ate_steps[i]),
-            "fde_steps": float(nav.fde_steps[i]), "mean_step_m": float(mstep[i]),
-        })
+        rows.append(
+            {
+                "id": e["id"],
+                "source": src[i],
+                "style": style[i],
+                "gt_steps": int(nav.gt_steps[i]),
+                "pred_steps": int(nav.pred_steps[i]),
+                "stop": bool(stop[i]),
+                "ate_m": float(nav.ate_m[i]),
+                "rpe_m": float(nav.rpe_m[i]),
+                "rpe_rot_deg": float(nav.rpe_rot_deg[i]),
+                "fde_m": float(nav.fde_m[i]),
+                "success": bool(nav.success[i]),
+                "ate_steps": float(nav.ate_steps[i]),
+                "fde_steps": float(nav.fde_steps[i]),
+                "mean_step_m": float(mstep[i]),
+            }
+        )
 
     skipped: dict[str, str] = {}
     env_weights: dict[str, dict[str, str]] = {}
@@ -167,7 +187,9 @@ def score_with_details(
 def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:
     """The leaderboard record of a scored submission (method block + metrics + hashes)."""
     if not scores.get("leaderboard_eligible"):
-        raise UsageError(f"length policy {scores.get('length_policy')!r} is a compat mode; leaderboard entries need 'hold'")
+        raise UsageError(
+            f"length policy {scores.get('length_policy')!r} is a compat mode; leaderboard entries need 'hold'"
+        )
     nav = {k: scores["navigation"][k] for k in (*NAV_KEYS, "stop_rate", "n_episodes")}
     im = scores.get("imagination")
     return {
@@ -182,8 +204,6 @@ def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:
         "skipped_metrics": scores.get("skipped_metrics", {}),
         "date": scores["date"],
     }
-
-
 
 
 __all__ = ["ScoreDetails", "leaderboard_entry", "score_predictions", "score_with_details"]

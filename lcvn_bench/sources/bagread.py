@@ -10,7 +10,7 @@ store built from the needed connections only, so an unknown distractor type neve
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -98,12 +98,23 @@ class _AnyBag:
 
     def __init__(self, path: Path) -> None:
         from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
 
-        self.reader = AnyReader([path], default_typestore=get_typestore(Stores.LATEST))
+        self.path = path
+        self.reader = AnyReader([path])
 
     def __enter__(self) -> _AnyBag:
-        self.reader.open()
+        from rosbags.highlevel import AnyReader, AnyReaderError
+
+        try:
+            self.reader.open()
+        except AnyReaderError as exc:
+            if "no type definitions" not in " ".join(map(str, exc.args)).lower():
+                raise
+            # a ROS2 bag recorded without definitions: use the standard store (built only then: it is slow)
+            from rosbags.typesys import Stores, get_typestore
+
+            self.reader = AnyReader([self.path], default_typestore=get_typestore(Stores.LATEST))
+            self.reader.open()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -154,10 +165,8 @@ def open_bag(path: Path) -> Iterator[Any]:
     try:
         yield bag
     finally:
-        try:
+        with suppress(Exception):  # closing a half-read damaged bag must not mask the real error
             bag.__exit__(None, None, None)
-        except Exception:  # closing a half-read damaged bag must not mask the real error
-            pass
 
 
 def topic_table(bag: Any) -> dict[str, tuple[str, int]]:

@@ -49,9 +49,18 @@ class Samples:
 class SourceReader(Protocol):
     """One source: how its recordings are laid out, named and read."""
 
-    name: str
-    yaw_offset_rad: float
-    mean_step_m: float
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def yaw_offset_rad(self) -> float:
+        """Added to the recorded yaw to get the driving direction."""
+        ...
+
+    @property
+    def mean_step_m(self) -> float:
+        """The source's mean step (MEAN_STEP_M), stored as Trajectory.step_scale_m."""
+        ...
 
     def id_base(self, path: Path) -> str:
         """Trajectory id without the trailing _<i> (the reference naming); also the part file name."""

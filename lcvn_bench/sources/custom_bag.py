@@ -105,7 +105,9 @@ def _process_image(msg: Any, msgtype: str, spec: FrameSpec) -> bytes:
     return process_raw(msg.encoding, int(msg.height), int(msg.width), int(msg.step), msg.data, spec)
 
 
-def read_bag_samples(path: Path, preset: BagPreset, config: IngestConfig, geometry: str | None = None) -> Samples:
+def read_bag_samples(
+    path: Path, preset: BagPreset, config: IngestConfig, geometry: str | None = None
+) -> Samples:
     """Sample one bag: grid from the bag-wide start, latest-before image and pose per grid time."""
     path = Path(path)
     spec = frame_spec(config, geometry or preset.geometry)
@@ -128,11 +130,14 @@ def read_bag_samples(path: Path, preset: BagPreset, config: IngestConfig, geomet
         pose_topic, pose_conns = pose
         img_type, pose_type = img_conns[0].msgtype, pose_conns[0].msgtype
         if img_type not in IMAGE_TYPES:
-            raise SourceError(f"{path}: image topic {img_topic} has type {img_type}, expected one of {IMAGE_TYPES}")
+            raise SourceError(
+                f"{path}: image topic {img_topic} has type {img_type}, expected one of {IMAGE_TYPES}"
+            )
         kind = POSE_TYPES.get(pose_type)
         if kind is None:
             raise SourceError(
-                f"{path}: pose topic {pose_topic} has type {pose_type}", hint=f"supported: {', '.join(POSE_TYPES)}"
+                f"{path}: pose topic {pose_topic} has type {pose_type}",
+                hint=f"supported: {', '.join(POSE_TYPES)}",
             )
         if kind == "tf" and not preset.child_frame:
             raise ConfigError(f"{path}: pose topic {pose_topic} is /tf: set child_frame (and parent_frame)")
@@ -168,11 +173,20 @@ def read_bag_samples(path: Path, preset: BagPreset, config: IngestConfig, geomet
                 if cache_img[0] != li.ordinal:
                     msg = bag.deserialize(li.payload, img_type)
                     try:
-                        cache_img = (li.ordinal, _process_image(msg, img_type, spec), "", _stamp_ns(msg.header))
+                        cache_img = (
+                            li.ordinal,
+                            _process_image(msg, img_type, spec),
+                            "",
+                            _stamp_ns(msg.header),
+                        )
                     except FrameError:
                         cache_img = (li.ordinal, None, "corrupt_jpeg", _stamp_ns(msg.header))
                 if cache_pose[0] != lp.ordinal:
-                    got = lp.payload if kind == "tf" else pose_of(bag.deserialize(lp.payload, pose_type), kind, preset)
+                    got = (
+                        lp.payload
+                        if kind == "tf"
+                        else pose_of(bag.deserialize(lp.payload, pose_type), kind, preset)
+                    )
                     cache_pose = (lp.ordinal, got)
                 p = cache_pose[1]
                 assert p is not None
@@ -213,7 +227,12 @@ def read_bag_samples(path: Path, preset: BagPreset, config: IngestConfig, geomet
         step_reasons=step_reasons,
         width=spec.width,
         height=spec.height,
-        info={"image_topic": img_topic, "pose_topic": pose_topic, "image_type": img_type, "pose_type": pose_type},
+        info={
+            "image_topic": img_topic,
+            "pose_topic": pose_topic,
+            "image_type": img_type,
+            "pose_type": pose_type,
+        },
     )
 
 
@@ -239,7 +258,10 @@ def preset_from_dict(data: dict[str, Any], where: str = "config") -> BagPreset:
     """A ``BagPreset`` from a config file's ``[source]`` table (see docs/ingestion.md)."""
     unknown = sorted(set(data) - _CUSTOM_KEYS)
     if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)} in [source]", hint=f"known: {', '.join(sorted(_CUSTOM_KEYS))}")
+        raise ConfigError(
+            f"{where}: unknown key(s) {', '.join(unknown)} in [source]",
+            hint=f"known: {', '.join(sorted(_CUSTOM_KEYS))}",
+        )
 
     def topics(one: str, many: str) -> tuple[str, ...]:
         got = data.get(many) or ([data[one]] if one in data else [])
@@ -255,7 +277,9 @@ def preset_from_dict(data: dict[str, Any], where: str = "config") -> BagPreset:
     offset = float(data.get("yaw_offset_rad", math.radians(float(data.get("yaw_offset_deg", 0.0)))))
     step = float(data.get("mean_step_m", 0.0))
     if not step > 0:
-        raise ConfigError(f"{where}: [source] needs mean_step_m > 0 (the robot's mean step at the sampling rate)")
+        raise ConfigError(
+            f"{where}: [source] needs mean_step_m > 0 (the robot's mean step at the sampling rate)"
+        )
     geometry = str(data.get("geometry", "crop"))
     if geometry not in ("crop", "squeeze"):
         raise ConfigError(f"{where}: geometry must be 'crop' or 'squeeze'")
@@ -287,7 +311,9 @@ def load_config_file(path: Path) -> dict[str, Any]:
 
             data = tomllib.loads(text)
     except (ValueError, ImportError) as exc:
-        raise ConfigError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'} ({exc})") from None
+        raise ConfigError(
+            f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'} ({exc})"
+        ) from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a table/object at the top level")
     return data
@@ -299,7 +325,13 @@ def load_custom_config(path: Path, base: IngestConfig | None = None) -> tuple[Ba
     data = load_config_file(path)
     unknown = sorted(set(data) - {"source", "ingest"})
     if unknown:
-        raise ConfigError(f"{path}: unknown top-level key(s) {', '.join(unknown)}", hint="use [source] and [ingest]")
+        raise ConfigError(
+            f"{path}: unknown top-level key(s) {', '.join(unknown)}", hint="use [source] and [ingest]"
+        )
     preset = preset_from_dict(data["source"], str(path)) if "source" in data else None
-    cfg = IngestConfig.from_dict(dict(data.get("ingest", {})), base) if "ingest" in data else (base or IngestConfig())
+    cfg = (
+        IngestConfig.from_dict(dict(data.get("ingest", {})), base)
+        if "ingest" in data
+        else (base or IngestConfig())
+    )
     return preset, cfg

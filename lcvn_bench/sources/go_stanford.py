@@ -82,7 +82,9 @@ class GoStanfordReader:
         folder = Path(path)
         pkl = folder / TRAJ_PICKLE
         if not pkl.is_file():
-            raise SourceError(f"{folder}: no {TRAJ_PICKLE} next to the frames", hint="folder skipped; re-extract it")
+            raise SourceError(
+                f"{folder}: no {TRAJ_PICKLE} next to the frames", hint="folder skipped; re-extract it"
+            )
         try:
             data = restricted_load(pkl.read_bytes())
         except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, ImportError) as exc:
@@ -94,7 +96,9 @@ class GoStanfordReader:
         if yaw.ndim == 2 and yaw.shape[1] == 1:
             yaw = yaw[:, 0]  # some folders store yaw as (T, 1)
         if pos.ndim != 2 or pos.shape[1] != 2 or yaw.ndim != 1:
-            raise SourceError(f"{pkl}: position {pos.shape} / yaw {yaw.shape}, expected (T, 2) / (T,) or (T, 1)")
+            raise SourceError(
+                f"{pkl}: position {pos.shape} / yaw {yaw.shape}, expected (T, 2) / (T,) or (T, 1)"
+            )
         files = frame_files(folder)
         by_index = {int(f.stem): f for f in files}
         n = min(len(pos), len(yaw))

@@ -49,7 +49,9 @@ class ReconReader:
 
         path = Path(path)
         if not is_hdf5(path):
-            raise SourceError(f"{path}: not an HDF5 file", hint="re-download it; ReCon ships 1-2 unreadable files")
+            raise SourceError(
+                f"{path}: not an HDF5 file", hint="re-download it; ReCon ships 1-2 unreadable files"
+            )
         spec = frame_spec(config)
         try:
             with h5py.File(path, "r") as f:

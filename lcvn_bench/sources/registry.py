@@ -71,7 +71,9 @@ def _source_by_topics(topics: set[str], custom: BagPreset | None) -> tuple[str |
     return None, "no known image + pose topic pair among the bag's topics"
 
 
-def match_layout(path: Path, custom: BagPreset | None = None, *, check_topics: bool = True) -> tuple[str | None, str]:
+def match_layout(
+    path: Path, custom: BagPreset | None = None, *, check_topics: bool = True
+) -> tuple[str | None, str]:
     """Which source's layout ``path`` (a file or folder) matches, and why (or why none)."""
     path = Path(path)
     if not path.exists():
@@ -80,9 +82,15 @@ def match_layout(path: Path, custom: BagPreset | None = None, *, check_topics: b
     if path.is_dir() and not is_ros2_dir(path):
         jpgs = [p for p in path.glob("*.jpg") if p.stem.isdigit()]
         if (path / TRAJ_PICKLE).is_file():
-            return "go_stanford", f"folder with {TRAJ_PICKLE} and {len(jpgs)} <i>.jpg frames (GO Stanford layout)"
+            return (
+                "go_stanford",
+                f"folder with {TRAJ_PICKLE} and {len(jpgs)} <i>.jpg frames (GO Stanford layout)",
+            )
         if jpgs:
-            return "go_stanford", f"folder of {len(jpgs)} <i>.jpg frames but no {TRAJ_PICKLE} (GO Stanford layout, incomplete)"
+            return (
+                "go_stanford",
+                f"folder of {len(jpgs)} <i>.jpg frames but no {TRAJ_PICKLE} (GO Stanford layout, incomplete)",
+            )
         return None, "folder without <i>.jpg frames, a bag or metadata.yaml"
     if path.suffix in (".hdf5", ".h5"):
         if parent == "recon_release" or path.name.startswith("jackal_"):
@@ -122,7 +130,7 @@ def scan_tree(
         raise UsageError(f"{raw_root}: no such directory", hint="give the folder holding the raw recordings")
     found: dict[str, list[Path]] = {}
     candidates: list[Path] = []
-    roots = [raw_root] if raw_root.is_dir() else [raw_root]
+    roots = [raw_root]
     if raw_root.is_file():
         candidates = [raw_root]
         roots = []
@@ -138,8 +146,10 @@ def scan_tree(
             if (d / TRAJ_PICKLE).is_file() or any(p.stem.isdigit() for p in d.glob("*.jpg")):
                 candidates.append(d)
             for f in sorted(d.iterdir()):
-                if f.is_file() and not f.name.startswith(".") and (
-                    f.suffix in (*BAG_SUFFIXES, ".hdf5", ".h5") or d.name == "recon_release"
+                if (
+                    f.is_file()
+                    and not f.name.startswith(".")
+                    and (f.suffix in (*BAG_SUFFIXES, ".hdf5", ".h5") or d.name == "recon_release")
                 ):
                     candidates.append(f)
     unmatched: list[tuple[Path, str]] = []

@@ -9,6 +9,7 @@ error leaves here as an ``EnvironmentProblem`` whose message never holds the tok
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from functools import partial
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -65,14 +66,14 @@ class Server:
 
     # -- projects and storage ---------------------------------------------------------------------
     def find_project(self, title: str) -> Any | None:
-        found = self.call("list projects", lambda: list(self.client.projects.list(title=title)))
+        found: list[Any] = self.call("list projects", lambda: list(self.client.projects.list(title=title)))
         exact = [p for p in found if p.title == title]
         return min(exact, key=lambda p: p.id) if exact else None
 
     def ensure_project(self, title: str, label_config: str) -> tuple[int, bool]:
         project = self.find_project(title)
         if project is None:
-            created = self.call(
+            created: Any = self.call(
                 "create project",
                 lambda: self.client.projects.create(
                     title=title,
@@ -83,7 +84,7 @@ class Server:
             )
             return int(created.id), True
         pid = int(project.id)
-        full = self.call("get project", lambda: self.client.projects.get(id=pid))
+        full: Any = self.call("get project", lambda: self.client.projects.get(id=pid))
         if (full.label_config or "").strip() != label_config.strip():
             self.call(
                 "update labelling config",
@@ -132,7 +133,7 @@ class Server:
     # -- tasks --------------------------------------------------------------------------------------
     def iter_tasks(self, project_id: int) -> Iterator[dict[str, Any]]:
         """Every task with annotations and predictions, page by page (a failure raises mid-way)."""
-        pager = self.call(
+        pager: Any = self.call(
             "list tasks", lambda: self.client.tasks.list(project=project_id, fields="all", page_size=100)
         )
         it = iter(pager)
@@ -147,9 +148,7 @@ class Server:
             batch = [t.as_import() for t in tasks[i : i + IMPORT_BATCH]]
             self.call(
                 "import tasks",
-                lambda b=batch: self.client.projects.import_tasks(
-                    project_id, request=b, return_task_ids=True
-                ),
+                partial(self.client.projects.import_tasks, project_id, request=batch, return_task_ids=True),  # type: ignore[arg-type]
             )
 
     def replace_task(self, task: dict[str, Any], new: ReviewTask) -> None:
@@ -157,7 +156,7 @@ class Server:
         self.call("update task", lambda: self.client.tasks.update(id=str(tid), data=new.data))
         for pred in task.get("predictions") or []:
             pid = pred["id"] if isinstance(pred, dict) else pred
-            self.call("delete prediction", lambda p=pid: self.client.predictions.delete(id=int(p)))
+            self.call("delete prediction", partial(self.client.predictions.delete, id=int(pid)))
         self.call(
             "create prediction",
             lambda: self.client.predictions.create(
@@ -178,7 +177,7 @@ class Server:
 
 def _key_of(task: dict[str, Any]) -> tuple[str | None, str | None]:
     data = task.get("data") or {}
-    lcvn = data.get("lcvn") if isinstance(data.get("lcvn"), dict) else {}
+    lcvn: dict[str, Any] = data["lcvn"] if isinstance(data.get("lcvn"), dict) else {}
     return lcvn.get("segment_id") or data.get("segment_id"), data.get("lcvn_key") or lcvn.get("key")
 
 

@@ -12,8 +12,8 @@ Per style a review gives a choice (accept / edited / reject) and the text in the
 A review applies to the draft it was made on (the task stores it). When a row has been re-drafted
 since, the rule of the whole pipeline holds: a verified human decision (accepted / edited) is never
 overwritten by a later re-draft, so the row goes back to the verified text; a rejection does not
-hold back the re-draft it asked for. The same rule merges a new draft table into a verified one
-(``merge_redraft``).
+hold back the re-draft it asked for. That rule is the pipeline's one implementation,
+``lcvn_bench.annotate.drafting.merge_drafts``, used here through ``merge_redraft``.
 """
 
 from __future__ import annotations
@@ -226,6 +226,10 @@ def _reviewed_row(row: dict[str, Any], info: dict[str, Any], status: str, text: 
     return out
 
 
+def _table(rows: list[dict[str, Any]]) -> pa.Table:
+    return pa.Table.from_pylist(rows, schema=INSTRUCTIONS)
+
+
 def _same(a: dict[str, Any], b: dict[str, Any]) -> bool:
     return all(a.get(k) == b.get(k) for k in INSTRUCTIONS.names)
 
@@ -263,9 +267,14 @@ def apply_reviews(
         else:
             review, (status, text, adjustment) = found[-1]
             counts.stale += len(found) - 1
-            # The row was re-drafted after this review: only a verified decision holds against it.
-            if status not in VERIFIED_STATUSES or row.get("status") in VERIFIED_STATUSES:
+            # The row was re-drafted after this review. A newer human decision on it stands; otherwise
+            # the shared re-draft rule decides between the reviewed version and the re-draft.
+            if row.get("status") in VERIFIED_STATUSES:
                 counts.stale += 1
+                continue
+            candidate = _reviewed_row(row, review.styles[key[1]], status, text, review)
+            if merge_redraft(_table([candidate]), _table([row])).to_pylist()[0] != candidate:
+                counts.stale += 1  # a rejection does not hold back the re-draft it asked for
                 continue
             counts.kept_over_redraft += 1
         if adjustment:
@@ -281,21 +290,9 @@ def apply_reviews(
     return out, counts
 
 
-def keep_verified(existing: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
-    """The re-draft rule for one (segment, style): a human-verified row is never replaced by a
-    machine draft; anything else takes the newer row."""
-    if existing.get("status") in VERIFIED_STATUSES and new.get("status") not in VERIFIED_STATUSES:
-        return existing
-    return new
-
-
 def merge_redraft(existing: pa.Table, new: pa.Table) -> pa.Table:
-    """A new draft table merged into an existing (partly verified) one, row by row with
-    ``keep_verified``; rows only in ``existing`` are kept, rows only in ``new`` are added."""
-    new_rows = {(r["segment_id"], r["style"]): r for r in new.to_pylist()}
-    out = []
-    for row in existing.to_pylist():
-        key = (row["segment_id"], row["style"])
-        out.append(keep_verified(row, new_rows.pop(key)) if key in new_rows else row)
-    out += list(new_rows.values())
-    return pa.Table.from_pylist(out, schema=INSTRUCTIONS)
+    """A new draft table merged into an existing (partly verified) one: the pipeline's one rule,
+    ``lcvn_bench.annotate.drafting.merge_drafts`` (a verified row is never replaced)."""
+    from lcvn_bench.annotate.drafting import merge_drafts
+
+    return merge_drafts(existing, new)

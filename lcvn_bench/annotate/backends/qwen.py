@@ -92,8 +92,9 @@ class QwenBackend:
         content.append({"type": "text", "text": req.prompt})
         return [{"role": "user", "content": content}]
 
-    def _generate(self, requests: Sequence[BackendRequest]) -> list[str]:
-        torch, model, processor = self._load()
+    def prepare_inputs(self, requests: Sequence[BackendRequest]) -> Any:
+        """Processor outputs (token ids, pixel values, grids) for a batch, on the model's device."""
+        _torch, _model, processor = self._load()
         from qwen_vl_utils import process_vision_info
 
         conversations = [self._messages(r) for r in requests]
@@ -115,6 +116,11 @@ class QwenBackend:
         inputs = processor(
             text=texts, images=images, videos=videos, padding=True, return_tensors="pt", **extra
         ).to(self._state["device"])
+        return inputs
+
+    def _generate(self, requests: Sequence[BackendRequest]) -> list[str]:
+        torch, model, processor = self._load()
+        inputs = self.prepare_inputs(requests)
         sampling = any(r.attempt > 0 for r in requests)
         gen: dict[str, Any] = {"max_new_tokens": self.max_new_tokens, "do_sample": sampling}
         if sampling:

@@ -1,0 +1,53 @@
+"""Content digests of a build's outputs, for comparing two builds (resumed vs uninterrupted, process
+pool vs Ray, one worker vs many). Parquet files are compared by their table contents (provenance
+metadata holds paths and differs between work directories); frames, pickles and manifests by bytes.
+Reports, stamps and cards (timings, paths) are left out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from lcvn_bench.hashing import sha256_bytes
+
+STAGE_DIRS = (
+    "01_trajectories",
+    "02_segments",
+    "03_drafts",
+    "04_verified",
+    "05_splits",
+    "06_dataset",
+    "06_lcvn",
+    "06_private",
+)
+_SKIP_SUFFIXES = (".json", ".md", ".html")
+
+
+def table_digest(path: Path) -> str:
+    t = pq.read_table(path).replace_schema_metadata(None)
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, t.schema) as w:
+        w.write_table(t.combine_chunks())
+    return sha256_bytes(sink.getvalue().to_pybytes())
+
+
+def output_digests(workdir: str | Path, dirs: tuple[str, ...] = STAGE_DIRS) -> dict[str, str]:
+    """relative path -> content digest for every output file of the given stage folders."""
+    root = Path(workdir)
+    out: dict[str, str] = {}
+    for d in dirs:
+        base = root / d
+        if not base.exists():
+            continue
+        for f in sorted(base.rglob("*")):
+            rel = f.relative_to(root)
+            if (
+                not f.is_file()
+                or any(p.startswith(".") for p in rel.parts)
+                or (f.suffix in _SKIP_SUFFIXES and not f.name.endswith("_manifest.json"))
+            ):
+                continue
+            out[rel.as_posix()] = table_digest(f) if f.suffix == ".parquet" else sha256_bytes(f.read_bytes())
+    return out

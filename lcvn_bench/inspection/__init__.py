@@ -1,0 +1,1 @@
+"""The parts of ``lcvn_bench.inspect``: records, bag and file readers, text rendering."""
