@@ -7,6 +7,7 @@ Run:  .venv/bin/python benchmarks/bench_demo.py [--frames 300] [--workers 2] [--
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
@@ -62,14 +63,21 @@ def bench_tree(workers: int, keep: Path | None) -> None:
         shutil.rmtree(out.parent, ignore_errors=True)
 
 
+def _load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"{os.cpu_count()} CPUs, load average {one:.1f} (1 min) / {five:.1f} (5 min)"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300, help="frames rendered per size")
     ap.add_argument("--workers", type=int, default=2, help="processes writing the demo tree")
     ap.add_argument("--keep", type=Path, default=None, help="write the tree here and keep it")
     args = ap.parse_args()
+    print(f"machine: {_load()} (other processes slow every number down)")
     bench_render(args.frames)
     bench_tree(args.workers, args.keep)
+    print(f"machine after: {_load()}")
 
 
 if __name__ == "__main__":

@@ -43,10 +43,12 @@ def run_ingester(bag: Path) -> dict:
     import rosbags.highlevel  # noqa: F401  (imported before timing, as in the baseline)
 
     from lcvn_bench.ingest.config import IngestConfig
+    from lcvn_bench.ingest.images import single_threaded
     from lcvn_bench.sources.registry import get_reader
 
     t0 = time.perf_counter()
-    samples = get_reader("scand").read(bag, IngestConfig())
+    with single_threaded():  # as ingest_recording runs it (one recording per worker process)
+        samples = get_reader("scand").read(bag, IngestConfig())
     dt = time.perf_counter() - t0
     ok = [i for i, r in enumerate(samples.frame_reasons) if not r]
     return {
@@ -118,18 +120,43 @@ def run_baseline(bag: Path) -> dict:
     return {"seconds": dt, "frames": len(frames), "t_ns": times, "xy": xy, "yaw": yaw.tolist()}
 
 
+def _rss_mib() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
 def _child(method: str, bag: str) -> None:
+    import cv2  # noqa: F401  (both methods start with the same libraries loaded)
+    import PIL.Image  # noqa: F401
+    import rosbags.highlevel  # noqa: F401
+
+    import lcvn_bench.sources.registry  # noqa: F401
+
     fn = run_ingester if method == "ingester" else run_baseline
+    start_rss = _rss_mib()
     out = fn(Path(bag))
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out["growth_mib"] = out["peak_rss_mib"] - start_rss
     print(json.dumps(out))
 
 
-def _measure(method: str, bag: Path) -> dict:
-    proc = subprocess.run(
-        [sys.executable, __file__, "--child", method, str(bag)], capture_output=True, text=True, check=True
-    )
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+def _measure(method: str, bag: Path, repeat: int) -> dict:
+    """Best of ``repeat`` runs (each in a fresh process): the machine may be shared."""
+    best: dict | None = None
+    for _ in range(repeat):
+        proc = subprocess.run(
+            [sys.executable, __file__, "--child", method, str(bag)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        got = json.loads(proc.stdout.strip().splitlines()[-1])
+        if best is None or got["seconds"] < best["seconds"]:
+            best = got
+    assert best is not None
+    return best
 
 
 def main() -> None:
@@ -138,6 +165,7 @@ def main() -> None:
     ap.add_argument(
         "--work", type=Path, default=Path("benchmarks/_work_ingest"), help="where bags are written"
     )
+    ap.add_argument("--repeat", type=int, default=3, help="runs per method; the fastest is reported")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -154,7 +182,7 @@ def main() -> None:
                 f"wrote {bag} ({bag.stat().st_size / 2**20:.0f} MiB) in {time.perf_counter() - t0:.0f} s",
                 file=sys.stderr,
             )
-        res = {m: _measure(m, bag) for m in ("baseline", "ingester")}
+        res = {m: _measure(m, bag, args.repeat) for m in ("baseline", "ingester")}
         a, b = res["baseline"], res["ingester"]
         same = (
             a["t_ns"] == b["t_ns"]
@@ -174,14 +202,15 @@ def main() -> None:
                     r["seconds"],
                     r["frames"] / r["seconds"],
                     r["peak_rss_mib"],
+                    r["growth_mib"],
                 )
             )
     print(
         f"{'bag':>8} {'MiB':>6} {'method':<9} {'frames':>6} {'seconds':>8} {'frames/s':>9} "
-        f"{'peak RSS MiB':>13}"
+        f"{'peak RSS MiB':>13} {'RSS growth MiB':>15}"
     )
-    for mins, mib, m, n, s, fps, rss in rows:
-        print(f"{mins:>6g}min {mib:>6.0f} {m:<9} {n:>6} {s:>8.2f} {fps:>9.1f} {rss:>13.0f}")
+    for mins, mib, m, n, s, fps, rss, growth in rows:
+        print(f"{mins:>6g}min {mib:>6.0f} {m:<9} {n:>6} {s:>8.2f} {fps:>9.1f} {rss:>13.0f} {growth:>15.0f}")
     for mins in args.minutes:
         base = next(r for r in rows if r[0] == mins and r[2] == "baseline")
         mine = next(r for r in rows if r[0] == mins and r[2] == "ingester")

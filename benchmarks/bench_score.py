@@ -48,6 +48,12 @@ def _synthetic(n: int, seed: int = 0) -> list[BenchmarkTrajectory]:
     return out
 
 
+def _wall(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
 def main() -> int:
     m = build_manifest(_synthetic(N_EPISODES), "test", keep_frames=False)
     rng = np.random.default_rng(1)
@@ -58,19 +64,20 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as d:
         p = write_predictions(Path(d) / "p.jsonl", {"split": "test", "method": {"name": "bench"}}, eps)
         score_predictions(p, m)  # warm-up
-        t0 = time.perf_counter()
-        s = score_predictions(p, m)
-        t_full = time.perf_counter() - t0
+        runs = []
+        for _ in range(3):  # best of 3: the machine is shared, the minimum is the least disturbed run
+            t0 = time.perf_counter()
+            s = score_predictions(p, m)
+            runs.append(time.perf_counter() - t0)
+        t_full = min(runs)
     pred = [np.asarray(e["actions"]) for e in eps]
     gt = [np.asarray(m["trajectories"][e["trajectory"]]["actions"]) for e in m["episodes"]]
-    t0 = time.perf_counter()
-    navigation_metrics(pred, gt, np.full(len(pred), 0.25))
-    t_metrics = time.perf_counter() - t0
+    t_metrics = min(_wall(lambda: navigation_metrics(pred, gt, np.full(len(pred), 0.25))) for _ in range(3))
     print(
         f"navigation scoring of {s['n_episodes']} episodes (mean {np.mean([len(a) for a in gt]):.1f} steps):"
     )
-    print(f"  end to end (parse + validate + metrics): {t_full:.3f} s   target < 1 s")
-    print(f"  metrics only:                            {t_metrics:.3f} s")
+    print(f"  end to end (parse + validate + metrics), best of 3: {t_full:.3f} s   target < 1 s")
+    print(f"  metrics only, best of 3:                            {t_metrics:.3f} s")
 
     try:
         from skimage.metrics import peak_signal_noise_ratio, structural_similarity
@@ -81,15 +88,15 @@ def main() -> int:
     b = np.clip(a + rng.normal(0, 0.1, a.shape), 0, 1)
     reps = 30
 
-    def timed(fn) -> tuple[float, float]:
-        fn()
-        t = time.perf_counter()
-        for _ in range(reps):
-            v = fn()
-        return (time.perf_counter() - t) / reps * 1e3, v
+    def timed(fn) -> tuple[float, float, float]:
+        """(best wall ms, mean process CPU ms, value): CPU time is less disturbed by other processes."""
+        v = fn()
+        c0 = time.process_time()
+        best = min(_wall(fn) for _ in range(reps)) * 1e3
+        return best, (time.process_time() - c0) / reps * 1e3, v
 
-    ours_ms, ours_v = timed(lambda: (ssim(a, b), psnr(a, b)))
-    sk_ms, sk_v = timed(
+    ours_ms, ours_cpu, ours_v = timed(lambda: (ssim(a, b), psnr(a, b)))
+    sk_ms, sk_cpu, sk_v = timed(
         lambda: (
             structural_similarity(
                 a,
@@ -103,13 +110,14 @@ def main() -> int:
             peak_signal_noise_ratio(a, b, data_range=1),
         )
     )
-    print("SSIM + PSNR per 256x256x3 pair (float64):")
-    print(f"  lcvn-bench:   {ours_ms:.2f} ms   SSIM {ours_v[0]:.12f}  PSNR {ours_v[1]:.9f}")
-    print(f"  scikit-image: {sk_ms:.2f} ms   SSIM {sk_v[0]:.12f}  PSNR {sk_v[1]:.9f}")
-    print(
-        f"  speed-up {sk_ms / ours_ms:.2f}x (target >= 3x); |dSSIM| = {abs(ours_v[0] - sk_v[0]):.2e}, "
-        f"|dPSNR| = {abs(ours_v[1] - sk_v[1]):.2e}"
-    )
+    print(f"SSIM + PSNR per 256x256x3 pair (float64, best of {reps}; CPU = mean process time):")
+    for name, ms, cpu, v in (
+        ("lcvn-bench", ours_ms, ours_cpu, ours_v),
+        ("scikit-image", sk_ms, sk_cpu, sk_v),
+    ):
+        print(f"  {name:<13} {ms:6.2f} ms (CPU {cpu:6.2f} ms)  SSIM {v[0]:.12f}  PSNR {v[1]:.9f}")
+    print(f"  speed-up {sk_ms / ours_ms:.2f}x wall, {sk_cpu / ours_cpu:.2f}x CPU (target >= 3x)")
+    print(f"  |dSSIM| = {abs(ours_v[0] - sk_v[0]):.2e}, |dPSNR| = {abs(ours_v[1] - sk_v[1]):.2e}")
     return 0
 
 

@@ -76,10 +76,10 @@ def test_resume_keeps_matching_rows_and_redrafts_changed(store):
         store / "traj", store / "seg.parquet", store / "ins.parquet", landmarks_path=store / "lm.parquet"
     )
     assert rep.drafted == 0 and rep.kept_unchanged == len(first)
-    # without landmarks the inputs hash changes: everything is re-drafted
+    # without landmarks the inputs hash changes where landmarks were seen: exactly those are re-drafted
     rep = annotate_segments(store / "traj", store / "seg.parquet", store / "ins.parquet")
-    assert rep.drafted == len(first)
-    assert all(r["inputs_hash"] != first[k]["inputs_hash"] for k, r in _rows(store / "ins.parquet").items())
+    changed = [k for k, r in _rows(store / "ins.parquet").items() if r["inputs_hash"] != first[k]["inputs_hash"]]
+    assert 0 < rep.drafted == len(changed) and rep.drafted + rep.kept_unchanged == len(first)
 
 
 def test_human_verified_rows_are_never_overwritten(store):

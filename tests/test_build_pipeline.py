@@ -40,7 +40,15 @@ def _statuses(report):
 
 def test_full_build_and_report(built):
     wd, report = built
-    assert list(_statuses(report)) == ["ingest", "segment", "landmarks", "annotate", "verify", "split", "export"]
+    assert list(_statuses(report)) == [
+        "ingest",
+        "segment",
+        "landmarks",
+        "annotate",
+        "verify",
+        "split",
+        "export",
+    ]
     assert set(_statuses(report).values()) == {"ran"}
     assert report.dataset_dir == str(wd.resolve() / "06_dataset")
     text = report.render()
@@ -96,7 +104,9 @@ def test_change_redoes_only_what_depends_on_it(built, tmp_path):
     rep = run_build(BuildConfig(out=str(copy), raw=_raw(wd), split_seed=123))
     st = _statuses(rep)
     assert st["segment"] == "ran" and st["annotate"] == "cached" and st["export"] == "cached"
-    rep = run_build(BuildConfig(out=str(copy), raw=_raw(wd), split_seed=123, from_stage="verify", until="split"))
+    rep = run_build(
+        BuildConfig(out=str(copy), raw=_raw(wd), split_seed=123, from_stage="verify", until="split")
+    )
     assert [k for k, v in _statuses(rep).items() if v == "ran"] == ["verify", "split"]
 
 

@@ -179,6 +179,7 @@ def trees(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict]:
     return a, b, manifest
 
 
+@pytest.mark.slow  # writes two short demo trees (~5-10 s)
 def test_demo_tree_is_deterministic(trees) -> None:
     a, b, _ = trees
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
@@ -188,6 +189,7 @@ def test_demo_tree_is_deterministic(trees) -> None:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
 
 
+@pytest.mark.slow  # writes two short demo trees (~5-10 s)
 def test_demo_tree_layout_and_quirks(trees) -> None:
     root, _, manifest = trees
     assert json.loads((root / "demo.json").read_text())["recordings"] == manifest["recordings"]

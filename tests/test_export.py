@@ -22,8 +22,14 @@ def _build(tmp_path, statuses=("draft",), **cfg):
     p = write_synthetic_build(tmp_path / "in", statuses=statuses)
     split_stage(p["segments"], tmp_path / "05", instructions_path=p["instructions"])
     rep = export_dataset(
-        p["store"], p["segments"], p["instructions"], tmp_path / "05", tmp_path / "06_dataset",
-        lcvn_dir=tmp_path / "06_lcvn", private_dir=tmp_path / "06_private", config=ExportConfig(**cfg),
+        p["store"],
+        p["segments"],
+        p["instructions"],
+        tmp_path / "05",
+        tmp_path / "06_dataset",
+        lcvn_dir=tmp_path / "06_lcvn",
+        private_dir=tmp_path / "06_private",
+        config=ExportConfig(**cfg),
         build_info={"split_seed": 0, "inputs": {"segments": "abc"}},
     )
     return p, rep
@@ -42,7 +48,9 @@ def test_rows_match_the_store_and_deltas(tmp_path):
     parents = _parents(p)
     segs = {r["segment_id"]: r for r in read_table(p["segments"], "segments").to_pylist()}
     trajs = list(read_split(tmp_path / "06_dataset", "train"))
-    assert [t.id for t in trajs] == _split_ids(tmp_path, "train") and rep.splits["train"]["rows"] == len(trajs)
+    assert [t.id for t in trajs] == _split_ids(tmp_path, "train") and rep.splits["train"]["rows"] == len(
+        trajs
+    )
     for t in trajs:
         seg = segs[t.id]
         par = parents[seg["traj_id"]]
@@ -54,7 +62,9 @@ def test_rows_match_the_store_and_deltas(tmp_path):
     row = pq.read_table(shard_files(tmp_path / "06_dataset", "train")[0]).slice(0, 1).to_pylist()[0]
     pos, yaw = np.array(row["position_m"]), np.array(row["yaw_rad"])
     dyaw = np.diff(yaw)
-    want = np.column_stack([pos[1:, 0] - pos[:-1, 0], pos[1:, 1] - pos[:-1, 1], np.arctan2(np.sin(dyaw), np.cos(dyaw))])
+    want = np.column_stack(
+        [pos[1:, 0] - pos[:-1, 0], pos[1:, 1] - pos[:-1, 1], np.arctan2(np.sin(dyaw), np.cos(dyaw))]
+    )
     np.testing.assert_allclose(np.array(row["delta"]), want, atol=1e-12)
     assert row["frames"][1]["path"] == f"{row['id']}/1.jpg"
     assert row["qa_flags"]["landmark"] == ["short"]
@@ -88,7 +98,7 @@ def test_load_dataset_offline(tmp_path, monkeypatch):
 
 
 def test_test_split_withheld_with_private_ground_truth(tmp_path):
-    p, rep = _build(tmp_path)
+    _build(tmp_path)
     test_ids = _split_ids(tmp_path, "test")
     pub = list(read_split(tmp_path / "06_dataset", "test"))
     assert [t.id for t in pub] == test_ids
@@ -113,11 +123,15 @@ def test_publish_test_answers(tmp_path):
 
 def test_require_verified(tmp_path):
     # statuses cycle per instruction, so some segments have a verified style and some none
-    p, rep = _build(tmp_path, statuses=("draft", "draft", "accepted", "rejected", "edited"), require_verified=True)
+    _, rep = _build(
+        tmp_path, statuses=("draft", "draft", "accepted", "rejected", "edited"), require_verified=True
+    )
     kept = [t for s in SPLITS for t in read_split(tmp_path / "06_dataset", s)]
     assert kept and rep.dropped
     for t in kept:
-        assert t.instructions and all(t.instruction_status[s] in ("accepted", "edited") for s in t.instructions)
+        assert t.instructions and all(
+            t.instruction_status[s] in ("accepted", "edited") for s in t.instructions
+        )
     assert all("no verified instruction" in d["reason"] for d in rep.dropped)
     assert len(kept) + len(rep.dropped) == 60
     with pytest.raises(ValidationFailed, match="nothing is human-verified"):
@@ -134,7 +148,7 @@ def test_rejected_text_is_never_published(tmp_path):
 
 def test_lcvn_folders_round_trip(tmp_path):
     read_mod = pytest.importorskip("lcvn_bench.lcvnfmt.read")
-    p, rep = _build(tmp_path)
+    _build(tmp_path)
     for split in ("train", "val_seen", "val_unseen"):
         ours = {t.id: t for t in read_split(tmp_path / "06_dataset", split)}
         back = {t.id: t for t in read_mod.read_split(tmp_path / "06_lcvn", split)}
@@ -152,7 +166,11 @@ def test_reexport_replaces_and_leaves_no_staging(tmp_path):
     _build(tmp_path)
     p = write_synthetic_build(tmp_path / "in", statuses=("draft",))
     export_dataset(
-        p["store"], p["segments"], p["instructions"], tmp_path / "05", tmp_path / "06_dataset",
+        p["store"],
+        p["segments"],
+        p["instructions"],
+        tmp_path / "05",
+        tmp_path / "06_dataset",
         config=ExportConfig(publish_test_answers=True),
     )
     assert not [x for x in tmp_path.iterdir() if x.name.startswith(".")]

@@ -91,7 +91,10 @@ def test_ids_follow_reference_naming(store):
     }
     for t in trajs:
         assert t.traj_id.startswith(prefixes[t.source]), t.traj_id
-        assert t.traj_id.endswith(f"_{t.segment_index}")
+        if t.source in ("recon", "go_stanford") and t.segment_index == 0:
+            assert t.traj_id == Path(t.recording_id).stem  # the reference id: bare stem / folder
+        else:
+            assert t.traj_id.endswith(f"_{t.segment_index}")
         assert len(t) >= IngestConfig().min_steps + 1
 
 

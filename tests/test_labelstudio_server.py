@@ -22,6 +22,7 @@ from lcvn_bench.tables import INSTRUCTIONS, read_table, write_table
 from lcvn_bench.verify.client import Server, pull_reviews, push_for_review
 from lcvn_bench.verify.config import LabelStudioConfig
 from lcvn_bench.verify.merge import merge_redraft
+from lcvn_bench.verify.offline import import_reviews
 from lcvn_bench.verify.stats import review_stats
 
 pytestmark = pytest.mark.labelstudio
@@ -146,6 +147,18 @@ def test_push_review_pull_redraft(ls_env, tmp_path) -> None:
     assert got[("traj_b_0_s0", "concise")]["text"] == "Go straight to the end of the path."
     assert got[("traj_b_0_s0", "landmark")]["status"] == "rejected"
     assert push_for_review(pulled, *args, config=cfg, frames_root=root).tasks_built == 0  # nothing left
+    # The offline route reads the server's own JSON export and merges exactly like pull.
+    export_file = tmp_path / "export.json"
+    export_file.write_bytes(b"".join(server.client.projects.exports.download_sync(pid, export_type="JSON")))
+    imported = tmp_path / "imported.parquet"
+    import_reviews(export_file, changed, imported)
+    via_file = _rows(imported)
+    # Label Studio's JSON export names the annotator by user id only (pull asks the server for the e-mail).
+    assert {r["reviewer"] for r in via_file.values() if r["reviewer"]} == {"ls-user:1"} or all(
+        "@" in (r["reviewer"] or "@") for r in via_file.values()
+    )
+    strip = lambda rows: {k: {**v, "reviewer": None} for k, v in rows.items()}  # noqa: E731
+    assert strip(via_file) == strip(got)
 
     # Re-draft everything; the drafting stage's merge keeps verified rows, only the rejected one is new.
     v2 = pa.Table.from_pylist(instructions_rows(version="v2"), schema=INSTRUCTIONS)
@@ -191,7 +204,10 @@ def test_push_review_pull_redraft(ls_env, tmp_path) -> None:
 def test_personal_access_token_works_and_stays_hidden(ls_env, tmp_path) -> None:
     """A personal access token (JWT refresh token) is exchanged by the SDK for access tokens."""
     legacy = LabelStudioConfig(url=ls_env["url"], token=ls_env["token"])
-    pat = Server(legacy).client.tokens.create().token
+    tokens = Server(legacy).client.tokens
+    for old in tokens.list():  # one personal token per user: revoke a leftover of an earlier run
+        tokens.blacklist(refresh=old.token)
+    pat = tokens.create().token
     try:
         assert pat.startswith("eyJ")
         cfg = LabelStudioConfig(
@@ -210,8 +226,8 @@ def test_personal_access_token_works_and_stays_hidden(ls_env, tmp_path) -> None:
         pulled = pull_reviews(paths["instructions"], config=cfg, out_path=tmp_path / "o.parquet")
         assert pulled.tasks_fetched == 3 and pat not in repr(pulled.to_dict())
         bad = LabelStudioConfig(url=ls_env["url"], token=pat[:-4] + "AAAA", project_title=cfg.project_title)
-        with pytest.raises(Exception) as err:  # noqa: B017 - a tampered JWT fails in the SDK or the server
+        with pytest.raises(Exception) as err:  # a tampered JWT fails in the SDK or at the server
             pull_reviews(paths["instructions"], config=bad, out_path=tmp_path / "x.parquet")
         assert pat[:-4] not in str(err.value)
     finally:
-        Server(legacy).client.tokens.blacklist(refresh=pat)
+        tokens.blacklist(refresh=pat)

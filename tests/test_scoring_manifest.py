@@ -3,10 +3,6 @@
 from __future__ import annotations
 
 import json
-import pickle
-import sys
-import types
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -133,43 +129,16 @@ def test_manifest_command_writes_a_loadable_manifest(
     assert load_manifest(tmp_path / "m.json")["n_episodes"] == 1 + 2 + 3
 
 
-def _tiny_lcvn_reader(root: Path, split: str) -> Iterator[BenchmarkTrajectory]:
-    """A test-only reader of <root>/<split>/<id>/{0..n.jpg, traj_data.pkl} (plain pickle of arrays)."""
-    for d in sorted((root / split).iterdir()):
-        data = pickle.loads((d / "traj_data.pkl").read_bytes())
-        n = len(data["position"])
-        yield BenchmarkTrajectory(
-            d.name,
-            data["source"],
-            d.name,
-            split,
-            np.asarray(data["position"]),
-            np.asarray(data["yaw"]),
-            [(d / f"{i}.jpg").read_bytes() for i in range(n)],
-            0.25,
-            dict(data["instructions"]),
-        )
+def test_from_lcvn_folder_split(tmp_path: Path) -> None:
+    from lcvn_bench.lcvn_folder import write_split
 
-
-def test_from_lcvn_folder_split_through_late_import(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    for split, seed in (("val_seen", 8), ("train", 9)):
-        for t in synth_trajectories(3, seed=seed, split=split):
-            d = tmp_path / split / t.id
-            d.mkdir(parents=True)
-            for i, f in enumerate(t.frames_jpeg):
-                (d / f"{i}.jpg").write_bytes(f)
-            (d / "traj_data.pkl").write_bytes(
-                pickle.dumps(
-                    {"position": t.xy_m, "yaw": t.yaw_rad, "source": t.source, "instructions": t.instructions}
-                )
-            )
-    if "lcvn_bench.lcvn_folder" not in sys.modules:
-        try:
-            import lcvn_bench.lcvn_folder  # noqa: F401  (the real reader, once it exists)
-        except ImportError:
-            mod = types.ModuleType("lcvn_bench.lcvn_folder")
-            mod.read_split = _tiny_lcvn_reader  # type: ignore[attr-defined]
-            monkeypatch.setitem(sys.modules, "lcvn_bench.lcvn_folder", mod)
-    monkeypatch.setattr(sys.modules["lcvn_bench.lcvn_folder"], "read_split", _tiny_lcvn_reader)
+    val = synth_trajectories(3, seed=8)
+    write_split(tmp_path, "val_seen", val)
+    write_split(tmp_path, "train", synth_trajectories(2, seed=9, split="train"))
     m = manifest_from_dataset(tmp_path, "val_seen")
-    assert len(m["trajectories"]) == 3 and len(m["other_split_ids"]["train"]) == 3
+    assert sorted(m["trajectories"]) == sorted(t.id for t in val)
+    assert len(m["other_split_ids"]["train"]) == 2
+    ref = build_manifest(val, "val_seen")
+    for tid, tr in ref["trajectories"].items():
+        assert np.allclose(m["trajectories"][tid]["xy_m"], tr["xy_m"], atol=1e-9)
+        assert gt_jpeg_frames(m, tid) == gt_jpeg_frames(ref, tid)

@@ -43,7 +43,10 @@ def test_recon_rows_extra_groups_and_synthetic_4hz(tmp_path):
     with h5py.File(f) as h:
         assert "collision" in h and "gps" in h and h["jackal/yaw"].shape == (len(xy), 1)
     trajs, rep = ingest_recording(f, "recon")
-    assert trajs[0].traj_id == "jackal_2019-08-06-14-12-43_19_r00_0"
+    assert [t.traj_id for t in trajs][:2] == [
+        "jackal_2019-08-06-14-12-43_19_r00",
+        "jackal_2019-08-06-14-12-43_19_r00_1",
+    ]
     for t in trajs:
         k = t.t_ns // 250_000_000  # synthetic times: row k at k / 4 Hz
         assert np.array_equal(t.t_ns, k * 250_000_000)
@@ -99,7 +102,7 @@ def test_go_stanford_yaw_t1_and_ids(tmp_path):
         tmp_path / "no29vc_35", FlatFrames(60, 160, 120), xy, yaw, yaw_shape_t1=True
     )
     trajs, rep = ingest_recording(folder, "go_stanford")
-    assert trajs[0].traj_id == "no29vc_35_0" and trajs[0].step_scale_m == 0.12
+    assert trajs[0].traj_id == "no29vc_35" and trajs[0].step_scale_m == 0.12
     for t in trajs:
         k = t.t_ns // 250_000_000
         assert np.allclose(t.xy_m, xy[k]) and np.allclose(t.yaw_rad, yaw[k])

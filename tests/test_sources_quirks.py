@@ -246,3 +246,34 @@ def test_only_sampled_frames_are_decoded(tmp_path, monkeypatch):
     _, rep = ingest_recording(path, "scand")
     assert len(calls) <= rep.samples < len(log.image_t_ns) / 5
     assert bagread.norm_topic("odom") == "/odom"
+
+
+def test_zero_motion_recording_gives_no_trajectory_and_says_why(tmp_path):
+    log = make_log(duration_s=5)
+    log.odom_xy_m[:] = log.odom_xy_m[0]
+    log.odom_yaw_rad[:] = 0.0
+    trajs, rep = ingest_recording(_spot(tmp_path / "random_mdps" / "still.bag", log), "scand")
+    assert trajs == [] and rep.notes == ["zero motion: the robot never moved, no trajectory"]
+    assert rep.dropped_frames == {"stationary": rep.samples}
+
+
+def test_undeserialisable_messages_are_dropped_not_fatal(tmp_path):
+    from rosbags.rosbag1 import Reader, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    log = make_log(duration_s=8)
+    good = _spot(tmp_path / "random_mdps" / "ok.bag", log)
+    bad = tmp_path / "random_mdps" / "bad.bag"
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    with Reader(good) as r, Writer(bad) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=ts) for c in r.connections}
+        n = 0
+        for c, t, raw in r.messages():
+            if c.topic == "/odom":
+                n += 1
+                if 150 <= n < 170:  # 3.0-3.4 s: odometry bytes cut short
+                    raw = raw[:20]
+            w.write(conns[c.id], t, raw)
+    trajs, rep = ingest_recording(bad, "scand")
+    assert rep.dropped_frames.get("corrupt_message", 0) >= 1
+    assert len(trajs) >= 2 and all(np.all(np.isfinite(t.xy_m)) for t in trajs)

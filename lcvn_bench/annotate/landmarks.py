@@ -31,8 +31,8 @@ class ColorConfig:
     # min over s in [min_shade, max_shade] of |p - s c| <= tolerance. Rendered (and real) surfaces are
     # the base colour times a shading factor (face orientation, distance), so plain RGB distance
     # would miss the darker faces of bright colours.
-    tolerance: float = 22.0
-    min_shade: float = 0.62  # floor: keeps a dark floor from matching a gray landmark
+    tolerance: float = 20.0
+    min_shade: float = 0.7  # keeps the dark floor (lit tiles 82, 72, 62) from matching the gray door
     max_shade: float = 1.1
     min_area_px: int = 24  # connected components smaller than this are noise (at 160x120)
     min_area_frac: float = 0.0  # alternatively a fraction of the frame area (the larger of the two wins)
@@ -77,6 +77,8 @@ def _palette_lut(palette: Palette, config: ColorConfig) -> tuple[np.ndarray, np.
 
 
 _LUT_CACHE: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+_KERNEL = np.ones((3, 3), np.uint8)
+_RING = np.ones((7, 7), np.uint8)
 
 
 def detect_colors(rgb: np.ndarray, palette: Palette, config: ColorConfig = ColorConfig()) -> list[dict[str, Any]]:
@@ -92,6 +94,11 @@ def detect_colors(rgb: np.ndarray, palette: Palette, config: ColorConfig = Color
     q = rgb >> shift
     code = (q[..., 0].astype(np.int32) << (2 * _LUT_BITS)) | (q[..., 1].astype(np.int32) << _LUT_BITS) | q[..., 2]
     label = lut[code]  # (H, W) palette index or -1
+    # Next to pure black (a fisheye image's outer ring, letterboxing) interpolation blends any
+    # colour towards gray: no detections there.
+    black = (rgb.max(axis=2) < 24).astype(np.uint8)
+    if black.any():
+        label[cv2.dilate(black, _RING) > 0] = -1
     min_area = max(config.min_area_px, int(config.min_area_frac * h * w))
     names = list(palette)
     out = []
@@ -99,7 +106,8 @@ def detect_colors(rgb: np.ndarray, palette: Palette, config: ColorConfig = Color
     for k, count in zip(present, counts, strict=True):
         if count < min_area:
             continue
-        mask = (label == k).astype(np.uint8)
+        # Opening removes the 1-2 px seams where JPEG blends two surfaces (sky + beige wall reads as white).
+        mask = cv2.morphologyEx((label == k).astype(np.uint8), cv2.MORPH_OPEN, _KERNEL)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         comps = sorted(((int(stats[i, cv2.CC_STAT_AREA]), i) for i in range(1, n)), reverse=True)
         for area, i in [c for c in comps if c[0] >= min_area][: config.max_per_name]:

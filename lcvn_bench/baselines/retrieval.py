@@ -8,8 +8,9 @@ whose agent-frame actions are replayed from the start pose.
 
 Deterministic: texts are embedded in sorted order with a fixed batch size; a query identical to a
 training text reuses that text's embedding; candidates within 1e-6 of the best similarity are
-broken by (trajectory id, style). Training embeddings are cached on disk under a key of the model
-files' digest and the exact texts, so a second run does not embed the training split again.
+broken by (trajectory id, style). Each episode's ``extra`` names the retrieved trajectory and style.
+Training embeddings are cached on disk under a key of the model files' digest and the exact texts,
+so a second run does not embed the training split again.
 """
 
 from __future__ import annotations
@@ -212,11 +213,11 @@ class Retrieval(Predictor):
         return self.keys[k][0], self.keys[k][1], best
 
     def predict(self, episode: EpisodeInput) -> Prediction:
-        tid, style, sim = self.nearest(episode.instruction, episode.style)
+        tid, style, _ = self.nearest(episode.instruction, episode.style)
+        # The similarity is not written: its last digits depend on the BLAS thread count, and the
+        # predictions file must hash the same on every machine.
         return Prediction(
-            actions=self.actions[tid].copy(),
-            stop=True,
-            extra={"retrieved": tid, "retrieved_style": style, "similarity": round(sim, 6)},
+            actions=self.actions[tid].copy(), stop=True, extra={"retrieved": tid, "retrieved_style": style}
         )
 
     def header_extra(self) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """Content digests of a build's outputs, for comparing two builds (resumed vs uninterrupted, process
 pool vs Ray, one worker vs many). Parquet files are compared by their table contents (provenance
 metadata holds paths and differs between work directories); frames, pickles and manifests by bytes.
-Reports, stamps and cards (timings, paths) are left out."""
+Reports, stamps and cards (timings, paths) are left out, and so are wall-clock columns
+(``VOLATILE_COLUMNS``: an instruction's ``updated_at``)."""
 
 from __future__ import annotations
 
@@ -25,8 +26,14 @@ STAGE_DIRS = (
 _SKIP_SUFFIXES = (".json", ".md", ".html")
 
 
-def table_digest(path: Path) -> str:
+#: Columns holding wall-clock time (when a draft was written), which two runs never share.
+VOLATILE_COLUMNS = ("updated_at",)
+
+
+def table_digest(path: Path, drop: tuple[str, ...] = ()) -> str:
+    """Digest of a Parquet table's contents (not its metadata), without the ``drop`` columns."""
     t = pq.read_table(path).replace_schema_metadata(None)
+    t = t.drop_columns([c for c in drop if c in t.column_names])
     sink = pa.BufferOutputStream()
     with pa.ipc.new_stream(sink, t.schema) as w:
         w.write_table(t.combine_chunks())
@@ -49,5 +56,7 @@ def output_digests(workdir: str | Path, dirs: tuple[str, ...] = STAGE_DIRS) -> d
                 or (f.suffix in _SKIP_SUFFIXES and not f.name.endswith("_manifest.json"))
             ):
                 continue
-            out[rel.as_posix()] = table_digest(f) if f.suffix == ".parquet" else sha256_bytes(f.read_bytes())
+            out[rel.as_posix()] = (
+                table_digest(f, VOLATILE_COLUMNS) if f.suffix == ".parquet" else sha256_bytes(f.read_bytes())
+            )
     return out

@@ -12,7 +12,8 @@ from __future__ import annotations
 import fcntl
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -75,7 +76,10 @@ class BuildReport:
 def _detail(s: StageResult) -> str:
     c = s.counts
     if s.name == "ingest":
-        return f"{c.get('trajectories')} trajectories, {c.get('frames')} frames, {c.get('failed')} failed recordings"
+        return (
+            f"{c.get('trajectories')} trajectories, {c.get('frames')} frames, "
+            f"{c.get('failed')} failed recordings"
+        )
     if s.name in ("split", "export"):
         per = c.get("per_split") or c.get("splits") or {}
         return ", ".join(f"{k} {v}" for k, v in per.items())
@@ -107,6 +111,29 @@ class _Lock:
         os.close(self.fd)
 
 
+@contextmanager
+def _ray_session(config: BuildConfig) -> Iterator[None]:
+    """With ``--executor ray``, connect (or start a local instance) once for the whole build, so the
+    stages share it instead of each starting and stopping its own."""
+    if config.executor != "ray":
+        yield
+        return
+    from lcvn_bench.optional import require
+
+    ray: Any = require("ray", extra="scale", purpose="--executor ray")
+    if ray.is_initialized():
+        yield
+        return
+    if config.ray_address:
+        ray.init(address=config.ray_address, log_to_driver=False)
+    else:
+        ray.init(num_cpus=config.workers, include_dashboard=False, log_to_driver=False)
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
 def run_build(
     config: BuildConfig, *, on_stage: Callable[[str, int, int, str], None] | None = None
 ) -> BuildReport:
@@ -120,7 +147,7 @@ def run_build(
     force_from = names.index(config.from_stage) if config.from_stage in names else None
     report = BuildReport(str(wd.root))
     digests: dict[str, str] = {}
-    with _Lock(wd.root):
+    with _Lock(wd.root), _ray_session(config):
         write_json(wd.root / "build_config.json", config.public())
         for i, name in enumerate(names):
             st = STAGES[name]
@@ -189,7 +216,8 @@ def _warnings(report: BuildReport, config: BuildConfig) -> list[str]:
         if s.name == "export":
             if s.counts.get("dropped"):
                 out.append(
-                    f"{s.counts['dropped']} trajectory(ies) left out of the export (see 06_dataset/export_report.json)"
+                    f"{s.counts['dropped']} trajectory(ies) left out of the export "
+                    "(see 06_dataset/export_report.json)"
                 )
             out += [str(n) for n in s.counts.get("notes", []) if "not available" in str(n)]
     return out

@@ -78,8 +78,9 @@ class BuildConfig:
         return ExecutorConfig(kind=self.executor, workers=self.workers, ray_address=self.ray_address)
 
     @property
-    def options(self) -> dict[str, str]:
-        return dict(self.backend_options)
+    def options(self) -> dict[str, Any]:
+        """Backend options with CLI strings turned into numbers / booleans where they read as such."""
+        return {k: _coerce(v) for k, v in self.backend_options}
 
     def public(self) -> dict[str, Any]:
         """The resolved config as recorded with the outputs (option values that look secret are masked)."""
@@ -89,6 +90,18 @@ class BuildConfig:
             for k, v in self.backend_options
         }
         return d
+
+
+def _coerce(text: str) -> Any:
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            continue
+    return text
 
 
 @dataclass
@@ -296,7 +309,8 @@ def run_verify(ctx: Context) -> dict[str, Any]:
     }
     if status.get("draft", 0):
         out["note"] = (
-            f"{status.get('draft', 0)} of {table.num_rows} instructions are machine drafts, not human-verified "
+            f"{status.get('draft', 0)} of {table.num_rows} instructions are machine drafts, "
+            "not human-verified "
             f"(status 'draft'; --verify {mode})"
         )
     return out

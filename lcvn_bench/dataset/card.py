@@ -70,7 +70,8 @@ FEATURE_DOCS: dict[str, str] = {
     "step_scale_m": "the source's mean step at 4 Hz in metres; position_m / step_scale_m gives the "
     "normalised step units the LCVN paper trains on",
     "instructions": "instruction text per style (concise, intricate, landmark); null where none is published",
-    "instruction_status": "per style: draft (machine, unreviewed), failed, accepted, edited (human-verified), rejected",
+    "instruction_status": "per style: draft (machine, unreviewed), failed, accepted, edited "
+    "(human-verified), rejected",
     "instruction_producer": "per style: drafting backend (template, qwen, openai) or human",
     "qa_flags": "per style: automatic QA checks the instruction tripped (empty list = none)",
 }
@@ -183,14 +184,16 @@ def render_card(info: Mapping[str, Any]) -> str:
     L += [
         "",
         "Splits are assigned per raw recording (nothing cut from one recording is in two splits), with a",
-        f"seeded hash (seed {info.get('split_seed', '?')}): the four seen sources fill train / val_seen / test "
+        f"seeded hash (seed {info.get('split_seed', '?')}): the four seen sources fill "
+        "train / val_seen / test "
         "80/10/10 and TartanDrive fills val_unseen / test 50/50, in trajectories.",
     ]
     if not info.get("test_with_answers", False) and "test" in splits_present:
         L += [
             "",
             "The test split is for a leaderboard: it is published with the start frame and the instructions",
-            "only. Its ground truth is held privately by the benchmark maintainers; submit predictions to be scored.",
+            "only. Its ground truth is held privately by the benchmark maintainers; submit predictions",
+            "to be scored.",
         ]
     L += ["", "## Features", "", "| column | meaning |", "|---|---|"]
     L += [f"| `{k}` | {v} |" for k, v in FEATURE_DOCS.items()]
@@ -223,7 +226,8 @@ def render_card(info: Mapping[str, Any]) -> str:
     dropped = info.get("dropped", [])
     if dropped:
         L.append(
-            f"{len(dropped)} trajectory(ies) were left out (no publishable instruction); see the export report."
+            f"{len(dropped)} trajectory(ies) were left out (no publishable instruction); "
+            "see the export report."
         )
     L += ["", "## Sources and licences", "", "| source | where it is published | licence |", "|---|---|---|"]
     for src in sorted(info.get("sources", [])):

@@ -215,6 +215,9 @@ def export_dataset(
             total=len(report.dropped),
         )
 
+    from lcvn_bench.build.workdir import kill_hook
+
+    kill_hook("export", "mid")  # test hook: shards staged, nothing swapped in yet
     report.instruction_status = {s: dict(sorted(c.items())) for s, c in status_counts.items()}
     card_info = {
         **report.to_dict(),
@@ -264,7 +267,8 @@ def _write_private_manifests(priv: Path, report: ExportReport, config: ExportCon
         from lcvn_bench.scoring.manifest import build_manifest, write_manifest
     except ImportError:
         return [
-            "06_private: scorer (lcvn_bench.scoring.manifest) not available; only the full Parquet copy written"
+            "06_private: scorer (lcvn_bench.scoring.manifest) not available; "
+            "only the full Parquet copy written"
         ]
     for split, v in report.splits.items():
         if v["with_answers"] or v["rows"] == 0:

@@ -102,7 +102,8 @@ def iter_rows(
         a, b = int(seg["start"]), int(seg["stop"])
         if not 0 <= a < b <= len(parent):
             raise StoreError(
-                f"segment '{sid}': frames [{a}, {b}) outside its parent '{parent.traj_id}' ({len(parent)} frames)"
+                f"segment '{sid}': frames [{a}, {b}) outside its parent '{parent.traj_id}' "
+                f"({len(parent)} frames)"
             )
         ins = instructions.get(sid, {})
         traj = BenchmarkTrajectory(

@@ -105,7 +105,8 @@ def dataset_files(dataset_dir: str | Path) -> list[Path]:
         bad = rel.parts[0] not in ALLOWED_TOP or "manifest" in f.name or "-full-" in f.name
         if bad or (rel.parts[0] == "data" and f.suffix != ".parquet"):
             raise UsageError(
-                f"{d}: refusing to push '{rel}': only README.md, export_report.json and data/*.parquet are published",
+                f"{d}: refusing to push '{rel}': only README.md, export_report.json and "
+                "data/*.parquet are published",
                 hint="private ground truth (06_private) must never go to the Hub",
             )
     return files

@@ -26,8 +26,7 @@ def to_dataset_row(row: ExportRow, *, with_answers: bool = True) -> dict[str, An
     """One DATASET row. Without answers: only the start frame, and null poses/deltas."""
     t = row.traj
     frames = t.frames_jpeg if with_answers else t.frames_jpeg[:1]
-    has = with_answers and t.has_answers
-    assert t.xy_m is not None or not has
+    xy, yaw = (t.xy_m, t.yaw_rad) if with_answers else (None, None)
     return {
         "id": t.id,
         "source": t.source,
@@ -36,9 +35,9 @@ def to_dataset_row(row: ExportRow, *, with_answers: bool = True) -> dict[str, An
         "parent_traj_id": t.parent_traj_id,
         "segment_start": t.segment_start,
         "frames": [{"bytes": b, "path": f"{t.id}/{i}.jpg"} for i, b in enumerate(frames)],
-        "position_m": t.xy_m.tolist() if has and t.xy_m is not None else None,
-        "yaw_rad": t.yaw_rad.tolist() if has and t.yaw_rad is not None else None,
-        "delta": world_deltas(t.xy_m, t.yaw_rad).tolist() if has else None,
+        "position_m": xy.tolist() if xy is not None else None,
+        "yaw_rad": yaw.tolist() if yaw is not None else None,
+        "delta": world_deltas(xy, yaw).tolist() if xy is not None and yaw is not None else None,
         "step_scale_m": t.step_scale_m,
         "instructions": _per_style(t.instructions),
         "instruction_status": _per_style(t.instruction_status),

@@ -283,7 +283,8 @@ def _draw_path(d: Any, row: ExportRow, box: tuple[int, int, int, int], font: Any
     ex, ey = pts[-1]
     d.ellipse((ex - 6, ey - 6, ex + 6, ey + 6), fill=(200, 30, 30))
     # scale bar: a round number of metres close to a quarter of the span
-    bar = float(10 ** np.floor(np.log10(span / 4))) if span > 0 else 1.0
+    base = float(10 ** np.floor(np.log10(span / 4)))
+    bar = max(m * base for m in (1, 2, 5) if m * base <= span / 4)
     d.line((x0 + 10, y1 - 12, x0 + 10 + bar * scale, y1 - 12), fill=(0, 0, 0), width=3)
     d.text(
         (x0 + 14 + bar * scale, y1 - 20),
@@ -336,7 +337,8 @@ def card_html(row: ExportRow) -> str:
         )
     return _page(
         html.escape(t.id),
-        f"<h1>{html.escape(t.id)}</h1><p>source {html.escape(t.source)} · split {html.escape(t.split or '-')} · "
+        f"<h1>{html.escape(t.id)}</h1><p>source {html.escape(t.source)} · "
+        f"split {html.escape(t.split or '-')} · "
         f"recording {html.escape(t.recording_id)}</p><img src='data:image/png;base64,{png}' alt='card'>"
         f"<ul>{''.join(items)}</ul>",
     )
@@ -345,11 +347,13 @@ def card_html(row: ExportRow) -> str:
 def _page(title: str, body: str) -> str:
     css = (
         "body{font-family:sans-serif;margin:20px;max-width:1400px}img{max-width:100%}"
-        "table{border-collapse:collapse}td,th{border:1px solid #ddd;padding:4px;vertical-align:top;font-size:13px}"
+        "table{border-collapse:collapse}"
+        "td,th{border:1px solid #ddd;padding:4px;vertical-align:top;font-size:13px}"
         ".st{padding:1px 5px;border-radius:3px;color:#fff;font-size:12px}.draft{background:#999}"
         ".accepted{background:#2a6}.edited{background:#27c}.rejected,.failed,.missing{background:#c44}"
     )
-    return f"<!doctype html><html><head><meta charset='utf-8'><title>{title}</title><style>{css}</style></head><body>{body}</body></html>\n"
+    head = f"<meta charset='utf-8'><title>{title}</title><style>{css}</style>"
+    return f"<!doctype html><html><head>{head}</head><body>{body}</body></html>\n"
 
 
 def write_index(
@@ -376,16 +380,19 @@ def write_index(
             b64 = base64.b64encode(_jpeg(thumb)).decode()
             ins = "".join(
                 f"<div><span class='st {t.instruction_status.get(st, 'missing')}'>{st}: "
-                f"{t.instruction_status.get(st, 'missing')}</span> {html.escape(t.instructions.get(st) or '')}</div>"
+                f"{t.instruction_status.get(st, 'missing')}</span> "
+                f"{html.escape(t.instructions.get(st) or '')}</div>"
                 for st in STYLES
             )
             rows_html.append(
-                f"<tr><td><img src='data:image/jpeg;base64,{b64}'></td><td><a href='cards/{html.escape(t.id)}.html'>"
-                f"{html.escape(t.id)}</a><br>{t.source} · {s} · {len(t.frames_jpeg)} frames</td><td>{ins}</td></tr>"
+                f"<tr><td><img src='data:image/jpeg;base64,{b64}'></td>"
+                f"<td><a href='cards/{html.escape(t.id)}.html'>{html.escape(t.id)}</a>"
+                f"<br>{t.source} · {s} · {len(t.frames_jpeg)} frames</td><td>{ins}</td></tr>"
             )
             n += 1
     title = f"LCVN {split or 'all splits'}: {n} trajectories"
-    body = f"<h1>{title}</h1><table><tr><th>start</th><th>trajectory</th><th>instructions</th></tr>{''.join(rows_html)}</table>"
+    header = "<tr><th>start</th><th>trajectory</th><th>instructions</th></tr>"
+    body = f"<h1>{title}</h1><table>{header}{''.join(rows_html)}</table>"
     (out / "index.html").write_text(_page(title, body), encoding="utf-8")
     return out / "index.html"
 

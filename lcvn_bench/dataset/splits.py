@@ -246,9 +246,9 @@ def split_report(
         pool_split[pool][s] += 1
     status: dict[str, dict[str, Counter[str]]] = defaultdict(lambda: defaultdict(Counter))
     for row in instruction_rows:
-        s = result.assignment.get(str(row["segment_id"]))
-        if s is not None:
-            status[s][str(row["style"])][str(row["status"])] += 1
+        sp = result.assignment.get(str(row["segment_id"]))
+        if sp is not None:
+            status[sp][str(row["style"])][str(row["status"])] += 1
     pools = {}
     for pool, fr in result.targets.items():
         tot = pool_tot[pool]

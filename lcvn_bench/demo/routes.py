@@ -231,6 +231,7 @@ class RenderedFrames(Sequence[NDArray[np.uint8]]):
         self.renderer = renderer
         self.poses = poses
         self.post = post
+        self._last: tuple[tuple[float, float, float], NDArray[np.uint8]] | None = None
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -242,9 +243,13 @@ class RenderedFrames(Sequence[NDArray[np.uint8]]):
     def __getitem__(self, i: int | slice) -> NDArray[np.uint8] | list[NDArray[np.uint8]]:
         if isinstance(i, slice):
             return [self[j] for j in range(*i.indices(len(self)))]
-        x, y, yaw = self.poses[i]
-        img = self.renderer.render(float(x), float(y), float(yaw))
-        return self.post(img) if self.post is not None else img
+        x, y, yaw = (float(v) for v in self.poses[i])
+        if self._last is not None and self._last[0] == (x, y, yaw):
+            return self._last[1].copy()  # stopped: the same view again (writers access in order)
+        img = self.renderer.render(x, y, yaw)
+        img = self.post(img) if self.post is not None else img
+        self._last = ((x, y, yaw), img.copy())
+        return img
 
 
 def _mark_red_corner(img: NDArray[np.uint8]) -> NDArray[np.uint8]:

@@ -7,6 +7,8 @@ any JPEG reader). Raw ``sensor_msgs/Image`` buffers are converted to BGR by thei
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +25,22 @@ _REDUCED = {
     4: cv2.IMREAD_REDUCED_COLOR_4,
     8: cv2.IMREAD_REDUCED_COLOR_8,
 }
+
+
+@contextmanager
+def single_threaded() -> Iterator[None]:
+    """Run OpenCV on one thread inside the block (restored after).
+
+    Parallelism comes from the process pool (one recording per worker); OpenCV's own thread pool on
+    top of that oversubscribes the cores, and per frame (a 1/4-size decode, a small resize) the
+    threads cost more than they save: measured ~1.5x slower on a loaded 2-core machine.
+    """
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
 
 
 class FrameError(ValueError):
@@ -139,9 +157,7 @@ def _is_plain_jpeg(data: bytes) -> bool:
     return data[:2] == b"\xff\xd8"
 
 
-def raw_to_bgr(
-    encoding: str, height: int, width: int, step: int, data: Frame | bytes
-) -> Frame:
+def raw_to_bgr(encoding: str, height: int, width: int, step: int, data: Frame | bytes) -> Frame:
     """A ``sensor_msgs/Image`` buffer -> BGR uint8 (H, W, 3)."""
     enc = encoding.lower()
     channels = {"bgr8": 3, "rgb8": 3, "bgra8": 4, "rgba8": 4, "mono8": 1, "8uc1": 1, "8uc3": 3}.get(enc)

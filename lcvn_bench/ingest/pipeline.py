@@ -24,6 +24,7 @@ from lcvn_bench.geometry import path_length
 from lcvn_bench.hashing import sha256_file, sha256_json
 from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.filters import apply_yaw_offset, motion_step_reasons, segment
+from lcvn_bench.ingest.images import single_threaded
 from lcvn_bench.ingest.report import IngestReport, RecordingReport
 from lcvn_bench.progress import track
 from lcvn_bench.records import Trajectory
@@ -76,6 +77,14 @@ def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
     return out, removed
 
 
+def traj_id(reader: SourceReader, id_base: str, index: int) -> str:
+    """Reference naming: ``<base>_<i>`` for bags; ReCon / GO Stanford keep the bare stem / folder
+    name for their first segment (the reference id) and add ``_<i>`` from the second on."""
+    if index == 0 and getattr(reader, "plain_first_id", False):
+        return id_base
+    return f"{id_base}_{index}"
+
+
 def build_trajectories(
     samples: Samples,
     reader: SourceReader,
@@ -114,7 +123,7 @@ def build_trajectories(
         assert all(f is not None for f in frames)
         trajs.append(
             Trajectory(
-                traj_id=f"{id_base}_{i}",
+                traj_id=traj_id(reader, id_base, i),
                 source=reader.name,
                 recording_id=recording_id,
                 segment_index=i,
@@ -135,6 +144,19 @@ def build_trajectories(
     rep.duplicates = sum(t.duplicate_frames for t in trajs)
     rep.dropped_frames = dict(sorted(dropped.items()))
     rep.cut_steps = dict(sorted(seg.cut_steps.items()))
+    if not trajs:
+        usable = [
+            r
+            for k, r in enumerate(steps)
+            if not samples.frame_reasons[k] and not samples.frame_reasons[k + 1]
+        ]
+        if rep.samples == 0:
+            rep.notes.append("no samples: the image and pose streams never overlap")
+        elif usable and all(r == "stationary" for r in usable):
+            rep.notes.append("zero motion: the robot never moved, no trajectory")
+        else:
+            top = max(dropped.items(), key=lambda kv: kv[1])[0] if dropped else "none"
+            rep.notes.append(f"no trajectory survived filtering (mostly {top})")
     return trajs, rep
 
 
@@ -161,7 +183,8 @@ def ingest_recording(
     if not path.exists():
         raise UsageError(f"{path}: no such file or folder")
     reader = get_reader(source, custom)
-    samples = reader.read(path, config)
+    with single_threaded():
+        samples = reader.read(path, config)
     return build_trajectories(
         samples, reader, config, recording_id=_recording_id(path, raw_root), id_base=reader.id_base(path)
     )

@@ -19,6 +19,7 @@ REASONS: dict[str, str] = {
     "time_gap": "image or pose older than max_stale_s at the sample time",
     "nan_pose": "pose is NaN or infinite",
     "corrupt_jpeg": "frame could not be decoded (corrupt or truncated JPEG)",
+    "corrupt_message": "image or pose message bytes do not deserialise",
     "missing_frame": "pose row without its <i>.jpg frame",
     "frozen_stamp": "a new message repeated the previous header stamp",
     "nonmonotonic_stamp": "a new message's header stamp went backwards",
@@ -45,6 +46,7 @@ class RecordingReport:
     dropped_frames: dict[str, int] = field(default_factory=dict)
     cut_steps: dict[str, int] = field(default_factory=dict)
     info: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)  # e.g. why a readable recording gave nothing
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -104,7 +106,9 @@ class IngestReport:
         lines = [head, "-" * len(head)]
         for r in self.recordings:
             rid = r.recording_id if len(r.recording_id) <= 46 else "…" + r.recording_id[-45:]
-            tail = r.error or ", ".join(f"{k} {v}" for k, v in sorted(r.dropped_frames.items()))
+            tail = r.error or "; ".join(
+                [", ".join(f"{k} {v}" for k, v in sorted(r.dropped_frames.items())), *r.notes]
+            ).strip("; ")
             lines.append(
                 f"{r.source:<13} {rid:<46} {r.status:<8} {r.trajectories:>4} {r.frames:>6} {r.metres:>8.1f} "
                 f"{r.duplicates:>4}  {tail}"

@@ -33,12 +33,20 @@ _DECODER = json.JSONDecoder(object_pairs_hook=_pairs, parse_constant=_constant)
 
 
 def _overflowed(obj: Any, skip: frozenset[str]) -> bool:
-    if type(obj) is float:
+    t = type(obj)
+    if t is float:
         return math.isinf(obj)
-    if type(obj) is dict:
-        return any(k not in skip and _overflowed(v, skip) for k, v in obj.items())
-    if type(obj) is list:
-        return any(_overflowed(v, skip) for v in obj)
+    if t is dict:
+        for k, v in obj.items():
+            tv = type(v)
+            if (tv is float or tv is dict or tv is list) and k not in skip and _overflowed(v, frozenset()):
+                return True
+        return False
+    if t is list:
+        for v in obj:
+            tv = type(v)
+            if (tv is float or tv is dict or tv is list) and _overflowed(v, skip):
+                return True
     return False
 
 

@@ -105,6 +105,36 @@ def _process_image(msg: Any, msgtype: str, spec: FrameSpec) -> bytes:
     return process_raw(msg.encoding, int(msg.height), int(msg.width), int(msg.step), msg.data, spec)
 
 
+def _deserialize(bag: Any, raw: bytes, msgtype: str) -> Any | None:
+    """A message, or None when its bytes do not deserialise (one damaged message, not a bad bag)."""
+    try:
+        return bag.deserialize(raw, msgtype)
+    except Exception as exc:  # rosbags raises AnyReaderError / SerdeError / struct errors here
+        if isinstance(exc, (NameError, AttributeError, TypeError)):  # programming errors stay loud
+            raise
+        return None
+
+
+def _image_entry(
+    bag: Any, ordinal: int, raw: bytes, msgtype: str, spec: FrameSpec
+) -> tuple[int, bytes | None, str, int]:
+    """(ordinal, output JPEG or None, reason, header stamp) of one camera message."""
+    msg = _deserialize(bag, raw, msgtype)
+    if msg is None:
+        return ordinal, None, "corrupt_message", 0
+    try:
+        return ordinal, _process_image(msg, msgtype, spec), "", _stamp_ns(msg.header)
+    except FrameError:
+        return ordinal, None, "corrupt_jpeg", _stamp_ns(msg.header)
+
+
+def _pose_entry(
+    bag: Any, raw: bytes, msgtype: str, kind: str, preset: BagPreset
+) -> tuple[float, float, float, int] | None:
+    msg = _deserialize(bag, raw, msgtype)
+    return None if msg is None else pose_of(msg, kind, preset)
+
+
 def read_bag_samples(
     path: Path, preset: BagPreset, config: IngestConfig, geometry: str | None = None
 ) -> Samples:
@@ -149,7 +179,8 @@ def read_bag_samples(
                 if id(conn) in img_ids:
                     yield 0, t_ns, raw
                 elif kind == "tf":  # /tf carries many frames: only messages with our transform count
-                    got = pose_of(bag.deserialize(raw, pose_type), kind, preset)
+                    tf_msg = _deserialize(bag, raw, pose_type)
+                    got = None if tf_msg is None else pose_of(tf_msg, kind, preset)
                     if got is not None:
                         yield 1, t_ns, got
                 else:
@@ -171,28 +202,20 @@ def read_bag_samples(
                 if li is None or lp is None:
                     continue  # before the first message of one stream: no sample (as the reference)
                 if cache_img[0] != li.ordinal:
-                    msg = bag.deserialize(li.payload, img_type)
-                    try:
-                        cache_img = (
-                            li.ordinal,
-                            _process_image(msg, img_type, spec),
-                            "",
-                            _stamp_ns(msg.header),
-                        )
-                    except FrameError:
-                        cache_img = (li.ordinal, None, "corrupt_jpeg", _stamp_ns(msg.header))
+                    cache_img = _image_entry(bag, li.ordinal, li.payload, img_type, spec)
                 if cache_pose[0] != lp.ordinal:
-                    got = (
-                        lp.payload
-                        if kind == "tf"
-                        else pose_of(bag.deserialize(lp.payload, pose_type), kind, preset)
+                    cache_pose = (
+                        lp.ordinal,
+                        lp.payload if kind == "tf" else _pose_entry(bag, lp.payload, pose_type, kind, preset),
                     )
-                    cache_pose = (lp.ordinal, got)
                 p = cache_pose[1]
-                assert p is not None
+                if p is None:  # the pose message does not deserialise
+                    p = (math.nan, math.nan, math.nan, 0)
                 reason = cache_img[2]
                 if t_k - li.t_ns > max_stale_ns or t_k - lp.t_ns > max_stale_ns:
                     reason = "time_gap"
+                elif cache_pose[1] is None:
+                    reason = "corrupt_message"
                 elif not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
                     reason = "nan_pose"
                 t_list.append(t_k)

@@ -37,6 +37,8 @@ class ReconReader:
     name: str = SPEC.name
     yaw_offset_rad: float = SPEC.yaw_offset_rad
     mean_step_m: float = SPEC.mean_step_m
+    # the reference id is the bare file stem: the first segment keeps it, later ones add _<i>
+    plain_first_id: bool = True
 
     def id_base(self, path: Path) -> str:
         return Path(path).stem

@@ -27,6 +27,8 @@ READERS: dict[str, SourceReader] = {
     "tartan_drive": tartan_drive.READER,
 }
 
+#: Files that sit beside recordings (notes, manifests, ground truth) and are never recordings.
+_SIDE_FILES = (".json", ".yaml", ".yml", ".txt", ".md", ".csv", ".png", ".jpg", ".pkl")
 _TARTAN_DIR = re.compile(r"^\d{8}_heightmaps_\d+$")
 _HURON_STEM = re.compile(r"^\d{8}$")
 _BAG_PRESETS = {"scand": scand.PRESET, "huron": huron.PRESET, "tartan_drive": tartan_drive.PRESET}
@@ -111,7 +113,7 @@ def match_layout(
             return None, "bag that cannot be opened (see `lcvn-bench ingest` report for the error)"
         name, why = _source_by_topics(topics, custom)
         return name, f"bag whose folder and name match no layout; {why}"
-    if parent == "recon_release":
+    if parent == "recon_release" and path.suffix.lower() not in _SIDE_FILES:
         return "recon", "file in recon_release/ (ReCon layout; it is not HDF5 and will be reported)"
     return None, f"'{path.suffix or path.name}' is not a bag, HDF5 file or frame folder"
 
@@ -146,11 +148,7 @@ def scan_tree(
             if (d / TRAJ_PICKLE).is_file() or any(p.stem.isdigit() for p in d.glob("*.jpg")):
                 candidates.append(d)
             for f in sorted(d.iterdir()):
-                if (
-                    f.is_file()
-                    and not f.name.startswith(".")
-                    and (f.suffix in (*BAG_SUFFIXES, ".hdf5", ".h5") or d.name == "recon_release")
-                ):
+                if f.is_file() and not f.name.startswith(".") and f.suffix in (*BAG_SUFFIXES, ".hdf5", ".h5"):
                     candidates.append(f)
     unmatched: list[tuple[Path, str]] = []
     for c in candidates:

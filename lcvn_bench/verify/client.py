@@ -45,7 +45,8 @@ class Server:
         try:
             return fn()
         except ApiError as exc:
-            body = redact(str(exc.body)[:300], self.config.token)
+            detail = exc.body.get("detail") if isinstance(exc.body, dict) else None
+            body = redact(str(detail or exc.body)[:300], self.config.token)
             hint = None
             if exc.status_code in (401, 403):
                 hint = (
