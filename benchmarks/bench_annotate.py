@@ -93,7 +93,9 @@ def oracle_visible(workdir: Path, trajs: list, min_area_px: int) -> dict[tuple[s
                     rgb[np.all(np.isclose(w.segments, e), axis=1)] = (255, 8 * (code % 32), 8 * (code // 32))
             idw = World(w.segments, rgb, w.height_m, w.is_wall, w.landmarks, w.bounds_m)
             p = rec.profile
-            cam = CameraConfig(p.width, p.height, hfov_deg=p.hfov_deg, cam_height_m=p.cam_height_m, fisheye=p.fisheye)
+            cam = CameraConfig(
+                p.width, p.height, hfov_deg=p.hfov_deg, cam_height_m=p.cam_height_m, fisheye=p.fisheye
+            )
             cache[t.recording_id] = (rec, Renderer(idw, cam))
         rec, renderer = cache[t.recording_id]
         poses = rec.route.pose_at((t.t_ns - rec.start_ns) / 1e9)
@@ -105,8 +107,11 @@ def oracle_visible(workdir: Path, trajs: list, min_area_px: int) -> dict[tuple[s
             ids = np.where((r >= 150) & (b < 0.6 * r), code - 1, -1)
             ids = cv2.resize(ids.astype(np.int16), (t.width, t.height), interpolation=cv2.INTER_NEAREST)
             vals, counts = np.unique(ids[ids >= 0], return_counts=True)
-            names = {rec.world.landmarks[int(v)].kind for v, c in zip(vals, counts, strict=True)
-                     if c >= min_area_px and int(v) < len(rec.world.landmarks)}
+            names = {
+                rec.world.landmarks[int(v)].kind
+                for v, c in zip(vals, counts, strict=True)
+                if c >= min_area_px and int(v) < len(rec.world.landmarks)
+            }
             truth[(t.traj_id, fi)] = names
     return truth
 
@@ -132,8 +137,11 @@ def bench_landmarks(workdir: Path, store: Path, trajs: list) -> dict:
     by_name = {}
     for n in sorted({n for n, _ in per}):
         tp, fp, fn = per[(n, "tp")], per[(n, "fp")], per[(n, "fn")]
-        by_name[n] = {"precision": round(tp / max(1, tp + fp), 3), "recall": round(tp / max(1, tp + fn), 3),
-                      "true_frames": tp + fn}
+        by_name[n] = {
+            "precision": round(tp / max(1, tp + fp), 3),
+            "recall": round(tp / max(1, tp + fn), 3),
+            "true_frames": tp + fn,
+        }
     return {
         "frames_scored": len(truth),
         "precision": round(tot["tp"] / max(1, tot["tp"] + tot["fp"]), 3),
@@ -161,8 +169,13 @@ def corrupt(kind: str, text: str, style: str, lms: list[dict], rng: random.Rando
         d = rng.choice(["left", "right"])
         parts = text.split(", ")
         k = rng.randrange(1, len(parts) + 1) if len(parts) > 1 else 1
-        return ", ".join([*parts[:k], f"turn {d}", *parts[k:]]) if len(parts) > 1 else text.replace(
-            " and ", f", turn {d} and ", 1) if " and " in text else None
+        return (
+            ", ".join([*parts[:k], f"turn {d}", *parts[k:]])
+            if len(parts) > 1
+            else text.replace(" and ", f", turn {d} and ", 1)
+            if " and " in text
+            else None
+        )
     if kind == "remove_landmark":
         if style != "landmark":
             return None
@@ -228,7 +241,9 @@ def bench_qa(workdir: Path, store: Path, seg: Path, lm: Path, trajs: list) -> di
         "drafts": n_clean,
         "clean_false_flag_rate": round(n_flagged / max(1, n_clean), 4),
         "clean_false_flags": dict(clean_flags),
-        "catch_rate": {k: {"n": applied[k], "caught": round(caught[k] / max(1, applied[k]), 3)} for k in EXPECTED},
+        "catch_rate": {
+            k: {"n": applied[k], "caught": round(caught[k] / max(1, applied[k]), 3)} for k in EXPECTED
+        },
     }
 
 
@@ -262,34 +277,58 @@ def bench_throughput(workdir: Path, store: Path, seg: Path, lm: Path, skip_qwen:
     def run(label: str, segs_path: Path, **kw) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             rep = annotate_segments(store, segs_path, Path(tmp) / "ins.parquet", landmarks_path=lm, **kw)
-        out[label] = {"items": rep.drafted, "items_per_s": rep.items_per_s, "failed": len(rep.failed),
-                      "seconds_total": rep.seconds}
+        out[label] = {
+            "items": rep.drafted,
+            "items_per_s": rep.items_per_s,
+            "failed": len(rep.failed),
+            "seconds_total": rep.seconds,
+        }
 
     run("template", seg)
     run("test-stub", seg, backend="test-stub")
     httpd, url = _loopback_server(0.05)
     try:
         for c in (1, 8):
-            run(f"openai loopback (50 ms/request, concurrency {c})", seg, backend="openai",
-                backend_options={"base_url": url, "concurrency": c, "model": "loopback"}, batch_size=16)
+            run(
+                f"openai loopback (50 ms/request, concurrency {c})",
+                seg,
+                backend="openai",
+                backend_options={"base_url": url, "concurrency": c, "model": "loopback"},
+                batch_size=16,
+            )
     finally:
         httpd.shutdown()
     if not skip_qwen:
         import pyarrow as pa
-
-        from lcvn_bench.tables import write_table
         from tiny_qwen import build_tiny_qwen
 
+        from lcvn_bench.tables import write_table
+
         small = workdir / "bench_segments_small.parquet"
-        write_table(pa.Table.from_pylist(read_table(seg, "segments").to_pylist()[:n_qwen],
-                                         schema=read_table(seg, "segments").schema), small, "segments")
+        write_table(
+            pa.Table.from_pylist(
+                read_table(seg, "segments").to_pylist()[:n_qwen], schema=read_table(seg, "segments").schema
+            ),
+            small,
+            "segments",
+        )
         with tempfile.TemporaryDirectory() as tmp:
             path = str(build_tiny_qwen(Path(tmp) / "tiny"))
             for mode in ("video", "images"):
-                run(f"qwen tiny random CPU ({mode}, 8 frames, 32 new tokens, no retries)", small, backend="qwen",
-                    backend_options={"model": path, "frames_as": mode, "max_new_tokens": 32,
-                                     "local_files_only": True, "device": "cpu"},
-                    batch_size=4, config=DraftConfig(json_retries=0, max_frames=8))
+                run(
+                    f"qwen tiny random CPU ({mode}, 8 frames, 32 new tokens, no retries)",
+                    small,
+                    backend="qwen",
+                    backend_options={
+                        "model": path,
+                        "frames_as": mode,
+                        "max_new_tokens": 32,
+                        "local_files_only": True,
+                        "device": "cpu",
+                    },
+                    batch_size=4,
+                    config=DraftConfig(json_retries=0, max_frames=8),
+                )
     return out
 
 
@@ -304,10 +343,16 @@ def main() -> None:
     seg = args.workdir / "bench_segments.parquet"
     srep = segment_store(store, seg, config=SegmentConfig())
     results = {
-        "segmentation": {"trajectories": srep.trajectories, "segments": srep.segments,
-                         "segments_per_trajectory": srep.segments_per_trajectory, "mean_len": srep.mean_len,
-                         "min_len": srep.min_len, "max_len": srep.max_len, "skipped": len(srep.skipped),
-                         "seconds": srep.seconds},
+        "segmentation": {
+            "trajectories": srep.trajectories,
+            "segments": srep.segments,
+            "segments_per_trajectory": srep.segments_per_trajectory,
+            "mean_len": srep.mean_len,
+            "min_len": srep.min_len,
+            "max_len": srep.max_len,
+            "skipped": len(srep.skipped),
+            "seconds": srep.seconds,
+        },
         "landmarks": bench_landmarks(args.workdir, store, trajs),
     }
     lm = args.workdir / "bench_landmarks.parquet"

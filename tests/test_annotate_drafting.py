@@ -52,7 +52,7 @@ def test_template_drafts_all_styles(store):
     rows = _rows(store / "ins.parquet")
     segs = read_table(store / "seg.parquet", "segments").to_pylist()
     assert len(rows) == 3 * len(segs) == rep.drafted
-    for (sid, style), r in rows.items():
+    for (_sid, style), r in rows.items():
         assert r["status"] == "draft" and r["producer"] == "template" and r["model_id"] == "template-v1"
         assert r["text"] == r["draft_text"] and r["text"].endswith(".")
         assert r["prompt_hash"] == prompts.draft_prompt_hash(style) and len(r["inputs_hash"]) == 64
@@ -78,7 +78,9 @@ def test_resume_keeps_matching_rows_and_redrafts_changed(store):
     assert rep.drafted == 0 and rep.kept_unchanged == len(first)
     # without landmarks the inputs hash changes where landmarks were seen: exactly those are re-drafted
     rep = annotate_segments(store / "traj", store / "seg.parquet", store / "ins.parquet")
-    changed = [k for k, r in _rows(store / "ins.parquet").items() if r["inputs_hash"] != first[k]["inputs_hash"]]
+    changed = [
+        k for k, r in _rows(store / "ins.parquet").items() if r["inputs_hash"] != first[k]["inputs_hash"]
+    ]
     assert 0 < rep.drafted == len(changed) and rep.drafted + rep.kept_unchanged == len(first)
 
 

@@ -17,8 +17,12 @@ from lcvn_bench.annotate.segment import segment_store
 from lcvn_bench.annotate.synthetic import BoxLandmark, scripted_trajectory
 from lcvn_bench.tables import read_table, trajectories_to_table, write_table
 
-PAL = {"red stall": (200, 30, 30), "gray door": (128, 128, 128), "white cabinet": (248, 248, 248),
-       "green tree": (30, 150, 40)}
+PAL = {
+    "red stall": (200, 30, 30),
+    "gray door": (128, 128, 128),
+    "white cabinet": (248, 248, 248),
+    "green tree": (30, 150, 40),
+}
 
 
 def test_colour_masks_shading_bbox_and_min_area():
@@ -37,7 +41,10 @@ def test_colour_masks_shading_bbox_and_min_area():
 
 
 def test_store_pass_and_summary(tmp_path):
-    lms = [BoxLandmark("red stall", PAL["red stall"], 6, 1.0), BoxLandmark("green tree", PAL["green tree"], 8, -2)]
+    lms = [
+        BoxLandmark("red stall", PAL["red stall"], 6, 1.0),
+        BoxLandmark("green tree", PAL["green tree"], 8, -2),
+    ]
     t = scripted_trajectory("recon_l_0", [("fwd", 20)], landmarks=lms)
     write_table(trajectories_to_table([t]), tmp_path / "t.parquet", "trajectories")
     rep = landmarks_store(tmp_path / "t.parquet", tmp_path / "lm.parquet", palette=PAL)
@@ -62,21 +69,32 @@ def test_vlm_landmarks_and_segments_via_stub(tmp_path, monkeypatch):
     monkeypatch.setenv("LCVN_BENCH_TEST_BACKENDS", "1")
     t = scripted_trajectory("recon_v_0", [("fwd", 40)])
     write_table(trajectories_to_table([t]), tmp_path / "t.parquet", "trajectories")
-    rep = landmarks_store(tmp_path / "t.parquet", tmp_path / "lm.parquet",
-                          config=LandmarkConfig(method="test-stub", frame_stride=4, max_frames_per_request=5))
+    rep = landmarks_store(
+        tmp_path / "t.parquet",
+        tmp_path / "lm.parquet",
+        config=LandmarkConfig(method="test-stub", frame_stride=4, max_frames_per_request=5),
+    )
     rows = read_table(tmp_path / "lm.parquet", "landmarks").to_pylist()
     assert [r["frame"] for r in rows] == list(range(0, 41, 4)) and not rep.failed
     assert all(r["method"] == "vlm" and r["model_id"] == "test-stub-v1" and r["prompt_hash"] for r in rows)
-    rep = landmarks_store(tmp_path / "t.parquet", tmp_path / "lm2.parquet", backend_options={"mode": "invalid"},
-                          config=LandmarkConfig(method="test-stub", json_retries=1))
+    rep = landmarks_store(
+        tmp_path / "t.parquet",
+        tmp_path / "lm2.parquet",
+        backend_options={"mode": "invalid"},
+        config=LandmarkConfig(method="test-stub", json_retries=1),
+    )
     assert rep.rows == 0 and len(rep.failed) == 1 and "invalid JSON" in rep.failed[0]
 
     srep = segment_store(tmp_path / "t.parquet", tmp_path / "seg.parquet", backend="test-stub")
     segs = read_table(tmp_path / "seg.parquet", "segments").to_pylist()
     assert [(s["start"], s["stop"]) for s in segs] == [(0, 20), (20, 41)]  # the stub's midpoint boundary
     assert segs[1]["method"] == "vlm" and "vlm: stub midpoint" in segs[1]["reason"] and not srep.vlm_failed
-    srep = segment_store(tmp_path / "t.parquet", tmp_path / "seg2.parquet", backend="test-stub",
-                         backend_options={"mode": "invalid"})
+    srep = segment_store(
+        tmp_path / "t.parquet",
+        tmp_path / "seg2.parquet",
+        backend="test-stub",
+        backend_options={"mode": "invalid"},
+    )
     segs = read_table(tmp_path / "seg2.parquet", "segments").to_pylist()
     assert len(srep.vlm_failed) == 1 and all(s["method"] == "heuristic" for s in segs)
     assert all("heuristic fallback" in s["reason"] for s in segs)

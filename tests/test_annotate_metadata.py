@@ -21,8 +21,18 @@ def meta_of(moves, **kw):
         ([("fwd", 10), ("turn", 90, 4), ("fwd", 10)], ["left"]),
         ([("fwd", 10), ("turn", -90, 4), ("fwd", 10)], ["right"]),
         ([("fwd", 8), ("turn", 90, 4), ("fwd", 8), ("turn", -90, 5), ("fwd", 8)], ["left", "right"]),
-        ([("fwd", 8), ("turn", -60, 6), ("fwd", 8), ("turn", -120, 6), ("fwd", 4), ("turn", 45, 4), ("fwd", 6)],
-         ["right", "right", "left"]),
+        (
+            [
+                ("fwd", 8),
+                ("turn", -60, 6),
+                ("fwd", 8),
+                ("turn", -120, 6),
+                ("fwd", 4),
+                ("turn", 45, 4),
+                ("fwd", 6),
+            ],
+            ["right", "right", "left"],
+        ),
         # a turn across the +-pi wrap: heading goes from 170 deg to -100 deg (a 90 deg left)
         ([("turn", 170, 10), ("fwd", 10), ("turn", 90, 4), ("fwd", 10)], ["left", "left"]),
     ],
@@ -32,7 +42,17 @@ def test_turn_sequence(moves, expected):
 
 
 def test_turn_angles_positions_and_severity():
-    m = meta_of([("fwd", 10), ("turn", 90, 4), ("fwd", 10), ("turn", -40, 6), ("fwd", 6), ("turn", 180, 8), ("fwd", 3)])
+    m = meta_of(
+        [
+            ("fwd", 10),
+            ("turn", 90, 4),
+            ("fwd", 10),
+            ("turn", -40, 6),
+            ("fwd", 6),
+            ("turn", 180, 8),
+            ("fwd", 3),
+        ]
+    )
     angles = [t.angle_deg for t in m.turns]
     assert [round(a / 10) * 10 for a in angles] == [90, -40, 180]
     assert [t.severity for t in m.turns] == ["turn", "slight", "u-turn"]

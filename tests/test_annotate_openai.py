@@ -71,8 +71,15 @@ def server():
 
 def _req(i=0, attempt=0):
     t = scripted_trajectory("x", [("fwd", 3)])
-    return BackendRequest(item_id=f"seg{i}", task="draft", prompt="Write it.", schema=prompts.schema("draft", ("concise",)),
-                          frames_jpeg=tuple(t.frames_jpeg[:2]), frame_indices=(0, 1), attempt=attempt)
+    return BackendRequest(
+        item_id=f"seg{i}",
+        task="draft",
+        prompt="Write it.",
+        schema=prompts.schema("draft", ("concise",)),
+        frames_jpeg=tuple(t.frames_jpeg[:2]),
+        frame_indices=(0, 1),
+        attempt=attempt,
+    )
 
 
 def _backend(server, **kw):

@@ -9,10 +9,10 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("qwen_vl_utils")
 
-from lcvn_bench.annotate import prompts  # noqa: E402
-from lcvn_bench.annotate.backends.base import BackendRequest, generate_with_retries, make_backend  # noqa: E402
-from lcvn_bench.annotate.synthetic import scripted_trajectory  # noqa: E402
-from lcvn_bench.errors import EnvironmentProblem  # noqa: E402
+from lcvn_bench.annotate import prompts
+from lcvn_bench.annotate.backends.base import BackendRequest, generate_with_retries, make_backend
+from lcvn_bench.annotate.synthetic import scripted_trajectory
+from lcvn_bench.errors import EnvironmentProblem
 
 pytestmark = pytest.mark.models
 
@@ -31,9 +31,16 @@ def frames():
 
 def _reqs(frames, n_frames=(4, 5)):
     return [
-        BackendRequest(item_id=f"s{i}", task="draft", prompt=f"Write instruction {i}.",
-                       schema=prompts.schema("draft", ("concise",)), frames_jpeg=tuple(frames[:k]),
-                       frame_indices=tuple(range(k)), rate_hz=4.0, context={"styles": ["concise"]})
+        BackendRequest(
+            item_id=f"s{i}",
+            task="draft",
+            prompt=f"Write instruction {i}.",
+            schema=prompts.schema("draft", ("concise",)),
+            frames_jpeg=tuple(frames[:k]),
+            frame_indices=tuple(range(k)),
+            rate_hz=4.0,
+            context={"styles": ["concise"]},
+        )
         for i, k in enumerate(n_frames)
     ]
 
@@ -53,13 +60,17 @@ def test_inputs_generation_and_failed_after_retries(tiny, frames, frames_as):
     results = generate_with_retries(b, reqs, json_retries=1)
     assert len(results) == 2
     for r in results:  # random weights: never valid JSON, so each item fails with its raw text kept
-        assert r.parsed is None and r.attempts == 2 and r.error.startswith(("invalid JSON", "schema mismatch"))
+        assert (
+            r.parsed is None and r.attempts == 2 and r.error.startswith(("invalid JSON", "schema mismatch"))
+        )
         assert isinstance(r.text, str)
 
 
 def test_parsing_of_a_valid_answer(tiny, frames, monkeypatch):
     b = make_backend("qwen", model=tiny, local_files_only=True)
-    monkeypatch.setattr(b, "_generate", lambda reqs: ['```json\n{"concise": "Turn left and stop."}\n```'] * len(reqs))
+    monkeypatch.setattr(
+        b, "_generate", lambda reqs: ['```json\n{"concise": "Turn left and stop."}\n```'] * len(reqs)
+    )
     [r] = b.generate_json(_reqs(frames, (4,)))
     assert r.parsed == {"concise": "Turn left and stop."}
 
@@ -72,16 +83,23 @@ def test_annotate_with_qwen_marks_failed_rows(tiny, tmp_path):
     t = scripted_trajectory("recon_q_0", [("fwd", 12)])
     write_table(trajectories_to_table([t]), tmp_path / "traj.parquet", "trajectories")
     segment_store(tmp_path / "traj.parquet", tmp_path / "seg.parquet")
-    rep = annotate_segments(tmp_path / "traj.parquet", tmp_path / "seg.parquet", tmp_path / "ins.parquet",
-                            backend="qwen", styles=("concise", "landmark"),
-                            config=DraftConfig(json_retries=0, max_frames=4),
-                            backend_options={"model": tiny, "max_new_tokens": 6, "local_files_only": True})
+    rep = annotate_segments(
+        tmp_path / "traj.parquet",
+        tmp_path / "seg.parquet",
+        tmp_path / "ins.parquet",
+        backend="qwen",
+        styles=("concise", "landmark"),
+        config=DraftConfig(json_retries=0, max_frames=4),
+        backend_options={"model": tiny, "max_new_tokens": 6, "local_files_only": True},
+    )
     rows = read_table(tmp_path / "ins.parquet", "instructions").to_pylist()
     assert rep.model_id == tiny and len(rows) == 2 and len(rep.failed) == 2
-    assert all(r["status"] == "failed" and r["producer"] == "qwen" and r["raw_output"] is not None for r in rows)
+    assert all(
+        r["status"] == "failed" and r["producer"] == "qwen" and r["raw_output"] is not None for r in rows
+    )
 
 
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
     b = make_backend("qwen", model=str(tmp_path / "nope"), local_files_only=True)
-    with pytest.raises(EnvironmentProblem, match="cannot load Qwen2.5-VL"):
+    with pytest.raises(EnvironmentProblem, match=r"cannot load Qwen2\.5-VL"):
         b.generate_json(_reqs([b"x"], (0,)))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -25,7 +27,7 @@ def _check_cover(rows, lengths, cfg):
     for tid, segs in by.items():
         segs.sort(key=lambda r: r["start"])
         assert segs[0]["start"] == 0 and segs[-1]["stop"] == lengths[tid]
-        for a, b in zip(segs, segs[1:], strict=False):
+        for a, b in itertools.pairwise(segs):
             assert a["stop"] == b["start"]  # no gap, no overlap
         for k, s in enumerate(segs):
             assert s["segment_id"] == f"{tid}_s{k}"
@@ -53,7 +55,9 @@ def test_bounds_coverage_ids_and_provenance(tmp_path):
 
 
 def test_cut_between_turns_not_inside_them(tmp_path):
-    t = scripted_trajectory("recon_a_0", [("fwd", 20), ("turn", 90, 5), ("fwd", 30), ("turn", -90, 5), ("fwd", 20)])
+    t = scripted_trajectory(
+        "recon_a_0", [("fwd", 20), ("turn", 90, 5), ("fwd", 30), ("turn", -90, 5), ("fwd", 20)]
+    )
     segment_store(_store(tmp_path, [t]), tmp_path / "seg.parquet")
     rows = read_table(tmp_path / "seg.parquet", "segments").to_pylist()
     assert len(rows) == 2

@@ -150,6 +150,15 @@ CASES: list[tuple[str, Callable[[Path, dict[str, Any]], Path], str]] = [
         "E_JSON_OVERFLOW",
     ),
     (
+        "overflow_in_extra",
+        _text(
+            lambda m: (
+                json.dumps(header()) + '\n{"id": "x", "actions": [], "stop": true, "extra": {"x": [1e400]}}\n'
+            )
+        ),
+        "E_JSON_OVERFLOW",
+    ),
+    (
         "duplicate_key",
         _text(lambda m: json.dumps(header()) + '\n{"id": "x", "id": "y", "actions": [], "stop": true}\n'),
         "E_JSON_DUPLICATE_KEY",

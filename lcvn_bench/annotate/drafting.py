@@ -29,7 +29,14 @@ from lcvn_bench.executor import ExecutorConfig
 from lcvn_bench.hashing import sha256_bytes, sha256_json
 from lcvn_bench.progress import track
 from lcvn_bench.records import STYLES, VERIFIED_STATUSES, Trajectory
-from lcvn_bench.tables import INSTRUCTIONS, provenance, read_table, table_files, table_to_trajectories, write_table
+from lcvn_bench.tables import (
+    INSTRUCTIONS,
+    provenance,
+    read_table,
+    table_files,
+    table_to_trajectories,
+    write_table,
+)
 
 
 @dataclass(frozen=True)
@@ -37,8 +44,8 @@ class DraftConfig:
     max_frames: int = 16  # frames of a segment shown to a VLM (spread evenly, first and last included)
     json_retries: int = 2  # re-asks after an invalid answer before the item is marked failed
     checkpoint_every: int = 25  # batches between intermediate writes (a killed run keeps its work)
-    metadata: MetadataConfig = MetadataConfig()
-    qa: QAConfig = QAConfig()
+    metadata: MetadataConfig = field(default_factory=MetadataConfig)
+    qa: QAConfig = field(default_factory=QAConfig)
 
 
 @dataclass
@@ -89,9 +96,17 @@ def merge_drafts(existing: pa.Table, new: pa.Table) -> pa.Table:
 
 def _slice(t: Trajectory, start: int, stop: int) -> Trajectory:
     return Trajectory(
-        traj_id=t.traj_id, source=t.source, recording_id=t.recording_id, segment_index=t.segment_index,
-        t_ns=t.t_ns[start:stop], xy_m=t.xy_m[start:stop], yaw_rad=t.yaw_rad[start:stop],
-        frames_jpeg=t.frames_jpeg[start:stop], width=t.width, height=t.height, step_scale_m=t.step_scale_m,
+        traj_id=t.traj_id,
+        source=t.source,
+        recording_id=t.recording_id,
+        segment_index=t.segment_index,
+        t_ns=t.t_ns[start:stop],
+        xy_m=t.xy_m[start:stop],
+        yaw_rad=t.yaw_rad[start:stop],
+        frames_jpeg=t.frames_jpeg[start:stop],
+        width=t.width,
+        height=t.height,
+        step_scale_m=t.step_scale_m,
     )
 
 
@@ -105,24 +120,46 @@ class _Item:
     request: BackendRequest
 
 
-def _rows_for(item: _Item, res: BackendResult, name: str, model_id: str, vocab: list[str], qa: QAConfig,
-              stamp: str) -> list[dict[str, Any]]:
+def _rows_for(
+    item: _Item, res: BackendResult, name: str, model_id: str, vocab: list[str], qa: QAConfig, stamp: str
+) -> list[dict[str, Any]]:
     rows = []
     for style in item.styles:
         base = {
-            "segment_id": item.segment_id, "style": style, "producer": name, "model_id": model_id,
-            "prompt_hash": prompts.draft_prompt_hash(style), "inputs_hash": item.inputs_hash,
-            "reviewer": None, "updated_at": stamp,
+            "segment_id": item.segment_id,
+            "style": style,
+            "producer": name,
+            "model_id": model_id,
+            "prompt_hash": prompts.draft_prompt_hash(style),
+            "inputs_hash": item.inputs_hash,
+            "reviewer": None,
+            "updated_at": stamp,
         }
         if res.parsed is not None:
             text = " ".join(str(res.parsed[style]).split())
             flags = check_draft(text, style, item.meta, item.landmarks, vocabulary=vocab, config=qa)
-            rows.append({**base, "text": text, "status": "draft", "draft_text": text, "qa_flags": flags,
-                         "raw_output": None})
+            rows.append(
+                {
+                    **base,
+                    "text": text,
+                    "status": "draft",
+                    "draft_text": text,
+                    "qa_flags": flags,
+                    "raw_output": None,
+                }
+            )
         else:
             why = f"failed: {res.error} (after {res.attempts} attempts)"
-            rows.append({**base, "text": "", "status": "failed", "draft_text": "", "qa_flags": [why],
-                         "raw_output": res.text})
+            rows.append(
+                {
+                    **base,
+                    "text": "",
+                    "status": "failed",
+                    "draft_text": "",
+                    "qa_flags": [why],
+                    "raw_output": res.text,
+                }
+            )
     return rows
 
 
@@ -170,23 +207,35 @@ def annotate_segments(
             seen_trajs.add(traj.traj_id)
             for seg in segs_by_traj[traj.traj_id]:
                 sub = _slice(traj, seg["start"], seg["stop"])
-                meta = compute_metadata(sub.xy_m, sub.yaw_rad, step_scale_m=sub.step_scale_m, t_ns=sub.t_ns,
-                                        config=config.metadata)
-                lms = summarize_landmarks(lm_rows.get(traj.traj_id, []), seg["start"], seg["stop"], traj.width)
-                inputs_hash = sha256_json({
-                    "frames": [sha256_bytes(b) for b in sub.frames_jpeg],
-                    "metadata": meta.to_dict(),
-                    "landmarks": lms,
-                })
+                meta = compute_metadata(
+                    sub.xy_m,
+                    sub.yaw_rad,
+                    step_scale_m=sub.step_scale_m,
+                    t_ns=sub.t_ns,
+                    config=config.metadata,
+                )
+                lms = summarize_landmarks(
+                    lm_rows.get(traj.traj_id, []), seg["start"], seg["stop"], traj.width
+                )
+                inputs_hash = sha256_json(
+                    {
+                        "frames": [sha256_bytes(b) for b in sub.frames_jpeg],
+                        "metadata": meta.to_dict(),
+                        "landmarks": lms,
+                    }
+                )
                 todo = []
                 for style in styles:
                     prev = old.get((seg["segment_id"], style))
                     if prev is not None and prev["status"] in VERIFIED_STATUSES:
                         report.kept_verified += 1
                         report.verified_stale += int(prev["inputs_hash"] != inputs_hash)
-                    elif prev is not None and prev["status"] != "failed" and (
-                        prev["inputs_hash"], prev["prompt_hash"], prev["model_id"], prev["producer"]
-                    ) == (inputs_hash, phash[style], model_id, name):
+                    elif (
+                        prev is not None
+                        and prev["status"] != "failed"
+                        and (prev["inputs_hash"], prev["prompt_hash"], prev["model_id"], prev["producer"])
+                        == (inputs_hash, phash[style], model_id, name)
+                    ):
                         report.kept_unchanged += 1
                     else:
                         todo.append(style)
@@ -194,10 +243,12 @@ def annotate_segments(
                     continue
                 idx = prompts.sample_indices(0, len(sub), config.max_frames)
                 request = BackendRequest(
-                    item_id=seg["segment_id"], task="draft",
+                    item_id=seg["segment_id"],
+                    task="draft",
                     prompt=prompts.render_draft_prompt(meta, lms, tuple(todo), idx),
                     schema=prompts.schema("draft", tuple(todo)),
-                    frames_jpeg=tuple(sub.frames_jpeg[i] for i in idx), frame_indices=tuple(idx),
+                    frames_jpeg=tuple(sub.frames_jpeg[i] for i in idx),
+                    frame_indices=tuple(idx),
                     rate_hz=meta.rate_hz * len(idx) / max(1, len(sub)),
                     context={"styles": list(todo), "metadata": meta.to_dict(), "landmarks": lms},
                 )
@@ -208,27 +259,46 @@ def annotate_segments(
     new_rows: list[dict[str, Any]] = []
     table = existing
     td = time.perf_counter()
-    results = run_batches(name, options, [[it.request for it in b] for b in batches],
-                          json_retries=config.json_retries, executor=executor)
+    results = run_batches(
+        name,
+        options,
+        [[it.request for it in b] for b in batches],
+        json_retries=config.json_retries,
+        executor=executor,
+    )
     meta_info = provenance(
         "annotate",
-        {"config": config, "styles": styles, "backend": name, "model_id": model_id, "batch_size": batch_size,
-         "backend_options": {k: v for k, v in options.items() if "key" not in k.lower()}},
+        {
+            "config": config,
+            "styles": styles,
+            "backend": name,
+            "model_id": model_id,
+            "batch_size": batch_size,
+            "backend_options": {k: v for k, v in options.items() if "key" not in k.lower()},
+        },
         {"store": str(store_dir), "segments": str(segments_path), "landmarks": str(landmarks_path or "")},
     )
-    for k, (batch, res) in enumerate(track(zip(batches, results, strict=True), total=len(batches), label="draft")):
+    for k, (batch, res) in enumerate(
+        track(zip(batches, results, strict=True), total=len(batches), label="draft")
+    ):
         stamp = _now()
         for item, r in zip(batch, res, strict=True):
             new_rows += _rows_for(item, r, name, model_id, vocab, config.qa, stamp)
         if (k + 1) % config.checkpoint_every == 0:
-            write_table(merge_drafts(table, pa.Table.from_pylist(new_rows, schema=INSTRUCTIONS)), out_path,
-                        "instructions", meta_info)
+            write_table(
+                merge_drafts(table, pa.Table.from_pylist(new_rows, schema=INSTRUCTIONS)),
+                out_path,
+                "instructions",
+                meta_info,
+            )
     report.draft_seconds = round(time.perf_counter() - td, 3)
     new = pa.Table.from_pylist(new_rows, schema=INSTRUCTIONS) if new_rows else INSTRUCTIONS.empty_table()
     table = merge_drafts(existing, new)
     write_table(table, out_path, "instructions", meta_info)
     report.drafted = len(new_rows)
-    report.failed = [f"{r['segment_id']}/{r['style']}: {r['qa_flags'][0]}" for r in new_rows if r["status"] == "failed"]
+    report.failed = [
+        f"{r['segment_id']}/{r['style']}: {r['qa_flags'][0]}" for r in new_rows if r["status"] == "failed"
+    ]
     report.flag_counts = dict(sorted(Counter(c for r in new_rows for c in flag_codes(r["qa_flags"])).items()))
     report.rows_total = table.num_rows
     report.seconds = round(time.perf_counter() - t0, 3)

@@ -20,7 +20,14 @@ import pyarrow as pa
 
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import ExecutorConfig
-from lcvn_bench.tables import LANDMARKS, provenance, read_table, table_files, table_to_trajectories, write_table
+from lcvn_bench.tables import (
+    LANDMARKS,
+    provenance,
+    read_table,
+    table_files,
+    table_to_trajectories,
+    write_table,
+)
 
 Palette = Mapping[str, tuple[int, int, int]]
 
@@ -48,7 +55,9 @@ def demo_palette() -> dict[str, tuple[int, int, int]]:
     try:
         from lcvn_bench.demo.world import LANDMARK_PALETTE
     except ImportError as exc:  # the demo package is part of lcvn-bench; this guards partial installs
-        raise UsageError("no palette given and the demo world is not available", hint="pass a palette") from exc
+        raise UsageError(
+            "no palette given and the demo world is not available", hint="pass a palette"
+        ) from exc
     return dict(LANDMARK_PALETTE)
 
 
@@ -69,7 +78,9 @@ def _palette_lut(palette: Palette, config: ColorConfig) -> tuple[np.ndarray, np.
     grid = (np.arange(q) * step + step / 2).astype(np.float64)
     px = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)  # (q^3, 3)
     cols = np.asarray(list(palette.values()), dtype=np.float64)  # (K, 3)
-    s = np.clip(px @ cols.T / np.maximum((cols**2).sum(1), 1.0), config.min_shade, config.max_shade)  # (q^3, K)
+    s = np.clip(
+        px @ cols.T / np.maximum((cols**2).sum(1), 1.0), config.min_shade, config.max_shade
+    )  # (q^3, K)
     resid = np.linalg.norm(px[:, None, :] - s[..., None] * cols[None], axis=2)
     best = resid.argmin(axis=1)
     r = resid[np.arange(len(px)), best]
@@ -81,7 +92,9 @@ _KERNEL = np.ones((3, 3), np.uint8)
 _RING = np.ones((7, 7), np.uint8)
 
 
-def detect_colors(rgb: np.ndarray, palette: Palette, config: ColorConfig = ColorConfig()) -> list[dict[str, Any]]:
+def detect_colors(
+    rgb: np.ndarray, palette: Palette, config: ColorConfig = ColorConfig()
+) -> list[dict[str, Any]]:
     """Palette landmarks visible in one RGB frame (H, W, 3): name, confidence, bbox [x0, y0, x1, y1]."""
     import cv2
 
@@ -92,7 +105,11 @@ def detect_colors(rgb: np.ndarray, palette: Palette, config: ColorConfig = Color
     h, w = rgb.shape[:2]
     shift = 8 - _LUT_BITS
     q = rgb >> shift
-    code = (q[..., 0].astype(np.int32) << (2 * _LUT_BITS)) | (q[..., 1].astype(np.int32) << _LUT_BITS) | q[..., 2]
+    code = (
+        (q[..., 0].astype(np.int32) << (2 * _LUT_BITS))
+        | (q[..., 1].astype(np.int32) << _LUT_BITS)
+        | q[..., 2]
+    )
     label = lut[code]  # (H, W) palette index or -1
     # Next to pure black (a fisheye image's outer ring, letterboxing) interpolation blends any
     # colour towards gray: no detections there.
@@ -134,7 +151,13 @@ def summarize_landmarks(
         c = float(np.median(centers)) if centers else 0.5
         side = "left" if c < 0.38 else "right" if c > 0.62 else "ahead"
         out.append(
-            {"name": name, "first_frame": frames[0], "last_frame": frames[-1], "n_frames": len(frames), "side": side}
+            {
+                "name": name,
+                "first_frame": frames[0],
+                "last_frame": frames[-1],
+                "n_frames": len(frames),
+                "side": side,
+            }
         )
     out.sort(key=lambda d: (d["first_frame"], d["name"]))
     return out
@@ -185,10 +208,19 @@ def landmarks_store(
     report = LandmarkReport(out_path=str(out_path))
     cols: dict[str, list[Any]] = {n: [] for n in LANDMARKS.names}
 
-    def add(traj_id: str, frame: int, name: str, conf: float, bbox: list[int] | None, method: str,
-            model_id: str, prompt_hash: str) -> None:
-        for key, val in zip(LANDMARKS.names, (traj_id, frame, name, conf, bbox, method, model_id, prompt_hash),
-                            strict=True):
+    def add(
+        traj_id: str,
+        frame: int,
+        name: str,
+        conf: float,
+        bbox: list[int] | None,
+        method: str,
+        model_id: str,
+        prompt_hash: str,
+    ) -> None:
+        for key, val in zip(
+            LANDMARKS.names, (traj_id, frame, name, conf, bbox, method, model_id, prompt_hash), strict=True
+        ):
             cols[key].append(val)
 
     if config.method == "color":

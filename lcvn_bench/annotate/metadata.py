@@ -144,7 +144,9 @@ def compute_metadata(
     n = len(xy)
     rate = _rate_hz(None if t_ns is None else np.asarray(t_ns), n)
     if n < 2:
-        return TrajectoryMetadata(n_frames=n, rate_hz=rate, duration_s=0.0, path_length_m=0.0, net_heading_deg=0.0)
+        return TrajectoryMetadata(
+            n_frames=n, rate_hz=rate, duration_s=0.0, path_length_m=0.0, net_heading_deg=0.0
+        )
     step_m = np.linalg.norm(np.diff(xy, axis=0), axis=1)  # (T-1,)
     along_m = np.concatenate([[0.0], np.cumsum(step_m)])  # (T,) distance at each frame
     yaw_u = np.unwrap(yaw)
@@ -173,7 +175,9 @@ def compute_metadata(
             continue
         turning[a : b + 1] = True
         mag = abs(angle)
-        severity = "u-turn" if mag >= config.uturn_deg else "slight" if mag < config.slight_turn_deg else "turn"
+        severity = (
+            "u-turn" if mag >= config.uturn_deg else "slight" if mag < config.slight_turn_deg else "turn"
+        )
         turns.append(
             TurnEvent(
                 direction="left" if angle > 0 else "right",

@@ -7,8 +7,9 @@ file: changing either re-drafts exactly the rows it affects.
 
 from __future__ import annotations
 
+import itertools
 import json
-from functools import lru_cache
+from functools import cache
 from string import Template
 from typing import Any
 
@@ -23,7 +24,7 @@ GUIDELINES = {"concise": "concise.md", "intricate": "intricate.md", "landmark": 
 SCHEMAS = {"draft": "draft_v1.json", "segment": "segment_v1.json", "landmarks": "landmarks_v1.json"}
 
 
-@lru_cache(maxsize=None)
+@cache
 def _read(*parts: str) -> bytes:
     return resource_path(*parts).read_bytes()
 
@@ -65,7 +66,10 @@ def render_landmarks(summary: list[dict[str, Any]]) -> str:
 
 
 def render_draft_prompt(
-    meta: TrajectoryMetadata, landmarks: list[dict[str, Any]], styles: tuple[str, ...], frame_indices: list[int]
+    meta: TrajectoryMetadata,
+    landmarks: list[dict[str, Any]],
+    styles: tuple[str, ...],
+    frame_indices: list[int],
 ) -> str:
     guidelines = "\n\n".join(f"### Style '{s}'\n{guideline_text(s).strip()}" for s in styles)
     note = f"{len(frame_indices)} frames: frames {_ranges(frame_indices)} of {meta.n_frames}"
@@ -84,7 +88,7 @@ def render_task_prompt(name: str, **values: Any) -> str:
 
 def _ranges(idx: list[int]) -> str:
     if len(idx) > 2:
-        steps = {b - a for a, b in zip(idx, idx[1:], strict=False)}
+        steps = {b - a for a, b in itertools.pairwise(idx)}
         if len(steps) == 1:
             return f"{idx[0]}..{idx[-1]} every {steps.pop()}"
     return ", ".join(map(str, idx))
@@ -97,4 +101,4 @@ def sample_indices(start: int, stop: int, max_frames: int) -> list[int]:
         return list(range(start, stop))
     import numpy as np
 
-    return sorted({int(round(v)) for v in np.linspace(start, stop - 1, max_frames)})
+    return sorted({round(v) for v in np.linspace(start, stop - 1, max_frames)})

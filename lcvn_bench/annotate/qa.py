@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from typing import Any
 
 from lcvn_bench.annotate.metadata import TrajectoryMetadata
@@ -47,7 +47,9 @@ class QAConfig:
     min_reverse_m: float = 0.5  # backwards stretches shorter than this need no mention
 
     def words(self, style: str) -> tuple[int, int]:
-        return {"concise": self.concise_words, "intricate": self.intricate_words}.get(style, self.landmark_words)
+        return {"concise": self.concise_words, "intricate": self.intricate_words}.get(
+            style, self.landmark_words
+        )
 
 
 _VERB = (
@@ -64,7 +66,9 @@ _STOP_RE = re.compile(
     r"\b(?:stop|stops|stopping|halt|halts|come to (?:a )?(?:stop|rest|halt)|end (?:up|there|here)|"
     r"wait there|finish|arrive|arriving)\b"
 )
-_REVERSE_RE = re.compile(r"\b(?:back(?:s|ing)? up|reverse|reversing|backwards?|move back|step back|moving back)\b")
+_REVERSE_RE = re.compile(
+    r"\b(?:back(?:s|ing)? up|reverse|reversing|backwards?|move back|step back|moving back)\b"
+)
 _WORD_RE = re.compile(r"[A-Za-z0-9'’-]+")
 
 
@@ -85,7 +89,7 @@ def _matches(said: str, turn: Any) -> bool:
 def _align(said: list[str], turns: Sequence[Any], required: list[bool]) -> bool:
     """Can the mentioned turns be matched, in order, to path turns so that every required one is named?"""
 
-    @lru_cache(maxsize=None)
+    @cache
     def ok(i: int, j: int) -> bool:
         if i == len(said):
             return not any(required[j:])
@@ -151,12 +155,15 @@ def check_landmarks(
     flags = []
     if style == "landmark":
         if not seen:
-            flags.append("landmark_missing: no landmark was detected in this segment; add one seen in the frames")
+            flags.append(
+                "landmark_missing: no landmark was detected in this segment; add one seen in the frames"
+            )
         elif not any(_mentions(norm, n) for n in seen):
             flags.append(f"landmark_missing: draft names none of the detected landmarks ({', '.join(seen)})")
         seen_heads = {_norm(n).split()[-1] for n in seen if _norm(n)}
         unseen = [
-            n for n in dict.fromkeys(vocabulary)
+            n
+            for n in dict.fromkeys(vocabulary)
             if n not in seen and _norm(n) and _norm(n).split()[-1] not in seen_heads and _mentions(norm, n)
         ]
         if unseen:
@@ -193,7 +200,9 @@ def check_draft(
     back = sum(r.distance_m for r in meta.reverses if r.distance_m >= config.min_reverse_m)
     says_back = bool(_REVERSE_RE.search(low))
     if back > 0 and not says_back:
-        flags.append(f"reverse_as_forward: path moves backwards {back:.1f} m, draft describes only forward motion")
+        flags.append(
+            f"reverse_as_forward: path moves backwards {back:.1f} m, draft describes only forward motion"
+        )
     elif says_back and not meta.reverses:
         flags.append("reverse_hallucinated: draft describes backing up, the path never moves backwards")
     flags += check_landmarks(text, style, landmarks, vocabulary)

@@ -13,6 +13,7 @@ without overlap, by segments of ``min_len..max_len`` frames ([start, stop), stop
 from __future__ import annotations
 
 import io
+import itertools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,14 @@ from lcvn_bench.annotate.metadata import MetadataConfig, TrajectoryMetadata, com
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import ExecutorConfig, map_ordered
 from lcvn_bench.records import Trajectory
-from lcvn_bench.tables import SEGMENTS, provenance, read_table, table_files, table_to_trajectories, write_table
+from lcvn_bench.tables import (
+    SEGMENTS,
+    provenance,
+    read_table,
+    table_files,
+    table_to_trajectories,
+    write_table,
+)
 
 FORBIDDEN = -5.0  # score of a cut inside a turn: only taken when the length bounds leave no other way
 
@@ -46,7 +54,7 @@ class SegmentConfig:
     max_vlm_frames: int = 32  # VLM: frames shown per trajectory
     json_retries: int = 2
     batch_size: int = 4
-    metadata: MetadataConfig = MetadataConfig()
+    metadata: MetadataConfig = field(default_factory=MetadataConfig)
 
     def __post_init__(self) -> None:
         if not 2 <= self.min_abs_len <= self.min_len:
@@ -83,7 +91,7 @@ def thumbnails(frames_jpeg: list[bytes], size: tuple[int, int]) -> np.ndarray:
     for jpeg in frames_jpeg:
         with Image.open(io.BytesIO(jpeg)) as im:
             im.draft("L", (size[0] * 2, size[1] * 2))  # JPEG DCT scaling: decode small, fast
-            out.append(np.asarray(im.convert("L").resize(size, Image.BILINEAR), dtype=np.float32))
+            out.append(np.asarray(im.convert("L").resize(size, Image.Resampling.BILINEAR), dtype=np.float32))
     return np.stack(out) if out else np.zeros((0, size[1], size[0]), np.float32)
 
 
@@ -95,7 +103,9 @@ def visual_change(thumbs: np.ndarray, window: int = 4) -> np.ndarray:
     out = np.zeros(n)
     if n < 2 * window + 1:
         return out
-    c = np.concatenate([np.zeros((1, *thumbs.shape[1:]), np.float64), np.cumsum(thumbs, axis=0, dtype=np.float64)])
+    c = np.concatenate(
+        [np.zeros((1, *thumbs.shape[1:]), np.float64), np.cumsum(thumbs, axis=0, dtype=np.float64)]
+    )
     t = np.arange(window, n - window + 1)
     before = (c[t] - c[t - window]) / window
     after = (c[t + window] - c[t]) / window
@@ -125,12 +135,18 @@ def heuristic_scores(
         offer(p.end_frame, 0.8, f"pause at frames {p.start_frame}-{p.end_frame}")
     for a, b in zip(meta.turns, meta.turns[1:], strict=False):
         if b.start_frame - a.end_frame >= 2:
-            offer((a.end_frame + b.start_frame) // 2, 0.6, f"between the {a.direction} and {b.direction} turns")
+            offer(
+                (a.end_frame + b.start_frame) // 2, 0.6, f"between the {a.direction} and {b.direction} turns"
+            )
     if vis_z is not None:
         w = max(1, config.min_len // 2)
         for t in np.flatnonzero(vis_z >= config.visual_z):
             if vis_z[t] >= vis_z[max(0, t - w) : t + w + 1].max():  # local maximum only
-                offer(int(t), min(1.0, 0.4 + 0.1 * (vis_z[t] - config.visual_z)), f"visual change (z={vis_z[t]:.1f})")
+                offer(
+                    int(t),
+                    min(1.0, 0.4 + 0.1 * (vis_z[t] - config.visual_z)),
+                    f"visual change (z={vis_z[t]:.1f})",
+                )
     for tr in meta.turns:
         for t in range(tr.start_frame - config.turn_margin + 1, tr.end_frame + config.turn_margin):
             if 0 < t < n:
@@ -172,7 +188,7 @@ def segments_for(
     n = len(traj)
     bounds = [*cuts, n]
     rows = []
-    for k, (a, b) in enumerate(zip(bounds, bounds[1:], strict=False)):
+    for k, (a, b) in enumerate(itertools.pairwise(bounds)):
         start_why = "trajectory start" if a == 0 else reasons[a]
         end_why = "trajectory end" if b == n else reasons[b]
         rows.append(
@@ -197,8 +213,9 @@ def segment_trajectory(traj: Trajectory, config: SegmentConfig) -> tuple[list[di
     n = len(traj)
     if n < config.min_abs_len:
         return [], f"{n} frames, fewer than min_abs_len={config.min_abs_len}"
-    meta = compute_metadata(traj.xy_m, traj.yaw_rad, step_scale_m=traj.step_scale_m, t_ns=traj.t_ns,
-                            config=config.metadata)
+    meta = compute_metadata(
+        traj.xy_m, traj.yaw_rad, step_scale_m=traj.step_scale_m, t_ns=traj.t_ns, config=config.metadata
+    )
     vis = visual_change(thumbnails(traj.frames_jpeg, config.thumb_px), config.visual_window)
     score, reasons = heuristic_scores(meta, vis, config)
     return segments_for(traj, place_cuts(score, config), reasons, "heuristic", "", ""), None
@@ -207,7 +224,8 @@ def segment_trajectory(traj: Trajectory, config: SegmentConfig) -> tuple[list[di
 def _heuristic_file(job: tuple[str, SegmentConfig]) -> list[tuple[str, list[dict[str, Any]], str | None]]:
     path, config = job
     return [
-        (t.traj_id, *segment_trajectory(t, config)) for t in table_to_trajectories(read_table(path, "trajectories"))
+        (t.traj_id, *segment_trajectory(t, config))
+        for t in table_to_trajectories(read_table(path, "trajectories"))
     ]
 
 
@@ -217,7 +235,10 @@ def vlm_scores(
     """Boundary scores from a VLM answer: its frames score 1 (neighbours 0.7), turns stay forbidden."""
     score, reason = heuristic_scores(meta, None, config)
     base = np.where(score == FORBIDDEN, FORBIDDEN, 0.0)
-    why = [r if s == FORBIDDEN else "length bound (no VLM boundary near)" for s, r in zip(score, reason, strict=True)]
+    why = [
+        r if s == FORBIDDEN else "length bound (no VLM boundary near)"
+        for s, r in zip(score, reason, strict=True)
+    ]
     for b in boundaries:
         f = int(b["frame"])
         for t, s in ((f, 1.0), (f - 1, 0.7), (f + 1, 0.7)):
@@ -260,13 +281,25 @@ def segment_store(
     kept = report.trajectories - len(report.skipped)
     report.segments_per_trajectory = round(len(rows) / kept, 3) if kept else 0.0
     if lengths:
-        report.mean_len, report.min_len, report.max_len = round(float(np.mean(lengths)), 2), min(lengths), max(lengths)
+        report.mean_len, report.min_len, report.max_len = (
+            round(float(np.mean(lengths)), 2),
+            min(lengths),
+            max(lengths),
+        )
     opts = {k: v for k, v in (backend_options or {}).items() if "key" not in k}
-    meta = provenance("segment", {"config": config, "backend": backend, "backend_options": opts},
-                      {"store": str(store_dir)})
+    meta = provenance(
+        "segment", {"config": config, "backend": backend, "backend_options": opts}, {"store": str(store_dir)}
+    )
     write_table(table, out_path, "segments", meta)
     report.seconds = round(time.perf_counter() - t0, 3)
     return report
 
 
-__all__ = ["SegmentConfig", "SegmentReport", "place_cuts", "render_metadata", "segment_store", "segment_trajectory"]
+__all__ = [
+    "SegmentConfig",
+    "SegmentReport",
+    "place_cuts",
+    "render_metadata",
+    "segment_store",
+    "segment_trajectory",
+]

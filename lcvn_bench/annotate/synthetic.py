@@ -91,7 +91,15 @@ def scripted_trajectory(
     xy, yaw = script_poses(moves, step_m)
     t_ns = (np.arange(len(xy)) * 1e9 / rate_hz).astype(np.int64)
     return Trajectory(
-        traj_id=traj_id, source=source, recording_id=f"synthetic/{traj_id}", segment_index=0, t_ns=t_ns,
-        xy_m=xy, yaw_rad=yaw, frames_jpeg=draw_frames(xy, yaw, landmarks), width=160, height=120,
+        traj_id=traj_id,
+        source=source,
+        recording_id=f"synthetic/{traj_id}",
+        segment_index=0,
+        t_ns=t_ns,
+        xy_m=xy,
+        yaw_rad=yaw,
+        frames_jpeg=draw_frames(xy, yaw, landmarks),
+        width=160,
+        height=120,
         step_scale_m=step_m,
     )

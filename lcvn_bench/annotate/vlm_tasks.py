@@ -49,27 +49,45 @@ def vlm_segments(
     requests = []
     metas = {}
     for t in trajs:
-        meta = compute_metadata(t.xy_m, t.yaw_rad, step_scale_m=t.step_scale_m, t_ns=t.t_ns, config=config.metadata)
+        meta = compute_metadata(
+            t.xy_m, t.yaw_rad, step_scale_m=t.step_scale_m, t_ns=t.t_ns, config=config.metadata
+        )
         metas[t.traj_id] = meta
         idx = prompts.sample_indices(0, len(t), config.max_vlm_frames)
         text = prompts.render_task_prompt(
-            prompts.SEGMENT_PROMPT, frame_indices=", ".join(map(str, idx)), n_frames=len(t),
-            metadata=render_metadata(meta), min_len=config.min_len, max_len=config.max_len,
+            prompts.SEGMENT_PROMPT,
+            frame_indices=", ".join(map(str, idx)),
+            n_frames=len(t),
+            metadata=render_metadata(meta),
+            min_len=config.min_len,
+            max_len=config.max_len,
         )
-        requests.append(BackendRequest(
-            item_id=t.traj_id, task="segment", prompt=text, schema=schema,
-            frames_jpeg=tuple(t.frames_jpeg[i] for i in idx), frame_indices=tuple(idx), rate_hz=meta.rate_hz,
-        ))
+        requests.append(
+            BackendRequest(
+                item_id=t.traj_id,
+                task="segment",
+                prompt=text,
+                schema=schema,
+                frames_jpeg=tuple(t.frames_jpeg[i] for i in idx),
+                frame_indices=tuple(idx),
+                rate_hz=meta.rate_hz,
+            )
+        )
     results = []
     batches = _chunks(requests, config.batch_size)
-    for batch in track(run_batches(backend, options, batches, json_retries=config.json_retries, executor=executor),
-                       total=len(batches), label="segment"):
+    for batch in track(
+        run_batches(backend, options, batches, json_retries=config.json_retries, executor=executor),
+        total=len(batches),
+        label="segment",
+    ):
         results += batch
     rows: list[dict[str, Any]] = []
     for t, res in zip(trajs, results, strict=True):
         report.trajectories += 1
         if len(t) < config.min_abs_len:
-            report.skipped.append(f"{t.traj_id}: {len(t)} frames, fewer than min_abs_len={config.min_abs_len}")
+            report.skipped.append(
+                f"{t.traj_id}: {len(t)} frames, fewer than min_abs_len={config.min_abs_len}"
+            )
             continue
         if res.parsed is None:
             report.vlm_failed.append(f"{t.traj_id}: {res.error}")
@@ -101,12 +119,21 @@ def vlm_landmarks(
             report.frames += len(t)
             idx = list(range(0, len(t), max(1, config.frame_stride)))
             for chunk in _chunks(idx, config.max_frames_per_request):
-                text = prompts.render_task_prompt(prompts.LANDMARKS_PROMPT, frame_indices=", ".join(map(str, chunk)))
-                requests.append(BackendRequest(
-                    item_id=f"{t.traj_id}@{chunk[0]}", task="landmarks", prompt=text, schema=schema,
-                    frames_jpeg=tuple(t.frames_jpeg[i] for i in chunk), frame_indices=tuple(chunk),
-                    context={"traj_id": t.traj_id}, rate_hz=_rate(t) / max(1, config.frame_stride),
-                ))
+                text = prompts.render_task_prompt(
+                    prompts.LANDMARKS_PROMPT, frame_indices=", ".join(map(str, chunk))
+                )
+                requests.append(
+                    BackendRequest(
+                        item_id=f"{t.traj_id}@{chunk[0]}",
+                        task="landmarks",
+                        prompt=text,
+                        schema=schema,
+                        frames_jpeg=tuple(t.frames_jpeg[i] for i in chunk),
+                        frame_indices=tuple(chunk),
+                        context={"traj_id": t.traj_id},
+                        rate_hz=_rate(t) / max(1, config.frame_stride),
+                    )
+                )
     batches = _chunks(requests, config.batch_size)
     done = run_batches(config.method, options, batches, json_retries=config.json_retries, executor=executor)
     for batch, results in track(zip(batches, done, strict=True), total=len(batches), label="landmarks"):

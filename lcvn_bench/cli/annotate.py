@@ -19,13 +19,22 @@ def _styles(value: str) -> tuple[str, ...]:
         return STYLES
     bad = [p for p in parts if p not in STYLES]
     if bad or not parts:
-        raise UsageError(f"--style {value!r}: unknown style {', '.join(bad) or '(none)'}",
-                         hint="use concise, intricate, landmark or all")
+        raise UsageError(
+            f"--style {value!r}: unknown style {', '.join(bad) or '(none)'}",
+            hint="use concise, intricate, landmark or all",
+        )
     return tuple(parts)
 
 
-def _backend_options(backend: str, model: str | None, base_url: str | None, device: str, dtype: str,
-                     frames_as: str, workers: int) -> dict[str, Any]:
+def _backend_options(
+    backend: str,
+    model: str | None,
+    base_url: str | None,
+    device: str,
+    dtype: str,
+    frames_as: str,
+    workers: int,
+) -> dict[str, Any]:
     if backend == "qwen":
         opts: dict[str, Any] = {"device": device, "dtype": dtype, "frames_as": frames_as}
         if model:
@@ -54,7 +63,9 @@ def _check_backend(backend: str, allowed: tuple[str, ...]) -> None:
 
     names = [*allowed, *(n for n in backend_names() if n not in allowed and n not in ("template",))]
     if backend not in names:
-        raise UsageError(f"--backend {backend!r} is not available here", hint=f"use one of {', '.join(names)}")
+        raise UsageError(
+            f"--backend {backend!r} is not available here", hint=f"use one of {', '.join(names)}"
+        )
 
 
 def register(app: typer.Typer) -> None:
@@ -65,10 +76,16 @@ def register(app: typer.Typer) -> None:
         store: Path = typer.Argument(..., help="Trajectory store (01_trajectories/ or one .parquet file)."),
         out: Path = typer.Option(..., "--out", "-o", help="Segments table to write (.parquet)."),
         backend: str = typer.Option("heuristic", "--backend", help="heuristic (offline), qwen or openai."),
-        model: str | None = typer.Option(None, "--model", help="VLM: hub id or local path (qwen), served name (openai)."),
-        base_url: str | None = typer.Option(None, "--base-url", help="openai: server URL, e.g. http://host:8000/v1."),
+        model: str | None = typer.Option(
+            None, "--model", help="VLM: hub id or local path (qwen), served name (openai)."
+        ),
+        base_url: str | None = typer.Option(
+            None, "--base-url", help="openai: server URL, e.g. http://host:8000/v1."
+        ),
         min_len: int = typer.Option(8, "--min-len", help="Minimum frames per sub-scene."),
-        max_len: int = typer.Option(64, "--max-len", help="Maximum frames per sub-scene (64 = 16 s at 4 Hz)."),
+        max_len: int = typer.Option(
+            64, "--max-len", help="Maximum frames per sub-scene (64 = 16 s at 4 Hz)."
+        ),
         workers: int = typer.Option(1, "--workers", help="Parallel workers (openai: concurrent requests)."),
         executor: str = typer.Option("process", "--executor", help="process or ray."),
         device: str = typer.Option("auto", "--device", help="qwen: auto, cpu, cuda, cuda:1 ..."),
@@ -83,11 +100,19 @@ def register(app: typer.Typer) -> None:
         if backend != "heuristic":
             _check_backend(backend, ("qwen", "openai"))
         opts = _backend_options(backend, model, base_url, device, dtype, "images", workers)
-        rep = segment_store(store, out, config=SegmentConfig(min_len=min_len, max_len=max_len), backend=backend,
-                            backend_options=opts, executor=_executor(backend, workers, executor))
-        typer.echo(f"{rep.segments} segments from {rep.trajectories} trajectories "
-                   f"({rep.segments_per_trajectory} per kept trajectory, {rep.min_len}-{rep.max_len} frames, "
-                   f"mean {rep.mean_len}) -> {out}")
+        rep = segment_store(
+            store,
+            out,
+            config=SegmentConfig(min_len=min_len, max_len=max_len),
+            backend=backend,
+            backend_options=opts,
+            executor=_executor(backend, workers, executor),
+        )
+        typer.echo(
+            f"{rep.segments} segments from {rep.trajectories} trajectories "
+            f"({rep.segments_per_trajectory} per kept trajectory, {rep.min_len}-{rep.max_len} frames, "
+            f"mean {rep.mean_len}) -> {out}"
+        )
         for line in rep.skipped + [f"VLM output invalid, heuristic used: {x}" for x in rep.vlm_failed]:
             typer.echo(f"  skipped {line}" if line in rep.skipped else f"  {line}", err=True)
         return 0
@@ -97,8 +122,12 @@ def register(app: typer.Typer) -> None:
         store: Path = typer.Argument(..., help="Trajectory store (01_trajectories/ or one .parquet file)."),
         out: Path = typer.Option(..., "--out", "-o", help="Landmarks table to write (.parquet)."),
         method: str = typer.Option("color", "--method", help="color (palette colour masks), qwen or openai."),
-        palette: Path | None = typer.Option(None, "--palette", help='JSON {"name": [r, g, b]}; default: demo world.'),
-        model: str | None = typer.Option(None, "--model", help="VLM: hub id or local path (qwen), served name (openai)."),
+        palette: Path | None = typer.Option(
+            None, "--palette", help='JSON {"name": [r, g, b]}; default: demo world.'
+        ),
+        model: str | None = typer.Option(
+            None, "--model", help="VLM: hub id or local path (qwen), served name (openai)."
+        ),
         base_url: str | None = typer.Option(None, "--base-url", help="openai: server URL."),
         workers: int = typer.Option(1, "--workers", help="openai: concurrent requests."),
         device: str = typer.Option("auto", "--device", help="qwen: device."),
@@ -118,12 +147,18 @@ def register(app: typer.Typer) -> None:
             try:
                 pal = {k: tuple(int(c) for c in v) for k, v in json.loads(palette.read_text()).items()}
             except (OSError, ValueError, TypeError, AttributeError) as exc:
-                raise UsageError(f"{palette}: not a JSON palette ({exc})", hint='write {"red stall": [200, 30, 30]}') from exc
+                raise UsageError(
+                    f"{palette}: not a JSON palette ({exc})", hint='write {"red stall": [200, 30, 30]}'
+                ) from exc
         if method != "color":
             _check_backend(method, ("qwen", "openai"))
         opts = _backend_options(method, model, base_url, device, dtype, "images", workers)
-        rep = landmarks_store(store, out, config=LandmarkConfig(method=method), palette=pal, backend_options=opts)
-        typer.echo(f"{rep.rows} landmark detections in {rep.frames} frames of {rep.trajectories} trajectories -> {out}")
+        rep = landmarks_store(
+            store, out, config=LandmarkConfig(method=method), palette=pal, backend_options=opts
+        )
+        typer.echo(
+            f"{rep.rows} landmark detections in {rep.frames} frames of {rep.trajectories} trajectories -> {out}"
+        )
         for line in rep.failed:
             typer.echo(f"  failed {line}", err=True)
         return 0
@@ -132,16 +167,31 @@ def register(app: typer.Typer) -> None:
     def annotate_cmd(
         store: Path = typer.Argument(..., help="Trajectory store (01_trajectories/ or one .parquet file)."),
         segments: Path = typer.Option(..., "--segments", help="Segments table from `lcvn-bench segment`."),
-        out: Path = typer.Option(..., "--out", "-o", help="Instructions table to write or update (.parquet)."),
+        out: Path = typer.Option(
+            ..., "--out", "-o", help="Instructions table to write or update (.parquet)."
+        ),
         style: str = typer.Option("all", "--style", help=STYLE_HELP),
-        backend: str = typer.Option("template", "--backend", help="template (offline), qwen (local) or openai (server)."),
-        model: str | None = typer.Option(None, "--model", help="qwen: hub id or local path (default "
-                                         "Qwen/Qwen2.5-VL-7B-Instruct); openai: the served model name."),
-        base_url: str | None = typer.Option(None, "--base-url", help="openai: server URL (or LCVN_BENCH_OPENAI_BASE_URL);"
-                                            " the key comes from OPENAI_API_KEY."),
-        landmarks: Path | None = typer.Option(None, "--landmarks", help="Landmarks table from `lcvn-bench landmarks`."),
+        backend: str = typer.Option(
+            "template", "--backend", help="template (offline), qwen (local) or openai (server)."
+        ),
+        model: str | None = typer.Option(
+            None,
+            "--model",
+            help="qwen: hub id or local path (default "
+            "Qwen/Qwen2.5-VL-7B-Instruct); openai: the served model name.",
+        ),
+        base_url: str | None = typer.Option(
+            None,
+            "--base-url",
+            help="openai: server URL (or LCVN_BENCH_OPENAI_BASE_URL); the key comes from OPENAI_API_KEY.",
+        ),
+        landmarks: Path | None = typer.Option(
+            None, "--landmarks", help="Landmarks table from `lcvn-bench landmarks`."
+        ),
         workers: int = typer.Option(1, "--workers", help="Parallel workers (openai: concurrent requests)."),
-        batch_size: int = typer.Option(8, "--batch-size", help="Segments per backend call (qwen: per generate)."),
+        batch_size: int = typer.Option(
+            8, "--batch-size", help="Segments per backend call (qwen: per generate)."
+        ),
         executor: str = typer.Option("process", "--executor", help="process or ray."),
         frames_as: str = typer.Option("video", "--frames-as", help="VLM input: video or images."),
         device: str = typer.Option("auto", "--device", help="qwen: auto, cpu, cuda, cuda:1 ..."),
@@ -163,16 +213,29 @@ def register(app: typer.Typer) -> None:
 
         _check_backend(backend, ("template", "qwen", "openai"))
         opts = _backend_options(backend, model, base_url, device, dtype, frames_as, workers)
-        rep = annotate_segments(store, segments, out, styles=_styles(style), backend=backend, backend_options=opts,
-                                landmarks_path=landmarks, executor=_executor(backend, workers, executor),
-                                batch_size=batch_size)
+        rep = annotate_segments(
+            store,
+            segments,
+            out,
+            styles=_styles(style),
+            backend=backend,
+            backend_options=opts,
+            landmarks_path=landmarks,
+            executor=_executor(backend, workers, executor),
+            batch_size=batch_size,
+        )
         flags = ", ".join(f"{k}={v}" for k, v in rep.flag_counts.items()) or "none"
-        typer.echo(f"{rep.drafted} drafts ({rep.backend} {rep.model_id}, {rep.items_per_s} items/s), "
-                   f"{rep.kept_unchanged} unchanged, {rep.kept_verified} verified kept, {len(rep.failed)} failed; "
-                   f"QA flags: {flags} -> {out}")
+        typer.echo(
+            f"{rep.drafted} drafts ({rep.backend} {rep.model_id}, {rep.items_per_s} items/s), "
+            f"{rep.kept_unchanged} unchanged, {rep.kept_verified} verified kept, {len(rep.failed)} failed; "
+            f"QA flags: {flags} -> {out}"
+        )
         for line in rep.failed[:20]:
             typer.echo(f"  failed {line}", err=True)
         if rep.missing_trajectories:
-            typer.echo(f"  {len(rep.missing_trajectories)} segment trajectories not in the store, e.g. "
-                       f"{rep.missing_trajectories[0]}", err=True)
+            typer.echo(
+                f"  {len(rep.missing_trajectories)} segment trajectories not in the store, e.g. "
+                f"{rep.missing_trajectories[0]}",
+                err=True,
+            )
         return 1 if rep.failed else 0

@@ -9,4 +9,11 @@ from lcvn_bench.annotate.backends.base import (
     make_backend,
 )
 
-__all__ = ["Backend", "BackendRequest", "BackendResult", "backend_names", "generate_with_retries", "make_backend"]
+__all__ = [
+    "Backend",
+    "BackendRequest",
+    "BackendResult",
+    "backend_names",
+    "generate_with_retries",
+    "make_backend",
+]

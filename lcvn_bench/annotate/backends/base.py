@@ -78,9 +78,17 @@ def validate_json(value: Any, schema: dict[str, Any], path: str = "$") -> list[s
     """Problems of ``value`` against the subset of JSON Schema our schemas use."""
     problems: list[str] = []
     kind = schema.get("type")
-    types = {"object": dict, "array": list, "string": str, "integer": int, "number": (int, float)}
+    types: dict[str, Any] = {
+        "object": dict,
+        "array": list,
+        "string": str,
+        "integer": int,
+        "number": (int, float),
+    }
     if kind in types:
-        ok = isinstance(value, types[kind]) and not (kind in ("integer", "number") and isinstance(value, bool))
+        ok = isinstance(value, types[kind]) and not (
+            kind in ("integer", "number") and isinstance(value, bool)
+        )
         if not ok:
             return [f"{path}: expected {kind}, got {type(value).__name__}"]
     if "enum" in schema and value not in schema["enum"]:
@@ -111,7 +119,9 @@ def parse_output(text: str, schema: dict[str, Any], attempts: int = 1) -> Backen
         return BackendResult(text=text, error=f"invalid JSON: {exc}", attempts=attempts)
     problems = validate_json(value, schema)
     if problems:
-        return BackendResult(text=text, error="schema mismatch: " + "; ".join(problems[:3]), attempts=attempts)
+        return BackendResult(
+            text=text, error="schema mismatch: " + "; ".join(problems[:3]), attempts=attempts
+        )
     return BackendResult(text=text, parsed=value, attempts=attempts)
 
 
@@ -162,9 +172,12 @@ def backend_names() -> list[str]:
 def make_backend(name: str, **options: Any) -> Backend:
     """Build a backend by registry name with its options (the backend's config fields)."""
     if name not in backend_names():
-        raise UsageError(f"unknown drafting backend '{name}'", hint=f"use one of {', '.join(backend_names())}")
+        raise UsageError(
+            f"unknown drafting backend '{name}'", hint=f"use one of {', '.join(backend_names())}"
+        )
     import importlib
 
     module, func = _REGISTRY[name][0].split(":")
     factory = getattr(importlib.import_module(module), func)
-    return factory(**options)  # type: ignore[no-any-return]
+    backend: Backend = factory(**options)
+    return backend

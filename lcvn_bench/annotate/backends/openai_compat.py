@@ -58,7 +58,9 @@ class OpenAIBackend:
     name: str = "openai"
 
     def __post_init__(self) -> None:
-        self.base_url = (self.base_url or os.environ.get(BASE_URL_ENV) or "http://127.0.0.1:8000/v1").rstrip("/")
+        self.base_url = (self.base_url or os.environ.get(BASE_URL_ENV) or "http://127.0.0.1:8000/v1").rstrip(
+            "/"
+        )
         if not self.base_url.startswith(("http://", "https://")):
             raise ConfigError(f"--base-url {self.base_url!r} must start with http:// or https://")
         if self.api_key is None:
@@ -69,7 +71,10 @@ class OpenAIBackend:
 
     def _payload(self, req: BackendRequest) -> dict[str, Any]:
         content: list[dict[str, Any]] = [
-            {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64," + base64.b64encode(f).decode()}}
+            {
+                "type": "image_url",
+                "image_url": {"url": "data:image/jpeg;base64," + base64.b64encode(f).decode()},
+            }
             for f in req.frames_jpeg
         ]
         content.append({"type": "text", "text": req.prompt})
@@ -101,9 +106,11 @@ class OpenAIBackend:
             detail = exc.read()[:300].decode("utf-8", "replace")
             if exc.code in RETRY_STATUS:
                 after = exc.headers.get("Retry-After") if exc.headers else None
-                raise _Retryable(f"HTTP {exc.code}: {detail}", float(after) if after and after.isdigit() else None)
+                raise _Retryable(
+                    f"HTTP {exc.code}: {detail}", float(after) if after and after.isdigit() else None
+                )
             raise ValueError(f"HTTP {exc.code}: {detail}") from exc
-        except (TimeoutError, socket.timeout) as exc:
+        except TimeoutError as exc:
             raise _Retryable(f"timed out after {self.timeout_s:g} s") from exc
         except urllib.error.URLError as exc:
             if isinstance(exc.reason, (TimeoutError, socket.timeout)):

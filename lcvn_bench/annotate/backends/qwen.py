@@ -98,7 +98,10 @@ class QwenBackend:
         from qwen_vl_utils import process_vision_info
 
         conversations = [self._messages(r) for r in requests]
-        texts = [processor.apply_chat_template(c, tokenize=False, add_generation_prompt=True) for c in conversations]
+        texts = [
+            processor.apply_chat_template(c, tokenize=False, add_generation_prompt=True)
+            for c in conversations
+        ]
         images, videos, video_kwargs = process_vision_info(conversations, return_video_kwargs=True)
         # The processor resizes again with its own bounds (for video: at least 128 tokens per frame,
         # about 5x the tokens of a 160x120 frame); give it the same bounds as qwen-vl-utils.

@@ -21,7 +21,10 @@ class StubBackend:
 
     def _answer(self, req: BackendRequest) -> dict[str, Any]:
         if req.task == "draft":
-            return {s: f"Walk straight ahead and stop ({s} draft for {req.item_id})." for s in req.context["styles"]}
+            return {
+                s: f"Walk straight ahead and stop ({s} draft for {req.item_id})."
+                for s in req.context["styles"]
+            }
         if req.task == "segment":
             n = max(req.frame_indices, default=0) + 1
             return {"boundaries": [{"frame": n // 2, "reason": "stub midpoint"}]}

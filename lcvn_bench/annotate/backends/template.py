@@ -60,7 +60,9 @@ class _Writer:
         return _article(name)
 
     def landmark_near(self, frame: int, before: int = 8, after: int = 2) -> dict[str, Any] | None:
-        near = [lm for lm in self.lms if lm["first_frame"] - after <= frame and lm["last_frame"] >= frame - before]
+        near = [
+            lm for lm in self.lms if lm["first_frame"] - after <= frame and lm["last_frame"] >= frame - before
+        ]
         return max(near, key=lambda lm: lm["n_frames"]) if near else None
 
     def events(self) -> list[tuple[str, dict[str, Any]]]:
@@ -75,7 +77,8 @@ class _Writer:
         out: list[tuple[str, dict[str, Any]]] = []
         for _f, _o, kind, ev in items:
             if kind == "straight" and any(
-                r["start_frame"] <= ev["end_frame"] and r["end_frame"] >= ev["start_frame"]
+                r["start_frame"] <= ev["end_frame"]
+                and r["end_frame"] >= ev["start_frame"]
                 and r["distance_m"] >= 0.5 * ev["distance_m"]
                 for r in m["reverses"]
             ):
@@ -105,9 +108,9 @@ class _Writer:
         end = self.meta["stop_frame"]
         lm = self.landmark_near(end, before=max(4, self.meta["n_frames"] // 4), after=0)
         if lm is not None and style != "concise":
-            return self.pick(("stop in front of {lm}", "stop next to {lm}", "come to a stop beside {lm}")).format(
-                lm=self.ref(lm["name"])
-            )
+            return self.pick(
+                ("stop in front of {lm}", "stop next to {lm}", "come to a stop beside {lm}")
+            ).format(lm=self.ref(lm["name"]))
         return stop
 
     def route(self, style: str) -> list[str]:
@@ -120,8 +123,10 @@ class _Writer:
                 first_straight = False
                 if style == "landmark":
                     passing = [
-                        lm for lm in self.lms
-                        if ev["start_frame"] <= lm["first_frame"] <= ev["end_frame"] and lm["name"] not in self.named
+                        lm
+                        for lm in self.lms
+                        if ev["start_frame"] <= lm["first_frame"] <= ev["end_frame"]
+                        and lm["name"] not in self.named
                     ]
                     if passing:
                         lm = passing[0]
@@ -166,14 +171,21 @@ class _Writer:
         if scene:
             first = scene[0]
             sentences.append(
-                self.pick(("You will see {lm} {side}.", "Along the way, {lm} appears {side}."))
-                .format(lm=self.ref(first["name"]), side=_side(first))
+                self.pick(("You will see {lm} {side}.", "Along the way, {lm} appears {side}.")).format(
+                    lm=self.ref(first["name"]), side=_side(first)
+                )
             )
             for lm in scene[1:]:
                 sentences.append(f"Further on, {self.ref(lm['name'])} comes into view {_side(lm)}.")
         else:
-            sentences.append(self.pick(("You are on an open path with no distinctive objects nearby.",
-                                        "The way ahead is plain, with nothing distinctive in view.")))
+            sentences.append(
+                self.pick(
+                    (
+                        "You are on an open path with no distinctive objects nearby.",
+                        "The way ahead is plain, with nothing distinctive in view.",
+                    )
+                )
+            )
         route = self.route("intricate")
         stop = self.stop_phrase("intricate")
         sentences.append(self.join(route, stop))
@@ -206,7 +218,9 @@ class TemplateBackend:
         results = []
         for req in requests:
             if req.task != "draft":
-                results.append(BackendResult(text="", error=f"the template backend cannot do task '{req.task}'"))
+                results.append(
+                    BackendResult(text="", error=f"the template backend cannot do task '{req.task}'")
+                )
                 continue
             text = json.dumps(draft_texts(req.context, req.item_id))
             results.append(parse_output(text, req.schema))
