@@ -162,6 +162,20 @@ def corrupt(kind: str, text: str, style: str, lms: list[dict], rng: random.Rando
         if not qa.mentioned_turns(text) or "around" in qa.mentioned_turns(text):
             return None
         return re.sub(r"\b(left|right|Left|Right)\b", lambda m: _SWAP[m.group(1)], text)
+    if kind == "swap_one_turn":  # only one of two or more turns flips: the subtle version
+        spans = list(qa._TURN_RE.finditer(text.lower()))
+        spans = [m for m in spans if not m.group("uturn")]
+        if len(spans) < 2:
+            return None
+        m = spans[rng.randrange(len(spans))]
+        seg = text[m.start() : m.end()]
+        return text[: m.start()] + re.sub(r"(left|right)", lambda x: _SWAP[x.group(1)], seg) + text[m.end() :]
+    if kind == "drop_turn":  # one turn clause left out
+        spans = [m for m in qa._TURN_RE.finditer(text) if not m.group("uturn")]
+        if not spans:
+            return None
+        m = spans[rng.randrange(len(spans))]
+        return re.sub(r"\s{2,}", " ", (text[: m.start()] + "continue" + text[m.end() :]))
     if kind == "drop_stop":
         out = re.sub(r",? ?(?:and |then )?(?:come to a stop|stop)\b[^.]*", "", text)
         return out if out != text else None
@@ -195,6 +209,8 @@ def corrupt(kind: str, text: str, style: str, lms: list[dict], rng: random.Rando
 
 EXPECTED = {
     "swap_left_right": {"turn_direction", "turn_order"},
+    "swap_one_turn": {"turn_direction", "turn_order"},
+    "drop_turn": {"turn_missing"},
     "drop_stop": {"stop_missing"},
     "insert_turn": {"turn_hallucinated", "turn_extra", "turn_direction", "turn_order"},
     "remove_landmark": {"landmark_missing"},
@@ -241,6 +257,84 @@ def bench_qa(workdir: Path, store: Path, seg: Path, lm: Path, trajs: list) -> di
         "drafts": n_clean,
         "clean_false_flag_rate": round(n_flagged / max(1, n_clean), 4),
         "clean_false_flags": dict(clean_flags),
+        "catch_rate": {
+            k: {"n": applied[k], "caught": round(caught[k] / max(1, applied[k]), 3)} for k in EXPECTED
+        },
+    }
+
+
+PAPER = {  # the LCVN paper's appendix examples: human-written, two routes, three styles each
+    "straight": [
+        ("concise", "Walk straight ahead and stop at the intersection."),
+        (
+            "intricate",
+            "You are on a wide sidewalk lined with trees on both sides. A pedestrian is approaching from "
+            "the front. Continue walking until a red stall appears on your right, with three people gathered "
+            "around it, and stop in front of the stall.",
+        ),
+        ("landmark", "Walk along the sidewalk until you reach a red stall ahead, and stop in front of it."),
+    ],
+    "left": [
+        ("concise", "Walk straight ahead, turn left at the first corner, and stop along the wall."),
+        (
+            "intricate",
+            "Proceed straight along the gray corridor, passing a row of white cabinets and a "
+            "glass-walled office on your left where people appear to be working. Continue forward until "
+            "you reach a gray door, with a small white trash bin positioned to its left. Then turn left "
+            "into another gray corridor and stop along the wall on your left.",
+        ),
+        (
+            "landmark",
+            "Walk straight down the corridor, passing a glass-walled office on your left. Continue "
+            "until you reach a gray door, then turn left and stop along the wall on your left.",
+        ),
+    ],
+}
+
+
+def bench_qa_paper() -> dict:
+    """QA on the paper's human-written examples (clean and corrupted), on matching scripted paths."""
+    from lcvn_bench.annotate.synthetic import script_poses
+
+    paths = {"straight": [("fwd", 30)], "left": [("fwd", 20), ("turn", 90, 4), ("fwd", 8)]}
+    lms = {
+        "straight": [
+            {"name": "red stall", "first_frame": 10, "last_frame": 30, "n_frames": 20, "side": "right"}
+        ],
+        "left": [
+            {"name": "glass office", "first_frame": 2, "last_frame": 14, "n_frames": 12, "side": "left"},
+            {"name": "gray door", "first_frame": 12, "last_frame": 22, "n_frames": 10, "side": "ahead"},
+            {"name": "white cabinet", "first_frame": 0, "last_frame": 8, "n_frames": 8, "side": "left"},
+        ],
+    }
+    vocab = [
+        "red stall",
+        "gray door",
+        "white cabinet",
+        "green tree",
+        "glass office",
+        "yellow sign",
+        "blue bench",
+    ]
+    rng = random.Random(1)
+    clean, caught, applied = [], Counter(), Counter()
+    for key, drafts in PAPER.items():
+        xy, yaw = script_poses(paths[key])
+        meta = compute_metadata(xy, yaw, step_scale_m=0.25)
+        for style, text in drafts:
+            clean.append(qa.flag_codes(qa.check_draft(text, style, meta, lms[key], vocabulary=vocab)))
+            for kind in EXPECTED:
+                for _ in range(3 if kind == "insert_turn" else 1):
+                    bad = corrupt(kind, text, style, lms[key], rng)
+                    if bad is None:
+                        continue
+                    applied[kind] += 1
+                    got = set(qa.flag_codes(qa.check_draft(bad, style, meta, lms[key], vocabulary=vocab)))
+                    caught[kind] += bool(got & EXPECTED[kind])
+    return {
+        "drafts": len(clean),
+        "clean_flagged": sum(bool(c) for c in clean),
+        "clean_flags": [c for c in clean if c],
         "catch_rate": {
             k: {"n": applied[k], "caught": round(caught[k] / max(1, applied[k]), 3)} for k in EXPECTED
         },
@@ -357,6 +451,7 @@ def main() -> None:
     }
     lm = args.workdir / "bench_landmarks.parquet"
     results["qa"] = bench_qa(args.workdir, store, seg, lm, trajs)
+    results["qa_paper_examples"] = bench_qa_paper()
     results["throughput"] = bench_throughput(args.workdir, store, seg, lm, args.skip_qwen, args.qwen_segments)
     print(json.dumps(results, indent=2))
 

@@ -22,6 +22,7 @@ import json
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -163,7 +164,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, nargs="+", default=[1.0, 3.0], help="bag lengths to test")
     ap.add_argument(
-        "--work", type=Path, default=Path("benchmarks/_work_ingest"), help="where bags are written"
+        "--work",
+        type=Path,
+        default=Path(tempfile.gettempdir()) / "lcvn_bench_ingest",
+        help="where the bags are written (kept, so a second run skips writing them)",
     )
     ap.add_argument("--repeat", type=int, default=3, help="runs per method; the fastest is reported")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)

@@ -49,7 +49,8 @@ def codes(text, style, m, lms=(), vocab=VOCAB):
         ),
         (
             "You are on a wide sidewalk lined with trees on both sides. A pedestrian is approaching from the "
-            "front. Continue walking until a red stall appears on your right, with three people gathered around "
+            "front. Continue walking until a red stall appears on your right, with three people gathered "
+            "around "
             "it, and stop in front of the stall.",
             "intricate",
             STRAIGHT,

@@ -211,6 +211,9 @@ def test_bad_requests_are_one_line_errors(dataset: Path, tmp_path: Path) -> None
         create_predictor("copy-last-frame", {"context_frames": "two"})
     with pytest.raises(ConfigError, match=r"1\.\.4"):
         create_predictor("copy-last-frame", {"context_frames": "5"}).imagination_spec()
+    with pytest.raises(UsageError, match="no data/ folder"):
+        run_baseline("straight", tmp_path, "val_seen", tmp_path / "x.jsonl")
+    (tmp_path / "data").mkdir()
     with pytest.raises(UsageError, match="no train split"):
         run_baseline("straight", tmp_path, "val_seen", tmp_path / "x.jsonl")
 

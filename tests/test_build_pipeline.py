@@ -143,18 +143,34 @@ def test_verify_import_and_require_verified(built, tmp_path):
     wd, _ = built
     copy = tmp_path / "w"
     shutil.copytree(wd, copy)
-    export_tasks(copy / "04_verified" / "instructions.parquet", copy / "02_segments" / "segments.parquet",
-                 copy / "01_trajectories", tmp_path / "bundle")
+    export_tasks(
+        copy / "04_verified" / "instructions.parquet",
+        copy / "02_segments" / "segments.parquet",
+        copy / "01_trajectories",
+        tmp_path / "bundle",
+    )
     tasks = json.loads((tmp_path / "bundle" / "tasks.json").read_text())
     reviewed = tasks[:2]
     edited_sid = reviewed[0]["data"]["segment_id"]
 
     def verdict(style, choice, text=None):
-        out = [{"from_name": f"verdict_{style}", "to_name": f"qa_{style}", "type": "choices",
-                "value": {"choices": [choice]}}]
+        out = [
+            {
+                "from_name": f"verdict_{style}",
+                "to_name": f"qa_{style}",
+                "type": "choices",
+                "value": {"choices": [choice]},
+            }
+        ]
         if text is not None:
-            out.append({"from_name": f"text_{style}", "to_name": f"qa_{style}", "type": "textarea",
-                        "value": {"text": [text]}})
+            out.append(
+                {
+                    "from_name": f"text_{style}",
+                    "to_name": f"qa_{style}",
+                    "type": "textarea",
+                    "value": {"text": [text]},
+                }
+            )
         return out
 
     export = []
@@ -164,21 +180,34 @@ def test_verify_import_and_require_verified(built, tmp_path):
             result = verdict("concise", "accept") + verdict("intricate", "reject")
             if t is reviewed[0]:
                 result += verdict("landmark", "edited", "Walk to the gray door and stop there.")
-            ann = [{"id": i, "result": result, "completed_by": {"email": "rev@lab.org"}, "was_cancelled": False}]
+            ann = [
+                {"id": i, "result": result, "completed_by": {"email": "rev@lab.org"}, "was_cancelled": False}
+            ]
         export.append({"id": i, "data": t["data"], "predictions": [], "annotations": ann, "project": 1})
     (tmp_path / "export.json").write_text(json.dumps(export))
-    rep = run_build(BuildConfig(out=str(copy), raw=_raw(wd), verify="import",
-                                verify_file=str(tmp_path / "export.json"), require_verified=True))
+    rep = run_build(
+        BuildConfig(
+            out=str(copy),
+            raw=_raw(wd),
+            verify="import",
+            verify_file=str(tmp_path / "export.json"),
+            require_verified=True,
+        )
+    )
     st = _statuses(rep)
     assert st["verify"] == "ran" and st["annotate"] == "cached"
     kept = {t.id: t for s in SPLITS for t in read_split(copy / "06_dataset", s)}
     assert set(kept) == {t["data"]["segment_id"] for t in reviewed}
     assert kept[edited_sid].instructions["landmark"] == "Walk to the gray door and stop there."
-    assert kept[edited_sid].instruction_status == {"concise": "accepted", "intricate": "rejected",
-                                                   "landmark": "edited"}
+    assert kept[edited_sid].instruction_status == {
+        "concise": "accepted",
+        "intricate": "rejected",
+        "landmark": "edited",
+    }
     assert "intricate" not in kept[edited_sid].instructions
-    # a new drafting run (another backend config) redoes annotate, but the human decisions stay
-    rep = run_build(BuildConfig(out=str(copy), raw=_raw(wd), verify="none", backend_options=(("seed", "1"),)))
+    # drafting again (--from annotate) and a build without review keep the human decisions
+    rep = run_build(BuildConfig(out=str(copy), raw=_raw(wd), verify="none", from_stage="annotate"))
+    assert _statuses(rep)["annotate"] == "ran"
     kept2 = {t.id: t for s in SPLITS for t in read_split(copy / "06_dataset", s)}
     assert kept2[edited_sid].instructions["landmark"] == "Walk to the gray door and stop there."
     assert kept2[edited_sid].instruction_status["landmark"] == "edited"

@@ -13,7 +13,7 @@ from lcvn_bench.dataset.export import ExportConfig, export_dataset
 from lcvn_bench.dataset.rows import read_split, shard_files
 from lcvn_bench.dataset.splits import split_stage
 from lcvn_bench.dataset.synthetic import write_synthetic_build
-from lcvn_bench.errors import ValidationFailed
+from lcvn_bench.errors import UsageError
 from lcvn_bench.records import SPLITS
 from lcvn_bench.tables import read_table, table_to_trajectories
 
@@ -134,7 +134,7 @@ def test_require_verified(tmp_path):
         )
     assert all("no verified instruction" in d["reason"] for d in rep.dropped)
     assert len(kept) + len(rep.dropped) == 60
-    with pytest.raises(ValidationFailed, match="nothing is human-verified"):
+    with pytest.raises(UsageError, match="none of the 60 trajectories has a human-verified"):
         _build(tmp_path / "again", statuses=("draft",), require_verified=True)
 
 
@@ -175,3 +175,29 @@ def test_reexport_replaces_and_leaves_no_staging(tmp_path):
     )
     assert not [x for x in tmp_path.iterdir() if x.name.startswith(".")]
     assert all(t.has_answers for t in read_split(tmp_path / "06_dataset", "test"))
+
+
+def test_lcvn_export_reimports_to_the_same_dataset(tmp_path):
+    importer = pytest.importorskip("lcvn_bench.lcvnfmt.importer")
+    _build(tmp_path, publish_test_answers=True, statuses=("draft", "accepted", "edited"))
+    back = tmp_path / "back"
+    importer.import_lcvn(tmp_path / "06_lcvn", back)
+    export_dataset(
+        back / "01_trajectories",
+        back / "02_segments" / "segments.parquet",
+        back / "04_verified" / "instructions.parquet",
+        back / "05_splits",
+        back / "06_dataset",
+        config=ExportConfig(publish_test_answers=True),
+    )
+    for split in SPLITS:
+        ours = {t.id: t for t in read_split(tmp_path / "06_dataset", split)}
+        again = {t.id: t for t in read_split(back / "06_dataset", split)}
+        assert set(again) == set(ours) and ours
+        for i, t in again.items():
+            np.testing.assert_allclose(t.xy_m, ours[i].xy_m)
+            np.testing.assert_allclose(t.yaw_rad, ours[i].yaw_rad)
+            assert t.frames_jpeg == ours[i].frames_jpeg and t.source == ours[i].source
+            assert t.instructions == ours[i].instructions
+            assert t.instruction_status == ours[i].instruction_status
+            assert t.step_scale_m == ours[i].step_scale_m

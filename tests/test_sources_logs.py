@@ -1,7 +1,7 @@
-"""Helpers shared by the source tests: a scripted route and SensorLogs recorded along it.
+"""Shared by the source tests: a scripted route and SensorLogs recorded along it.
 
 Frames are flat grey images whose level encodes the camera frame index, so a test can tell which
-camera message a sampled frame came from. (Also holds a sanity test of the helpers themselves.)
+camera message a sampled frame came from. (Also holds a sanity test of the route itself.)
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ SPECIALS = [
 # A Qwen2-VL style chat template (system turn, image/video placeholders, generation prompt).
 CHAT_TEMPLATE = (
     "{% for message in messages %}"
-    "{% if loop.first and message['role'] != 'system' %}<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n"
+    "{% if loop.first and message['role'] != 'system' %}"
+    "<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n"
     "{% endif %}<|im_start|>{{ message['role'] }}\n"
     "{% if message['content'] is string %}{{ message['content'] }}<|im_end|>\n"
     "{% else %}{% for content in message['content'] %}"
@@ -33,7 +34,8 @@ CHAT_TEMPLATE = (
 
 _CORPUS = [
     '{"concise": "Walk straight ahead and stop.", "intricate": "", "landmark": ""}',
-    '{"boundaries": [{"frame": 12, "reason": "turn"}]}  {"frames": [{"frame": 0, "landmarks": ["red stall"]}]}',
+    '{"boundaries": [{"frame": 12, "reason": "turn"}]}',
+    '{"frames": [{"frame": 0, "landmarks": ["red stall"]}]}',
     "Turn left at the gray door, then turn right and stop in front of the red stall.",
     "You write navigation instructions. Trajectory metadata: frames, path length, heading, turns, pauses.",
 ] * 20

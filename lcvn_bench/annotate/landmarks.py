@@ -61,6 +61,22 @@ def demo_palette() -> dict[str, tuple[int, int, int]]:
     return dict(LANDMARK_PALETTE)
 
 
+def load_palette(path: str | Path) -> dict[str, tuple[int, int, int]]:
+    """A palette from a JSON file ``{"red stall": [200, 30, 30], ...}``."""
+    import json
+
+    try:
+        raw = json.loads(Path(path).read_text())
+        pal = {str(k): (int(v[0]), int(v[1]), int(v[2])) for k, v in raw.items()}
+    except (OSError, ValueError, TypeError, AttributeError, IndexError, KeyError) as exc:
+        raise UsageError(
+            f"{path}: not a JSON palette ({exc})", hint='write {"red stall": [200, 30, 30]}'
+        ) from exc
+    if not pal:
+        raise UsageError(f"{path}: the palette is empty")
+    return pal
+
+
 def decode_rgb(jpeg: bytes) -> np.ndarray:
     from PIL import Image
 

@@ -10,8 +10,8 @@ a predictor that declares ``uses_ground_truth`` (the oracle, an upper bound and 
 runner then fills ``EpisodeInput.gt_actions``. Imagination queries carry GT frames and GT actions by
 design (teacher forcing), but only the frames a query is allowed to condition on.
 
-Training data is read from the exported dataset's ``data/train-*.parquet`` with pyarrow, without the
-frame column (the baselines here train on poses and instructions only).
+Training data is read from the exported dataset's ``data/train-*.parquet`` with the dataset's
+pyarrow-only reader, without the frame column (the baselines here train on poses and instructions).
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from typing import Any, ClassVar, TypeVar, get_type_hints
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from lcvn_bench import geometry
@@ -313,30 +312,30 @@ _TRAIN_COLUMNS = ["id", "source", "position_m", "yaw_rad", "instructions"]
 
 
 def split_files(dataset_dir: str | Path, split: str) -> list[Path]:
-    """The Parquet shards ``<dataset_dir>/data/<split>-*.parquet`` of one split, sorted."""
-    return sorted((Path(dataset_dir) / "data").glob(f"{split}-*.parquet"))
+    """The Parquet shards ``<dataset_dir>/data/<split>-*-of-*.parquet`` of one split, in order."""
+    from lcvn_bench.dataset.rows import shard_files
+
+    return shard_files(dataset_dir, split)
 
 
 def load_training(dataset_dir: str | Path, split: str = "train") -> TrainingSet:
     """Training trajectories (poses in the start frame, actions, instructions), in id order.
 
-    Rows without poses, with fewer than two poses or with non-finite values are skipped and listed in
-    ``TrainingSet.skipped`` (the run records how many, in the predictions header).
+    Read with the dataset's pyarrow-only reader, without the frames column. Rows without poses, with
+    fewer than two poses or with non-finite values are skipped and listed in ``TrainingSet.skipped``
+    (the run records how many, in the predictions header).
     """
-    files = split_files(dataset_dir, split)
-    if not files:
+    from lcvn_bench.dataset.rows import iter_export_rows
+
+    if not split_files(dataset_dir, split):
         raise UsageError(
             f"{dataset_dir} has no {split} split (no data/{split}-*.parquet)",
             hint="pass the exported dataset directory (06_dataset of a build) with --dataset",
         )
     out: list[TrainingTrajectory] = []
     skipped: list[tuple[str, str]] = []
-    for f in files:
-        try:
-            table = pq.read_table(f, columns=_TRAIN_COLUMNS)
-        except (OSError, pa.ArrowInvalid) as exc:
-            raise StoreError(f"{f}: not a readable dataset shard ({exc})") from exc
-        for row in table.to_pylist():
+    try:
+        for row in iter_export_rows(dataset_dir, split, columns=_TRAIN_COLUMNS):
             pos, yaw = row["position_m"], row["yaw_rad"]
             if pos is None or yaw is None:
                 skipped.append((row["id"], "no poses"))
@@ -350,7 +349,6 @@ def load_training(dataset_dir: str | Path, split: str = "train") -> TrainingSet:
                 skipped.append((row["id"], "non-finite pose values"))
                 continue
             xy, psi = geometry.to_start_frame(xy_w, yaw_w)
-            texts = {k: v for k, v in (row["instructions"] or {}).items() if v}
             out.append(
                 TrainingTrajectory(
                     id=row["id"],
@@ -358,9 +356,11 @@ def load_training(dataset_dir: str | Path, split: str = "train") -> TrainingSet:
                     xy_m=xy,
                     yaw_rad=psi,
                     actions=geometry.agent_actions(xy, psi),
-                    instructions=texts,
+                    instructions={k: v for k, v in (row["instructions"] or {}).items() if v},
                 )
             )
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise StoreError(f"{dataset_dir}: the {split} split is not readable ({exc})") from exc
     if not out:
         raise StoreError(f"{dataset_dir}: the {split} split has no trajectory with usable poses")
     out.sort(key=lambda t: t.id)

@@ -12,6 +12,7 @@ folder per episode, with paths relative to the predictions file's directory.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import re
@@ -21,8 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
 from lcvn_bench import __version__
 from lcvn_bench.baselines.base import (
@@ -39,7 +38,7 @@ from lcvn_bench.baselines.base import (
     resize_256,
     split_files,
 )
-from lcvn_bench.errors import StoreError, UsageError
+from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_bytes
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES
@@ -76,32 +75,27 @@ def _manifest_inputs(manifest: Mapping[str, Any], predictor: Predictor) -> list[
 
 def public_inputs(dataset_dir: str | Path, split: str) -> list[EpisodeInput]:
     """Episodes of a split published without answers: every row x style with an instruction, by id."""
-    files = split_files(dataset_dir, split)
-    if not files:
+    from lcvn_bench.dataset.rows import iter_export_rows
+
+    if not split_files(dataset_dir, split):
         raise UsageError(f"{dataset_dir} has no {split} split (no data/{split}-*.parquet)")
     out = []
-    for f in files:
-        try:
-            table = pq.read_table(f, columns=["id", "source", "frames", "instructions"])
-        except (OSError, ValueError) as exc:
-            raise StoreError(f"{f}: not a readable dataset shard ({exc})") from exc
-        first = pc.list_element(table.column("frames"), 0)  # only the start frame is published
-        for row, frame in zip(
-            table.select(["id", "source", "instructions"]).to_pylist(), first.to_pylist(), strict=True
-        ):
-            texts = row["instructions"] or {}
-            for style in STYLES:
-                if texts.get(style):
-                    out.append(
-                        EpisodeInput(
-                            id=f"{row['id']}#{style}",
-                            trajectory_id=row["id"],
-                            source=row["source"],
-                            style=style,
-                            instruction=texts[style],
-                            start_frame_jpeg=(frame or {}).get("bytes"),
-                        )
+    for row in iter_export_rows(dataset_dir, split, columns=["id", "source", "frames", "instructions"]):
+        texts = row["instructions"] or {}
+        frames = row["frames"] or []
+        start = frames[0].get("bytes") if frames else None  # only the start frame is published
+        for style in STYLES:
+            if texts.get(style):
+                out.append(
+                    EpisodeInput(
+                        id=f"{row['id']}#{style}",
+                        trajectory_id=row["id"],
+                        source=row["source"],
+                        style=style,
+                        instruction=texts[style],
+                        start_frame_jpeg=start,
                     )
+                )
     out.sort(key=lambda e: e.id)
     return out
 
@@ -307,7 +301,7 @@ def run_baseline(
             if cache is not None and spec is not None and man is not None:
                 gt_actions = np.asarray(man["trajectories"][ep.trajectory_id]["actions"], dtype=np.float64)
                 task = imagination_task(cache.get(ep.trajectory_id), gt_actions.reshape(-1, 3), spec)
-                ep = EpisodeInput(**{**ep.__dict__, "imagination": task})
+                ep = dataclasses.replace(ep, imagination=task)
             yield episode_record(ep, model.predict(ep), spec, frames_root, out.parent, model.name)
 
     header = {

@@ -137,19 +137,9 @@ def register(app: typer.Typer) -> None:
 
         Example: lcvn-bench landmarks work/01_trajectories --out work/03_drafts/landmarks.parquet
         """
-        import json
+        from lcvn_bench.annotate.landmarks import LandmarkConfig, landmarks_store, load_palette
 
-        from lcvn_bench.annotate.landmarks import LandmarkConfig, landmarks_store
-        from lcvn_bench.errors import UsageError
-
-        pal = None
-        if palette is not None:
-            try:
-                pal = {k: tuple(int(c) for c in v) for k, v in json.loads(palette.read_text()).items()}
-            except (OSError, ValueError, TypeError, AttributeError) as exc:
-                raise UsageError(
-                    f"{palette}: not a JSON palette ({exc})", hint='write {"red stall": [200, 30, 30]}'
-                ) from exc
+        pal = load_palette(palette) if palette is not None else None
         if method != "color":
             _check_backend(method, ("qwen", "openai"))
         opts = _backend_options(method, model, base_url, device, dtype, "images", workers)
@@ -157,7 +147,8 @@ def register(app: typer.Typer) -> None:
             store, out, config=LandmarkConfig(method=method), palette=pal, backend_options=opts
         )
         typer.echo(
-            f"{rep.rows} landmark detections in {rep.frames} frames of {rep.trajectories} trajectories -> {out}"
+            f"{rep.rows} landmark detections in {rep.frames} frames of {rep.trajectories} trajectories"
+            f" -> {out}"
         )
         for line in rep.failed:
             typer.echo(f"  failed {line}", err=True)

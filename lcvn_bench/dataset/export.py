@@ -22,7 +22,8 @@ from lcvn_bench.dataset.card import render_card
 from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import read_manifests
-from lcvn_bench.errors import ConfigError, Problem, UsageError, ValidationFailed
+from lcvn_bench.errors import ConfigError, UsageError
+from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES, BenchmarkTrajectory
 from lcvn_bench.tables import atomic_write_bytes, provenance, write_table
 
@@ -172,7 +173,8 @@ def export_dataset(
         )
         kept: list[str] = []
         n_frames = 0
-        for row in iter_rows(ids, split, segments, parents, instructions):
+        rows = iter_rows(ids, split, segments, parents, instructions)
+        for row in track(rows, total=len(ids), label=f"export {split}"):
             row = _filter_instructions(row, allowed)
             if not row.traj.instructions:
                 why = "no verified instruction" if config.require_verified else "no publishable instruction"
@@ -203,16 +205,19 @@ def export_dataset(
         shutil.rmtree(ds_stage)
         if priv_stage is not None:
             shutil.rmtree(priv_stage)
-        problems = [Problem("E_NO_INSTRUCTION", d["reason"], record=d["id"]) for d in report.dropped[:20]]
-        raise ValidationFailed(
-            "export: no trajectory has a publishable instruction"
-            + (
-                " (--require-verified: nothing is human-verified yet; run the review first)"
-                if config.require_verified
-                else ""
-            ),
-            problems,
-            total=len(report.dropped),
+        first = (
+            report.dropped[0] if report.dropped else {"id": "-", "reason": "no trajectories in the splits"}
+        )
+        if config.require_verified:
+            raise UsageError(
+                f"export: none of the {len(report.dropped)} trajectories has a human-verified instruction "
+                f"(e.g. {first['id']}: {first['reason']})",
+                hint="nothing is human-verified yet: review the drafts first "
+                "(--verify labelstudio, or --verify import --reviews FILE)",
+            )
+        raise UsageError(
+            f"export: no trajectory has a publishable instruction (e.g. {first['id']}: {first['reason']})",
+            hint="re-run annotate; rejected and failed texts are never published",
         )
 
     from lcvn_bench.build.workdir import kill_hook

@@ -4,8 +4,10 @@ SSIM: Gaussian window 11 (sigma 1.5, truncate 3.5, normalised taps as scipy.ndim
 K = (0.01, 0.03), data range 1, population covariance, per channel, valid region (the 5-pixel border
 where the window leaves the image is dropped, which is what scikit-image's ``crop(S, pad)`` does),
 mean over pixels then channels. Because only the valid region is kept, the filter needs no border
-mode: it is a valid separable correlation computed in cache-sized row bands with in-place numpy
-operations, which is where the speed over scikit-image comes from.
+mode: it is a valid separable correlation computed in cache-sized row bands (vertical pass, band
+transposed, horizontal pass as a row pass), each pass one matmul of a sliding-window view with the
+taps, and in-place numpy operations for the rest; that is where the speed over scikit-image comes
+from.
 """
 
 from __future__ import annotations
@@ -13,12 +15,13 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from lcvn_bench.scoring.protocol import load_protocol
 
 F64 = NDArray[np.float64]
-_BAND_ROWS = 123  # output rows per band: keeps the working set (4 maps x 133 x 256 floats) in cache
+_BAND_ROWS = 82  # output rows per band: the working set (4 maps x 92 x 256 floats) stays in cache
 
 
 @lru_cache(maxsize=4)
@@ -29,19 +32,14 @@ def gaussian_taps(sigma: float = 1.5, truncate: float = 3.5) -> F64:
     return w / w.sum()
 
 
-def _valid_filter(src: F64, axis: int, out: F64, tmp: F64, w: F64) -> None:
-    """out = valid correlation of src with symmetric taps w along axis (1 or 2 of a (4, R, C) stack)."""
-    r = len(w) // 2
-    n = out.shape[axis]
+def _valid_rows(src: F64, out: F64, w: F64) -> None:
+    """out = valid correlation of a (4, R, C) stack with taps w along axis 1 (rows).
 
-    def sl(k: int) -> tuple[slice, ...]:
-        return (slice(None),) * axis + (slice(k, k + n),)
-
-    np.multiply(src[sl(r)], w[r], out=out)
-    for k in range(r):  # symmetric taps: one multiply per pair
-        np.add(src[sl(k)], src[sl(2 * r - k)], out=tmp)
-        tmp *= w[k]
-        out += tmp
+    A sliding-window view times the taps is one matmul over strided memory: no temporaries and a
+    single pass (about twice as fast as shifted-slice accumulation). Windows along rows rather than
+    along the last axis keep the inner loops long; the caller transposes between the two passes.
+    """
+    np.matmul(sliding_window_view(src, len(w), axis=1), w, out=out)
 
 
 def ssim(im1: F64, im2: F64) -> float:
@@ -65,10 +63,9 @@ def ssim(im1: F64, im2: F64) -> float:
     ys = np.ascontiguousarray(b.transpose(2, 0, 1))
     band = min(_BAND_ROWS, ho)
     st = np.empty((4, band + 2 * pad, wd))
-    hz = np.empty((4, band + 2 * pad, wo))
-    hz_tmp = np.empty_like(hz)
-    vt = np.empty((4, band, wo))
-    vt_tmp = np.empty_like(vt)
+    v1 = np.empty((4, band, wd))
+    v1t = np.empty((4, wd, band))
+    v2 = np.empty((4, wo, band))
     total = 0.0
     for c in range(ch):
         for r0 in range(0, ho, band):
@@ -83,14 +80,17 @@ def ssim(im1: F64, im2: F64) -> float:
             np.multiply(y, y, out=s[3])
             s[2] += s[3]  # x^2 + y^2: only the sum of the variances enters SSIM
             np.multiply(x, y, out=s[3])
-            _valid_filter(s, 2, hz[:, :n_in], hz_tmp[:, :n_in], w)
-            v = vt[:, :nb]
-            _valid_filter(hz[:, :n_in], 1, v, vt_tmp[:, :nb], w)
+            # vertical pass, transpose the band, then the horizontal pass as a row pass too
+            _valid_rows(s, v1[:, :nb], w)
+            vt = v1t[:, :, :nb]
+            vt[...] = v1[:, :nb].transpose(0, 2, 1)
+            v = v2[:, :, :nb]
+            _valid_rows(vt, v, w)
             ux, uy, uss, uxy = v
-            num = ux * uy  # ux*uy
+            num = ux * uy
             sq = ux * ux
             sq += uy * uy  # ux^2 + uy^2
-            uxy -= num  # cov
+            uxy -= num  # covariance
             uxy *= 2.0
             uxy += c2
             num *= 2.0

@@ -108,7 +108,7 @@ class OpenAIBackend:
                 after = exc.headers.get("Retry-After") if exc.headers else None
                 raise _Retryable(
                     f"HTTP {exc.code}: {detail}", float(after) if after and after.isdigit() else None
-                )
+                ) from exc
             raise ValueError(f"HTTP {exc.code}: {detail}") from exc
         except TimeoutError as exc:
             raise _Retryable(f"timed out after {self.timeout_s:g} s") from exc

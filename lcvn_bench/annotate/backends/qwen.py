@@ -70,7 +70,7 @@ class QwenBackend:
         except OSError as exc:
             raise EnvironmentProblem(
                 f"cannot load Qwen2.5-VL from '{self.model}' ({str(exc).splitlines()[0]})",
-                hint="pass --model with a local checkpoint directory, or allow downloads from the Hugging Face Hub",
+                hint="pass --model with a local checkpoint directory, or allow Hugging Face Hub downloads",
             ) from exc
         model = model.to(device).eval()
         processor.tokenizer.padding_side = "left"  # batched generation continues from the right end
