@@ -258,3 +258,14 @@ def test_annotation_resources_found():
         assert (root / sub).is_file(), sub
     assert "stop in front of it" in (root / "guidelines/landmark.md").read_text()
     assert prompts.schema("draft", ("landmark",))["required"] == ["landmark"]
+
+
+def test_resources_resolve_to_the_packaged_copy_outside_a_checkout(tmp_path, monkeypatch):
+    from lcvn_bench.annotate import resources
+
+    pkg = tmp_path / "site" / "lcvn_bench"
+    (pkg / "_annotation" / "prompts").mkdir(parents=True)
+    monkeypatch.setattr(resources, "_PACKAGE_DIR", pkg)
+    assert resources.annotation_dir() == pkg / "_annotation"  # no top-level annotation/ beside it
+    (tmp_path / "site" / "annotation" / "prompts").mkdir(parents=True)
+    assert resources.annotation_dir() == tmp_path / "site" / "annotation"  # a checkout wins

@@ -211,3 +211,19 @@ def test_verify_import_and_require_verified(built, tmp_path):
     kept2 = {t.id: t for s in SPLITS for t in read_split(copy / "06_dataset", s)}
     assert kept2[edited_sid].instructions["landmark"] == "Walk to the gray door and stop there."
     assert kept2[edited_sid].instruction_status["landmark"] == "edited"
+
+
+def test_fixed_splits_are_reused(built, tmp_path):
+    wd, _ = built
+    copy = tmp_path / "w"
+    shutil.copytree(wd, copy)
+    fixed = tmp_path / "fixed"
+    shutil.copytree(wd / "05_splits", fixed)
+    # move every val_seen trajectory to test in the fixed manifests: the build must follow them
+    moved = (fixed / "val_seen.txt").read_text()
+    (fixed / "test.txt").write_text((fixed / "test.txt").read_text() + moved)
+    (fixed / "val_seen.txt").write_text("")
+    rep = run_build(BuildConfig(out=str(copy), raw=_raw(wd), fixed_splits=str(fixed)))
+    assert _statuses(rep)["split"] == "ran"
+    test_ids = set((copy / "05_splits" / "test.txt").read_text().split())
+    assert set(moved.split()) <= test_ids and not (copy / "05_splits" / "val_seen.txt").read_text().strip()

@@ -90,7 +90,8 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "dataset:" in r.stdout and "up to date, skipped" in r.stderr  # finished stages were not redone
     assert output_digests(wd) == want
-    assert not [p.name for p in wd.iterdir() if p.name.startswith(".") and p.name != ".lock"]
+    hidden = [p for p in wd.rglob(".*") if p.name != ".lock"]
+    assert not hidden, hidden  # no staging folder or temporary file of a killed run is left
     for split in ("train", "val_seen", "val_unseen", "test"):
         assert (wd / "05_splits" / f"{split}.txt").read_bytes() == (
             ref / "05_splits" / f"{split}.txt"

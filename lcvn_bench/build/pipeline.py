@@ -112,7 +112,7 @@ class _Lock:
 
 
 @contextmanager
-def _ray_session(config: BuildConfig) -> Iterator[None]:
+def _ray_connection(config: BuildConfig) -> Iterator[None]:
     """With ``--executor ray``, connect (or start a local instance) once for the whole build, so the
     stages share it instead of each starting and stopping its own."""
     if config.executor != "ray":
@@ -147,7 +147,8 @@ def run_build(
     force_from = names.index(config.from_stage) if config.from_stage in names else None
     report = BuildReport(str(wd.root))
     digests: dict[str, str] = {}
-    with _Lock(wd.root), _ray_session(config):
+    with _Lock(wd.root), _ray_connection(config):
+        _sweep_temporaries(wd.root)
         write_json(wd.root / "build_config.json", config.public())
         for i, name in enumerate(names):
             st = STAGES[name]
@@ -202,6 +203,14 @@ def run_build(
     report.warnings += _warnings(report, config)
     write_json(wd.reports / "build.json", report.to_dict())
     return report
+
+
+def _sweep_temporaries(root: Path) -> None:
+    """Remove the temporary files a killed run left (atomic writes use hidden ``.<name>.*.tmp`` files
+    next to their target). Safe: this build holds the work directory's lock."""
+    for f in root.rglob(".*.tmp"):
+        if f.is_file():
+            f.unlink(missing_ok=True)
 
 
 def _warnings(report: BuildReport, config: BuildConfig) -> list[str]:

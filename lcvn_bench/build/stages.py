@@ -31,6 +31,7 @@ class BuildConfig:
     demo_scale: int = 1
     demo_max_duration_s: float | None = None  # cap each demo recording (quick smoke builds and tests)
     split_seed: int = 0
+    fixed_splits: str | None = None  # reuse splits: a manifest folder or a released LCVN root
     segment_backend: str = "heuristic"  # "heuristic" or a VLM backend name
     landmark_method: str = "color"  # "color" or a VLM backend name
     backend: str = "template"  # instruction drafting: template | qwen | openai
@@ -333,6 +334,7 @@ def run_split(ctx: Context) -> dict[str, Any]:
         ctx.wd.splits,
         config=SplitConfig(seed=ctx.config.split_seed),
         instructions_path=ctx.wd.verified,
+        fixed_dir=ctx.config.fixed_splits,
     )
     return {"items": rep["trajectories"], "per_split": rep["per_split"], "recordings": rep["recordings"]}
 
@@ -461,7 +463,14 @@ STAGES: dict[str, Stage] = {
             run_verify,
             "verify",
         ),
-        Stage("split", ("segment", "verify"), _cfg("split_seed"), lambda w: [w.splits], run_split, "split"),
+        Stage(
+            "split",
+            ("segment", "verify"),
+            lambda c: {"split_seed": c.split_seed, "fixed": _fixed_digest(c.fixed_splits)},
+            lambda w: [w.splits],
+            run_split,
+            "split",
+        ),
         Stage(
             "export",
             ("ingest", "segment", "verify", "split"),
@@ -473,6 +482,16 @@ STAGES: dict[str, Stage] = {
         Stage("push", ("export",), _cfg("push_repo", "push_private"), lambda w: [], run_push, "push"),
     )
 }
+
+
+def _fixed_digest(path: str | None) -> str | None:
+    """The fixed splits enter the split stage's key by content, so editing them redoes the split."""
+    if path is None:
+        return None
+    from lcvn_bench.dataset.splits import read_manifests
+    from lcvn_bench.hashing import sha256_json
+
+    return sha256_json(sorted(read_manifests(path).items()))
 
 
 def stage_names(config: BuildConfig) -> list[str]:

@@ -35,6 +35,11 @@ def register(app: typer.Typer) -> None:
             "--backend-option",
             help="KEY=VALUE option of the backend (repeatable), e.g. model=..., base_url=...",
         ),
+        fixed_splits: Path | None = typer.Option(
+            None,
+            "--fixed-splits",
+            help="Reuse splits: a 05_splits folder or a released LCVN root ({split}/{id}/).",
+        ),
         segment_backend: str = typer.Option(
             "heuristic", "--segment-backend", help="heuristic, qwen or openai."
         ),
@@ -106,6 +111,7 @@ def register(app: typer.Typer) -> None:
             demo_seed=seed,
             demo_max_duration_s=demo_max_s,
             split_seed=seed,
+            fixed_splits=str(fixed_splits) if fixed_splits else None,
             segment_backend=segment_backend,
             landmark_method=landmarks,
             backend=backend,

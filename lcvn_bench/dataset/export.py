@@ -281,7 +281,7 @@ def _write_private_manifests(priv: Path, report: ExportReport, config: ExportCon
         files = sorted(priv.glob(f"{split}-full-*-of-*.parquet"))
         manifest = build_manifest((r.traj for r in _rows_of(files)), split, dataset=config.pretty_name)
         write_manifest(manifest, priv / f"{split}_manifest.json")
-        notes.append(f"06_private/{split}_manifest.json: ground truth of the withheld {split} split")
+        notes.append(f"{split}_manifest.json (private folder): ground truth of the withheld {split} split")
     return notes
 
 

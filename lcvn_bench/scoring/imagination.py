@@ -63,9 +63,10 @@ def ssim(im1: F64, im2: F64) -> float:
     ys = np.ascontiguousarray(b.transpose(2, 0, 1))
     band = min(_BAND_ROWS, ho)
     st = np.empty((4, band + 2 * pad, wd))
-    v1 = np.empty((4, band, wd))
     v1t = np.empty((4, wd, band))
     v2 = np.empty((4, wo, band))
+    t1 = np.empty((wo, band))
+    t2 = np.empty((wo, band))
     total = 0.0
     for c in range(ch):
         for r0 in range(0, ho, band):
@@ -80,16 +81,19 @@ def ssim(im1: F64, im2: F64) -> float:
             np.multiply(y, y, out=s[3])
             s[2] += s[3]  # x^2 + y^2: only the sum of the variances enters SSIM
             np.multiply(x, y, out=s[3])
-            # vertical pass, transpose the band, then the horizontal pass as a row pass too
-            _valid_rows(s, v1[:, :nb], w)
+            # vertical pass written straight into the transposed band, then the horizontal pass as a
+            # row pass of that band
             vt = v1t[:, :, :nb]
-            vt[...] = v1[:, :nb].transpose(0, 2, 1)
+            _valid_rows(s, vt.transpose(0, 2, 1), w)
             v = v2[:, :, :nb]
             _valid_rows(vt, v, w)
             ux, uy, uss, uxy = v
-            num = ux * uy
-            sq = ux * ux
-            sq += uy * uy  # ux^2 + uy^2
+            num = t1[:, :nb]
+            sq = t2[:, :nb]
+            np.multiply(ux, uy, out=num)  # ux uy
+            np.multiply(ux, ux, out=sq)
+            np.multiply(uy, uy, out=ux)  # ux is not needed any more: reuse it
+            sq += ux  # ux^2 + uy^2
             uxy -= num  # covariance
             uxy *= 2.0
             uxy += c2

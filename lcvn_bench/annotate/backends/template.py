@@ -101,12 +101,17 @@ class _Writer:
                 )
         if where in ("corner", "landmark"):
             return f"{verb} at the {_ORDINAL[min(k, 4)]} corner" if self.rng.random() < 0.5 else verb
+        if where == "plain":
+            return verb
         return f"{verb} after about {_metres(t['at_m'])}" if t["at_m"] >= 2 else verb
+
+    def stop_landmark(self) -> dict[str, Any] | None:
+        end = self.meta["stop_frame"]
+        return self.landmark_near(end, before=max(4, self.meta["n_frames"] // 4), after=0)
 
     def stop_phrase(self, style: str) -> str:
         stop = self.pick(_STOP)
-        end = self.meta["stop_frame"]
-        lm = self.landmark_near(end, before=max(4, self.meta["n_frames"] // 4), after=0)
+        lm = self.stop_landmark()
         if lm is not None and style != "concise":
             return self.pick(
                 ("stop in front of {lm}", "stop next to {lm}", "come to a stop beside {lm}")
@@ -117,6 +122,8 @@ class _Writer:
         clauses: list[str] = []
         n_turns = 0
         first_straight = True
+        said_distance = False  # the previous clause gave a distance: the next turn needs none
+        stop_lm = self.stop_landmark()
         for kind, ev in self.events():
             if kind == "straight":
                 verb = self.pick(_STRAIGHT if first_straight else _CONTINUE)
@@ -127,6 +134,7 @@ class _Writer:
                         for lm in self.lms
                         if ev["start_frame"] <= lm["first_frame"] <= ev["end_frame"]
                         and lm["name"] not in self.named
+                        and (stop_lm is None or lm["name"] != stop_lm["name"])  # kept for the stop
                     ]
                     if passing:
                         lm = passing[0]
@@ -135,13 +143,16 @@ class _Writer:
                         else:
                             verb += f", passing {self.ref(lm['name'])} {_side(lm)}"
                         clauses.append(verb)
+                        said_distance = False
                         continue
-                if ev["distance_m"] >= 2 and (style == "intricate" or self.rng.random() < 0.5):
+                said_distance = ev["distance_m"] >= 2 and (style == "intricate" or self.rng.random() < 0.5)
+                if said_distance:
                     verb += f" for about {_metres(ev['distance_m'])}"
                 clauses.append(verb)
             elif kind == "turn":
                 where = {"concise": "corner", "landmark": "landmark"}.get(style, "distance")
-                clauses.append(self.turn_phrase(ev, n_turns, where))
+                clauses.append(self.turn_phrase(ev, n_turns, "plain" if said_distance else where))
+                said_distance = False
                 n_turns += 1
             elif kind == "pause" and style == "intricate":
                 clauses.append(self.pick(_PAUSE))
@@ -175,8 +186,9 @@ class _Writer:
                     lm=self.ref(first["name"]), side=_side(first)
                 )
             )
-            for lm in scene[1:]:
-                sentences.append(f"Further on, {self.ref(lm['name'])} comes into view {_side(lm)}.")
+            lead = ["Further on", "A little later", "Then"]
+            for i, lm in enumerate(scene[1:]):
+                sentences.append(f"{lead[i % 3]}, {self.ref(lm['name'])} comes into view {_side(lm)}.")
         else:
             sentences.append(
                 self.pick(
