@@ -48,8 +48,8 @@ def test_help_does_not_import_heavy_packages(argv: list[str]) -> None:
 
 def test_probe_detects_imported_modules() -> None:
     """The probe itself works: modules the CLI does import are reported."""
-    result = _probe(["--help"], modules=("typer", "click", "not_a_module_xyz"))
-    assert result["loaded"] == ["click", "typer"]
+    result = _probe(["--help"], modules=("typer", "lcvn_bench.errors", "not_a_module_xyz"))
+    assert result["loaded"] == ["lcvn_bench.errors", "typer"]
 
 
 _PROBE_MODULE = r"""

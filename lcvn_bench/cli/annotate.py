@@ -97,8 +97,7 @@ def register(app: typer.Typer) -> None:
         """
         from lcvn_bench.annotate.segment import SegmentConfig, segment_store
 
-        if backend != "heuristic":
-            _check_backend(backend, ("qwen", "openai"))
+        _check_backend(backend, ("heuristic", "qwen", "openai"))
         opts = _backend_options(backend, model, base_url, device, dtype, "images", workers)
         rep = segment_store(
             store,
@@ -140,8 +139,7 @@ def register(app: typer.Typer) -> None:
         from lcvn_bench.annotate.landmarks import LandmarkConfig, landmarks_store, load_palette
 
         pal = load_palette(palette) if palette is not None else None
-        if method != "color":
-            _check_backend(method, ("qwen", "openai"))
+        _check_backend(method, ("color", "qwen", "openai"))
         opts = _backend_options(method, model, base_url, device, dtype, "images", workers)
         rep = landmarks_store(
             store, out, config=LandmarkConfig(method=method), palette=pal, backend_options=opts

@@ -1,0 +1,76 @@
+"""Shared pieces of predictions validation: format constants, parsed records, the problem collector."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lcvn_bench.errors import Problem
+
+PREDICTIONS_FORMAT = "lcvn-bench/predictions"
+FORMAT_VERSION = 1
+HEADER_KEYS = {"format", "format_version", "split", "method", "imagination", "extra"}
+HEADER_REQUIRED = ("format", "format_version", "split", "method")
+METHOD_KEYS = {"name", "team", "authors", "contact", "url", "paper", "description", "uses_external_data"}
+IMAG_HEADER_KEYS = ("context_frames", "one_step", "rollout_steps")
+EPISODE_KEYS = {"id", "actions", "stop", "imagination", "extra"}
+EPISODE_IMAG_KEYS = {"one_step", "rollout", "extra"}
+_NUMERIC_KEYS = frozenset({"actions"})  # overflow checked by _check_actions with numpy
+
+
+@dataclass(frozen=True)
+class ImaginationSpec:
+    context_frames: int
+    one_step: bool
+    rollout_steps: int
+
+
+@dataclass
+class EpisodePrediction:
+    id: str
+    line: int
+    actions: np.ndarray  # (L, 3) float64
+    stop: bool
+    one_step: dict[int, Path] | None = None  # GT index t -> frame file
+    rollout: list[Path] | None = None  # entry i (0-based) is GT index k + i
+
+
+@dataclass
+class Predictions:
+    path: Path
+    sha256: str
+    header: dict[str, Any]
+    imagination: ImaginationSpec | None
+    episodes: dict[str, EpisodePrediction] = field(default_factory=dict)
+
+
+class _Collector:
+    def __init__(self, cap: int) -> None:
+        self.cap = cap
+        self.items: list[Problem] = []
+        self.total = 0
+
+    def add(
+        self,
+        code: str,
+        message: str,
+        line: int | None = None,
+        record: str | None = None,
+        path: str | None = None,
+    ) -> None:
+        self.total += 1
+        if len(self.items) < self.cap:
+            self.items.append(Problem(code=code, message=message, line=line, record=record, path=path))
+
+
+def _is_number(v: Any) -> bool:
+    return type(v) is float or type(v) is int
+
+
+def _type_name(v: Any) -> str:
+    return {bool: "boolean", str: "string", type(None): "null", list: "array", dict: "object"}.get(
+        type(v), type(v).__name__
+    )
