@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +23,7 @@ from lcvn_bench.annotate.landmarks import read_landmark_rows, summarize_landmark
 from lcvn_bench.annotate.metadata import MetadataConfig, TrajectoryMetadata, compute_metadata
 from lcvn_bench.annotate.qa import QAConfig, check_draft, flag_codes
 from lcvn_bench.annotate.runner import backend_identity, run_batches
+from lcvn_bench.clock import utc_now_iso
 from lcvn_bench.errors import UsageError
 from lcvn_bench.executor import ExecutorConfig
 from lcvn_bench.hashing import sha256_bytes, sha256_json
@@ -69,7 +69,7 @@ class AnnotateReport:
 
 
 def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return utc_now_iso()
 
 
 def _key(row: dict[str, Any]) -> tuple[str, int]:

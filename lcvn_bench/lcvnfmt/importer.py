@@ -20,13 +20,13 @@ import io
 import json
 import re
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
+from lcvn_bench.clock import utc_now_iso
 from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_json
 from lcvn_bench.lcvnfmt.common import STEP_NS
@@ -163,7 +163,7 @@ def import_lcvn(
     if unknown:
         raise UsageError(f"unknown split(s) {unknown}", hint=f"use {', '.join(SPLITS)}")
 
-    now = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    now = utc_now_iso()
     report = ImportReport(root=str(root), store_dir=str(store))
     assignment: dict[str, str] = {}
     rec_splits: dict[str, set[str]] = {}

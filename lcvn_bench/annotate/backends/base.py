@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol, runtime_checkable
 
-from lcvn_bench.errors import UsageError
+from lcvn_bench.errors import ConfigError, UsageError
 
 #: Set to "1" to make the test-only backends selectable (tests and the benchmark script set it).
 TEST_BACKENDS_ENV = "LCVN_BENCH_TEST_BACKENDS"
@@ -176,8 +176,17 @@ def make_backend(name: str, **options: Any) -> Backend:
             f"unknown drafting backend '{name}'", hint=f"use one of {', '.join(backend_names())}"
         )
     import importlib
+    import inspect
 
     module, func = _REGISTRY[name][0].split(":")
     factory = getattr(importlib.import_module(module), func)
+    params = inspect.signature(factory).parameters
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        unknown = sorted(set(options) - set(params))
+        if unknown:
+            known = ", ".join(sorted(params)) or "none"
+            raise ConfigError(
+                f"backend '{name}' has no option {', '.join(unknown)}", hint=f"its options are: {known}"
+            )
     backend: Backend = factory(**options)
     return backend
