@@ -14,8 +14,7 @@
 # .venv/bin/lcvn-bench). LPIPS / DreamSim weights are used when LCVN_BENCH_TORCH_HOME /
 # LCVN_BENCH_DREAMSIM_CACHE point at them (otherwise those two metrics are reported as skipped).
 #
-# The oracle is run and checked (it must score ATE = RPE = 0 and SR = 1) but is not entered: it reads
-# the ground truth. Re-running is safe: baselines are deterministic, and a submission already entered
+# The oracle is run, checked (it must score ATE = RPE = 0 and SR = 1) and entered as the ceiling. Re-running is safe: baselines are deterministic, and a submission already entered
 # is left as it is (--exist-ok), so the board does not change unless the data or the code did.
 set -euo pipefail
 if [ $# -lt 1 ]; then
@@ -61,6 +60,8 @@ if not (abs(nav["ate_m"]) < 1e-9 and abs(nav["rpe_m"]) < 1e-9 and nav["sr"] == 1
     sys.exit(f"oracle check failed: ATE {nav['ate_m']}, RPE {nav['rpe_m']}, SR {nav['sr']} (expected 0, 0, 1)")
 print("oracle check: ATE = RPE = 0, SR = 1")
 PYEOF
+  # Entered as the ceiling every method is read against (its method block says it reads the GT).
+  "$LCVN" leaderboard add "$dir/oracle.scores.json" --predictions "$dir/oracle.jsonl" --entries "$ENTRIES" --exist-ok
   for b in "${BASELINES[@]}"; do
     echo "== $split: $b"
     "$LCVN" baseline "$b" --dataset "$DATASET" --split "$split" --manifest "$manifest" --out "$dir/$b.jsonl"

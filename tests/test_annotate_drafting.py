@@ -56,7 +56,7 @@ def test_template_drafts_all_styles(store):
         assert r["status"] == "draft" and r["producer"] == "template" and r["model_id"] == "template-v1"
         assert r["text"] == r["draft_text"] and r["text"].endswith(".")
         assert r["prompt_hash"] == prompts.draft_prompt_hash(style) and len(r["inputs_hash"]) == 64
-        assert r["updated_at"].endswith("+00:00")
+        assert r["updated_at"].endswith("Z")  # UTC, ISO 8601
     # template drafts describe their own metadata: QA passes them, except landmark style with no landmark seen
     for r in rows.values():
         assert set(c.split(":")[0] for c in r["qa_flags"]) <= {"landmark_missing", "length_short"}, r

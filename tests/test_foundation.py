@@ -106,3 +106,12 @@ def test_validation_failed_lists_every_problem_with_its_place() -> None:
     text = str(err)
     assert "5 problem(s)" in text and "preds.jsonl:3" in text and "id=x#concise" in text
     assert "and 3 more" in text and err.exit_code == 2
+
+
+def test_clock_honours_source_date_epoch(monkeypatch) -> None:
+    from lcvn_bench.clock import utc_now_iso
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "0")
+    assert utc_now_iso() == "1970-01-01T00:00:00Z"
+    monkeypatch.delenv("SOURCE_DATE_EPOCH")
+    assert utc_now_iso().endswith("Z") and utc_now_iso() >= "2024"

@@ -11,7 +11,8 @@ from verify_data import write_inputs
 
 from lcvn_bench.cli.main import main
 from lcvn_bench.errors import EnvironmentProblem
-from lcvn_bench.verify.config import LabelStudioConfig, redact
+from lcvn_bench.redact import redact
+from lcvn_bench.verify.config import LabelStudioConfig
 
 LEGACY = "0123456789abcdef0123456789abcdef01234567"
 

@@ -33,10 +33,6 @@ from lcvn_bench.errors import ConfigError, StoreError, UsageError
 F64 = NDArray[np.float64]
 U8 = NDArray[np.uint8]
 
-#: Size of every imagined frame (width, height), as the protocol fixes it.
-IMAGE_SIZE = (256, 256)
-
-
 # --------------------------------------------------------------------------------------------------
 # What a predictor sees and returns
 
@@ -295,14 +291,10 @@ def decode_rgb(jpeg: bytes) -> U8:
 
 
 def resize_256(jpeg: bytes) -> U8:
-    """A stored frame as the protocol's GT image: RGB, bicubic, squashed to 256x256 (no crop)."""
-    from PIL import Image
+    """A stored frame as the protocol's GT image (the scorer's own conversion, so both agree)."""
+    from lcvn_bench.scoring.images import gt_frame_u8
 
-    with Image.open(io.BytesIO(jpeg)) as im:
-        rgb = im.convert("RGB")
-        if rgb.size != IMAGE_SIZE:
-            rgb = rgb.resize(IMAGE_SIZE, Image.Resampling.BICUBIC)
-        return np.asarray(rgb, dtype=np.uint8)
+    return gt_frame_u8(jpeg)
 
 
 # --------------------------------------------------------------------------------------------------

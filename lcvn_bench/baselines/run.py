@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import re
 import shutil
 from collections.abc import Iterator, Mapping
@@ -42,7 +41,6 @@ from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_bytes
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES
-from lcvn_bench.tables import atomic_write_bytes
 
 PREDICTIONS_FORMAT = "lcvn-bench/predictions"
 PREDICTIONS_VERSION = 1
@@ -213,14 +211,6 @@ def episode_record(
     return rec
 
 
-def write_predictions(path: Path, header: Mapping[str, Any], episodes: Iterator[dict[str, Any]]) -> Path:
-    """Write the JSON Lines file: header line, one line per episode, UTF-8, final newline."""
-    lines = [json.dumps(header, ensure_ascii=False, allow_nan=False)]
-    lines += [json.dumps(e, ensure_ascii=False, allow_nan=False) for e in episodes]
-    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode("utf-8"))
-    return path
-
-
 # --------------------------------------------------------------------------------------------------
 # The run
 
@@ -317,4 +307,6 @@ def run_baseline(
             "manifest_sha256": man.get("sha256") if man is not None else None,
         },
     }
+    from lcvn_bench.scoring.predictions import write_predictions
+
     return write_predictions(out, header, records())

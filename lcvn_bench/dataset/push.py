@@ -30,6 +30,7 @@ from lcvn_bench import __version__
 from lcvn_bench.errors import ConfigError, EnvironmentProblem, LcvnError, UsageError
 from lcvn_bench.hashing import sha256_file
 from lcvn_bench.optional import require
+from lcvn_bench.redact import redact
 
 ALLOWED_TOP = ("README.md", "export_report.json", "data")
 
@@ -86,10 +87,6 @@ def resolve_token(token_file: str | Path | None = None) -> str:
             hint="set HF_TOKEN or pass --token-file FILE (a write token from hf.co/settings/tokens)",
         )
     return token
-
-
-def redact(text: str, secret: str) -> str:
-    return text.replace(secret, "***") if secret else text
 
 
 def dataset_files(dataset_dir: str | Path) -> list[Path]:

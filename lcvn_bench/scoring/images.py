@@ -62,12 +62,16 @@ def load_png_rgb(path: Path) -> NDArray[np.float64]:
     return arr.astype(np.float64) / 255.0
 
 
-def gt_frame_rgb(jpeg: bytes) -> NDArray[np.float64]:
-    """A GT frame as the protocol defines it: RGB, bicubic squash to 256x256, float64 in [0, 1]."""
+def gt_frame_u8(jpeg: bytes) -> NDArray[np.uint8]:
+    """A GT frame as the protocol defines it: RGB, bicubic squash to 256x256 (no crop), uint8."""
     size = load_protocol().image_size
     with Image.open(io.BytesIO(jpeg)) as im:
         rgb = im.convert("RGB")
         if rgb.size != size:
             rgb = rgb.resize(size, Image.Resampling.BICUBIC)
-        arr = np.asarray(rgb, dtype=np.uint8)
-    return arr.astype(np.float64) / 255.0
+        return np.asarray(rgb, dtype=np.uint8)
+
+
+def gt_frame_rgb(jpeg: bytes) -> NDArray[np.float64]:
+    """``gt_frame_u8`` as float64 in [0, 1], the metrics' input."""
+    return gt_frame_u8(jpeg).astype(np.float64) / 255.0

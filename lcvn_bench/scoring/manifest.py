@@ -363,6 +363,19 @@ def _other_ids_parquet(dataset_dir: Path, split: str) -> dict[str, list[str]]:
     return out
 
 
+def _dataset_label(d: Path) -> str:
+    """The dataset's name as recorded in a manifest: the card's ``pretty_name``, else the folder name.
+
+    Never the path: the same data built in two places must give the same manifest hash.
+    """
+    card = d / "README.md"
+    if card.is_file():
+        for line in card.read_text(encoding="utf-8", errors="replace").splitlines()[:60]:
+            if line.startswith("pretty_name:"):
+                return line.split(":", 1)[1].strip().strip("'\"")
+    return d.resolve().name
+
+
 def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]:
     """Build the manifest of ``split`` from an exported dataset dir or a released LCVN folder tree.
 
@@ -377,7 +390,10 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
     files = _parquet_split_files(d, split)
     if files:
         return build_manifest(
-            _iter_parquet(files), split, dataset=str(d), other_split_ids=_other_ids_parquet(d, split)
+            _iter_parquet(files),
+            split,
+            dataset=_dataset_label(d),
+            other_split_ids=_other_ids_parquet(d, split),
         )
     if (d / split).is_dir():
         try:
@@ -391,7 +407,7 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
             for s in SPLITS
             if s != split and (d / s).is_dir()
         }
-        return build_manifest(read_split(d, split), split, dataset=str(d), other_split_ids=others)
+        return build_manifest(read_split(d, split), split, dataset=_dataset_label(d), other_split_ids=others)
     raise UsageError(
         f"{d} holds no split {split!r}",
         hint=f"expected {d}/data/{split}-*.parquet (dataset export) or {d}/{split}/<id>/ (LCVN folders)",

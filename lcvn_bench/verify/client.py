@@ -15,8 +15,9 @@ from typing import Any, TypeVar
 
 from lcvn_bench.errors import EnvironmentProblem, UsageError
 from lcvn_bench.optional import require
+from lcvn_bench.redact import redact
 from lcvn_bench.tables import read_table
-from lcvn_bench.verify.config import LabelStudioConfig, TaskBuildConfig, label_config_xml, redact, slug
+from lcvn_bench.verify.config import LabelStudioConfig, TaskBuildConfig, label_config_xml, slug
 from lcvn_bench.verify.report import PullReport, PushReport, merge_and_write, reviews_from_tasks
 from lcvn_bench.verify.tasks import ReviewTask, build_tasks, write_frames
 

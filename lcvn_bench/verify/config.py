@@ -108,19 +108,6 @@ def frames_root_from_env(root: str | Path | None = None) -> Path | None:
     return Path(value) if value else None
 
 
-_JWT = re.compile(r"eyJ[A-Za-z0-9_-]{5,}\.[A-Za-z0-9_-]{5,}\.[A-Za-z0-9_-]*")
-_AUTH = re.compile(r"((?:Token|Bearer)\s+)[A-Za-z0-9._\-]{8,}", re.IGNORECASE)
-
-
-def redact(text: str, *secrets: str) -> str:
-    """``text`` with the given secrets, any JWT and any ``Token``/``Bearer`` credential masked."""
-    for secret in secrets:
-        if secret:
-            text = text.replace(secret, "***")
-    text = _JWT.sub("***", text)
-    return _AUTH.sub(r"\1***", text)
-
-
 def slug(text: str) -> str:
     """A file-name-safe form of a project title."""
     out = re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-._")
