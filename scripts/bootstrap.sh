@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Create (or reuse) the project's virtual environment and link it at ./.venv.
+# Create (or reuse) the project's virtual environment, and this clone's ./.venv on top of it.
 #
 # The environment is slow to build (torch, transformers, Ray: several GB), so it lives in a cache
 # directory keyed by a hash of its inputs (pyproject.toml, this script, the Python version) and is
-# reused by every clone on the machine until an input changes. Only the editable install of the
-# package itself is redone per clone, which takes seconds.
+# reused by every clone on the machine until an input changes. Each clone's ./.venv is a thin
+# environment on top of it with the editable install of that clone (seconds to make).
 #
 #   scripts/bootstrap.sh                 # project venv -> .venv
 #   scripts/bootstrap.sh --label-studio  # also the Label Studio server venv (its own, ~1 GB)
@@ -35,9 +35,30 @@ if [ ! -f "$venv/.complete" ]; then
   grep -rlI "$venv.partial" "$venv/bin" | xargs -r sed -i "s#$venv.partial#$venv#g"
   touch "$venv/.complete"
 fi
-ln -sfn "$venv" .venv
-# Point the shared environment at this clone's sources.
-.venv/bin/pip install -q --no-deps --no-build-isolation -e . >/dev/null
+
+# ./.venv is this clone's own small environment layered on the shared one: it sees the shared
+# site-packages through a .pth file and holds only the editable install of this clone, so two
+# clones on one machine never run each other's sources.
+if [ -L .venv ] || [ "$(cat .venv/.lcvn-base 2>/dev/null)" != "$venv" ]; then
+  rm -rf .venv
+  "$venv/bin/python" -m venv --without-pip .venv
+  site_dir=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+  base_site=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+  echo "import site; site.addsitedir('$base_site')" >"$site_dir/_lcvn_bench_shared_env.pth"
+  # The shared environment's commands (pytest, ruff, mypy, ...), run by this clone's interpreter.
+  for f in "$venv"/bin/*; do
+    name=$(basename "$f")
+    case "$name" in python*|pip*|activate*|Activate*|lcvn-bench) continue ;; esac
+    if head -c2 "$f" | grep -q '#!'; then
+      { echo "#!$PWD/.venv/bin/python"; tail -n +2 "$f"; } >".venv/bin/$name"
+      chmod +x ".venv/bin/$name"
+    else
+      ln -s "$f" ".venv/bin/$name"
+    fi
+  done
+  echo "$venv" >.venv/.lcvn-base
+fi
+"$venv/bin/pip" --python .venv/bin/python install -q --no-deps --no-build-isolation -e . >/dev/null
 
 if [ "${1:-}" = "--label-studio" ]; then
   lsv="$CACHE/label-studio-1.23.2"

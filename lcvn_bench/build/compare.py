@@ -40,8 +40,13 @@ def table_digest(path: Path, drop: tuple[str, ...] = ()) -> str:
     return sha256_bytes(sink.getvalue().to_pybytes())
 
 
-def output_digests(workdir: str | Path, dirs: tuple[str, ...] = STAGE_DIRS) -> dict[str, str]:
-    """relative path -> content digest for every output file of the given stage folders."""
+def output_digests(
+    workdir: str | Path, dirs: tuple[str, ...] = STAGE_DIRS, volatile: tuple[str, ...] = VOLATILE_COLUMNS
+) -> dict[str, str]:
+    """relative path -> content digest for every output file of the given stage folders.
+
+    ``volatile`` columns are left out of table digests; pass ``()`` when the clock was pinned with
+    SOURCE_DATE_EPOCH, so that every column is compared."""
     root = Path(workdir)
     out: dict[str, str] = {}
     for d in dirs:
@@ -57,6 +62,6 @@ def output_digests(workdir: str | Path, dirs: tuple[str, ...] = STAGE_DIRS) -> d
             ):
                 continue
             out[rel.as_posix()] = (
-                table_digest(f, VOLATILE_COLUMNS) if f.suffix == ".parquet" else sha256_bytes(f.read_bytes())
+                table_digest(f, volatile) if f.suffix == ".parquet" else sha256_bytes(f.read_bytes())
             )
     return out
