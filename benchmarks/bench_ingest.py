@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import resource
 import subprocess
 import sys
 import tempfile
@@ -121,9 +120,14 @@ def run_baseline(bag: Path) -> dict:
     return {"seconds": dt, "frames": len(frames), "t_ns": times, "xy": xy, "yaw": yaw.tolist()}
 
 
-def _rss_mib() -> float:
+def _rss_mib(field: str = "VmRSS") -> float:
+    """Resident memory of this process (VmRSS) or its peak (VmHWM), MiB.
+
+    VmHWM belongs to the process image and starts afresh at exec, unlike getrusage's ru_maxrss,
+    which Linux carries over from the parent through fork + exec (and so would report the parent's
+    size whenever that is larger)."""
     for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(f"{field}:"):
             return int(line.split()[1]) / 1024
     return float("nan")
 
@@ -138,7 +142,7 @@ def _child(method: str, bag: str) -> None:
     fn = run_ingester if method == "ingester" else run_baseline
     start_rss = _rss_mib()
     out = fn(Path(bag))
-    out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out["peak_rss_mib"] = _rss_mib("VmHWM")
     out["growth_mib"] = out["peak_rss_mib"] - start_rss
     print(json.dumps(out))
 
