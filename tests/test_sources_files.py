@@ -17,7 +17,6 @@ from lcvn_bench.ingest.pipeline import ingest_recording
 from lcvn_bench.rawformats.go_stanford import write_go_stanford_folder
 from lcvn_bench.rawformats.recon import write_not_hdf5, write_recon_hdf5
 from lcvn_bench.rawformats.ros import encode_jpeg
-from lcvn_bench.sources.go_stanford import restricted_load
 
 
 def _rows(n=88):
@@ -123,12 +122,15 @@ class _Evil:
         return (print, ("pwned",))
 
 
-def test_restricted_unpickler_allows_arrays_refuses_code():
-    ok = restricted_load(
-        pickle.dumps({"position": np.zeros((3, 2)), "yaw": np.ones(3, np.float32), "n": [1, 2.0]})
-    )
-    assert ok["position"].shape == (3, 2) and ok["yaw"].dtype == np.float32
-    for proto in (2, 5):
-        assert restricted_load(pickle.dumps(np.arange(4), protocol=proto)).tolist() == [0, 1, 2, 3]
-    with pytest.raises(pickle.UnpicklingError, match="refusing"):
-        restricted_load(pickle.dumps(_Evil()))
+def test_go_stanford_pickle_goes_through_the_restricted_unpickler(tmp_path):
+    xy, yaw = _rows(12)
+    folder = write_go_stanford_folder(tmp_path / "no3vc_1", FlatFrames(12, 160, 120), xy, yaw)
+    data = {"position": xy, "yaw": yaw.astype(np.float32)}  # float32 arrays load fine
+    (folder / "traj_data.pkl").write_bytes(pickle.dumps(data, protocol=2))
+    trajs, _ = ingest_recording(folder, "go_stanford")
+    assert np.allclose(trajs[0].yaw_rad, yaw[: len(trajs[0])], atol=1e-6)
+    (folder / "traj_data.pkl").write_bytes(pickle.dumps(_Evil()))
+    with pytest.raises(
+        SourceError, match=r"traj_data\.pkl: refusing to load pickle global 'builtins\.print'"
+    ):
+        ingest_recording(folder, "go_stanford")

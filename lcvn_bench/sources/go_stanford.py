@@ -7,58 +7,20 @@ A folder without ``traj_data.pkl`` is reported and skipped. Ids: the folder name
 
 from __future__ import annotations
 
-import io
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from lcvn_bench.errors import SourceError
 from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.images import FrameError, process_jpeg
+from lcvn_bench.safepickle import safe_load
 from lcvn_bench.sources.base import Samples, synthetic_times
 from lcvn_bench.sources.custom_bag import frame_spec
 from lcvn_bench.sources.specs import SPECS, TRAJ_PICKLE
 
 SPEC = SPECS["go_stanford"]
-
-_ALLOWED = {
-    ("numpy", "ndarray"),
-    ("numpy", "dtype"),
-    ("numpy.core.multiarray", "_reconstruct"),
-    ("numpy.core.multiarray", "scalar"),
-    ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy._core.multiarray", "scalar"),
-    ("numpy.core.numeric", "_frombuffer"),
-    ("numpy._core.numeric", "_frombuffer"),
-    ("_codecs", "encode"),
-    ("builtins", "dict"),
-    ("builtins", "list"),
-    ("builtins", "tuple"),
-    ("builtins", "set"),
-    ("builtins", "frozenset"),
-    ("builtins", "bytearray"),
-    ("builtins", "complex"),
-    ("builtins", "slice"),
-    ("builtins", "range"),
-}
-
-
-class RestrictedUnpickler(pickle.Unpickler):
-    """Unpickler that resolves only numpy array reconstruction and builtin containers."""
-
-    def find_class(self, module: str, name: str) -> Any:
-        if (module, name) in _ALLOWED:
-            return super().find_class(module, name)
-        if module == "numpy" and name in np.sctypeDict:  # numpy scalar types (float64, ...)
-            return super().find_class(module, name)
-        raise pickle.UnpicklingError(f"refusing to load {module}.{name} (only numpy arrays and builtins)")
-
-
-def restricted_load(data: bytes) -> Any:
-    return RestrictedUnpickler(io.BytesIO(data)).load()
 
 
 def frame_files(folder: Path) -> list[Path]:
@@ -87,10 +49,7 @@ class GoStanfordReader:
             raise SourceError(
                 f"{folder}: no {TRAJ_PICKLE} next to the frames", hint="folder skipped; re-extract it"
             )
-        try:
-            data = restricted_load(pkl.read_bytes())
-        except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, ImportError) as exc:
-            raise SourceError(f"{pkl}: not a loadable trajectory pickle ({exc})") from None
+        data = safe_load(pkl)  # SourceError naming the file for a forbidden global or a corrupt pickle
         if not isinstance(data, dict) or "position" not in data or "yaw" not in data:
             raise SourceError(f"{pkl}: expected a dict with 'position' and 'yaw'")
         pos = np.asarray(data["position"], dtype=np.float64)
