@@ -192,6 +192,28 @@ def scatter_svg(g: Group) -> str:
     return "".join(parts)
 
 
+def _paper_table(head: list[str], table: Any, headline: Any, fmt: str) -> str:
+    """One sortable table of published rows: (method, k, values), the paper's selection in bold."""
+    rows = []
+    for method, k, vals in table:
+        label = escape(method)
+        if (method, k) in headline:
+            label = f"<strong>{label}</strong>"
+        tds = [
+            f'<td class="text" data-v="{escape(method, quote=True)}">{label}</td>',
+            f'<td data-v="{k}">{k}</td>',
+        ]
+        tds += [f'<td data-v="{v!r}">{fmt.format(v)}</td>' for v in vals]
+        rows.append("<tr>" + "".join(tds) + "</tr>")
+    return (
+        '<table class="sortable paper-table"><thead><tr>'
+        + "".join(head)
+        + "</tr></thead><tbody>\n"
+        + "\n".join(rows)
+        + "\n</tbody></table>"
+    )
+
+
 def _paper_html() -> str:
     data = paper_rows()
     out = [
@@ -207,46 +229,12 @@ def _paper_html() -> str:
     head = [_th("Method (paper)", False), _th("k", True)]
     for s in TABLE1_SPLITS:
         head += [_th(f"{s} ATE", True), _th(f"{s} RPE", True), _th(f"{s} SR", True)]
-    rows = []
-    for method, k, vals in TABLE1:
-        label = escape(method)
-        if (method, k) in TABLE1_HEADLINE:
-            label = f"<strong>{label}</strong>"
-        tds = [
-            f'<td class="text" data-v="{escape(method, quote=True)}">{label}</td>',
-            f'<td data-v="{k}">{k}</td>',
-        ]
-        tds += [f'<td data-v="{v!r}">{v:.2f}</td>' for v in vals]
-        rows.append("<tr>" + "".join(tds) + "</tr>")
-    out.append(
-        '<table class="sortable paper-table"><thead><tr>'
-        + "".join(head)
-        + "</tr></thead><tbody>\n"
-        + "\n".join(rows)
-        + "\n</tbody></table>"
-    )
+    out.append(_paper_table(head, TABLE1, TABLE1_HEADLINE, "{:.2f}"))
     out.append(
         f"<h3>Paper Table 2 (tab:frame_generation): imagination on {escape(TABLE2_SPLIT)}, as reported</h3>"
     )
     head = [_th("Method (paper)", False), _th("k", True), *(_th(m, True) for m in TABLE2_METRICS)]
-    rows = []
-    for method, k, vals in TABLE2:
-        label = escape(method)
-        if (method, k) in TABLE2_HEADLINE:
-            label = f"<strong>{label}</strong>"
-        tds = [
-            f'<td class="text" data-v="{escape(method, quote=True)}">{label}</td>',
-            f'<td data-v="{k}">{k}</td>',
-        ]
-        tds += [f'<td data-v="{v!r}">{v:.3f}</td>' for v in vals]
-        rows.append("<tr>" + "".join(tds) + "</tr>")
-    out.append(
-        '<table class="sortable paper-table"><thead><tr>'
-        + "".join(head)
-        + "</tr></thead><tbody>\n"
-        + "\n".join(rows)
-        + "\n</tbody></table>"
-    )
+    out.append(_paper_table(head, TABLE2, TABLE2_HEADLINE, "{:.3f}"))
     out.append("</section>")
     return "\n".join(out)
 
