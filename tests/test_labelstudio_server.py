@@ -17,7 +17,7 @@ import pyarrow as pa
 import pytest
 from verify_data import SEGMENT_IDS, choice, instructions_rows, textarea, write_inputs
 
-from lcvn_bench.records import STYLES
+from lcvn_bench.records import SPLITS, STYLES
 from lcvn_bench.tables import INSTRUCTIONS, read_table, write_table
 from lcvn_bench.verify.client import Server, pull_reviews, push_for_review
 from lcvn_bench.verify.config import LabelStudioConfig
@@ -231,3 +231,35 @@ def test_personal_access_token_works_and_stays_hidden(ls_env, tmp_path) -> None:
         assert pat[:-4] not in str(err.value)
     finally:
         tokens.blacklist(refresh=pat)
+
+
+def test_build_dataset_with_label_studio_review(ls_env, tmp_path, monkeypatch) -> None:
+    """build-dataset --verify labelstudio: the build pushes its drafts; a reviewer accepts one task;
+    re-running from the verify stage pulls it, and --require-verified exports just that sub-scene."""
+    from lcvn_bench.build.pipeline import run_build
+    from lcvn_bench.build.stages import BuildConfig
+    from lcvn_bench.dataset.rows import iter_export_rows
+
+    title = f"lcvn-build-{uuid.uuid4().hex[:8]}"
+    for name, value in (("URL", ls_env["url"]), ("TOKEN", ls_env["token"]), ("ROOT", ls_env["root"])):
+        monkeypatch.setenv(f"LCVN_BENCH_LS_{name}", value)
+    monkeypatch.setenv("LCVN_BENCH_LS_PROJECT", title)
+    wd = tmp_path / "build"
+    config = dict(out=str(wd), demo=True, demo_max_duration_s=5.0, verify="labelstudio")
+    first = {s.name: s for s in run_build(BuildConfig(**config, until="verify")).stages}
+    push = first["verify"].counts["push"]
+    assert push["project_title"] == title and push["created"] > 0
+    assert first["verify"].counts["verified"] == 0  # nothing reviewed yet: every row is a draft
+
+    server = Server(LabelStudioConfig(url=ls_env["url"], token=ls_env["token"], project_title=title))
+    tasks = list(server.iter_tasks(push["project_id"]))
+    assert len(tasks) == push["created"]
+    reviewed = tasks[0]["data"]["segment_id"]
+    server.client.annotations.create(id=tasks[0]["id"], result=[choice(s, "accept") for s in STYLES])
+
+    run_build(BuildConfig(**config, from_stage="verify", require_verified=True))
+    rows = _rows(wd / "04_verified" / "instructions.parquet")
+    assert {s: rows[(reviewed, s)]["status"] for s in STYLES} == dict.fromkeys(STYLES, "accepted")
+    assert sum(r["status"] == "accepted" for r in rows.values()) == len(STYLES)
+    exported = [r["id"] for sp in SPLITS for r in iter_export_rows(wd / "06_dataset", sp, columns=["id"])]
+    assert exported == [reviewed]

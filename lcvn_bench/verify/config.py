@@ -23,6 +23,7 @@ LABEL_CONFIG_VERSION = "review_v1"
 URL_ENV = ("LCVN_BENCH_LS_URL", "LABEL_STUDIO_URL")
 TOKEN_ENV = ("LCVN_BENCH_LS_TOKEN", "LABEL_STUDIO_API_KEY")
 ROOT_ENV = ("LCVN_BENCH_LS_ROOT", "LABEL_STUDIO_LOCAL_FILES_DOCUMENT_ROOT")
+PROJECT_ENV = ("LCVN_BENCH_LS_PROJECT",)  # one review project per build, e.g. per dataset version
 
 DEFAULT_PROJECT_TITLE = "lcvn-bench instruction review"
 
@@ -53,8 +54,8 @@ class LabelStudioConfig:
         project_title: str | None = None,
         timeout_s: float | None = None,
     ) -> LabelStudioConfig:
-        """Options first, then LCVN_BENCH_LS_URL / LABEL_STUDIO_URL and LCVN_BENCH_LS_TOKEN /
-        LABEL_STUDIO_API_KEY."""
+        """Options first, then LCVN_BENCH_LS_URL / LABEL_STUDIO_URL, LCVN_BENCH_LS_TOKEN /
+        LABEL_STUDIO_API_KEY and LCVN_BENCH_LS_PROJECT (the project title)."""
         url = url or _first_env(URL_ENV)
         token = token or _first_env(TOKEN_ENV)
         if not url:
@@ -70,7 +71,7 @@ class LabelStudioConfig:
         return cls(
             url=url.rstrip("/"),
             token=token.strip(),
-            project_title=project_title or DEFAULT_PROJECT_TITLE,
+            project_title=project_title or _first_env(PROJECT_ENV) or DEFAULT_PROJECT_TITLE,
             timeout_s=timeout_s if timeout_s is not None else 60.0,
         )
 
