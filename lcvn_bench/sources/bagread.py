@@ -44,7 +44,27 @@ def _bag_error(path: Path, exc: BaseException) -> SourceError:
     return SourceError(f"{path}: not a readable bag ({text})", hint="check it with `lcvn-bench inspect`")
 
 
-class _NeededTypesBag:
+class _Bag:
+    """What both bag readers share: the small interface the source readers use around ``reader``."""
+
+    reader: Any
+
+    def __exit__(self, *exc: object) -> None:
+        self.reader.close()
+
+    @property
+    def connections(self) -> list[Any]:
+        return list(self.reader.connections)
+
+    @property
+    def start_time(self) -> int:
+        return int(self.reader.start_time)
+
+    def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
+        yield from self.reader.messages(connections=list(connections))
+
+
+class _NeededTypesBag(_Bag):
     """Plain rosbag1/rosbag2 reader with a type store limited to the needed connections."""
 
     def __init__(self, path: Path) -> None:
@@ -58,17 +78,6 @@ class _NeededTypesBag:
     def __enter__(self) -> _NeededTypesBag:
         self.reader.open()
         return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.reader.close()
-
-    @property
-    def connections(self) -> list[Any]:
-        return list(self.reader.connections)
-
-    @property
-    def start_time(self) -> int:
-        return int(self.reader.start_time)
 
     def prepare(self, needed: Sequence[Any]) -> None:
         from rosbags.interfaces import MessageDefinitionFormat
@@ -84,16 +93,13 @@ class _NeededTypesBag:
         store.register(typs)
         self.typestore = store
 
-    def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
-        yield from self.reader.messages(connections=list(connections))
-
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
         if self.is2:
             return self.typestore.deserialize_cdr(raw, msgtype)
         return self.typestore.deserialize_ros1(raw, msgtype)
 
 
-class _AnyBag:
+class _AnyBag(_Bag):
     """``AnyReader`` behind the small interface the readers use."""
 
     def __init__(self, path: Path) -> None:
@@ -117,22 +123,8 @@ class _AnyBag:
             self.reader.open()
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.reader.close()
-
-    @property
-    def connections(self) -> list[Any]:
-        return list(self.reader.connections)
-
-    @property
-    def start_time(self) -> int:
-        return int(self.reader.start_time)
-
     def prepare(self, needed: Sequence[Any]) -> None:
         pass
-
-    def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
-        yield from self.reader.messages(connections=list(connections))
 
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
         return self.reader.deserialize(raw, msgtype)
