@@ -29,6 +29,7 @@ from lcvn_bench.inspection.model import (
     utc_iso,
 )
 from lcvn_bench.inspection.render import render, render_recording, render_tree
+from lcvn_bench.lcvnfmt.common import frame_files
 from lcvn_bench.sources.specs import (
     SPECS,
     TRAJ_PICKLE,
@@ -82,9 +83,7 @@ def _is_ros2_dir(path: Path) -> bool:
 
 
 def _is_frames_dir(path: Path) -> bool:
-    return path.is_dir() and (
-        (path / TRAJ_PICKLE).is_file() or any(p.stem.isdigit() for p in path.glob("*.jpg"))
-    )
+    return path.is_dir() and ((path / TRAJ_PICKLE).is_file() or bool(frame_files(path)))
 
 
 def _layout(path: Path) -> tuple[str | None, str]:

@@ -1,9 +1,24 @@
 """Restricted pickle loading and numpy-1-compatible pickle writing for ``traj_data.pkl`` files.
 
-Released LCVN and GO Stanford pickles are downloaded data: a plain ``pickle.load`` runs whatever
-callable the file names. ``safe_load`` resolves only the globals needed to rebuild numpy arrays,
-numpy scalars and plain containers; any other global is refused before anything is called, and the
-error names the file and the global.
+Released LCVN and GO Stanford pickles are downloaded data. ``safe_load`` is safe by construction:
+
+* It runs the pure-Python unpickler with a dispatch table holding only data opcodes. INST, OBJ,
+  NEWOBJ, NEWOBJ_EX, EXT1/2/4, PERSID/BINPERSID and out-of-band buffers are refused by name.
+* A global resolves to one of *this module's own* constructors, never to the real numpy or builtin
+  callable, and nothing is ever imported (``sys.modules`` is the same after a load). The real
+  ``numpy.dtype.__setstate__``, ``ndarray.__setstate__`` and ``_codecs.encode`` are never called:
+  a dtype is built from its string form only, for plain numeric/bool kinds (no object, void,
+  structured, string or datetime dtypes), and the dtype state a pickle carries must equal
+  ``np.dtype(d.str)``'s own (byte order aside); an array is ``np.frombuffer`` over the exact number
+  of bytes the pickle holds, then copied; ``_codecs.encode`` accepts ``latin1`` only.
+* BUILD applies only to the arrays and dtypes being reconstructed, REDUCE calls only these
+  constructors, APPEND/SETITEM/ADDITEMS only touch real lists, dicts and sets.
+* Allocation is tied to the file: a read past the end of the data is an error before anything is
+  allocated, the opcode count is capped, the file size is capped (``MAX_PICKLE_BYTES``), and the
+  finished object is walked with a budget proportional to the file size (shared references cannot
+  expand into a billion-laughs structure downstream), a depth cap, and no cycles.
+* Any failure at all becomes one ``SourceError`` naming the file and the reason (the reader reports
+  the recording as failed, the rest of the tree goes on).
 
 ``safe_dumps`` writes pickles that numpy 1.x can read too: numpy 2 names its array constructor
 ``numpy._core.multiarray._reconstruct``, a module numpy 1.x does not have, while
@@ -16,64 +31,564 @@ from __future__ import annotations
 import importlib
 import io
 import pickle
+import struct
+from collections import OrderedDict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lcvn_bench.errors import SourceError
 
-#: (module, name) pairs ``safe_load`` resolves. Everything here only builds data: no I/O, no imports,
-#: no attribute access on arbitrary objects.
-ALLOWED_GLOBALS: frozenset[tuple[str, str]] = frozenset(
-    {
-        ("numpy.core.multiarray", "_reconstruct"),
-        ("numpy._core.multiarray", "_reconstruct"),
-        ("numpy.core.multiarray", "scalar"),
-        ("numpy._core.multiarray", "scalar"),
-        # pickle protocol 5 rebuilds contiguous arrays from a buffer
-        ("numpy.core.numeric", "_frombuffer"),
-        ("numpy._core.numeric", "_frombuffer"),
-        ("numpy", "ndarray"),
-        ("numpy", "dtype"),
-        # protocol 0-2 pickles spell bytes as _codecs.encode(text, "latin1")
-        ("_codecs", "encode"),
-        ("builtins", "set"),
-        ("builtins", "frozenset"),
-        ("builtins", "bytearray"),
-        ("builtins", "complex"),
-        ("builtins", "slice"),
-        ("collections", "OrderedDict"),
-        # Python 2 spellings of the same (old GO Stanford pickles)
-        ("__builtin__", "set"),
-        ("__builtin__", "frozenset"),
-        ("__builtin__", "bytearray"),
-        ("__builtin__", "complex"),
-    }
+#: Largest pickle ``safe_load`` reads. Released ``traj_data.pkl`` files are kilobytes to a few MB.
+MAX_PICKLE_BYTES = 64 * 1024 * 1024
+#: Most opcodes one pickle may run: each creates at most one object, so this bounds the memory of
+#: the Python objects a file can create (arrays are bytes read from the file, not counted here).
+MAX_OPCODES = 4_000_000
+#: The finished object may expand to at most this many bytes per byte of file (plus a floor), counted
+#: over every reference (a list holding one big list 1000 times counts it 1000 times).
+EXPANSION_PER_BYTE = 16
+EXPANSION_FLOOR = 1 << 20
+MAX_DEPTH = 64
+MAX_NDIM = 32
+#: dtype kinds an array or scalar may have: bool, signed/unsigned integer, float, complex.
+NUMERIC_KINDS = frozenset("biufc")
+
+
+class _Refused(Exception):
+    """Why a pickle is refused (turned into the one ``SourceError`` by ``safe_load``)."""
+
+
+class _PendingDtype:
+    """``numpy.dtype(spec)`` as a pickle builds it; BUILD may only set the byte order."""
+
+    __slots__ = ("built", "dtype")
+
+    def __init__(self, dtype: np.dtype[Any]) -> None:
+        self.dtype = dtype
+        self.built = False
+
+    def build(self, state: object) -> None:
+        if self.built:
+            raise _Refused("a dtype's state is set twice")
+        expected = self.dtype.__reduce__()[2]
+        if not isinstance(state, tuple) or len(state) != len(expected) or state[0] != expected[0]:
+            raise _Refused(f"dtype state {_short(state)} is not that of a plain {self.dtype.str} dtype")
+        order = state[1]
+        if state[2:] != expected[2:] or order not in ("<", ">", "|", "="):
+            raise _Refused(f"dtype state {_short(state)} differs from np.dtype({self.dtype.str!r})'s")
+        if order in ("<", ">") and self.dtype.itemsize > 1:
+            self.dtype = self.dtype.newbyteorder(order)
+        self.built = True
+
+
+class _PendingArray:
+    """``numpy.core.multiarray._reconstruct(ndarray, ...)``: an array waiting for its BUILD state."""
+
+    __slots__ = ("array",)
+
+    def __init__(self) -> None:
+        self.array: np.ndarray[Any, Any] | None = None
+
+    def build(self, state: object) -> None:
+        if self.array is not None:
+            raise _Refused("an array's state is set twice")
+        if not isinstance(state, tuple) or len(state) not in (4, 5):
+            raise _Refused(f"array state {_short(state)} is not (version, shape, dtype, fortran, data)")
+        if len(state) == 5:
+            if state[0] != 1:
+                raise _Refused(f"array state version {_short(state[0])} (expected 1)")
+            state = state[1:]
+        shape, dtype, fortran, data = state
+        if type(fortran) is not bool:
+            raise _Refused("array state: the Fortran-order flag is not a bool")
+        self.array = _array_from_bytes(data, dtype, shape, "F" if fortran else "C")
+
+
+def _short(obj: object) -> str:
+    text = repr(obj) if isinstance(obj, (tuple, str, bytes, int, float, type(None))) else type(obj).__name__
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _resolved_dtype(dtype: object) -> np.dtype[Any]:
+    if not isinstance(dtype, _PendingDtype):
+        raise _Refused(f"expected a numpy dtype, got {type(dtype).__name__}")
+    return dtype.dtype
+
+
+def _as_bytes(data: object, what: str) -> bytes:
+    # Python 2 pickles hold raw data as str (decoded with latin1 by this loader)
+    if isinstance(data, str):
+        try:
+            return data.encode("latin-1")
+        except UnicodeEncodeError as exc:
+            raise _Refused(f"{what}: text that is not latin1 bytes") from exc
+    if isinstance(data, (bytes, bytearray)):
+        return bytes(data)
+    raise _Refused(f"{what} is a {type(data).__name__}, expected raw bytes (object arrays are refused)")
+
+
+def _array_from_bytes(data: object, dtype: object, shape: object, order: object) -> np.ndarray[Any, Any]:
+    dt = _resolved_dtype(dtype)
+    if (
+        not isinstance(shape, tuple)
+        or len(shape) > MAX_NDIM
+        or not all(type(n) is int and n >= 0 for n in shape)
+    ):
+        raise _Refused(f"array shape {_short(shape)} is not a tuple of at most {MAX_NDIM} sizes >= 0")
+    if order not in ("C", "F"):
+        raise _Refused(f"array order {_short(order)} (expected 'C' or 'F')")
+    raw = _as_bytes(data, "array data")
+    count = 1
+    for n in shape:
+        count *= n
+    if count * dt.itemsize != len(raw):
+        raise _Refused(
+            f"array of shape {shape} {dt.str} needs {count * dt.itemsize} bytes, the pickle has {len(raw)}"
+        )
+    if count == 0:
+        return np.zeros(shape, dtype=dt)
+    flat = np.frombuffer(raw, dtype=dt, count=count)
+    return flat.reshape(shape, order=order).copy(order="K")
+
+
+# -- the constructors a pickle global resolves to ---------------------------------------------------
+
+
+class _NdarrayClass:
+    """Stands for ``numpy.ndarray`` in ``_reconstruct(ndarray, (0,), b'b')``; never instantiated."""
+
+
+_NDARRAY = _NdarrayClass()
+
+
+def _dtype(spec: object, align: object = False, copy: object = True) -> _PendingDtype:
+    # older numpy writes the flags as 0 / 1
+    flags_ok = all(type(f) in (bool, int) and f in (0, 1) for f in (align, copy))
+    if not isinstance(spec, str) or len(spec) > 8 or not flags_ok:
+        raise _Refused(
+            f"numpy.dtype{_short((spec, align, copy))}: only a dtype's short string form is allowed"
+        )
+    try:
+        dt = np.dtype(spec)
+    except (TypeError, ValueError) as exc:
+        raise _Refused(f"numpy.dtype({spec!r}) is not a dtype") from exc
+    if dt.kind not in NUMERIC_KINDS or dt.fields is not None or dt.subdtype is not None or dt.metadata:
+        raise _Refused(
+            f"dtype {spec!r} (kind {dt.kind!r}): only bool, integer, float and complex dtypes are allowed"
+        )
+    return _PendingDtype(dt)
+
+
+def _reconstruct(cls: object, shape: object, typecode: object) -> _PendingArray:
+    if cls is not _NDARRAY:
+        raise _Refused("_reconstruct of something other than numpy.ndarray")
+    if shape != (0,) or typecode not in (b"b", "b"):
+        raise _Refused(f"_reconstruct{_short((shape, typecode))} is not numpy's own call")
+    return _PendingArray()
+
+
+def _frombuffer(buf: object, dtype: object, shape: object, order: object) -> np.ndarray[Any, Any]:
+    return _array_from_bytes(buf, dtype, shape, order)
+
+
+def _scalar(dtype: object, data: object = None) -> Any:
+    dt = _resolved_dtype(dtype)
+    raw = _as_bytes(data, "numpy scalar data")
+    if len(raw) != dt.itemsize:
+        raise _Refused(f"numpy scalar {dt.str} needs {dt.itemsize} bytes, the pickle has {len(raw)}")
+    return np.frombuffer(raw, dtype=dt, count=1)[0].copy()
+
+
+def _encode(text: object, encoding: object = None) -> bytes:
+    # pickle protocols 0-2 spell bytes as _codecs.encode(text, "latin1"); nothing else is accepted
+    if not isinstance(text, str) or encoding not in ("latin1", "latin-1"):
+        raise _Refused(f"_codecs.encode{_short((text, encoding))}: only latin1 text is allowed")
+    return _as_bytes(text, "_codecs.encode text")
+
+
+def _items(arg: object, what: str) -> list[Any] | tuple[Any, ...]:
+    if not isinstance(arg, (list, tuple)):
+        raise _Refused(f"{what}() of a {type(arg).__name__}, expected a list")
+    return arg
+
+
+def _set(items: object = ()) -> set[Any]:
+    return set(_items(items, "set"))
+
+
+def _frozenset(items: object = ()) -> frozenset[Any]:
+    return frozenset(_items(items, "frozenset"))
+
+
+def _bytearray(data: object = b"", encoding: object = None) -> bytearray:
+    # never bytearray(n): that allocates n bytes the file does not hold
+    if isinstance(data, str):
+        return bytearray(_encode(data, encoding))
+    if isinstance(data, bytes) and encoding is None:
+        return bytearray(data)
+    raise _Refused(f"bytearray() of a {type(data).__name__}: only bytes are allowed")
+
+
+def _bytes(*args: object) -> bytes:
+    # protocols 0-2 write b"" as bytes() (non-empty bytes go through _codecs.encode)
+    if args:
+        raise _Refused("bytes() with arguments: only the empty bytes() is allowed")
+    return b""
+
+
+def _complex(real: object = 0.0, imag: object = 0.0) -> complex:
+    if type(real) not in (int, float) or type(imag) not in (int, float):
+        raise _Refused("complex() of something other than two numbers")
+    return complex(float(real), float(imag))  # type: ignore[arg-type]
+
+
+def _ordered_dict(pairs: object = ()) -> OrderedDict[Any, Any]:
+    out: OrderedDict[Any, Any] = OrderedDict()
+    for pair in _items(pairs, "OrderedDict"):
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise _Refused("OrderedDict() of something other than (key, value) pairs")
+        out[pair[0]] = pair[1]
+    return out
+
+
+#: (module, name) -> what a pickle gets for it. Nothing here is the real callable.
+GLOBALS: dict[tuple[str, str], Any] = {
+    ("numpy.core.multiarray", "_reconstruct"): _reconstruct,
+    ("numpy._core.multiarray", "_reconstruct"): _reconstruct,
+    ("numpy.core.multiarray", "scalar"): _scalar,
+    ("numpy._core.multiarray", "scalar"): _scalar,
+    # pickle protocol 5 rebuilds contiguous arrays from a buffer
+    ("numpy.core.numeric", "_frombuffer"): _frombuffer,
+    ("numpy._core.numeric", "_frombuffer"): _frombuffer,
+    ("numpy", "ndarray"): _NDARRAY,
+    ("numpy", "dtype"): _dtype,
+    ("_codecs", "encode"): _encode,
+    ("builtins", "set"): _set,
+    ("builtins", "frozenset"): _frozenset,
+    ("builtins", "bytearray"): _bytearray,
+    ("builtins", "complex"): _complex,
+    ("builtins", "bytes"): _bytes,
+    ("collections", "OrderedDict"): _ordered_dict,
+    # Python 2 spellings of the same (old GO Stanford pickles)
+    ("__builtin__", "set"): _set,
+    ("__builtin__", "frozenset"): _frozenset,
+    ("__builtin__", "bytearray"): _bytearray,
+    ("__builtin__", "complex"): _complex,
+    ("__builtin__", "bytes"): _bytes,
+}
+#: The (module, name) pairs a pickle may name.
+ALLOWED_GLOBALS: frozenset[tuple[str, str]] = frozenset(GLOBALS)
+_CALLABLE = frozenset(id(v) for v in GLOBALS.values() if v is not _NDARRAY)
+
+
+# -- the unpickler ----------------------------------------------------------------------------------
+
+_OPCODE_NAMES: dict[int, str] = {
+    getattr(pickle, n)[0]: n
+    for n in dir(pickle)
+    if n.isupper() and isinstance(getattr(pickle, n), bytes) and len(getattr(pickle, n)) == 1
+}
+#: Opcodes that only build data. Everything else (INST, OBJ, NEWOBJ, NEWOBJ_EX, EXT1/2/4, PERSID,
+#: BINPERSID, NEXT_BUFFER, READONLY_BUFFER) is refused by name.
+_DATA_OPCODES = frozenset(
+    [
+        "PROTO",
+        "FRAME",
+        "STOP",
+        "MARK",
+        "POP",
+        "POP_MARK",
+        "DUP",
+        "NONE",
+        "NEWTRUE",
+        "NEWFALSE",
+        "INT",
+        "BININT",
+        "BININT1",
+        "BININT2",
+        "LONG",
+        "LONG1",
+        "LONG4",
+        "FLOAT",
+        "BINFLOAT",
+        "STRING",
+        "BINSTRING",
+        "SHORT_BINSTRING",
+        "UNICODE",
+        "BINUNICODE",
+        "SHORT_BINUNICODE",
+        "BINUNICODE8",
+        "BINBYTES",
+        "SHORT_BINBYTES",
+        "BINBYTES8",
+        "BYTEARRAY8",
+        "EMPTY_LIST",
+        "APPEND",
+        "APPENDS",
+        "LIST",
+        "EMPTY_TUPLE",
+        "TUPLE",
+        "TUPLE1",
+        "TUPLE2",
+        "TUPLE3",
+        "EMPTY_DICT",
+        "DICT",
+        "SETITEM",
+        "SETITEMS",
+        "EMPTY_SET",
+        "ADDITEMS",
+        "FROZENSET",
+        "GET",
+        "BINGET",
+        "LONG_BINGET",
+        "PUT",
+        "BINPUT",
+        "LONG_BINPUT",
+        "MEMOIZE",
+        "GLOBAL",
+        "STACK_GLOBAL",
+        "REDUCE",
+        "BUILD",
+    ]
 )
 
 
-class _RestrictedUnpickler(pickle.Unpickler):
-    def __init__(self, file: io.BufferedIOBase, name: str) -> None:
-        super().__init__(file, fix_imports=True, encoding="latin1")
+class _BoundedReader:
+    """The pickle's bytes; a read past the end fails before anything of that size is allocated."""
+
+    def __init__(self, data: bytes) -> None:
+        self._buf = io.BytesIO(data)
+        self._size = len(data)
+
+    def left(self) -> int:
+        return self._size - self._buf.tell()
+
+    def read(self, n: int = -1) -> bytes:
+        if n > self.left():
+            raise _Refused(f"truncated: an opcode wants {n} bytes, {self.left()} are left")
+        return self._buf.read(n)
+
+    def readinto(self, b: bytearray) -> int:
+        if len(b) > self.left():
+            raise _Refused(f"truncated: an opcode wants {len(b)} bytes, {self.left()} are left")
+        return self._buf.readinto(b)
+
+    def readline(self) -> bytes:
+        return self._buf.readline()
+
+
+class _OpcodeTable(dict[int, Callable[[Any], None]]):
+    def __missing__(self, code: int) -> Callable[[Any], None]:
+        name = _OPCODE_NAMES.get(code)
+        if name is None:
+            raise _Refused(f"byte 0x{code:02x} is not a pickle opcode")
+        raise _Refused(f"opcode {name} is not allowed in a data pickle")
+
+
+# The pure-Python unpickler: its opcode table can be replaced, and its memo is a dict (the C one
+# allocates an array as large as the biggest memo index a file names).
+_PyUnpickler: Any = pickle._Unpickler
+
+
+class _SafeUnpickler(_PyUnpickler):
+    def __init__(self, reader: _BoundedReader, name: str) -> None:
+        super().__init__(reader, fix_imports=False, encoding="latin1")
         self._name = name
+        self._ops = 0
 
     def find_class(self, module: str, name: str) -> Any:
-        if (module, name) not in ALLOWED_GLOBALS:
+        try:
+            return GLOBALS[(module, name)]
+        except (KeyError, TypeError):
             raise SourceError(
                 f"{self._name}: refusing to load pickle global '{module}.{name}' "
                 "(only numpy arrays, numpy scalars and plain containers are allowed)",
                 hint="this file is not a plain data pickle; do not load it with pickle.load either",
-            )
-        return super().find_class(module, name)
+            ) from None
 
     def persistent_load(self, pid: Any) -> Any:
-        raise SourceError(f"{self._name}: refusing pickle persistent id {pid!r}")
+        raise _Refused("persistent ids are not allowed")
+
+    def op_reduce(self) -> None:
+        args = self.stack.pop()
+        func = self.stack[-1]
+        if id(func) not in _CALLABLE or type(args) is not tuple:
+            raise _Refused(f"REDUCE calls a {type(func).__name__}, not one of the allowed constructors")
+        self.stack[-1] = func(*args)
+
+    def op_build(self) -> None:
+        state = self.stack.pop()
+        target = self.stack[-1]
+        if not isinstance(target, (_PendingArray, _PendingDtype)):
+            raise _Refused(f"BUILD on a {type(target).__name__} (only arrays and dtypes take a state)")
+        target.build(state)
+
+    def _target(self, kinds: tuple[type, ...], what: str) -> Any:
+        target = self.stack[-1]
+        if type(target) not in kinds:
+            raise _Refused(f"{what} on a {type(target).__name__}")
+        return target
+
+    def op_append(self) -> None:
+        value = self.stack.pop()
+        self._target((list,), "APPEND").append(value)
+
+    def op_appends(self) -> None:
+        items = self.pop_mark()
+        self._target((list,), "APPENDS").extend(items)
+
+    def op_setitem(self) -> None:
+        value = self.stack.pop()
+        key = self.stack.pop()
+        self._target((dict, OrderedDict), "SETITEM")[key] = value
+
+    def op_setitems(self) -> None:
+        items = self.pop_mark()
+        target = self._target((dict, OrderedDict), "SETITEMS")
+        if len(items) % 2:
+            raise _Refused("SETITEMS with an odd number of items")
+        for i in range(0, len(items), 2):
+            target[items[i]] = items[i + 1]
+
+    def op_additems(self) -> None:
+        items = self.pop_mark()
+        self._target((set,), "ADDITEMS").update(items)
+
+    def op_bytearray8(self) -> None:
+        # the stock handler allocates bytearray(n) before reading; here the read comes first and
+        # fails when the file (or the current frame) holds fewer than n bytes
+        (n,) = struct.unpack("<Q", self.read(8))
+        data = self.read(n)
+        if len(data) != n:
+            raise _Refused(f"truncated: BYTEARRAY8 of {n} bytes, {len(data)} are left")
+        self.append(bytearray(data))
+
+
+def _counted(handler: Callable[[Any], None]) -> Callable[[Any], None]:
+    def run(self: Any) -> None:
+        self._ops += 1
+        if self._ops > MAX_OPCODES:
+            raise _Refused(f"more than {MAX_OPCODES} opcodes")
+        handler(self)
+
+    return run
+
+
+def _opcode_table() -> _OpcodeTable:
+    own = {
+        "REDUCE": _SafeUnpickler.op_reduce,
+        "BUILD": _SafeUnpickler.op_build,
+        "APPEND": _SafeUnpickler.op_append,
+        "APPENDS": _SafeUnpickler.op_appends,
+        "SETITEM": _SafeUnpickler.op_setitem,
+        "SETITEMS": _SafeUnpickler.op_setitems,
+        "ADDITEMS": _SafeUnpickler.op_additems,
+        "BYTEARRAY8": _SafeUnpickler.op_bytearray8,
+    }
+    table = _OpcodeTable()
+    for name in _DATA_OPCODES:
+        code = getattr(pickle, name)[0]
+        table[code] = _counted(own.get(name) or _PyUnpickler.dispatch[code])
+    return table
+
+
+_SafeUnpickler.dispatch = _opcode_table()
+
+
+class _Finish:
+    """Replace the pending arrays/dtypes by what they built; refuse anything else, cycles, and
+    structures that expand (over every reference) past the budget."""
+
+    def __init__(self, budget: int) -> None:
+        self.left = budget
+        self.budget = budget
+        self.open: set[int] = set()
+
+    def spend(self, n: int) -> None:
+        self.left -= n
+        if self.left < 0:
+            raise _Refused(
+                f"the data expands to more than {self.budget} bytes over its references "
+                f"({EXPANSION_PER_BYTE}x the file size), e.g. one list shared many times"
+            )
+
+    def key(self, k: object, depth: int) -> None:
+        self.spend(8)
+        if depth > MAX_DEPTH:
+            raise _Refused(f"nested deeper than {MAX_DEPTH} levels")
+        if type(k) is tuple:
+            for v in k:
+                self.key(v, depth + 1)
+        elif k is not None and type(k) not in (bool, int, float, complex, str, bytes):
+            if not isinstance(k, np.generic):
+                raise _Refused(f"a {type(k).__name__} as a dict key or set item")
+        elif isinstance(k, (str, bytes)):
+            self.spend(len(k))
+
+    def value(self, obj: Any, depth: int) -> Any:
+        self.spend(8)
+        if depth > MAX_DEPTH:
+            raise _Refused(f"nested deeper than {MAX_DEPTH} levels")
+        kind = type(obj)
+        if obj is None or kind in (bool, float, complex):
+            return obj
+        if kind is int:
+            self.spend(obj.bit_length() // 8)
+            return obj
+        if kind in (str, bytes, bytearray):
+            self.spend(len(obj))
+            return obj
+        if kind is _PendingArray:
+            if obj.array is None:
+                raise _Refused("an array never received its state (BUILD)")
+            self.spend(obj.array.nbytes)
+            return obj.array
+        if kind is _PendingDtype:
+            return obj.dtype
+        if kind is np.ndarray:  # from _frombuffer: a fresh numeric array
+            self.spend(obj.nbytes)
+            return obj
+        if isinstance(obj, np.generic) and obj.dtype.kind in NUMERIC_KINDS:
+            return obj
+        if kind not in (list, tuple, dict, OrderedDict, set, frozenset):
+            raise _Refused(f"a {kind.__name__} where data was expected (a pickle global used as a value?)")
+        if id(obj) in self.open:
+            raise _Refused("a container holds itself (recursive structure)")
+        self.open.add(id(obj))
+        try:
+            if kind is list:
+                for i, v in enumerate(obj):
+                    obj[i] = self.value(v, depth + 1)
+            elif kind is tuple:
+                items = tuple(self.value(v, depth + 1) for v in obj)
+                if any(a is not b for a, b in zip(items, obj, strict=True)):
+                    obj = items
+            elif kind in (dict, OrderedDict):
+                for k in list(obj):
+                    self.key(k, depth + 1)
+                    obj[k] = self.value(obj[k], depth + 1)
+            else:
+                for k in obj:
+                    self.key(k, depth + 1)
+        finally:
+            self.open.discard(id(obj))
+        return obj
+
+
+def _one_line(text: str, limit: int = 240) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def safe_load(source: str | Path | bytes, *, name: str | None = None) -> Any:
-    """Unpickle a file path or bytes, allowing only numpy arrays/scalars and builtin containers.
+    """Unpickle a file path or bytes, allowing only numeric numpy arrays/scalars and builtin containers.
 
-    Raises ``SourceError`` naming the file (or ``name``) for a forbidden global, an unreadable file
-    or a truncated/corrupt pickle. Nothing named by a forbidden global is ever imported or called.
+    Raises ``SourceError`` (one line, naming the file or ``name``) for anything else: a forbidden
+    global or opcode, a dtype or array state numpy would not write, a truncated or corrupt file, a
+    file over ``MAX_PICKLE_BYTES``, data that expands past its budget. Nothing is imported, and no
+    callable other than this module's own constructors runs.
     """
     if isinstance(source, (bytes, bytearray, memoryview)):
         data = bytes(source)
@@ -82,22 +597,34 @@ def safe_load(source: str | Path | bytes, *, name: str | None = None) -> Any:
         path = Path(source)
         label = name or str(path)
         try:
+            size = path.stat().st_size
+            if size > MAX_PICKLE_BYTES:
+                raise SourceError(
+                    f"{label}: {size} bytes, larger than the {MAX_PICKLE_BYTES} a trajectory pickle may be",
+                    hint="this is not a traj_data.pkl; check the file",
+                )
             data = path.read_bytes()
         except OSError as exc:
             raise SourceError(f"{label}: cannot read ({exc.strerror or exc})") from exc
     if not data:
         raise SourceError(f"{label}: empty file, not a pickle")
+    if len(data) > MAX_PICKLE_BYTES:
+        raise SourceError(f"{label}: {len(data)} bytes, larger than the {MAX_PICKLE_BYTES} a pickle may be")
     try:
-        return _RestrictedUnpickler(io.BytesIO(data), label).load()
+        raw = _SafeUnpickler(_BoundedReader(data), label).load()
+        return _Finish(EXPANSION_PER_BYTE * len(data) + EXPANSION_FLOOR).value(raw, 0)
     except SourceError:
         raise
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError, KeyError) as exc:
+    except _Refused as exc:
         raise SourceError(
-            f"{label}: not a readable pickle ({type(exc).__name__}: {exc})",
+            f"{label}: refused: {_one_line(str(exc))}",
+            hint="this file is not a plain data pickle; do not load it with pickle.load either",
+        ) from None
+    except Exception as exc:
+        raise SourceError(
+            f"{label}: not a readable pickle ({type(exc).__name__}: {_one_line(str(exc))})",
             hint="the file is truncated or corrupt; re-download or re-export it",
-        ) from exc
-    except (AttributeError, ImportError, UnicodeDecodeError, OverflowError, MemoryError) as exc:
-        raise SourceError(f"{label}: not a readable pickle ({type(exc).__name__}: {exc})") from exc
+        ) from None
 
 
 def _numpy_multiarray() -> Any:

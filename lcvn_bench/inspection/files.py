@@ -9,6 +9,7 @@ import numpy as np
 
 from lcvn_bench.errors import SourceError
 from lcvn_bench.inspection.model import DatasetInfo, RecordingInfo
+from lcvn_bench.lcvnfmt.common import frame_files, frame_index
 from lcvn_bench.sources.specs import (
     RECON_IMAGES,
     RECON_POSITION,
@@ -93,14 +94,14 @@ def inspect_frames(path: Path, info: RecordingInfo) -> None:
     from lcvn_bench.safepickle import safe_load
 
     jpgs = [p for p in path.iterdir() if p.suffix.lower() == ".jpg"]
-    ints = [p for p in jpgs if p.stem.isdigit()]
+    ints = frame_files(path)
     info.frames = len(ints)
     info.message_count = len(ints)
     info.format = "frame folder (<i>.jpg + traj_data.pkl)"
-    odd = sorted(p.name for p in jpgs if not p.stem.isdigit())
+    odd = sorted(p.name for p in jpgs if frame_index(p.name) is None)
     if odd:
-        info.problems.append(f"{len(odd)} .jpg files not named <int>.jpg (e.g. {odd[0]})")
-    idx = sorted(int(p.stem) for p in ints)
+        info.problems.append(f"{len(odd)} .jpg files not named <int>.jpg (e.g. {odd[0]!a})")
+    idx = list(ints)
     if idx and idx != list(range(len(idx))):
         info.problems.append(f"frame numbers are not 0..{len(idx) - 1} without gaps")
     rate = SPECS["go_stanford"].native_rate_hz or 4.0

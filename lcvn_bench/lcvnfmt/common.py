@@ -12,6 +12,7 @@ all three styles, ``instruction_status``, ``source``, ``recording_id``, ...) do 
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 from lcvn_bench.sources.specs import TRAJ_PICKLE
 
@@ -28,16 +29,32 @@ FORMAT_VERSION = 1
 RATE_HZ = 4.0
 STEP_NS = 250_000_000
 
-_FRAME_RE = re.compile(r"^(0|[1-9][0-9]*)\.jpg$")
+#: The one rule for frame file names, used by every reader: ASCII digits without leading zeros
+#: (``[0-9]`` is ASCII-only, unlike ``str.isdigit``, which accepts ``²`` and then makes ``int`` fail).
+_FRAME_RE = re.compile(r"(0|[1-9][0-9]*)\.jpg")
 _MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
-_TARTAN_RE = re.compile(r"^\d{8}_heightmaps_")
-_TRAILING_INDEX_RE = re.compile(r"_\d+$")
+_TARTAN_RE = re.compile(r"^\d{8}_heightmaps_", re.ASCII)
+_TRAILING_INDEX_RE = re.compile(r"_\d+$", re.ASCII)
 
 
 def frame_index(name: str) -> int | None:
-    """The frame index of a canonical frame file name (``"12.jpg"`` -> 12), else None."""
-    m = _FRAME_RE.match(name)
+    """The frame index of a canonical frame file name (``"12.jpg"`` -> 12), else None.
+
+    ``"012.jpg"``, ``"².jpg"``, ``"1.jpg\\n"`` and ``"1.JPG"`` are not frame names (the official
+    loaders open ``f"{i}.jpg"`` for i = 0, 1, ...).
+    """
+    m = _FRAME_RE.fullmatch(name)
     return int(m.group(1)) if m else None
+
+
+def frame_files(folder: Path) -> dict[int, Path]:
+    """The frame files of a folder by index, in index order (``frame_index`` of each name)."""
+    out: dict[int, Path] = {}
+    for p in Path(folder).glob("*.jpg"):
+        i = frame_index(p.name)
+        if i is not None:
+            out[i] = p
+    return dict(sorted(out.items()))
 
 
 def infer_source(traj_id: str) -> str | None:

@@ -15,6 +15,7 @@ import numpy as np
 from lcvn_bench.errors import SourceError
 from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.images import FrameError, process_jpeg
+from lcvn_bench.lcvnfmt.common import frame_files as frame_files_by_index
 from lcvn_bench.safepickle import safe_load
 from lcvn_bench.sources.base import Samples, synthetic_times
 from lcvn_bench.sources.custom_bag import frame_spec
@@ -24,8 +25,8 @@ SPEC = SPECS["go_stanford"]
 
 
 def frame_files(folder: Path) -> list[Path]:
-    """``<i>.jpg`` files sorted by integer stem (the official loaders' order)."""
-    return sorted((p for p in folder.glob("*.jpg") if p.stem.isdigit()), key=lambda p: int(p.stem))
+    """``<i>.jpg`` files sorted by index (the official loaders' order), by the one frame-name rule."""
+    return list(frame_files_by_index(folder).values())
 
 
 @dataclass(frozen=True)
@@ -52,16 +53,19 @@ class GoStanfordReader:
         data = safe_load(pkl)  # SourceError naming the file for a forbidden global or a corrupt pickle
         if not isinstance(data, dict) or "position" not in data or "yaw" not in data:
             raise SourceError(f"{pkl}: expected a dict with 'position' and 'yaw'")
-        pos = np.asarray(data["position"], dtype=np.float64)
-        yaw = np.asarray(data["yaw"], dtype=np.float64)
+        try:
+            pos = np.asarray(data["position"], dtype=np.float64)
+            yaw = np.asarray(data["yaw"], dtype=np.float64)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise SourceError(f"{pkl}: 'position' / 'yaw' are not numeric arrays ({exc})") from None
         if yaw.ndim == 2 and yaw.shape[1] == 1:
             yaw = yaw[:, 0]  # some folders store yaw as (T, 1)
         if pos.ndim != 2 or pos.shape[1] != 2 or yaw.ndim != 1:
             raise SourceError(
                 f"{pkl}: position {pos.shape} / yaw {yaw.shape}, expected (T, 2) / (T,) or (T, 1)"
             )
-        files = frame_files(folder)
-        by_index = {int(f.stem): f for f in files}
+        by_index = frame_files_by_index(folder)
+        files = list(by_index.values())
         n = min(len(pos), len(yaw))
         spec = frame_spec(config)
         frames: list[bytes | None] = []

@@ -12,6 +12,7 @@ import re
 from pathlib import Path
 
 from lcvn_bench.errors import UsageError
+from lcvn_bench.lcvnfmt.common import frame_files
 from lcvn_bench.sources import go_stanford, huron, recon, scand, tartan_drive
 from lcvn_bench.sources._bagsource import BagSourceReader
 from lcvn_bench.sources.bagread import BAG_SUFFIXES, is_ros2_dir, norm_topic
@@ -82,7 +83,7 @@ def match_layout(
         return None, f"{path} does not exist"
     parent = path.parent.name
     if path.is_dir() and not is_ros2_dir(path):
-        jpgs = [p for p in path.glob("*.jpg") if p.stem.isdigit()]
+        jpgs = list(frame_files(path).values())
         if (path / TRAJ_PICKLE).is_file():
             return (
                 "go_stanford",
@@ -145,7 +146,7 @@ def scan_tree(
             if is_ros2_dir(d):
                 candidates.append(d)
                 continue
-            if (d / TRAJ_PICKLE).is_file() or any(p.stem.isdigit() for p in d.glob("*.jpg")):
+            if (d / TRAJ_PICKLE).is_file() or frame_files(d):
                 candidates.append(d)
             for f in sorted(d.iterdir()):
                 if f.is_file() and not f.name.startswith(".") and f.suffix in (*BAG_SUFFIXES, ".hdf5", ".h5"):

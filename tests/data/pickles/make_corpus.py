@@ -1,0 +1,378 @@
+"""Crafted ``traj_data.pkl`` files, each attacking one class of hole in a restricted unpickler.
+
+Run ``python tests/data/pickles/make_corpus.py`` to (re)write the ``*.pkl`` files and
+``MANIFEST.json`` next to this script; ``tests/test_safepickle.py`` checks the committed files are
+exactly what this script writes, then feeds every one through ``safe_load``, ``ingest``, ``inspect``
+and ``import-lcvn``. Every file is built opcode by opcode (nothing here unpickles anything), so the
+corpus does not depend on what the running Python or numpy would pickle.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+P2 = b"\x80\x02"
+P4 = b"\x80\x04"
+P5 = b"\x80\x05"
+
+
+def glob(module: str, name: str) -> bytes:
+    return b"c" + module.encode() + b"\n" + name.encode() + b"\n"
+
+
+def ustr(s: str) -> bytes:
+    b = s.encode()
+    return b"X" + struct.pack("<I", len(b)) + b
+
+
+def raw(b: bytes) -> bytes:
+    return b"C" + bytes([len(b)]) + b if len(b) < 256 else b"B" + struct.pack("<I", len(b)) + b
+
+
+def integer(n: int) -> bytes:
+    return b"J" + struct.pack("<i", n)
+
+
+def tup(*items: bytes) -> bytes:
+    return b"(" + b"".join(items) + b"t"
+
+
+def dtype(spec: str, state: bytes | None = None) -> bytes:
+    """numpy.dtype(spec, False, True) then BUILD with ``state`` (numpy's own state when None)."""
+    order = "|" if spec in ("b1", "u1", "i1", "O8", "V8") else "<"
+    flags = 63 if spec == "O8" else 0
+    if state is None:
+        state = tup(integer(3), ustr(order), b"N", b"N", b"N", integer(-1), integer(-1), integer(flags))
+    return glob("numpy", "dtype") + tup(ustr(spec), b"\x89", b"\x88") + b"R" + state + b"b"
+
+
+def array(dt: bytes, shape: tuple[int, ...], data: bytes, *, build: bool = True) -> bytes:
+    """numpy.core.multiarray._reconstruct(ndarray, (0,), b'b') then BUILD (1, shape, dtype, False, data)."""
+    head = (
+        glob("numpy.core.multiarray", "_reconstruct")
+        + tup(glob("numpy", "ndarray"), tup(integer(0)), raw(b"b"))
+        + b"R"
+    )
+    if not build:
+        return head
+    return head + tup(integer(1), tup(*(integer(n) for n in shape)), dt, b"\x89", data) + b"b"
+
+
+def traj(position: bytes, yaw: bytes | None = None, proto: bytes = P2) -> bytes:
+    """{'position': <position>, 'yaw': <yaw>} with a good (2,) float64 yaw unless given."""
+    if yaw is None:
+        yaw = array(dtype("f8"), (2,), raw(b"\x00" * 16))
+    return proto + b"}" + b"(" + ustr("position") + position + ustr("yaw") + yaw + b"u."
+
+
+GOOD_POS = array(dtype("f8"), (2, 2), raw(b"\x00" * 32))
+
+# name -> (class of hole, pickle bytes, words the one-line reason must contain)
+CORPUS: dict[str, tuple[str, bytes, str]] = {
+    # -- memory safety of the numpy reconstruction path --------------------------------------------
+    "object_dtype_flags_cleared": (
+        "object dtype whose state clears its flags: raw bytes become object pointers (SIGSEGV before)",
+        traj(
+            array(
+                dtype(
+                    "O8", tup(integer(3), ustr("|"), b"N", b"N", b"N", integer(-1), integer(-1), integer(0))
+                ),
+                (2, 2),
+                raw(b"\x41" * 32),
+            )
+        ),
+        "only bool, integer, float and complex",
+    ),
+    "float_dtype_state_sets_object_flags": (
+        "plain float dtype whose state claims object flags",
+        traj(
+            array(
+                dtype(
+                    "f8", tup(integer(3), ustr("<"), b"N", b"N", b"N", integer(-1), integer(-1), integer(63))
+                ),
+                (2, 2),
+                raw(b"\x41" * 32),
+            )
+        ),
+        "differs from np.dtype",
+    ),
+    "dtype_state_odd_itemsize": (
+        "dtype state with another element size and alignment",
+        traj(
+            array(
+                dtype(
+                    "f8", tup(integer(3), ustr("<"), b"N", b"N", b"N", integer(64), integer(64), integer(0))
+                ),
+                (2, 2),
+                raw(b"\x00" * 32),
+            )
+        ),
+        "differs from np.dtype",
+    ),
+    "dtype_state_bad_byteorder": (
+        "dtype state with an unknown byte order",
+        traj(
+            array(
+                dtype(
+                    "f8", tup(integer(3), ustr("x"), b"N", b"N", b"N", integer(-1), integer(-1), integer(0))
+                ),
+                (2, 2),
+                raw(b"\x00" * 32),
+            )
+        ),
+        "differs from np.dtype",
+    ),
+    "dtype_state_twice": (
+        "a second BUILD on the same dtype",
+        traj(
+            array(
+                dtype("f8")
+                + tup(integer(3), ustr("<"), b"N", b"N", b"N", integer(-1), integer(-1), integer(0))
+                + b"b",
+                (2, 2),
+                raw(b"\x00" * 32),
+            )
+        ),
+        "state is set twice",
+    ),
+    "void_dtype": (
+        "void dtype",
+        traj(array(dtype("V8"), (2, 2), raw(b"\x00" * 32))),
+        "only bool, integer, float and complex",
+    ),
+    "structured_dtype": (
+        "structured dtype",
+        traj(array(dtype("f8,i4"), (2,), raw(b"\x00" * 24))),
+        "only bool, integer, float and complex",
+    ),
+    "unicode_dtype": (
+        "string dtype",
+        traj(array(dtype("U3"), (2,), raw(b"\x00" * 24))),
+        "only bool, integer, float and complex",
+    ),
+    "datetime_dtype": (
+        "datetime dtype",
+        traj(array(dtype("M8"), (2,), raw(b"\x00" * 16))),
+        "only bool, integer, float and complex",
+    ),
+    "object_array_list_state": (
+        "array state holding a list of objects (an object array) instead of bytes",
+        traj(array(dtype("f8"), (2,), b"]" + b"(" + ustr("a") + ustr("b") + b"e")),
+        "object arrays are refused",
+    ),
+    "array_never_built": (
+        "array without its BUILD state",
+        traj(array(b"", (), b"", build=False)),
+        "never received its state",
+    ),
+    "array_size_lie": (
+        "shape claims 10^12 elements over 32 bytes (allocation from a declared size)",
+        traj(array(dtype("f8"), (1_000_000, 1_000_000), raw(b"\x00" * 32))),
+        "needs 8000000000000 bytes",
+    ),
+    "frombuffer_size_lie": (
+        "protocol-5 _frombuffer with a shape larger than its buffer",
+        traj(
+            glob("numpy.core.numeric", "_frombuffer")
+            + tup(raw(b"\x00" * 16), dtype("f8"), tup(integer(1 << 30), integer(2)), ustr("C"))
+            + b"R",
+            proto=P5,
+        ),
+        "needs 17179869184 bytes",
+    ),
+    "scalar_object_dtype": (
+        "numpy scalar of object dtype",
+        traj(GOOD_POS, glob("numpy.core.multiarray", "scalar") + tup(dtype("O8"), raw(b"\x41" * 8)) + b"R"),
+        "only bool, integer, float and complex",
+    ),
+    "reconstruct_other_class": (
+        "_reconstruct of a class other than ndarray (here: the dtype constructor)",
+        traj(
+            glob("numpy.core.multiarray", "_reconstruct")
+            + tup(glob("numpy", "dtype"), tup(integer(0)), raw(b"b"))
+            + b"R"
+        ),
+        "other than numpy.ndarray",
+    ),
+    # -- escapes through allow-listed callables ----------------------------------------------------
+    "codecs_unknown_codec": (
+        "_codecs.encode with an unknown codec (LookupError traceback before)",
+        traj(GOOD_POS, glob("_codecs", "encode") + tup(ustr("x"), ustr("no-such-codec")) + b"R"),
+        "only latin1",
+    ),
+    "codecs_imports_encodings_module": (
+        "_codecs.encode with a real codec not yet imported (imports encodings.*)",
+        traj(GOOD_POS, glob("_codecs", "encode") + tup(ustr("x"), ustr("cp1140")) + b"R"),
+        "only latin1",
+    ),
+    "codecs_rot13": (
+        "_codecs.encode with a str-to-str codec",
+        traj(GOOD_POS, glob("_codecs", "encode") + tup(ustr("x"), ustr("rot13")) + b"R"),
+        "only latin1",
+    ),
+    "build_on_function_defaults": (
+        "BUILD on an allow-listed function, rewriting its __defaults__ for the whole process",
+        P2
+        + glob("numpy.core.numeric", "_frombuffer")
+        + tup(b"N", b"}" + ustr("__defaults__") + tup(integer(1)) + b"s")
+        + b"b.",
+        "BUILD on a function",
+    ),
+    "build_on_dict": (
+        "BUILD on a plain dict (setstate / __dict__ update path)",
+        traj(GOOD_POS, b"}" + b"}" + b"b"),
+        "BUILD on a dict",
+    ),
+    "bytearray_alloc": (
+        "bytearray(n): a 35-byte pickle asking for 2 GB",
+        P2 + glob("builtins", "bytearray") + tup(integer(2_000_000_000)) + b"R.",
+        "only bytes are allowed",
+    ),
+    "bytearray8_alloc": (
+        "BYTEARRAY8 declaring 2 GB with no data (the stock handler allocates first)",
+        P5 + b"\x96" + struct.pack("<Q", 2_000_000_000) + b".",
+        "truncated",
+    ),
+    "binbytes8_alloc": (
+        "BINBYTES8 declaring 2^40 bytes",
+        P4 + b"\x8e" + struct.pack("<Q", 1 << 40) + b".",
+        "truncated",
+    ),
+    "frame_alloc": (
+        "FRAME declaring 2^40 bytes",
+        P4 + b"\x95" + struct.pack("<Q", 1 << 40) + b"N.",
+        "truncated",
+    ),
+    "set_of_int": (
+        "set(n) with an int (iteration / allocation from a number)",
+        P2 + glob("builtins", "set") + tup(integer(10**9)) + b"R.",
+        "expected a list",
+    ),
+    "shared_reference_bomb": (
+        "lists sharing references: 300 bytes that expand to 10^10 elements in np.asarray",
+        P2
+        + b"]q\x00("
+        + b"K\x00" * 100
+        + b"e"
+        + b"".join(b"]q" + bytes([i]) + b"(" + (b"h" + bytes([i - 1])) * 10 + b"e0" for i in range(1, 9))
+        + b"}("
+        + ustr("position")
+        + b"h\x08"
+        + ustr("yaw")
+        + b"h\x08"
+        + b"u.",
+        "expands to more than",
+    ),
+    "deep_nesting": (
+        "lists nested 10^4 deep (recursion in consumers)",
+        P2 + b"]" * 10_000 + b"a" * 9_999 + b".",
+        "nested deeper than",
+    ),
+    "recursive_list": ("a list that holds itself", P2 + b"]q\x00h\x00a.", "holds itself"),
+    "setitem_on_array": (
+        "SETITEM into a reconstructed array (mutates an array from the pickle)",
+        traj(GOOD_POS + integer(0) + integer(7) + b"s"),
+        "SETITEM on a",
+    ),
+    "appends_on_bytearray": (
+        "APPENDS on a bytearray (extend through attribute lookup)",
+        traj(GOOD_POS, glob("builtins", "bytearray") + tup(raw(b"ab")) + b"R" + b"(" + integer(1) + b"e"),
+        "APPENDS on a bytearray",
+    ),
+    "reduce_on_non_callable": ("REDUCE on a list", traj(GOOD_POS, b"]" + b")" + b"R"), "REDUCE calls a list"),
+    "pickle_global_as_value": (
+        "a pickle global stored as data",
+        traj(GOOD_POS, glob("numpy", "ndarray")),
+        "where data was expected",
+    ),
+    # -- refused before: a forbidden global, opcode or persistent id --------------------------------
+    "os_system_reduce": (
+        "os.system via __reduce__",
+        P2 + glob("posix", "system") + tup(ustr("touch /tmp/lcvn-pwned")) + b"R.",
+        "posix.system",
+    ),
+    "os_system_os_module": (
+        "os.system spelled os",
+        P2 + glob("os", "system") + tup(ustr("touch /tmp/lcvn-pwned")) + b"R.",
+        "os.system",
+    ),
+    "builtins_eval": ("eval", P2 + glob("builtins", "eval") + tup(ustr("1+1")) + b"R.", "builtins.eval"),
+    "builtins_getattr": (
+        "getattr on an allowed global",
+        P2 + glob("builtins", "getattr") + tup(glob("numpy", "dtype"), ustr("__subclasses__")) + b"R.",
+        "builtins.getattr",
+    ),
+    "functools_partial": (
+        "functools.partial",
+        P2 + glob("functools", "partial") + tup(glob("numpy", "dtype")) + b"R.",
+        "functools.partial",
+    ),
+    "copyreg_reconstructor": (
+        "copyreg._reconstructor",
+        P2
+        + glob("copyreg", "_reconstructor")
+        + tup(glob("numpy", "ndarray"), glob("builtins", "object"), b"N")
+        + b"R.",
+        "copyreg._reconstructor",
+    ),
+    "encodings_module_global": (
+        "a global naming an encodings.* module",
+        P2 + glob("encodings.cp1140", "Codec") + b".",
+        "encodings.cp1140.Codec",
+    ),
+    "numpy_load": (
+        "numpy.load (file I/O)",
+        P2 + glob("numpy", "load") + tup(ustr("/etc/passwd")) + b"R.",
+        "numpy.load",
+    ),
+    "masked_array": (
+        "an ndarray subclass",
+        P2 + glob("numpy.ma.core", "_mareconstruct") + b".",
+        "numpy.ma.core._mareconstruct",
+    ),
+    "stack_global_os_system": (
+        "STACK_GLOBAL naming os.system",
+        P4 + ustr("os") + ustr("system") + b"\x93" + tup(ustr("touch /tmp/lcvn-pwned")) + b"R.",
+        "os.system",
+    ),
+    "stack_global_non_str": (
+        "STACK_GLOBAL with a non-string name",
+        P4 + ustr("os") + integer(1) + b"\x93.",
+        "STACK_GLOBAL requires str",
+    ),
+    "inst_opcode": ("INST", b"(" + ustr("touch /tmp/lcvn-pwned") + b"ios\nsystem\n.", "opcode INST"),
+    "obj_opcode": ("OBJ", P2 + b"(" + glob("builtins", "set") + b"o.", "opcode OBJ"),
+    "newobj_opcode": ("NEWOBJ", P2 + glob("builtins", "set") + b")" + b"\x81.", "opcode NEWOBJ"),
+    "newobj_ex_opcode": (
+        "NEWOBJ_EX",
+        P4 + glob("builtins", "set") + b")" + b"}" + b"\x92.",
+        "opcode NEWOBJ_EX",
+    ),
+    "ext1_opcode": ("EXT1 (copyreg extension registry)", P2 + b"\x82\x01.", "opcode EXT1"),
+    "ext4_opcode": ("EXT4", P2 + b"\x84\x01\x00\x00\x00.", "opcode EXT4"),
+    "persid_opcode": ("persistent id (PERSID)", b"P1\n.", "opcode PERSID"),
+    "binpersid_opcode": ("persistent id (BINPERSID)", P2 + ustr("x") + b"Q.", "opcode BINPERSID"),
+    "next_buffer_opcode": ("out-of-band buffer", P5 + b"\x97.", "opcode NEXT_BUFFER"),
+    # -- corrupt files ----------------------------------------------------------------------------
+    "truncated": ("cut in the middle of an array's bytes", traj(GOOD_POS)[:-60], "truncated"),
+    "unknown_opcode": ("a byte that is no opcode", P2 + b"\xff.", "is not a pickle opcode"),
+    "no_stop": ("no STOP opcode", P2 + b"N", "truncated"),
+}
+
+
+def main() -> None:
+    manifest = {}
+    for name, (what, data, reason) in sorted(CORPUS.items()):
+        (HERE / f"{name}.pkl").write_bytes(data)
+        manifest[name] = {"attack": what, "reason": reason, "bytes": len(data)}
+    (HERE / "MANIFEST.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {len(CORPUS)} pickles to {HERE}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
