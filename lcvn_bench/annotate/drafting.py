@@ -29,6 +29,7 @@ from lcvn_bench.executor import ExecutorConfig
 from lcvn_bench.hashing import sha256_bytes, sha256_json
 from lcvn_bench.progress import track
 from lcvn_bench.records import STYLES, VERIFIED_STATUSES, Trajectory
+from lcvn_bench.redact import mask_options
 from lcvn_bench.tables import (
     INSTRUCTIONS,
     provenance,
@@ -274,7 +275,7 @@ def annotate_segments(
             "backend": name,
             "model_id": model_id,
             "batch_size": batch_size,
-            "backend_options": {k: v for k, v in options.items() if "key" not in k.lower()},
+            "backend_options": mask_options(options),
         },
         {"store": str(store_dir), "segments": str(segments_path), "landmarks": str(landmarks_path or "")},
     )

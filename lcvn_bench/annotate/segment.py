@@ -26,6 +26,7 @@ from lcvn_bench.annotate.metadata import MetadataConfig, TrajectoryMetadata, com
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import ExecutorConfig, map_ordered
 from lcvn_bench.records import Trajectory
+from lcvn_bench.redact import mask_options
 from lcvn_bench.tables import (
     SEGMENTS,
     provenance,
@@ -286,7 +287,7 @@ def segment_store(
             min(lengths),
             max(lengths),
         )
-    opts = {k: v for k, v in (backend_options or {}).items() if "key" not in k}
+    opts = mask_options(backend_options or {})
     meta = provenance(
         "segment", {"config": config, "backend": backend, "backend_options": opts}, {"store": str(store_dir)}
     )

@@ -18,6 +18,7 @@ from typing import Any
 from lcvn_bench.build.workdir import WorkDir
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import EXECUTORS, ExecutorConfig
+from lcvn_bench.redact import mask_options
 
 VERIFY_MODES = ("none", "labelstudio", "import")
 
@@ -86,10 +87,7 @@ class BuildConfig:
     def public(self) -> dict[str, Any]:
         """The resolved config as recorded with the outputs (option values that look secret are masked)."""
         d = asdict(self)
-        d["backend_options"] = {
-            k: ("***" if any(s in k.lower() for s in ("key", "token", "secret", "password")) else v)
-            for k, v in self.backend_options
-        }
+        d["backend_options"] = mask_options(self.backend_options)
         return d
 
 

@@ -47,7 +47,7 @@ class Server:
             return fn()
         except ApiError as exc:
             detail = exc.body.get("detail") if isinstance(exc.body, dict) else None
-            body = redact(str(detail or exc.body)[:300], self.config.token)
+            body = redact(str(detail or exc.body), self.config.token)[:300]
             hint = None
             if exc.status_code in (401, 403):
                 hint = (

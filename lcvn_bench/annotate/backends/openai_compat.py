@@ -3,8 +3,10 @@
 Frames go as base64 JPEG data URLs (multi-image); the answer is constrained with
 ``response_format = json_schema`` (vLLM's structured output). Requests of a batch run concurrently
 on a thread pool; 429 / 5xx / timeouts are retried with exponential backoff (honouring
-Retry-After); other 4xx fail the item. The API key is sent in the header only: never logged, never
-written to a table or report. Standard library HTTP only (no extra dependency).
+Retry-After); other 4xx fail the item. The API key is sent in the header only: everything the server
+sends back (answers, error bodies, connection errors) passes ``redact`` with the key before it becomes
+a result or an error, so a server that echoes the request headers cannot put the key into a table,
+a report or a log. Standard library HTTP only (no extra dependency).
 """
 
 from __future__ import annotations
@@ -18,14 +20,19 @@ import urllib.error
 import urllib.request
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from lcvn_bench.annotate.backends.base import BackendRequest, BackendResult, parse_output
 from lcvn_bench.errors import ConfigError, EnvironmentProblem
+from lcvn_bench.redact import redact
 
 BASE_URL_ENV = "LCVN_BENCH_OPENAI_BASE_URL"
 API_KEY_ENV = "OPENAI_API_KEY"
+#: The key local servers accept when none is set (vLLM's convention); not a secret.
+PLACEHOLDER_KEY = "EMPTY"
+#: How much of an error body is kept (after redaction: a cut never leaves half a key behind).
+ERROR_BODY_CHARS = 300
 DEFAULT_MODEL = "Qwen/Qwen2.5-VL-7B-Instruct"
 RETRY_STATUS = frozenset({408, 409, 429, 500, 502, 503, 504})
 
@@ -69,6 +76,10 @@ class OpenAIBackend:
             raise ConfigError("openai: concurrency must be >= 1 and max_retries >= 0")
         self.model_id = self.model
 
+    def _redact(self, text: str) -> str:
+        key = self.api_key if self.api_key != PLACEHOLDER_KEY else None
+        return redact(text, key)
+
     def _payload(self, req: BackendRequest) -> dict[str, Any]:
         content: list[dict[str, Any]] = [
             {
@@ -103,7 +114,8 @@ class OpenAIBackend:
             with urllib.request.urlopen(http_req, timeout=self.timeout_s) as resp:
                 return dict(json.loads(resp.read()))
         except urllib.error.HTTPError as exc:
-            detail = exc.read()[:300].decode("utf-8", "replace")
+            # redact the whole body first, then cut it: a cut could leave a prefix of the key
+            detail = self._redact(exc.read(1 << 16).decode("utf-8", "replace"))[:ERROR_BODY_CHARS]
             if exc.code in RETRY_STATUS:
                 after = exc.headers.get("Retry-After") if exc.headers else None
                 raise _Retryable(
@@ -125,16 +137,16 @@ class OpenAIBackend:
         for k in range(self.max_retries + 1):
             try:
                 out = self._post(body)
-                text = out["choices"][0]["message"]["content"] or ""
+                text = self._redact(str(out["choices"][0]["message"]["content"] or ""))
                 return parse_output(text, req.schema)
             except _Retryable as exc:
-                last = str(exc)
+                last = self._redact(str(exc))
                 wait = exc.retry_after_s if exc.retry_after_s is not None else self.backoff_s * 2**k
             except _Unreachable as exc:
-                last = f"unreachable: {exc}"
+                last = self._redact(f"unreachable: {exc}")
                 wait = self.backoff_s * 2**k
             except (ValueError, KeyError, IndexError, TypeError) as exc:
-                return BackendResult(text="", error=f"request failed: {exc}")
+                return BackendResult(text="", error=self._redact(f"request failed: {exc}"))
             if k < self.max_retries:
                 time.sleep(min(30.0, wait))
         if last.startswith("unreachable"):
@@ -144,8 +156,13 @@ class OpenAIBackend:
             )
         return BackendResult(text="", error=f"gave up after {self.max_retries + 1} tries: {last}")
 
+    def _result(self, req: BackendRequest) -> BackendResult:
+        """The backend-result boundary: nothing leaves with the key in it."""
+        r = self._one(req)
+        return replace(r, text=self._redact(r.text), error=self._redact(r.error) if r.error else r.error)
+
     def generate_json(self, requests: Sequence[BackendRequest]) -> list[BackendResult]:
         if len(requests) <= 1 or self.concurrency == 1:
-            return [self._one(r) for r in requests]
+            return [self._result(r) for r in requests]
         with ThreadPoolExecutor(min(self.concurrency, len(requests))) as pool:
-            return list(pool.map(self._one, requests))
+            return list(pool.map(self._result, requests))
