@@ -110,15 +110,77 @@ def test_missing_weights_with_strict_flag_is_exit_3(tmp_path: Path) -> None:
     assert exc.value.code == 3
 
 
-def test_weight_checks_find_files_and_hash_them(tmp_path: Path) -> None:
+def test_weight_checks_refuse_a_fake_file(tmp_path: Path) -> None:
     assert not check_lpips_weights(PerceptualWeights()).ok
     ck = tmp_path / "th" / "hub" / "checkpoints"
     ck.mkdir(parents=True)
-    (ck / "alexnet-owt-7be5be79.pth").write_bytes(b"alexnet")
+    (ck / "alexnet-owt-7be5be79.pth").write_bytes(b"alexnet")  # 7 bytes under the published name
     res = check_lpips_weights(PerceptualWeights(torch_home=tmp_path / "th"))
-    assert res.ok and len(res.files) == 2 and all(len(h) == 64 for h in res.files.values())
+    assert not res.ok and "is not the published alexnet-owt-7be5be79.pth" in res.reason
+    assert "\n" not in res.reason
     ds = check_dreamsim_weights(PerceptualWeights(dreamsim_cache=tmp_path / "ds"))
     assert not ds.ok and "dino_vitb16_pretrain.pth" in ds.reason
+
+
+def test_pins_live_in_one_place_and_match_what_is_knowable() -> None:
+    import hashlib
+
+    import lpips
+
+    from lcvn_bench.scoring import perceptual as pc
+
+    # torchvision names its files after the first 8 hex digits of their SHA-256
+    assert pc.PINNED_SHA256[pc.ALEXNET_FILE].startswith(pc.ALEXNET_FILE.rsplit("-", 1)[1][:8])
+    # the LPIPS linear layers ship in the installed lpips package: the pin is that file's hash
+    shipped = Path(lpips.__file__).parent / "weights" / "v0.1" / "alex.pth"
+    assert hashlib.sha256(shipped.read_bytes()).hexdigest() == pc.PINNED_SHA256[pc.LPIPS_LINEAR]
+    assert set(pc.DREAMSIM_FILES) | set(pc.DREAMSIM_ADAPTER) | {pc.ALEXNET_FILE, pc.LPIPS_LINEAR} == set(
+        pc.PINNED_SHA256
+    )
+
+
+def test_dreamsim_refused_until_pinned_then_checked(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hashlib
+
+    from lcvn_bench.scoring import perceptual as pc
+
+    root = tmp_path / "ds"
+    for name in (*pc.DREAMSIM_FILES, pc.DREAMSIM_ADAPTER[0]):
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        (root / name).write_bytes(name.encode())
+    res = check_dreamsim_weights(PerceptualWeights(dreamsim_cache=root))
+    assert not res.ok and "no published SHA-256 is pinned" in res.reason
+    pins = {n: hashlib.sha256(n.encode()).hexdigest() for n in (*pc.DREAMSIM_FILES, pc.DREAMSIM_ADAPTER[0])}
+    (tmp_path / "pins.json").write_text(json.dumps(pins))
+    monkeypatch.setenv(pc.PINS_ENV, str(tmp_path / "pins.json"))
+    res = check_dreamsim_weights(PerceptualWeights(dreamsim_cache=root))
+    assert res.ok and res.files == pins
+    (root / pc.DREAMSIM_FILES[0]).write_bytes(b"changed")
+    res = check_dreamsim_weights(PerceptualWeights(dreamsim_cache=root))
+    assert not res.ok and "is not the published dino_vitb16_pretrain.pth" in res.reason
+    # a user pin can add a hash, never replace a published one
+    (tmp_path / "pins.json").write_text(json.dumps({pc.ALEXNET_FILE: "0" * 64}))
+    with pytest.raises(EnvironmentProblem, match="cannot be changed"):
+        pc.pinned_sha256()
+
+
+def test_fake_alexnet_through_score_is_one_line(tmp_path: Path) -> None:
+    _, mpath, p = _imag_world(tmp_path)
+    ck = tmp_path / "th" / "hub" / "checkpoints"
+    ck.mkdir(parents=True)
+    (ck / "alexnet-owt-7be5be79.pth").write_bytes(b"alexnet")
+    base = [str(Path(sys.executable).parent / "lcvn-bench"), "score", str(p), "--manifest", str(mpath)]
+    base += ["--torch-home", str(tmp_path / "th")]
+    strict = subprocess.run([*base, "--strict-weights"], capture_output=True, text=True)
+    assert strict.returncode == 3, strict.stderr
+    assert "Traceback" not in strict.stderr and len(strict.stderr.strip().splitlines()) == 1
+    assert "is not the published alexnet-owt-7be5be79.pth" in strict.stderr
+    out = tmp_path / "scores.json"
+    lax = subprocess.run([*base, "--out", str(out)], capture_output=True, text=True)
+    assert lax.returncode == 0 and "Traceback" not in lax.stderr, lax.stderr
+    scores = json.loads(out.read_text())
+    assert "is not the published" in scores["skipped_metrics"]["lpips"]
+    assert scores["imagination"]["summary"]["lpips"] is None
 
 
 @pytest.mark.models
