@@ -340,8 +340,15 @@ def run_split(ctx: Context) -> dict[str, Any]:
 def run_export(ctx: Context) -> dict[str, Any]:
     from lcvn_bench.dataset.export import ExportConfig, export_dataset
 
+    # built from the procedural demo world (--demo, or --raw pointing into a tree `lcvn-bench demo`
+    # wrote): the card, its manifests and every score of it say "synthetic demo data"
+    synthetic = ctx.config.demo or any(
+        (d / "demo.json").is_file() for d in (ctx.raw_root, ctx.raw_root.parent)
+    )
     cfg = ExportConfig(
-        publish_test_answers=ctx.config.publish_test_answers, require_verified=ctx.config.require_verified
+        publish_test_answers=ctx.config.publish_test_answers,
+        require_verified=ctx.config.require_verified,
+        synthetic=synthetic,
     )
     rep = export_dataset(
         ctx.wd.trajectories,

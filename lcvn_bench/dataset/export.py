@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from lcvn_bench import __version__
-from lcvn_bench.dataset.card import render_card
+from lcvn_bench.dataset.card import display_name, render_card
 from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import read_manifests
@@ -39,6 +39,12 @@ class ExportConfig:
     lcvn_folders: bool = True  # also write 06_lcvn through lcvn_bench.lcvn_folder
     primary_style: str = "concise"  # the LCVN folder's single-string `instruction`
     pretty_name: str = "LCVN (lcvn-bench build)"
+    synthetic: bool = False  # built from the demo world: the card and manifests say "synthetic demo data"
+
+    @property
+    def dataset_name(self) -> str:
+        """The name the card and every manifest of this export record."""
+        return display_name(self.pretty_name, self.synthetic)
 
     def __post_init__(self) -> None:
         if self.primary_style not in STYLES:
@@ -227,7 +233,8 @@ def export_dataset(
     card_info = {
         **report.to_dict(),
         "package_version": __version__,
-        "pretty_name": config.pretty_name,
+        "pretty_name": config.dataset_name,
+        "synthetic": config.synthetic,
         "require_verified": config.require_verified,
         "test_with_answers": config.publish_test_answers,
         "split_seed": info.get("split_seed", "?"),
@@ -279,7 +286,9 @@ def _write_private_manifests(priv: Path, report: ExportReport, config: ExportCon
         if v["with_answers"] or v["rows"] == 0:
             continue
         files = sorted(priv.glob(f"{split}-full-*-of-*.parquet"))
-        manifest = build_manifest((r.traj for r in _rows_of(files)), split, dataset=config.pretty_name)
+        manifest = build_manifest(
+            (r.traj for r in _rows_of(files)), split, dataset=config.dataset_name, synthetic=config.synthetic
+        )
         write_manifest(manifest, priv / f"{split}_manifest.json")
         notes.append(f"{split}_manifest.json (private folder): ground truth of the withheld {split} split")
     return notes

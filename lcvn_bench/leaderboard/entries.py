@@ -31,7 +31,22 @@ ENTRY_KEYS = {
     "entry_format", "entry_version", "method", "split", "protocol", "scorer", "lcvn_bench_version",
     "manifest_sha256", "predictions_sha256", "length_policy", "metrics", "skipped_metrics", "date",
 }  # fmt: skip
+#: Keys an entry may have besides ENTRY_KEYS: ``dataset`` {name, synthetic} (entries scored before
+#: it existed lack it).
+OPTIONAL_KEYS = {"dataset"}
+#: Methods that read the ground truth: scorer checks, shown apart from the ranked entries (RULES.md 4).
+CHECK_METHODS = frozenset({"oracle"})
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
+
+
+def is_check(entry: Mapping[str, Any]) -> bool:
+    """Whether an entry is a scorer self-check (the oracle), never a ranked method."""
+    return str(entry["method"]["name"]).strip().lower() in CHECK_METHODS
+
+
+def is_synthetic(entry: Mapping[str, Any]) -> bool:
+    """Whether an entry was scored on data built from the procedural demo world."""
+    return bool((entry.get("dataset") or {}).get("synthetic"))
 
 
 def _slug(text: str) -> str:
@@ -77,12 +92,20 @@ def validate_entry(entry: Any, where: str) -> dict[str, Any]:
     if entry.get("entry_format") != ENTRY_FORMAT or entry.get("entry_version") != ENTRY_VERSION:
         raise StoreError(f"{where}: not a {ENTRY_FORMAT} v{ENTRY_VERSION} file")
     missing = sorted(ENTRY_KEYS - set(entry))
-    unknown = sorted(set(entry) - ENTRY_KEYS)
+    unknown = sorted(set(entry) - ENTRY_KEYS - OPTIONAL_KEYS)
     if missing or unknown:
         raise StoreError(f"{where}: missing key(s) {missing}, unknown key(s) {unknown}")
     method = entry["method"]
     if not isinstance(method, dict) or not isinstance(method.get("name"), str) or not method["name"].strip():
         raise StoreError(f"{where}: method.name must be a non-empty string")
+    ds = entry.get("dataset")
+    if ds is not None and (
+        not isinstance(ds, dict)
+        or set(ds) != {"name", "synthetic"}
+        or not isinstance(ds["name"], str)
+        or not isinstance(ds["synthetic"], bool)
+    ):
+        raise StoreError(f"{where}: dataset must be {{'name': str, 'synthetic': bool}}, got {ds!r}")
     if entry["split"] not in BOARD_SPLITS:
         raise StoreError(f"{where}: split {entry['split']!r} is not on the board", hint=f"use {BOARD_SPLITS}")
     _known_protocol(entry["protocol"], where)

@@ -24,11 +24,16 @@ from lcvn_bench.leaderboard.paper import (
     paper_rows,
 )
 from lcvn_bench.leaderboard.render import (
+    CHECKS_HEADING,
+    CHECKS_NOTE,
     IMG_COLUMNS,
     NAV_COLUMNS,
     PAPER_HEADING,
     PAPER_JSON,
+    SYNTHETIC,
+    SYNTHETIC_NOTE,
     Group,
+    board_title,
     fmt,
     groups,
     protocol_line,
@@ -111,7 +116,11 @@ def _method_html(e: Mapping[str, Any]) -> str:
 
 
 def _ranked_table(
-    g: Group, entries: Sequence[Mapping[str, Any]], columns: Sequence[Any], with_date: bool
+    g: Group,
+    entries: Sequence[Mapping[str, Any]],
+    columns: Sequence[Any],
+    with_date: bool,
+    ranked: bool = True,
 ) -> str:
     head = [_th("#", True), _th("Method", False), *(_th(c.label, True) for c in columns)]
     if with_date:
@@ -119,7 +128,8 @@ def _ranked_table(
     head.append(_th("Predictions", False))
     body = []
     for rank, e in enumerate(entries, start=1):
-        tds = [f'<td data-v="{rank}">{rank}</td>', _method_html(e)]
+        shown = str(rank) if ranked else "—"
+        tds = [f'<td data-v="{rank}">{shown}</td>', _method_html(e)]
         for c in columns:
             v = value(e, c.key)
             tds.append(f'<td data-v="{_num_attr(v)}">{escape(fmt(v, c.digits))}</td>')
@@ -241,8 +251,9 @@ def _paper_html() -> str:
 
 def render_html(entries: Sequence[Mapping[str, Any]]) -> str:
     """The board as a self-contained HTML page (``leaderboard/index.html``)."""
+    title = board_title(entries)
     body = [
-        "<h1>LCVN leaderboard</h1>",
+        f"<h1>{escape(title)}</h1>",
         '<p class="note">Language-conditioned visual navigation: from one start frame and an instruction, '
         "predict the whole trajectory (and, optionally, imagine the frames along it). Scored with "
         f"<code>lcvn-bench score</code> under {escape(protocol_line(entries)).replace('`', '')}, length "
@@ -250,17 +261,22 @@ def render_html(entries: Sequence[Mapping[str, Any]]) -> str:
         "<code>entries/</code>; click a column header to sort.</p>",
     ]
     gs = groups(entries)
+    if any(g.synthetic for g in gs):
+        body.append(f"<p><strong>{escape(SYNTHETIC.capitalize())}.</strong> {escape(SYNTHETIC_NOTE)}</p>")
     if not gs:
         body.append("<p><em>No scored entries yet.</em></p>")
     for g in gs:
-        n_ep = g.entries[0]["metrics"]["navigation"]["n_episodes"]
         body.append(f"<h2>Navigation: {escape(g.title)}</h2>")
         body.append(
-            f'<p class="note">Ground truth: manifest <code>{escape(g.manifest_sha256[:12])}</code>, {n_ep} '
-            "episodes. Ranked by SR, then ATE.</p>"
+            f'<p class="note">Ground truth: manifest <code>{escape(g.manifest_sha256[:12])}</code>, '
+            f"{g.n_episodes} episodes. Ranked by SR, then ATE.</p>"
         )
         body.append(_ranked_table(g, g.entries, NAV_COLUMNS, with_date=True))
         body.append(scatter_svg(g))
+        if g.checks:
+            body.append(f"<h3>{escape(CHECKS_HEADING)}: {escape(g.title)}</h3>")
+            body.append(f'<p class="note">{escape(CHECKS_NOTE)}</p>')
+            body.append(_ranked_table(g, g.checks, NAV_COLUMNS, with_date=True, ranked=False))
         if g.imagination:
             body.append(f"<h3>Imagination: {escape(g.title)}</h3>")
             body.append(_ranked_table(g, g.imagination, IMG_COLUMNS, with_date=False))
@@ -269,7 +285,7 @@ def render_html(entries: Sequence[Mapping[str, Any]]) -> str:
         "<!DOCTYPE html>\n"
         '<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
-        "<title>LCVN leaderboard</title>\n"
+        f"<title>{escape(title)}</title>\n"
         f"<style>{CSS.strip()}</style>\n</head>\n<body>\n"
         + "\n".join(body)
         + f"\n<script>{JS.strip()}</script>\n</body>\n</html>\n"

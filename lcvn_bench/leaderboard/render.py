@@ -8,6 +8,10 @@ Entries are grouped by (split, manifest hash): two manifests of one split are tw
 truths (a demo build and the released data, say) and are never ranked together. Within a group the
 navigation table is sorted by SR (descending), then ATE (ascending), then method name and predictions
 hash; the imagination table (entries that declared imagination) by one-step SSIM, then PSNR.
+
+Scorer checks (the oracle, which replays the ground truth) are never ranked: each group lists them in
+a table of their own after the ranked ones (RULES.md 4). Entries scored on data built from the
+procedural demo world say so: the group title, and the board title when every entry is synthetic.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lcvn_bench.leaderboard.entries import BOARD_SPLITS, load_entries
+from lcvn_bench.leaderboard.entries import BOARD_SPLITS, is_check, is_synthetic, load_entries
 from lcvn_bench.leaderboard.paper import (
     TABLE1,
     TABLE1_HEADLINE,
@@ -35,6 +39,16 @@ README = "README.md"
 INDEX = "index.html"
 PAPER_JSON = "paper/lcvn_paper.json"
 PAPER_HEADING = "Reported in the paper, not reproduced here"
+SYNTHETIC = "synthetic demo data"
+CHECKS_HEADING = "Scorer checks, not ranked"
+CHECKS_NOTE = (
+    "The oracle replays the ground-truth actions: it is not a method (it reads the answer) and is never "
+    "ranked. Its SR 1 and zero errors show the scorer reads this ground truth correctly."
+)
+SYNTHETIC_NOTE = (
+    "These numbers come from data built from lcvn-bench's procedural demo world (synthetic frames, poses "
+    "and instructions), not from robot recordings: they show the tools work, not how methods do on LCVN."
+)
 
 
 @dataclass(frozen=True)
@@ -72,9 +86,22 @@ IMG_COLUMNS = (
 class Group:
     split: str
     manifest_sha256: str
-    entries: tuple[dict[str, Any], ...]  # navigation order
-    imagination: tuple[dict[str, Any], ...]  # imagination order (entries with imagination metrics)
+    entries: tuple[dict[str, Any], ...]  # ranked entries, navigation order (no scorer checks)
+    imagination: tuple[dict[str, Any], ...]  # ranked entries with imagination metrics, imagination order
     title: str
+    checks: tuple[dict[str, Any], ...] = ()  # scorer checks (the oracle): shown apart, never ranked
+    synthetic: bool = False  # every entry of the group was scored on the demo world's data
+
+    @property
+    def n_episodes(self) -> int:
+        return int((self.entries or self.checks)[0]["metrics"]["navigation"]["n_episodes"])
+
+
+def board_title(entries: Sequence[Mapping[str, Any]]) -> str:
+    """ "LCVN leaderboard", marked as synthetic demo data when every entry is."""
+    if entries and all(is_synthetic(e) for e in entries):
+        return f"LCVN leaderboard — {SYNTHETIC}"
+    return "LCVN leaderboard"
 
 
 def value(entry: Mapping[str, Any], key: str) -> Any:
@@ -118,8 +145,12 @@ def groups(entries: Sequence[Mapping[str, Any]]) -> list[Group]:
     for split in BOARD_SPLITS:
         keys = sorted(k for k in by if k[0] == split)
         for split_, man in keys:
-            es = by[(split_, man)]
+            everything = by[(split_, man)]
+            es = [e for e in everything if not is_check(e)]
+            synthetic = all(is_synthetic(e) for e in everything)
             title = split if len(keys) == 1 else f"{split} (manifest {man[:12]})"
+            if synthetic:
+                title += f", {SYNTHETIC}"
             out.append(
                 Group(
                     split=split,
@@ -129,6 +160,8 @@ def groups(entries: Sequence[Mapping[str, Any]]) -> list[Group]:
                         sorted((e for e in es if e["metrics"].get("imagination")), key=_img_key)
                     ),
                     title=title,
+                    checks=tuple(sorted((e for e in everything if is_check(e)), key=_nav_key)),
+                    synthetic=synthetic,
                 )
             )
     return out
@@ -150,6 +183,19 @@ def _table(header: list[str], rows: list[list[str]], align: list[str]) -> list[s
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return lines
+
+
+def _nav_rows(entries: Sequence[Mapping[str, Any]], *, ranked: bool) -> list[list[str]]:
+    return [
+        [
+            str(rank) if ranked else "—",
+            _method_cell(e),
+            *(fmt(value(e, c.key), c.digits) for c in NAV_COLUMNS),
+            e["date"][:10],
+            f"`{e['predictions_sha256'][:12]}`",
+        ]
+        for rank, e in enumerate(entries, start=1)
+    ]
 
 
 def paper_markdown() -> list[str]:
@@ -199,7 +245,7 @@ def protocol_line(entries: Sequence[Mapping[str, Any]]) -> str:
 def render_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
     """The board as markdown (``leaderboard/README.md``)."""
     out = [
-        "# LCVN leaderboard",
+        f"# {board_title(entries)}",
         "",
         "Language-conditioned visual navigation: from one start frame and an instruction, predict the whole "
         "trajectory (and, optionally, imagine the frames along it).",
@@ -214,27 +260,22 @@ def render_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
         "",
     ]
     gs = groups(entries)
+    if any(g.synthetic for g in gs):
+        out += [f"**{SYNTHETIC.capitalize()}.** {SYNTHETIC_NOTE}", ""]
     if not gs:
         out += ["*No scored entries yet.*", ""]
     for g in gs:
-        n_ep = g.entries[0]["metrics"]["navigation"]["n_episodes"]
         out += [f"## Navigation: {g.title}", ""]
-        out.append(f"Ground truth: manifest `{g.manifest_sha256[:12]}`, {n_ep} episodes.")
+        out.append(f"Ground truth: manifest `{g.manifest_sha256[:12]}`, {g.n_episodes} episodes.")
         out.append("")
         header = ["#", "Method", *(c.label for c in NAV_COLUMNS), "Date", "Predictions"]
-        rows = []
-        for rank, e in enumerate(g.entries, start=1):
-            rows.append(
-                [
-                    str(rank),
-                    _method_cell(e),
-                    *(fmt(value(e, c.key), c.digits) for c in NAV_COLUMNS),
-                    e["date"][:10],
-                    f"`{e['predictions_sha256'][:12]}`",
-                ]
-            )
-        out += _table(header, rows, ["---:", ":---"] + ["---:"] * len(NAV_COLUMNS) + [":---", ":---"])
+        align = ["---:", ":---"] + ["---:"] * len(NAV_COLUMNS) + [":---", ":---"]
+        out += _table(header, _nav_rows(g.entries, ranked=True), align)
         out.append("")
+        if g.checks:
+            out += [f"### {CHECKS_HEADING}: {g.title}", "", CHECKS_NOTE, ""]
+            out += _table(["", *header[1:]], _nav_rows(g.checks, ranked=False), align)
+            out.append("")
         if g.imagination:
             out += [f"### Imagination: {g.title}", ""]
             header = ["#", "Method", *(c.label for c in IMG_COLUMNS), "Predictions"]

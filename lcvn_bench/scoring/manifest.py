@@ -60,6 +60,7 @@ def build_manifest(
     *,
     other_split_ids: Mapping[str, Iterable[str]] | None = None,
     keep_frames: bool = True,
+    synthetic: bool = False,
 ) -> dict[str, Any]:
     """Build the GT manifest of ``split`` from its published trajectories (world-frame poses).
 
@@ -135,6 +136,8 @@ def build_manifest(
         "excluded": sorted(excluded, key=lambda e: e["id"]),
         "other_split_ids": others,
     }
+    if synthetic:  # built from the demo world (only then: real manifests keep their hashes)
+        body["synthetic"] = True
     body["sha256"] = manifest_sha256(body)
     body["_verified_sha256"] = body["sha256"]
     if keep_frames:
@@ -363,17 +366,26 @@ def _other_ids_parquet(dataset_dir: Path, split: str) -> dict[str, list[str]]:
     return out
 
 
+def _card_value(d: Path, key: str) -> str | None:
+    card = d / "README.md"
+    if card.is_file():
+        for line in card.read_text(encoding="utf-8", errors="replace").splitlines()[:60]:
+            if line.startswith(f"{key}:"):
+                return line.split(":", 1)[1].strip().strip("'\"")
+    return None
+
+
 def _dataset_label(d: Path) -> str:
     """The dataset's name as recorded in a manifest: the card's ``pretty_name``, else the folder name.
 
     Never the path: the same data built in two places must give the same manifest hash.
     """
-    card = d / "README.md"
-    if card.is_file():
-        for line in card.read_text(encoding="utf-8", errors="replace").splitlines()[:60]:
-            if line.startswith("pretty_name:"):
-                return line.split(":", 1)[1].strip().strip("'\"")
-    return d.resolve().name
+    return _card_value(d, "pretty_name") or d.resolve().name
+
+
+def _synthetic(d: Path) -> bool:
+    """Whether the card says the dataset is the demo world's synthetic data (front matter)."""
+    return _card_value(d, "synthetic") == "true"
 
 
 def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]:
@@ -394,6 +406,7 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
             split,
             dataset=_dataset_label(d),
             other_split_ids=_other_ids_parquet(d, split),
+            synthetic=_synthetic(d),
         )
     if (d / split).is_dir():
         try:
@@ -407,7 +420,13 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
             for s in SPLITS
             if s != split and (d / s).is_dir()
         }
-        return build_manifest(read_split(d, split), split, dataset=_dataset_label(d), other_split_ids=others)
+        return build_manifest(
+            read_split(d, split),
+            split,
+            dataset=_dataset_label(d),
+            other_split_ids=others,
+            synthetic=_synthetic(d),
+        )
     raise UsageError(
         f"{d} holds no split {split!r}",
         hint=f"expected {d}/data/{split}-*.parquet (dataset export) or {d}/{split}/<id>/ (LCVN folders)",

@@ -164,6 +164,8 @@ def score_with_details(
         "scorer": {"name": "lcvn-bench", "version": __version__},
         "split": manifest["split"],
         "manifest_sha256": manifest["sha256"],
+        # which data the ground truth is: the board marks entries scored on the demo world's data
+        "dataset": {"name": str(manifest.get("dataset") or ""), "synthetic": bool(manifest.get("synthetic"))},
         "predictions_sha256": preds.sha256,
         "length_policy": length_policy,
         "leaderboard_eligible": length_policy == "hold",
@@ -198,6 +200,7 @@ def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:
         "protocol": scores["protocol"],
         "scorer": scores["scorer"],
         "manifest_sha256": scores["manifest_sha256"],
+        "dataset": scores.get("dataset") or {"name": "", "synthetic": False},
         "predictions_sha256": scores["predictions_sha256"],
         "length_policy": scores["length_policy"],
         "metrics": {"navigation": nav, "imagination": None if im is None else im.get("summary")},
