@@ -25,6 +25,7 @@ import pyarrow.parquet as pq
 
 from lcvn_bench import __version__
 from lcvn_bench.errors import StoreError
+from lcvn_bench.hashing import sha256_file, sha256_json
 from lcvn_bench.records import Trajectory
 
 META_KEY = b"lcvn_bench"
@@ -201,6 +202,24 @@ def table_files(path: str | Path) -> list[Path]:
     if p.is_dir():
         return sorted(f for f in p.rglob("*.parquet") if not f.name.startswith("."))
     raise StoreError(f"{p}: no such table", hint="run the stage that writes it first")
+
+
+def input_digest(path: str | Path | None) -> str:
+    """What a stage's provenance records for an input table: its identity, never its location.
+
+    A single file: the SHA-256 of its bytes. A store of parts: the SHA-256 over each part's name
+    (relative to the store) and its own recorded metadata (the stage, config and input digests that
+    produced it), which reads footers only. The same data built in two folders gives the same digest,
+    so provenance (and every digest over it) does not depend on where the work directory is.
+    None or "" (an optional input not given): "".
+    """
+    if path is None or str(path) == "":
+        return ""
+    p = Path(path)
+    if p.is_file():
+        return "sha256:" + sha256_file(p)
+    parts = [[f.relative_to(p).as_posix(), read_meta(f)] for f in table_files(p)]
+    return "parts-sha256:" + sha256_json(parts)
 
 
 def read_meta(path: str | Path) -> dict[str, Any]:

@@ -32,6 +32,7 @@ from lcvn_bench.records import STYLES, VERIFIED_STATUSES, Trajectory
 from lcvn_bench.redact import mask_options
 from lcvn_bench.tables import (
     INSTRUCTIONS,
+    input_digest,
     provenance,
     read_table,
     table_files,
@@ -277,7 +278,11 @@ def annotate_segments(
             "batch_size": batch_size,
             "backend_options": mask_options(options),
         },
-        {"store": str(store_dir), "segments": str(segments_path), "landmarks": str(landmarks_path or "")},
+        {
+            "store": input_digest(store_dir),
+            "segments": input_digest(segments_path),
+            "landmarks": input_digest(landmarks_path),
+        },
     )
     for k, (batch, res) in enumerate(
         track(zip(batches, results, strict=True), total=len(batches), label="draft")

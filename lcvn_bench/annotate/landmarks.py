@@ -22,6 +22,7 @@ from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import ExecutorConfig
 from lcvn_bench.tables import (
     LANDMARKS,
+    input_digest,
     provenance,
     read_table,
     table_files,
@@ -257,7 +258,7 @@ def landmarks_store(
             add(traj_id, frame, name, 1.0, None, "vlm", model_id, phash)
     report.rows = len(cols["traj_id"])
     table = pa.table(cols, schema=LANDMARKS)
-    meta = provenance("landmarks", {"config": config, "palette": palette}, {"store": str(store_dir)})
+    meta = provenance("landmarks", {"config": config, "palette": palette}, {"store": input_digest(store_dir)})
     write_table(table, out_path, "landmarks", meta)
     report.seconds = round(time.perf_counter() - t0, 3)
     return report

@@ -29,6 +29,7 @@ from lcvn_bench.records import Trajectory
 from lcvn_bench.redact import mask_options
 from lcvn_bench.tables import (
     SEGMENTS,
+    input_digest,
     provenance,
     read_table,
     table_files,
@@ -289,7 +290,9 @@ def segment_store(
         )
     opts = mask_options(backend_options or {})
     meta = provenance(
-        "segment", {"config": config, "backend": backend, "backend_options": opts}, {"store": str(store_dir)}
+        "segment",
+        {"config": config, "backend": backend, "backend_options": opts},
+        {"store": input_digest(store_dir)},
     )
     write_table(table, out_path, "segments", meta)
     report.seconds = round(time.perf_counter() - t0, 3)

@@ -180,7 +180,12 @@ def run_ingest(ctx: Context) -> dict[str, Any]:
     pipe = _need("lcvn_bench.ingest.pipeline", "ingest")
     if not ctx.raw_root.is_dir():
         raise UsageError(f"{ctx.raw_root}: raw root does not exist", hint="pass --raw RAW_ROOT or --demo")
-    rep = pipe.ingest_tree(ctx.raw_root, ctx.wd.trajectories, executor=ctx.config.executor_config)
+    from lcvn_bench.ingest.config import IngestConfig
+
+    # The demo stage rewrites its recordings on every run: identify them by content, since size +
+    # mtime (the default) would differ between two identical builds and enter the tables' provenance.
+    cfg = IngestConfig(fingerprint="sha256") if ctx.config.demo else IngestConfig()
+    rep = pipe.ingest_tree(ctx.raw_root, ctx.wd.trajectories, config=cfg, executor=ctx.config.executor_config)
     totals = rep.totals()
     statuses = Counter(r.status for r in rep.recordings)
     if not totals["trajectories"]:

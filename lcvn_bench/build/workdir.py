@@ -100,6 +100,10 @@ def digest_outputs(paths: list[Path], mode: str = "sha256") -> str:
     entries = []
     for p in paths:
         for f in _files(p):
+            if p.is_dir() and f.name.startswith("_") and f.suffix == ".json":
+                # a run report beside a store (ingest's _report.json): it names paths for the reader,
+                # it is not content; digesting it would make the digest depend on the work directory
+                continue
             rel = f"{p.name}/{f.relative_to(p)}" if p.is_dir() else p.name
             if mode == "stat":
                 st = f.stat()

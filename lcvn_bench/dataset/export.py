@@ -232,6 +232,9 @@ def export_dataset(
     report.instruction_status = {s: dict(sorted(c.items())) for s, c in status_counts.items()}
     card_info = {
         **report.to_dict(),
+        # the folders by name only: this file ships with the dataset, and the same data built in two
+        # places must give the same bytes (and no local path reaches the Hub)
+        **{k: Path(v).name for k, v in report.to_dict().items() if k.endswith("_dir") and v},
         "package_version": __version__,
         "pretty_name": config.dataset_name,
         "synthetic": config.synthetic,

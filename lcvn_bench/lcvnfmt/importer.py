@@ -179,7 +179,9 @@ def import_lcvn(
         k = 0
 
         def flush(part: list[Trajectory], k: int, split: str = split) -> None:
-            meta = {"provenance": provenance("import-lcvn", cfg, inputs={"root": str(root)})}
+            # the split's content digest, not the release's location (reproducible tables)
+            digest = {f"{split}/traj_data.pkl": inputs[f"{split}/traj_data.pkl"]}
+            meta = {"provenance": provenance("import-lcvn", cfg, inputs=digest)}
             path = write_table(
                 trajectories_to_table(part),
                 traj_dir / f"lcvn-{split}" / f"part-{k:05d}.parquet",
