@@ -4,7 +4,6 @@ paths of landmarks and segmentation through the test-stub backend (valid and inv
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from lcvn_bench.annotate.landmarks import (
     ColorConfig,
@@ -59,8 +58,8 @@ def test_store_pass_and_summary(tmp_path):
 
 
 def test_demo_palette_is_used_by_default(tmp_path):
-    world = pytest.importorskip("lcvn_bench.demo.world")
     from lcvn_bench.annotate.landmarks import demo_palette
+    from lcvn_bench.demo import world
 
     assert demo_palette() == dict(world.LANDMARK_PALETTE)
 

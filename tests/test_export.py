@@ -147,7 +147,8 @@ def test_rejected_text_is_never_published(tmp_path):
 
 
 def test_lcvn_folders_round_trip(tmp_path):
-    read_mod = pytest.importorskip("lcvn_bench.lcvnfmt.read")
+    from lcvn_bench.lcvnfmt import read as read_mod
+
     _build(tmp_path)
     for split in ("train", "val_seen", "val_unseen"):
         ours = {t.id: t for t in read_split(tmp_path / "06_dataset", split)}
@@ -178,7 +179,8 @@ def test_reexport_replaces_and_leaves_no_staging(tmp_path):
 
 
 def test_lcvn_export_reimports_to_the_same_dataset(tmp_path):
-    importer = pytest.importorskip("lcvn_bench.lcvnfmt.importer")
+    from lcvn_bench.lcvnfmt import importer
+
     _build(tmp_path, publish_test_answers=True, statuses=("draft", "accepted", "edited"))
     back = tmp_path / "back"
     importer.import_lcvn(tmp_path / "06_lcvn", back)

@@ -91,3 +91,18 @@ def test_command_module_help_is_light(module: str, argv: list[str]) -> None:
     result = json.loads(tail)
     assert result["code"] == 0 and "Usage" in help_text
     assert result["loaded"] == []
+
+
+def test_no_test_skips_an_import_of_the_project_itself() -> None:
+    """``importorskip`` on lcvn_bench would turn a broken module into a skip: import it plainly."""
+    import re
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    hits = [
+        f"{p.name}:{i}"
+        for p in sorted(here.glob("*.py"))
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if re.search(r"importorskip\(\s*[\"']lcvn_bench", line)
+    ]
+    assert hits == []
