@@ -68,6 +68,8 @@ def test_demo_dataset_and_its_scores_say_synthetic(two_builds: tuple[Path, Path]
     assert "\nsynthetic: true\n" in card and f"# LCVN (lcvn-bench build) ({SYNTHETIC_MARK})" in card
     man = manifest_from_dataset(a / "06_dataset", "val_seen")
     assert man["synthetic"] is True and SYNTHETIC_MARK in man["dataset"]
+    lcvn = manifest_from_dataset(a / "06_lcvn", "val_seen")  # the LCVN folder tree says it too
+    assert lcvn["synthetic"] is True and lcvn["dataset"] == man["dataset"]
     private = json.loads((a / "06_private" / "test_manifest.json").read_text())
     assert private["synthetic"] is True and private["dataset"] == man["dataset"]
     from lcvn_bench.baselines.run import run_baseline

@@ -204,6 +204,17 @@ def front_matter(
     return "---\n" + "\n".join(_emit(meta)) + "\n---\n"
 
 
+def synthetic_folder_note(name: str) -> str:
+    """README.md at the root of an LCVN folder tree built from the demo world."""
+    meta = {"pretty_name": name, "synthetic": True, "synthetic_source": "lcvn-bench procedural demo world"}
+    return (
+        "---\n" + "\n".join(_emit(meta)) + "\n---\n"
+        f"# {name}\n\n"
+        "**Synthetic demo data**: these LCVN folders were written from lcvn-bench's procedural demo\n"
+        "world, not from robot recordings. Use them to try loaders and tools, never to report results.\n"
+    )
+
+
 def render_card(info: Mapping[str, Any]) -> str:
     """README.md for an export. ``info`` is the export report (see ``export.export_dataset``)."""
     splits_present = [s for s in SPLITS if info["splits"].get(s, {}).get("rows", 0) > 0]

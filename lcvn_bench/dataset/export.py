@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from lcvn_bench import __version__
-from lcvn_bench.dataset.card import display_name, render_card
+from lcvn_bench.dataset.card import display_name, render_card, synthetic_folder_note
 from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import read_manifests
@@ -342,5 +342,8 @@ def _write_lcvn(
             notes.append(
                 f"06_lcvn/{split}: {len(rep.fallbacks)} folder(s) use another style as `instruction`"
             )
+    if config.synthetic:
+        # the folder tree says what it is too (the manifest of an LCVN tree reads this front matter)
+        atomic_write_bytes(stage / "README.md", synthetic_folder_note(config.dataset_name).encode())
     _swap_in(stage, root)
     return notes

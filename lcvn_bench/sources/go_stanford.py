@@ -15,18 +15,13 @@ import numpy as np
 from lcvn_bench.errors import SourceError
 from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.images import FrameError, process_jpeg
-from lcvn_bench.lcvnfmt.common import frame_files as frame_files_by_index
+from lcvn_bench.lcvnfmt.common import frame_files
 from lcvn_bench.safepickle import safe_load
 from lcvn_bench.sources.base import Samples, synthetic_times
 from lcvn_bench.sources.custom_bag import frame_spec
 from lcvn_bench.sources.specs import SPECS, TRAJ_PICKLE
 
 SPEC = SPECS["go_stanford"]
-
-
-def frame_files(folder: Path) -> list[Path]:
-    """``<i>.jpg`` files sorted by index (the official loaders' order), by the one frame-name rule."""
-    return list(frame_files_by_index(folder).values())
 
 
 @dataclass(frozen=True)
@@ -64,7 +59,7 @@ class GoStanfordReader:
             raise SourceError(
                 f"{pkl}: position {pos.shape} / yaw {yaw.shape}, expected (T, 2) / (T,) or (T, 1)"
             )
-        by_index = frame_files_by_index(folder)
+        by_index = frame_files(folder)  # the one frame-name rule (ASCII digits, lcvnfmt's regex)
         files = list(by_index.values())
         n = min(len(pos), len(yaw))
         spec = frame_spec(config)
