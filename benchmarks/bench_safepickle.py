@@ -52,7 +52,8 @@ def main() -> None:
         ):
             base = _median_s(pickle.loads, data, a.repeat)
             ours = _median_s(safe_load, data, a.repeat)
-            print(f"{t:>6} {name:>8} {len(data):>8} {base * 1e6:>16.1f} {ours * 1e6:>13.1f} {ours / base:>6.1f}")
+            us = f"{base * 1e6:>16.1f} {ours * 1e6:>13.1f}"
+            print(f"{t:>6} {name:>8} {len(data):>8} {us} {ours / base:>6.1f}")
 
 
 if __name__ == "__main__":
