@@ -31,6 +31,7 @@ from __future__ import annotations
 import importlib
 import io
 import pickle
+import reprlib
 import struct
 from collections import OrderedDict
 from collections.abc import Callable
@@ -106,9 +107,17 @@ class _PendingArray:
         self.array = _array_from_bytes(data, dtype, shape, "F" if fortran else "C")
 
 
+# A bounded repr: a message never walks (or copies) a large or deep structure from the file.
+_REPR = reprlib.Repr()  # (keyword arguments need Python 3.12)
+_REPR.maxlevel, _REPR.maxtuple, _REPR.maxlist, _REPR.maxdict = 2, 9, 4, 4
+_REPR.maxstring, _REPR.maxlong, _REPR.maxother = 40, 40, 20
+
+
 def _short(obj: object) -> str:
-    text = repr(obj) if isinstance(obj, (tuple, str, bytes, int, float, type(None))) else type(obj).__name__
-    return text if len(text) <= 60 else text[:57] + "..."
+    if not isinstance(obj, (tuple, list, str, bytes, int, float, type(None))):
+        return type(obj).__name__
+    text = _REPR.repr(obj)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _resolved_dtype(dtype: object) -> np.dtype[Any]:
