@@ -33,6 +33,7 @@ import io
 import pickle
 import reprlib
 import struct
+import warnings
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
@@ -180,9 +181,11 @@ def _dtype(spec: object, align: object = False, copy: object = True) -> _Pending
             f"numpy.dtype{_short((spec, align, copy))}: only a dtype's short string form is allowed"
         )
     try:
-        dt = np.dtype(spec)
-    except (TypeError, ValueError) as exc:
-        raise _Refused(f"numpy.dtype({spec!r}) is not a dtype") from exc
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a deprecated alias ('a') is refused, not printed
+            dt = np.dtype(spec)
+    except (TypeError, ValueError, Warning) as exc:
+        raise _Refused(f"numpy.dtype({spec!r}) is not a dtype numpy writes") from exc
     if dt.kind not in NUMERIC_KINDS or dt.fields is not None or dt.subdtype is not None or dt.metadata:
         raise _Refused(
             f"dtype {spec!r} (kind {dt.kind!r}): only bool, integer, float and complex dtypes are allowed"
