@@ -4,8 +4,8 @@ Released LCVN and GO Stanford pickles are downloaded data. ``safe_load`` is safe
 
 * It runs the pure-Python unpickler with a dispatch table holding only data opcodes. INST, OBJ,
   NEWOBJ, NEWOBJ_EX, EXT1/2/4, PERSID/BINPERSID and out-of-band buffers are refused by name.
-* A global resolves to one of *this module's own* constructors, never to the real numpy or builtin
-  callable, and nothing is ever imported (``sys.modules`` is the same after a load). The real
+* A global resolves to one of the project's own constructors (``lcvn_bench.pickle_constructors``),
+  never to the real numpy or builtin callable, and nothing is ever imported (``sys.modules`` is the same after a load). The real
   ``numpy.dtype.__setstate__``, ``ndarray.__setstate__`` and ``_codecs.encode`` are never called:
   a dtype is built from its string form only, for plain numeric/bool kinds (no object, void,
   structured, string or datetime dtypes), and the dtype state a pickle carries must equal
@@ -31,9 +31,7 @@ from __future__ import annotations
 import importlib
 import io
 import pickle
-import reprlib
 import struct
-import warnings
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
@@ -42,6 +40,17 @@ from typing import Any
 import numpy as np
 
 from lcvn_bench.errors import SourceError
+from lcvn_bench.pickle_constructors import (
+    ALLOWED_GLOBALS,
+    CONSTRUCTOR_IDS,
+    GLOBALS,
+    NUMERIC_KINDS,
+    PendingArray,
+    PendingDtype,
+    Refused,
+)
+
+__all__ = ["ALLOWED_GLOBALS", "MAX_PICKLE_BYTES", "safe_dumps", "safe_load"]
 
 #: Largest pickle ``safe_load`` reads. Released ``traj_data.pkl`` files are kilobytes to a few MB.
 MAX_PICKLE_BYTES = 64 * 1024 * 1024
@@ -53,247 +62,6 @@ MAX_OPCODES = 4_000_000
 EXPANSION_PER_BYTE = 16
 EXPANSION_FLOOR = 1 << 20
 MAX_DEPTH = 64
-MAX_NDIM = 32
-#: dtype kinds an array or scalar may have: bool, signed/unsigned integer, float, complex.
-NUMERIC_KINDS = frozenset("biufc")
-
-
-class _Refused(Exception):
-    """Why a pickle is refused (turned into the one ``SourceError`` by ``safe_load``)."""
-
-
-class _PendingDtype:
-    """``numpy.dtype(spec)`` as a pickle builds it; BUILD may only set the byte order."""
-
-    __slots__ = ("built", "dtype")
-
-    def __init__(self, dtype: np.dtype[Any]) -> None:
-        self.dtype = dtype
-        self.built = False
-
-    def build(self, state: object) -> None:
-        if self.built:
-            raise _Refused("a dtype's state is set twice")
-        expected = self.dtype.__reduce__()[2]
-        if not isinstance(state, tuple) or len(state) != len(expected) or state[0] != expected[0]:
-            raise _Refused(f"dtype state {_short(state)} is not that of a plain {self.dtype.str} dtype")
-        order = state[1]
-        if state[2:] != expected[2:] or order not in ("<", ">", "|", "="):
-            raise _Refused(f"dtype state {_short(state)} differs from np.dtype({self.dtype.str!r})'s")
-        if order in ("<", ">") and self.dtype.itemsize > 1:
-            self.dtype = self.dtype.newbyteorder(order)
-        self.built = True
-
-
-class _PendingArray:
-    """``numpy.core.multiarray._reconstruct(ndarray, ...)``: an array waiting for its BUILD state."""
-
-    __slots__ = ("array",)
-
-    def __init__(self) -> None:
-        self.array: np.ndarray[Any, Any] | None = None
-
-    def build(self, state: object) -> None:
-        if self.array is not None:
-            raise _Refused("an array's state is set twice")
-        if not isinstance(state, tuple) or len(state) not in (4, 5):
-            raise _Refused(f"array state {_short(state)} is not (version, shape, dtype, fortran, data)")
-        if len(state) == 5:
-            if state[0] != 1:
-                raise _Refused(f"array state version {_short(state[0])} (expected 1)")
-            state = state[1:]
-        shape, dtype, fortran, data = state
-        if type(fortran) is not bool:
-            raise _Refused("array state: the Fortran-order flag is not a bool")
-        self.array = _array_from_bytes(data, dtype, shape, "F" if fortran else "C")
-
-
-# A bounded repr: a message never walks (or copies) a large or deep structure from the file.
-_REPR = reprlib.Repr()  # (keyword arguments need Python 3.12)
-_REPR.maxlevel, _REPR.maxtuple, _REPR.maxlist, _REPR.maxdict = 2, 9, 4, 4
-_REPR.maxstring, _REPR.maxlong, _REPR.maxother = 40, 40, 20
-
-
-def _short(obj: object) -> str:
-    if not isinstance(obj, (tuple, list, str, bytes, int, float, type(None))):
-        return type(obj).__name__
-    text = _REPR.repr(obj)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
-def _resolved_dtype(dtype: object) -> np.dtype[Any]:
-    if not isinstance(dtype, _PendingDtype):
-        raise _Refused(f"expected a numpy dtype, got {type(dtype).__name__}")
-    return dtype.dtype
-
-
-def _as_bytes(data: object, what: str) -> bytes:
-    # Python 2 pickles hold raw data as str (decoded with latin1 by this loader)
-    if isinstance(data, str):
-        try:
-            return data.encode("latin-1")
-        except UnicodeEncodeError as exc:
-            raise _Refused(f"{what}: text that is not latin1 bytes") from exc
-    if isinstance(data, (bytes, bytearray)):
-        return bytes(data)
-    raise _Refused(f"{what} is a {type(data).__name__}, expected raw bytes (object arrays are refused)")
-
-
-def _array_from_bytes(data: object, dtype: object, shape: object, order: object) -> np.ndarray[Any, Any]:
-    dt = _resolved_dtype(dtype)
-    if (
-        not isinstance(shape, tuple)
-        or len(shape) > MAX_NDIM
-        or not all(type(n) is int and n >= 0 for n in shape)
-    ):
-        raise _Refused(f"array shape {_short(shape)} is not a tuple of at most {MAX_NDIM} sizes >= 0")
-    if order not in ("C", "F"):
-        raise _Refused(f"array order {_short(order)} (expected 'C' or 'F')")
-    raw = _as_bytes(data, "array data")
-    count = 1
-    for n in shape:
-        count *= n
-    if count * dt.itemsize != len(raw):
-        raise _Refused(
-            f"array of shape {shape} {dt.str} needs {count * dt.itemsize} bytes, the pickle has {len(raw)}"
-        )
-    if count == 0:
-        return np.zeros(shape, dtype=dt)
-    flat = np.frombuffer(raw, dtype=dt, count=count)
-    return flat.reshape(shape, order=order).copy(order="K")
-
-
-# -- the constructors a pickle global resolves to ---------------------------------------------------
-
-
-class _NdarrayClass:
-    """Stands for ``numpy.ndarray`` in ``_reconstruct(ndarray, (0,), b'b')``; never instantiated."""
-
-
-_NDARRAY = _NdarrayClass()
-
-
-def _dtype(spec: object, align: object = False, copy: object = True) -> _PendingDtype:
-    # older numpy writes the flags as 0 / 1
-    flags_ok = all(type(f) in (bool, int) and f in (0, 1) for f in (align, copy))
-    if not isinstance(spec, str) or len(spec) > 8 or not flags_ok:
-        raise _Refused(
-            f"numpy.dtype{_short((spec, align, copy))}: only a dtype's short string form is allowed"
-        )
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # a deprecated alias ('a') is refused, not printed
-            dt = np.dtype(spec)
-    except (TypeError, ValueError, Warning) as exc:
-        raise _Refused(f"numpy.dtype({spec!r}) is not a dtype numpy writes") from exc
-    if dt.kind not in NUMERIC_KINDS or dt.fields is not None or dt.subdtype is not None or dt.metadata:
-        raise _Refused(
-            f"dtype {spec!r} (kind {dt.kind!r}): only bool, integer, float and complex dtypes are allowed"
-        )
-    return _PendingDtype(dt)
-
-
-def _reconstruct(cls: object, shape: object, typecode: object) -> _PendingArray:
-    if cls is not _NDARRAY:
-        raise _Refused("_reconstruct of something other than numpy.ndarray")
-    if shape != (0,) or typecode not in (b"b", "b"):
-        raise _Refused(f"_reconstruct{_short((shape, typecode))} is not numpy's own call")
-    return _PendingArray()
-
-
-def _frombuffer(buf: object, dtype: object, shape: object, order: object) -> np.ndarray[Any, Any]:
-    return _array_from_bytes(buf, dtype, shape, order)
-
-
-def _scalar(dtype: object, data: object = None) -> Any:
-    dt = _resolved_dtype(dtype)
-    raw = _as_bytes(data, "numpy scalar data")
-    if len(raw) != dt.itemsize:
-        raise _Refused(f"numpy scalar {dt.str} needs {dt.itemsize} bytes, the pickle has {len(raw)}")
-    return np.frombuffer(raw, dtype=dt, count=1)[0].copy()
-
-
-def _encode(text: object, encoding: object = None) -> bytes:
-    # pickle protocols 0-2 spell bytes as _codecs.encode(text, "latin1"); nothing else is accepted
-    if not isinstance(text, str) or encoding not in ("latin1", "latin-1"):
-        raise _Refused(f"_codecs.encode{_short((text, encoding))}: only latin1 text is allowed")
-    return _as_bytes(text, "_codecs.encode text")
-
-
-def _items(arg: object, what: str) -> list[Any] | tuple[Any, ...]:
-    if not isinstance(arg, (list, tuple)):
-        raise _Refused(f"{what}() of a {type(arg).__name__}, expected a list")
-    return arg
-
-
-def _set(items: object = ()) -> set[Any]:
-    return set(_items(items, "set"))
-
-
-def _frozenset(items: object = ()) -> frozenset[Any]:
-    return frozenset(_items(items, "frozenset"))
-
-
-def _bytearray(data: object = b"", encoding: object = None) -> bytearray:
-    # never bytearray(n): that allocates n bytes the file does not hold
-    if isinstance(data, str):
-        return bytearray(_encode(data, encoding))
-    if isinstance(data, bytes) and encoding is None:
-        return bytearray(data)
-    raise _Refused(f"bytearray() of a {type(data).__name__}: only bytes are allowed")
-
-
-def _bytes(*args: object) -> bytes:
-    # protocols 0-2 write b"" as bytes() (non-empty bytes go through _codecs.encode)
-    if args:
-        raise _Refused("bytes() with arguments: only the empty bytes() is allowed")
-    return b""
-
-
-def _complex(real: object = 0.0, imag: object = 0.0) -> complex:
-    if type(real) not in (int, float) or type(imag) not in (int, float):
-        raise _Refused("complex() of something other than two numbers")
-    return complex(float(real), float(imag))  # type: ignore[arg-type]
-
-
-def _ordered_dict(pairs: object = ()) -> OrderedDict[Any, Any]:
-    out: OrderedDict[Any, Any] = OrderedDict()
-    for pair in _items(pairs, "OrderedDict"):
-        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
-            raise _Refused("OrderedDict() of something other than (key, value) pairs")
-        out[pair[0]] = pair[1]
-    return out
-
-
-#: (module, name) -> what a pickle gets for it. Nothing here is the real callable.
-GLOBALS: dict[tuple[str, str], Any] = {
-    ("numpy.core.multiarray", "_reconstruct"): _reconstruct,
-    ("numpy._core.multiarray", "_reconstruct"): _reconstruct,
-    ("numpy.core.multiarray", "scalar"): _scalar,
-    ("numpy._core.multiarray", "scalar"): _scalar,
-    # pickle protocol 5 rebuilds contiguous arrays from a buffer
-    ("numpy.core.numeric", "_frombuffer"): _frombuffer,
-    ("numpy._core.numeric", "_frombuffer"): _frombuffer,
-    ("numpy", "ndarray"): _NDARRAY,
-    ("numpy", "dtype"): _dtype,
-    ("_codecs", "encode"): _encode,
-    ("builtins", "set"): _set,
-    ("builtins", "frozenset"): _frozenset,
-    ("builtins", "bytearray"): _bytearray,
-    ("builtins", "complex"): _complex,
-    ("builtins", "bytes"): _bytes,
-    ("collections", "OrderedDict"): _ordered_dict,
-    # Python 2 spellings of the same (old GO Stanford pickles)
-    ("__builtin__", "set"): _set,
-    ("__builtin__", "frozenset"): _frozenset,
-    ("__builtin__", "bytearray"): _bytearray,
-    ("__builtin__", "complex"): _complex,
-    ("__builtin__", "bytes"): _bytes,
-}
-#: The (module, name) pairs a pickle may name.
-ALLOWED_GLOBALS: frozenset[tuple[str, str]] = frozenset(GLOBALS)
-_CALLABLE = frozenset(id(v) for v in GLOBALS.values() if v is not _NDARRAY)
-
 
 # -- the unpickler ----------------------------------------------------------------------------------
 
@@ -327,12 +95,12 @@ class _BoundedReader:
 
     def read(self, n: int = -1) -> bytes:
         if n > self.left():
-            raise _Refused(f"truncated: an opcode wants {n} bytes, {self.left()} are left")
+            raise Refused(f"truncated: an opcode wants {n} bytes, {self.left()} are left")
         return self._buf.read(n)
 
     def readinto(self, b: bytearray) -> int:
         if len(b) > self.left():
-            raise _Refused(f"truncated: an opcode wants {len(b)} bytes, {self.left()} are left")
+            raise Refused(f"truncated: an opcode wants {len(b)} bytes, {self.left()} are left")
         return self._buf.readinto(b)
 
     def readline(self) -> bytes:
@@ -343,8 +111,8 @@ class _OpcodeTable(dict[int, Callable[[Any], None]]):
     def __missing__(self, code: int) -> Callable[[Any], None]:
         name = _OPCODE_NAMES.get(code)
         if name is None:
-            raise _Refused(f"byte 0x{code:02x} is not a pickle opcode")
-        raise _Refused(f"opcode {name} is not allowed in a data pickle")
+            raise Refused(f"byte 0x{code:02x} is not a pickle opcode")
+        raise Refused(f"opcode {name} is not allowed in a data pickle")
 
 
 # The pure-Python unpickler: its opcode table can be replaced, and its memo is a dict (the C one
@@ -369,26 +137,26 @@ class _SafeUnpickler(_PyUnpickler):
             ) from None
 
     def persistent_load(self, pid: Any) -> Any:
-        raise _Refused("persistent ids are not allowed")
+        raise Refused("persistent ids are not allowed")
 
     def op_reduce(self) -> None:
         args = self.stack.pop()
         func = self.stack[-1]
-        if id(func) not in _CALLABLE or type(args) is not tuple:
-            raise _Refused(f"REDUCE calls a {type(func).__name__}, not one of the allowed constructors")
+        if id(func) not in CONSTRUCTOR_IDS or type(args) is not tuple:
+            raise Refused(f"REDUCE calls a {type(func).__name__}, not one of the allowed constructors")
         self.stack[-1] = func(*args)
 
     def op_build(self) -> None:
         state = self.stack.pop()
         target = self.stack[-1]
-        if not isinstance(target, (_PendingArray, _PendingDtype)):
-            raise _Refused(f"BUILD on a {type(target).__name__} (only arrays and dtypes take a state)")
+        if not isinstance(target, (PendingArray, PendingDtype)):
+            raise Refused(f"BUILD on a {type(target).__name__} (only arrays and dtypes take a state)")
         target.build(state)
 
     def _target(self, kinds: tuple[type, ...], what: str) -> Any:
         target = self.stack[-1]
         if type(target) not in kinds:
-            raise _Refused(f"{what} on a {type(target).__name__}")
+            raise Refused(f"{what} on a {type(target).__name__}")
         return target
 
     def op_append(self) -> None:
@@ -408,7 +176,7 @@ class _SafeUnpickler(_PyUnpickler):
         items = self.pop_mark()
         target = self._target((dict, OrderedDict), "SETITEMS")
         if len(items) % 2:
-            raise _Refused("SETITEMS with an odd number of items")
+            raise Refused("SETITEMS with an odd number of items")
         for i in range(0, len(items), 2):
             target[items[i]] = items[i + 1]
 
@@ -422,7 +190,7 @@ class _SafeUnpickler(_PyUnpickler):
         (n,) = struct.unpack("<Q", self.read(8))
         data = self.read(n)
         if len(data) != n:
-            raise _Refused(f"truncated: BYTEARRAY8 of {n} bytes, {len(data)} are left")
+            raise Refused(f"truncated: BYTEARRAY8 of {n} bytes, {len(data)} are left")
         self.append(bytearray(data))
 
 
@@ -430,7 +198,7 @@ def _counted(handler: Callable[[Any], None]) -> Callable[[Any], None]:
     def run(self: Any) -> None:
         self._ops += 1
         if self._ops > MAX_OPCODES:
-            raise _Refused(f"more than {MAX_OPCODES} opcodes")
+            raise Refused(f"more than {MAX_OPCODES} opcodes")
         handler(self)
 
     return run
@@ -469,7 +237,7 @@ class _Finish:
     def spend(self, n: int) -> None:
         self.left -= n
         if self.left < 0:
-            raise _Refused(
+            raise Refused(
                 f"the data expands to more than {self.budget} bytes over its references "
                 f"({EXPANSION_PER_BYTE}x the file size), e.g. one list shared many times"
             )
@@ -477,20 +245,20 @@ class _Finish:
     def key(self, k: object, depth: int) -> None:
         self.spend(8)
         if depth > MAX_DEPTH:
-            raise _Refused(f"nested deeper than {MAX_DEPTH} levels")
+            raise Refused(f"nested deeper than {MAX_DEPTH} levels")
         if type(k) is tuple:
             for v in k:
                 self.key(v, depth + 1)
         elif k is not None and type(k) not in (bool, int, float, complex, str, bytes):
             if not isinstance(k, np.generic):
-                raise _Refused(f"a {type(k).__name__} as a dict key or set item")
+                raise Refused(f"a {type(k).__name__} as a dict key or set item")
         elif isinstance(k, (str, bytes)):
             self.spend(len(k))
 
     def value(self, obj: Any, depth: int) -> Any:
         self.spend(8)
         if depth > MAX_DEPTH:
-            raise _Refused(f"nested deeper than {MAX_DEPTH} levels")
+            raise Refused(f"nested deeper than {MAX_DEPTH} levels")
         kind = type(obj)
         if obj is None or kind in (bool, float, complex):
             return obj
@@ -500,12 +268,12 @@ class _Finish:
         if kind in (str, bytes, bytearray):
             self.spend(len(obj))
             return obj
-        if kind is _PendingArray:
+        if kind is PendingArray:
             if obj.array is None:
-                raise _Refused("an array never received its state (BUILD)")
+                raise Refused("an array never received its state (BUILD)")
             self.spend(obj.array.nbytes)
             return obj.array
-        if kind is _PendingDtype:
+        if kind is PendingDtype:
             return obj.dtype
         if kind is np.ndarray:  # from _frombuffer: a fresh numeric array
             self.spend(obj.nbytes)
@@ -513,9 +281,9 @@ class _Finish:
         if isinstance(obj, np.generic) and obj.dtype.kind in NUMERIC_KINDS:
             return obj
         if kind not in (list, tuple, dict, OrderedDict, set, frozenset):
-            raise _Refused(f"a {kind.__name__} where data was expected (a pickle global used as a value?)")
+            raise Refused(f"a {kind.__name__} where data was expected (a pickle global used as a value?)")
         if id(obj) in self.open:
-            raise _Refused("a container holds itself (recursive structure)")
+            raise Refused("a container holds itself (recursive structure)")
         self.open.add(id(obj))
         try:
             if kind is list:
@@ -575,7 +343,7 @@ def safe_load(source: str | Path | bytes, *, name: str | None = None) -> Any:
         return _Finish(EXPANSION_PER_BYTE * len(data) + EXPANSION_FLOOR).value(raw, 0)
     except SourceError:
         raise
-    except _Refused as exc:
+    except Refused as exc:
         raise SourceError(
             f"{label}: refused: {_one_line(str(exc))}",
             hint="this file is not a plain data pickle; do not load it with pickle.load either",
