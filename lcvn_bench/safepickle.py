@@ -5,12 +5,13 @@ Released LCVN and GO Stanford pickles are downloaded data. ``safe_load`` is safe
 * It runs the pure-Python unpickler with a dispatch table holding only data opcodes. INST, OBJ,
   NEWOBJ, NEWOBJ_EX, EXT1/2/4, PERSID/BINPERSID and out-of-band buffers are refused by name.
 * A global resolves to one of the project's own constructors (``lcvn_bench.pickle_constructors``),
-  never to the real numpy or builtin callable, and nothing is ever imported (``sys.modules`` is the same after a load). The real
-  ``numpy.dtype.__setstate__``, ``ndarray.__setstate__`` and ``_codecs.encode`` are never called:
-  a dtype is built from its string form only, for plain numeric/bool kinds (no object, void,
-  structured, string or datetime dtypes), and the dtype state a pickle carries must equal
-  ``np.dtype(d.str)``'s own (byte order aside); an array is ``np.frombuffer`` over the exact number
-  of bytes the pickle holds, then copied; ``_codecs.encode`` accepts ``latin1`` only.
+  never to the real numpy or builtin callable, and nothing is ever imported (``sys.modules`` is
+  the same after a load). The real ``numpy.dtype.__setstate__``, ``ndarray.__setstate__`` and
+  ``_codecs.encode`` are never called: a dtype is built from its string form only, for plain
+  numeric/bool kinds (no object, void, structured, string or datetime dtypes), and the dtype state
+  a pickle carries must equal ``np.dtype(d.str)``'s own (byte order aside); an array is
+  ``np.frombuffer`` over the exact number of bytes the pickle holds, then copied;
+  ``_codecs.encode`` accepts ``latin1`` only.
 * BUILD applies only to the arrays and dtypes being reconstructed, REDUCE calls only these
   constructors, APPEND/SETITEM/ADDITEMS only touch real lists, dicts and sets.
 * Allocation is tied to the file: a read past the end of the data is an error before anything is
