@@ -9,6 +9,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+# The exit codes of every ``lcvn-bench`` command (docs/cli.md prints this table; a test checks both agree).
+EXIT_OK = 0
+EXIT_BUG = 1
+EXIT_USAGE = 2
+EXIT_ENVIRONMENT = 3
+EXIT_PARTIAL = 4
+EXIT_INTERRUPTED = 130
+
+EXIT_CODES: dict[int, str] = {
+    EXIT_OK: "success",
+    EXIT_BUG: "internal error: a bug, printed with its traceback (please report it)",
+    EXIT_USAGE: "usage or input error: a bad option, a path of the wrong kind, an input rejected",
+    EXIT_ENVIRONMENT: "environment problem: a missing optional package, model weights, server or token",
+    EXIT_PARTIAL: "partly done: some items failed and are listed; everything else was written",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C); a re-run resumes from the finished parts",
+}
+
 
 class LcvnError(Exception):
     """Base of every error a user can cause and fix. ``exit_code`` is what the CLI returns."""
@@ -28,6 +45,12 @@ class UsageError(LcvnError):
     """Bad options or arguments, or an input path that does not exist."""
 
     exit_code = 2
+
+
+class Interrupted(LcvnError):
+    """The user pressed Ctrl-C; the message says what was interrupted and how to resume."""
+
+    exit_code = EXIT_INTERRUPTED
 
 
 class MissingDependencyError(LcvnError):

@@ -21,7 +21,7 @@ from lcvn_bench.cli import (
     score,
     verify,
 )
-from lcvn_bench.errors import LcvnError
+from lcvn_bench.errors import EXIT_INTERRUPTED, EXIT_USAGE, LcvnError
 
 app = typer.Typer(
     name="lcvn-bench",
@@ -70,21 +70,38 @@ for _module in (
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: known errors become one line on stderr and their exit code; bugs keep a traceback."""
+    import click
+
+    from lcvn_bench.cli.common import finish_app
+
+    command = finish_app(app)
     try:
-        rc = app(args=argv, standalone_mode=False)
+        rc = command.main(args=argv, prog_name="lcvn-bench", standalone_mode=False)
     except LcvnError as exc:
         print(f"lcvn-bench: error: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        print("lcvn-bench: interrupted; re-running the same command resumes", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except typer.Abort:
         print("lcvn-bench: aborted", file=sys.stderr)
-        sys.exit(130)
-    except typer.TyperException as exc:  # usage errors: typer prints them with a hint to --help
-        show = getattr(exc, "show", None)
-        if show is not None:
-            show()
-        else:
-            print(f"lcvn-bench: error: {exc.format_message()}", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
+    except click.BadParameter as exc:  # a wrong value (a path of the wrong kind): one line naming it
+        name = _param_name(exc.param) if exc.param is not None else exc.param_hint or "a value"
+        print(f"lcvn-bench: error: {name} {exc.message}", file=sys.stderr)
+        sys.exit(EXIT_USAGE)
+    except click.ClickException as exc:  # other usage errors: typer prints them with a hint to --help
+        exc.show()
         sys.exit(exc.exit_code)
+    if rc == EXIT_INTERRUPTED:  # typer turns Ctrl-C outside a command body into a bare 130
+        print("lcvn-bench: interrupted", file=sys.stderr)
     sys.exit(rc if isinstance(rc, int) else 0)
+
+
+def _param_name(param: object) -> str:
+    opts = [o for o in getattr(param, "opts", []) if o.startswith("--")]
+    if opts and not getattr(param, "param_type_name", "") == "argument":
+        return opts[0]
+    return str(getattr(param, "metavar", None) or getattr(param, "name", "") or "").upper()

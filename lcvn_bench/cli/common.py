@@ -1,0 +1,337 @@
+"""CLI-wide conventions every command follows (docs/cli.md, "Adding a command").
+
+- Path options: ``path_option(kind, ...)`` / ``path_argument(kind, ...)`` check the path's kind while
+  the command line is parsed, before any work, and a wrong kind is one line naming the option
+  (tests/test_cli_conventions.py walks every command's options and feeds each the wrong kind).
+- Exit codes: one table (``lcvn_bench.errors.EXIT_CODES``); each command's ``--help`` ends with the
+  codes it can return (``COMMAND_EXITS``, filled in by ``finish_app``).
+- ``--quiet`` / ``--verbose`` on every command (added by ``finish_app``); ``--json`` where a script
+  parses the output (``emit_json``, schema ``lcvn-bench/1``).
+- Help text: Rich markup is escaped everywhere, so ``[source]`` or ``[ingest]`` print as written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import click
+import typer
+
+from lcvn_bench.errors import EXIT_PARTIAL, UsageError
+
+# ----------------------------------------------------------------------------------------------------
+# Path options
+
+PATH_KINDS: dict[str, str] = {
+    "file": "an existing file",
+    "dir": "an existing folder",
+    "path": "an existing file or folder",
+    "out-file": "a file to write",
+    "out-dir": "a folder to write into",
+    "out-path": "a file or a folder to write",
+}
+
+
+def path_problem(path: Path, kind: str) -> str | None:
+    """Why ``path`` cannot serve as ``kind`` (one of PATH_KINDS), or None when it can."""
+    if kind not in PATH_KINDS:
+        raise ValueError(f"unknown path kind {kind!r}")
+    if kind in ("file", "dir", "path"):
+        if not path.exists():
+            return f"does not exist (expected {PATH_KINDS[kind]})"
+        if kind == "file" and path.is_dir():
+            return "is a folder; expected a file"
+        if kind == "dir" and not path.is_dir():
+            return "is a file; expected a folder"
+        return None
+    if kind == "out-file" and path.is_dir():
+        return "is a folder; expected the name of a file to write"
+    if kind == "out-dir" and path.exists() and not path.is_dir():
+        return "is a file; expected a folder to write into"
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                return f"cannot be created: {parent} is a file, not a folder"
+            break
+    return None
+
+
+def check_path(path: Path, kind: str, option: str) -> Path:
+    """The same check for a path a command resolves itself (a default, or one that depends on
+    another option): raises a UsageError naming ``option``."""
+    why = path_problem(path, kind)
+    if why:
+        raise UsageError(f"{option} {path}: {why}")
+    return path
+
+
+class PathKind:
+    """The parser of a path option: str -> Path, refusing the wrong kind while the command line is
+    parsed. ``kind`` stays readable on the click parameter (``param.type.func.kind``)."""
+
+    def __init__(self, kind: str) -> None:
+        if kind not in PATH_KINDS:
+            raise ValueError(f"unknown path kind {kind!r}")
+        self.kind = kind
+        self.__name__ = kind  # click names the type after the parser function
+
+    def __call__(self, value: str | Path) -> Path:
+        path = Path(value)
+        why = path_problem(path, self.kind)
+        if why:
+            raise click.BadParameter(f"{path}: {why}")
+        return path
+
+
+def path_option(kind: str, default: Any, *names: str, help: str, **kw: Any) -> Any:
+    """``typer.Option`` for a path of ``kind`` (see PATH_KINDS)."""
+    metavar = kw.pop("metavar", "DIR" if kind.endswith("dir") else "FILE" if kind.endswith("file") else "PATH")
+    return typer.Option(default, *names, help=help, parser=PathKind(kind), metavar=metavar, **kw)
+
+
+def path_argument(kind: str, default: Any, *, help: str, metavar: str, **kw: Any) -> Any:
+    """``typer.Argument`` for a path of ``kind`` (see PATH_KINDS)."""
+    return typer.Argument(default, help=help, parser=PathKind(kind), metavar=metavar, **kw)
+
+
+def path_kind_of(param: click.Parameter) -> str | None:
+    """The declared kind of a path parameter (None for a parameter that is not declared as one)."""
+    func = getattr(param.type, "func", None)
+    return func.kind if isinstance(func, PathKind) else None
+
+
+# ----------------------------------------------------------------------------------------------------
+# Exit codes
+
+DEFAULT_EXITS = (0, 1, 2, 3, 130)
+PARTIAL_EXITS = (*DEFAULT_EXITS[:4], EXIT_PARTIAL, 130)
+COMMAND_EXITS: dict[str, tuple[int, ...]] = {
+    "ingest": PARTIAL_EXITS,
+    "inspect": PARTIAL_EXITS,
+    "import-lcvn": PARTIAL_EXITS,
+    "build-dataset": PARTIAL_EXITS,
+    "segment": PARTIAL_EXITS,
+    "landmarks": PARTIAL_EXITS,
+    "annotate": PARTIAL_EXITS,
+    "verify pull": PARTIAL_EXITS,
+    "leaderboard check": (0, 1, 2, 130),
+}
+EXIT_SHORT = {
+    0: "success",
+    1: "internal error (a bug)",
+    2: "usage or input error",
+    3: "environment problem (package, weights, server, token)",
+    4: "partly done (failures listed)",
+    130: "interrupted (a re-run resumes)",
+}
+EXIT_NOTES: dict[str, dict[int, str]] = {
+    "leaderboard check": {1: "the board is stale (run `lcvn-bench leaderboard build`)"},
+    "score": {2: "usage error or predictions rejected (every problem listed)"},
+}
+
+
+def exit_epilog(command: str) -> str:
+    """The ``--help`` epilogue of ``command``: the exit codes it can return."""
+    notes = EXIT_NOTES.get(command, {})
+    codes = COMMAND_EXITS.get(command, DEFAULT_EXITS)
+    parts = [f"{c} {notes.get(c, EXIT_SHORT[c])}" for c in codes]
+    return "Exit codes: " + "; ".join(parts) + " (docs/cli.md)."
+
+
+# ----------------------------------------------------------------------------------------------------
+# Verbosity and machine-readable output
+
+VERBOSITY_ENV = "LCVN_BENCH_VERBOSITY"  # -1 quiet, 0 normal, 1 verbose (set by --quiet / --verbose)
+
+
+def verbosity() -> int:
+    try:
+        return int(os.environ.get(VERBOSITY_ENV, "0"))
+    except ValueError:
+        return 0
+
+
+def say(text: str, *, err: bool = False) -> None:
+    """Print a normal (non-essential) line: silenced by --quiet. Results a user asked for (a JSON
+    document, a path printed on purpose) and errors always print."""
+    if verbosity() >= 0:
+        typer.echo(text, err=err)
+
+
+def detail(text: str) -> None:
+    """Print a --verbose line (on stderr)."""
+    if verbosity() > 0:
+        typer.echo(text, err=True)
+
+
+JSON_SCHEMA = "lcvn-bench/1"
+
+
+def emit_json(command: str, result: Any, exit_code: int = 0) -> None:
+    """Print the one JSON document of ``--json``: ``{"schema", "command", "exit_code", "result"}``.
+    ``schema`` changes only when a key is removed or changes meaning (docs/cli.md)."""
+    doc = {"schema": JSON_SCHEMA, "command": command, "exit_code": exit_code, "result": result}
+    typer.echo(json.dumps(doc, indent=2, sort_keys=True, default=str))
+
+
+JSON_OPT_HELP = "Print one JSON document (schema lcvn-bench/1, see docs/cli.md) instead of text."
+
+
+def _set_verbosity(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+    if value and not ctx.resilient_parsing:
+        level = -1 if param.name == "quiet" else 1
+        os.environ[VERBOSITY_ENV] = str(level)
+        if level < 0:
+            os.environ.setdefault("LCVN_BENCH_PROGRESS", "0")
+
+
+def _common_options() -> list[click.Parameter]:
+    """--quiet and --verbose, made by typer itself so they render like every other option."""
+    holder = typer.Typer(add_completion=False)
+
+    @holder.command()
+    def _holder(
+        quiet: bool = typer.Option(
+            False,
+            "--quiet",
+            "-q",
+            is_eager=True,
+            expose_value=False,
+            callback=_set_verbosity,
+            help="Print only results and errors (no progress bars, no summaries).",
+        ),
+        verbose: bool = typer.Option(
+            False,
+            "--verbose",
+            "-v",
+            is_eager=True,
+            expose_value=False,
+            callback=_set_verbosity,
+            help="Also print details (per-item notes, resolved paths) on stderr.",
+        ),
+    ) -> None:
+        pass
+
+    return list(typer.main.get_command(holder).params)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The finishing pass over the whole command tree
+
+
+def is_group(cmd: click.Command) -> bool:
+    return isinstance(getattr(cmd, "commands", None), dict)
+
+
+def walk(group: click.Command, prefix: str = "") -> Iterator[tuple[str, click.Command]]:
+    """Every command and sub-command as ("verify push", command); groups themselves included."""
+    if is_group(group):
+        for name, cmd in sorted(group.commands.items()):  # type: ignore[attr-defined]
+            path = f"{prefix} {name}".strip()
+            yield path, cmd
+            yield from walk(cmd, path)
+
+
+def escape_markup(text: str | None) -> str | None:
+    """Help text as written: Rich would read ``[source]`` as a style tag and drop it."""
+    if not text:
+        return text
+    try:
+        from rich.markup import escape
+    except ImportError:  # without rich, typer prints help as plain text
+        return text
+    return escape(text)
+
+
+def reflow(text: str | None) -> str | None:
+    """Join the hard-wrapped lines of each prose paragraph (the terminal wraps them again); example
+    paragraphs and indented lines keep their lines."""
+    if not text:
+        return text
+    import inspect
+
+    paragraphs = inspect.cleandoc(text).split("\n\n")
+    out = []
+    for para in paragraphs:
+        lines = para.splitlines()
+        keep = para.lstrip().startswith("Example") or any(line[:1].isspace() for line in lines[1:])
+        out.append(para if keep else " ".join(line.strip() for line in lines))
+    return "\n\n".join(out)
+
+
+_TYPE_NAMES = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "path": "PATH", "bool": "BOOLEAN"}
+
+
+def _click_style(param: click.Parameter) -> None:
+    """Render ``param`` as click does: ``STORE`` in the usage line, ``PATH``/``TEXT`` metavars, no
+    metavar on flags."""
+    cls = type(param)
+    if getattr(cls, "_lcvn_styled", False):
+        return
+
+    def display_type_rich(self: Any, ctx: click.Context) -> str | None:
+        if getattr(self, "is_flag", False):
+            return None
+        if self.metavar is not None and self.param_type_name == "option":
+            return str(self.metavar)
+        label = cls.display_type(self, ctx).strip("<>")
+        if label.startswith("list[") and label.endswith("]"):
+            label = label[5:-1]
+        return _TYPE_NAMES.get(label, label.upper())
+
+    def usage_name(self: Any) -> str:
+        name = str(self.metavar or self.name).upper()
+        if not self.required:
+            name = f"[{name}]"
+        return name + ("..." if self.nargs != 1 else "")
+
+    attrs: dict[str, Any] = {"_lcvn_styled": True, "display_type_rich": display_type_rich}
+    if hasattr(cls, "_usage_display_name"):
+        attrs["_usage_display_name"] = usage_name
+    if param.param_type_name == "argument" and param.metavar is None:
+        param.metavar = str(param.name).upper()
+    param.__class__ = type(cls.__name__, (cls,), attrs)
+
+
+def finish_app(app: typer.Typer) -> click.Command:
+    """Build the click command of ``app`` with the CLI-wide conventions applied to every command:
+    help text reflowed and escaped, click-style metavars, the exit-code epilogue, --quiet/--verbose."""
+    group = typer.main.get_command(app)
+    for path, cmd in walk(group):
+        cmd.help = escape_markup(reflow(cmd.help))
+        cmd.short_help = escape_markup(cmd.short_help)
+        if not is_group(cmd):
+            names = {n for p in cmd.params for n in p.opts}
+            cmd.params += [o for o in _common_options() if not set(o.opts) & names]
+            cmd.epilog = escape_markup(exit_epilog(path))
+        _style_help_option(cmd)
+        for p in cmd.params:
+            if getattr(p, "help", None):
+                p.help = escape_markup(p.help)  # type: ignore[attr-defined]
+            _click_style(p)
+    group.help = escape_markup(reflow(group.help))
+    _style_help_option(group)
+    for p in group.params:
+        _click_style(p)
+    return group
+
+
+def _style_help_option(cmd: click.Command) -> None:
+    original = cmd.get_help_option
+
+    def get_help_option(ctx: click.Context) -> click.Option | None:
+        option = original(ctx)
+        if option is not None:
+            _click_style(option)
+        return option
+
+    cmd.get_help_option = get_help_option  # type: ignore[method-assign]
+
+
+def partial_exit(failed: int) -> int:
+    """The exit code of a command that wrote what it could: 0, or EXIT_PARTIAL when items failed."""
+    return EXIT_PARTIAL if failed else 0
