@@ -68,7 +68,7 @@ def main() -> None:
     demo = json.loads((out / "00_raw" / "demo.json").read_text())
     cmd = "lcvn-bench build-dataset --demo --out DIR" + (f" -j {args.workers}" if args.workers > 1 else "")
     if args.demo_max_seconds:
-        cmd += f" --demo-max-seconds {args.demo_max_seconds}"
+        cmd += f" --max-seconds {args.demo_max_seconds}"
     print(f"command: {cmd}   (seed {args.seed})")
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs visible, Python {platform.python_version()}")
     print(

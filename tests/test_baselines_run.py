@@ -224,10 +224,10 @@ def test_cli_runs_a_baseline(dataset: Path, tmp_path: Path) -> None:
     out = tmp_path / "s.jsonl"
     with pytest.raises(SystemExit) as exc:
         main(["baseline", "straight", "--dataset", str(dataset), "--split", "val_seen", "--out", str(out),
-              "-o", "per_source=false"])  # fmt: skip
+              "--option", "per_source=false"])  # fmt: skip
     assert exc.value.code == 0
     assert _lines(out)[0]["extra"]["run"]["config"] == {"per_source": False}
     with pytest.raises(SystemExit) as exc:
         main(["baseline", "straight", "--dataset", str(dataset), "--split", "val_seen", "--out", str(out),
-              "-o", "per_source"])  # fmt: skip
+              "--option", "per_source"])  # fmt: skip
     assert exc.value.code == 2

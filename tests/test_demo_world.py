@@ -172,7 +172,7 @@ def trees(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict]:
     a, b = tmp_path_factory.mktemp("demo_a"), tmp_path_factory.mktemp("demo_b")
     manifest = write_demo_tree(a, seed=3, max_duration_s=5.0, workers=1)
     result = CliRunner().invoke(
-        app, ["demo", str(b), "--seed", "3", "--max-duration", "5", "--workers", "1"], standalone_mode=False
+        app, ["demo", str(b), "--seed", "3", "--max-seconds", "5", "--workers", "1"], standalone_mode=False
     )
     assert result.exit_code == 0, result.output
     assert "tartan_drive" in result.output and "wrote" in result.output

@@ -8,6 +8,7 @@ import pickle
 from pathlib import Path
 
 import numpy as np
+import click
 import pytest
 from PIL import Image
 
@@ -435,7 +436,8 @@ def test_import_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "E_INSTRUCTION_TYPE" in capsys.readouterr().err
     with pytest.raises(ValidationFailed):
         app(args=["import-lcvn", str(root), "--out", str(tmp_path / "s3"), "--strict"], standalone_mode=False)
-    with pytest.raises(UsageError):
+    # a missing ROOT is refused while the command line is parsed, before any work
+    with pytest.raises(click.BadParameter, match="does not exist"):
         app(
             args=["import-lcvn", str(tmp_path / "nothing"), "--out", str(tmp_path / "s2")],
             standalone_mode=False,

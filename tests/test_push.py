@@ -197,8 +197,16 @@ def test_refuses_private_ground_truth(dataset_dir, tmp_path):
 
 def test_token_sources(tmp_path, monkeypatch):
     monkeypatch.delenv("HF_TOKEN", raising=False)
-    with pytest.raises(EnvironmentProblem, match="HF_TOKEN"):
+    from huggingface_hub import constants
+
+    # where `hf auth login` saves the token (constants are read once, when huggingface_hub is imported)
+    monkeypatch.setattr(constants, "HF_TOKEN_PATH", str(tmp_path / "hf_home" / "token"))
+    with pytest.raises(EnvironmentProblem, match="hf auth login"):
         resolve_token()
+    # the login `hf auth login` saves (HF_HOME/token) is found, as huggingface_hub finds it
+    (tmp_path / "hf_home").mkdir()
+    (tmp_path / "hf_home" / "token").write_text("hf_saved_login\n")
+    assert resolve_token() == "hf_saved_login"
     f = tmp_path / "tok"
     f.write_text(TOKEN + "\n")
     assert resolve_token(f) == TOKEN

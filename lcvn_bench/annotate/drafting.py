@@ -299,7 +299,15 @@ def annotate_segments(
     report.failed = [
         f"{r['segment_id']}/{r['style']}: {r['qa_flags'][0]}" for r in new_rows if r["status"] == "failed"
     ]
-    report.flag_counts = dict(sorted(Counter(c for r in new_rows for c in flag_codes(r["qa_flags"])).items()))
+    # the flags of every row of the requested styles, not only the re-drafted ones: a re-run that
+    # keeps rows unchanged reports the same flags as the run that drafted them
+    report.flag_counts = dict(
+        sorted(
+            Counter(
+                c for r in table.to_pylist() if r["style"] in styles for c in flag_codes(r["qa_flags"])
+            ).items()
+        )
+    )
     report.rows_total = table.num_rows
     report.seconds = round(time.perf_counter() - t0, 3)
     report.items_per_s = round(report.drafted / report.draft_seconds, 2) if report.draft_seconds > 0 else 0.0

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
 import re
 import shutil
 from collections.abc import Iterator, Mapping
@@ -305,6 +306,9 @@ def run_baseline(
             "baseline": model.name,
             "run": {**model.header_extra(), "train": train_info},
             "manifest_sha256": man.get("sha256") if man is not None else None,
+            # where the ground truth lives, relative to this file (so the bytes do not depend on the
+            # machine): `lcvn-bench score FILE` then needs no --dataset/--split
+            "dataset": os.path.relpath(dataset.absolute(), out.absolute().parent),
         },
     }
     from lcvn_bench.scoring.predictions import write_predictions

@@ -29,7 +29,14 @@ from lcvn_bench.build.workdir import (
     tree_fingerprint,
     write_json,
 )
-from lcvn_bench.errors import UsageError
+from lcvn_bench.errors import EXIT_PARTIAL, Interrupted, UsageError
+
+# Stages that keep their finished parts when interrupted (the others redo the stage as a whole).
+RESUMES_PARTS = {
+    "ingest": "finished recordings are kept",
+    "landmarks": "finished trajectories are kept",
+    "annotate": "drafts written at each checkpoint are kept",
+}
 
 
 @dataclass
@@ -51,8 +58,17 @@ class BuildReport:
         done = {s.name for s in self.stages}
         return str(WorkDir(Path(self.workdir)).dataset) if "export" in done else None
 
+    @property
+    def failed_recordings(self) -> int:
+        return sum(int(s.counts.get("failed") or 0) for s in self.stages if s.name == "ingest")
+
+    @property
+    def exit_code(self) -> int:
+        """0, or EXIT_PARTIAL when raw recordings failed (the table of docs/cli.md, as ``ingest``)."""
+        return EXIT_PARTIAL if self.failed_recordings else 0
+
     def to_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "dataset_dir": self.dataset_dir}
+        return {**asdict(self), "dataset_dir": self.dataset_dir, "exit_code": self.exit_code}
 
     def render(self) -> str:
         head = f"{'stage':<10} {'status':<7} {'seconds':>8} {'items':>7}  details"
@@ -174,7 +190,15 @@ def run_build(
             if on_stage:
                 on_stage(name, i, len(names), "running")
             t0 = time.perf_counter()
-            counts = st.run(Context(config, wd, inputs))
+            try:
+                counts = st.run(Context(config, wd, inputs))
+            except KeyboardInterrupt:
+                raise Interrupted(
+                    f"interrupted in stage {name} ({i + 1}/{len(names)}); the stages before it are "
+                    "finished and kept",
+                    hint="re-run the same command to resume"
+                    + (f" ({RESUMES_PARTS[name]})" if name in RESUMES_PARTS else ""),
+                ) from None
             seconds = round(time.perf_counter() - t0, 3)
             out_digest = digest_outputs(st.outputs(wd), config.fingerprint)
             write_json(

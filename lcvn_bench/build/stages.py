@@ -7,7 +7,6 @@ paths it writes (``outputs``) and how to run (``run``, returning the counts for 
 
 from __future__ import annotations
 
-import importlib
 import shutil
 from collections import Counter
 from collections.abc import Callable
@@ -57,7 +56,7 @@ class BuildConfig:
                 f"unknown --verify mode '{self.verify}'", hint=f"use one of {', '.join(VERIFY_MODES)}"
             )
         if (self.verify == "import") != bool(self.verify_file):
-            raise UsageError("--verify import needs the Label Studio export file: --verify import FILE")
+            raise UsageError("--verify import needs the Label Studio export file: --reviews FILE")
         if self.require_verified and self.verify == "none":
             raise UsageError(
                 "--require-verified with --verify none: no instruction can be human-verified",
@@ -128,18 +127,6 @@ class Stage:
     label: str = ""
 
 
-def _need(module: str, what: str) -> Any:
-    try:
-        return importlib.import_module(module)
-    except ImportError as exc:
-        if exc.name and not module.startswith(exc.name) and not exc.name.startswith("lcvn_bench"):
-            raise
-        raise UsageError(
-            f"the {what} stage is not available in this installation ({module} missing)",
-            hint="use --until to stop before it, or install a complete lcvn-bench",
-        ) from exc
-
-
 def _fresh_dir(path: Path) -> Path:
     """An empty hidden staging folder next to ``path`` (a killed run's leftovers removed)."""
     stage = path.with_name(f".{path.name}.staging")
@@ -160,9 +147,10 @@ def _replace_dir(stage: Path, final: Path) -> None:
 
 
 def run_demo(ctx: Context) -> dict[str, Any]:
-    tree = _need("lcvn_bench.demo.tree", "demo")
+    from lcvn_bench.demo.tree import write_demo_tree
+
     stage = _fresh_dir(ctx.wd.raw)
-    tree.write_demo_tree(
+    write_demo_tree(
         stage,
         seed=ctx.config.demo_seed,
         scale=ctx.config.demo_scale,
@@ -179,10 +167,11 @@ def run_demo(ctx: Context) -> dict[str, Any]:
 
 
 def run_ingest(ctx: Context) -> dict[str, Any]:
-    pipe = _need("lcvn_bench.ingest.pipeline", "ingest")
+    from lcvn_bench.ingest.pipeline import ingest_tree
+
     if not ctx.raw_root.is_dir():
         raise UsageError(f"{ctx.raw_root}: raw root does not exist", hint="pass --raw RAW_ROOT or --demo")
-    rep = pipe.ingest_tree(ctx.raw_root, ctx.wd.trajectories, executor=ctx.config.executor_config)
+    rep = ingest_tree(ctx.raw_root, ctx.wd.trajectories, executor=ctx.config.executor_config)
     totals = rep.totals()
     statuses = Counter(r.status for r in rep.recordings)
     if not totals["trajectories"]:
@@ -199,59 +188,47 @@ def run_ingest(ctx: Context) -> dict[str, Any]:
 
 
 def run_segment(ctx: Context) -> dict[str, Any]:
-    seg = _need("lcvn_bench.annotate.segment", "segment")
-    kwargs: dict[str, Any] = {"backend": ctx.config.segment_backend}
-    rep = seg.segment_store(
+    from lcvn_bench.annotate.segment import segment_store
+
+    c = ctx.config
+    rep = segment_store(
         ctx.wd.trajectories,
         ctx.wd.segments,
-        **_supported(
-            seg.segment_store,
-            {
-                **kwargs,
-                "executor": ctx.config.executor_config,
-                "backend_options": ctx.config.options if ctx.config.segment_backend != "heuristic" else None,
-            },
-        ),
+        backend=c.segment_backend,
+        backend_options=c.options if c.segment_backend != "heuristic" else None,
+        executor=c.executor_config,
     )
     return _report_dict(rep, ctx.wd.segments, "segments")
 
 
 def run_landmarks(ctx: Context) -> dict[str, Any]:
-    lm = _need("lcvn_bench.annotate.landmarks", "landmarks")
-    cfg = lm.LandmarkConfig(method=ctx.config.landmark_method)
-    rep = lm.landmarks_store(
+    from lcvn_bench.annotate.landmarks import LandmarkConfig, landmarks_store
+
+    c = ctx.config
+    rep = landmarks_store(
         ctx.wd.trajectories,
         ctx.wd.landmarks,
-        config=cfg,
-        **_supported(
-            lm.landmarks_store,
-            {
-                "executor": ctx.config.executor_config,
-                "backend_options": ctx.config.options if ctx.config.landmark_method != "color" else None,
-            },
-        ),
+        config=LandmarkConfig(method=c.landmark_method),
+        backend_options=c.options if c.landmark_method != "color" else None,
+        executor=c.executor_config,
     )
     return _report_dict(rep, ctx.wd.landmarks, "landmarks")
 
 
 def run_annotate(ctx: Context) -> dict[str, Any]:
-    dr = _need("lcvn_bench.annotate.drafting", "annotate")
+    from lcvn_bench.annotate.drafting import annotate_segments
     from lcvn_bench.records import STYLES
 
-    rep = dr.annotate_segments(
+    c = ctx.config
+    rep = annotate_segments(
         ctx.wd.trajectories,
         ctx.wd.segments,
         ctx.wd.drafts,
-        **_supported(
-            dr.annotate_segments,
-            {
-                "styles": STYLES,
-                "backend": ctx.config.backend,
-                "landmarks_path": ctx.wd.landmarks,
-                "executor": ctx.config.executor_config,
-                "backend_options": ctx.config.options,
-            },
-        ),
+        styles=STYLES,
+        backend=c.backend,
+        backend_options=c.options,
+        landmarks_path=ctx.wd.landmarks,
+        executor=c.executor_config,
     )
     return _report_dict(rep, ctx.wd.drafts, "instructions")
 
@@ -261,12 +238,12 @@ def run_verify(ctx: Context) -> dict[str, Any]:
     verified row is never overwritten by a new draft), then apply reviews (an imported Label Studio
     export, or pushed to and pulled from a Label Studio server). With ``--verify none`` every
     instruction stays a draft, and the report says so. Re-running is idempotent."""
+    from lcvn_bench.annotate.drafting import merge_drafts
     from lcvn_bench.tables import provenance, read_table, write_table
 
-    dr = _need("lcvn_bench.annotate.drafting", "annotate")
     drafts = read_table(ctx.wd.drafts, "instructions")
     table = (
-        dr.merge_drafts(read_table(ctx.wd.verified, "instructions"), drafts)
+        merge_drafts(read_table(ctx.wd.verified, "instructions"), drafts)
         if ctx.wd.verified.is_file()
         else drafts
     )
@@ -275,29 +252,31 @@ def run_verify(ctx: Context) -> dict[str, Any]:
     write_table(table, ctx.wd.verified, "instructions", meta)
     extra: dict[str, Any] = {}
     if mode == "import":
-        off = _need("lcvn_bench.verify.offline", "verify")
+        from lcvn_bench.verify.offline import import_reviews
+
         path = Path(ctx.config.verify_file or "")
         if not path.is_file():
             raise UsageError(
                 f"{path}: review export file not found", hint="export the Label Studio project as JSON"
             )
-        extra["import"] = _small(off.import_reviews(path, ctx.wd.verified, ctx.wd.verified))
+        extra["import"] = _small(import_reviews(path, ctx.wd.verified, ctx.wd.verified))
     elif mode == "labelstudio":
-        cl = _need("lcvn_bench.verify.client", "verify")
-        cfg_mod = _need("lcvn_bench.verify.config", "verify")
-        ls = cfg_mod.LabelStudioConfig.from_env()
-        root = cfg_mod.frames_root_from_env()
+        from lcvn_bench.verify.client import pull_reviews, push_for_review
+        from lcvn_bench.verify.config import LabelStudioConfig, frames_root_from_env
+
+        ls = LabelStudioConfig.from_env()
+        root = frames_root_from_env()
         if root is None:
             raise UsageError(
                 "--verify labelstudio needs the server's local-files document root",
                 hint="set LCVN_BENCH_LS_ROOT (see docs/building-the-dataset.md, Label Studio set-up)",
             )
         extra["push"] = _small(
-            cl.push_for_review(
+            push_for_review(
                 ctx.wd.verified, ctx.wd.segments, ctx.wd.trajectories, config=ls, frames_root=root
             )
         )
-        extra["pull"] = _small(cl.pull_reviews(ctx.wd.verified, config=ls, out_path=ctx.wd.verified))
+        extra["pull"] = _small(pull_reviews(ctx.wd.verified, config=ls, out_path=ctx.wd.verified))
     table = read_table(ctx.wd.verified, "instructions")
     status = Counter(table.column("status").to_pylist())
     verified = status.get("accepted", 0) + status.get("edited", 0)
@@ -380,18 +359,6 @@ def run_push(ctx: Context) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------------------------------
-
-
-def _params(fn: Callable[..., Any]) -> set[str]:
-    import inspect
-
-    return set(inspect.signature(fn).parameters)
-
-
-def _supported(fn: Callable[..., Any], kwargs: dict[str, Any]) -> dict[str, Any]:
-    """The keyword arguments ``fn`` accepts (stages grow options at their own pace); None = leave default."""
-    names = _params(fn)
-    return {k: v for k, v in kwargs.items() if k in names and v is not None}
 
 
 def _report_dict(rep: Any, out_path: Path, kind: str) -> dict[str, Any]:
@@ -504,5 +471,59 @@ def stage_names(config: BuildConfig) -> list[str]:
 
 
 def check_config(config: BuildConfig) -> None:
+    """Every check that can be made before the first stage runs, so a build never fails after
+    minutes of work on an option it could have refused at once: backend names and their options
+    (each error names its option), input paths, the review and push set-ups."""
+    from lcvn_bench.annotate.backends.base import backend_names, check_backend
+
     if config.fingerprint not in ("sha256", "stat"):
-        raise ConfigError(f"fingerprint must be sha256 or stat (got {config.fingerprint!r})")
+        raise ConfigError(f"--fingerprint must be sha256 or stat (got {config.fingerprint!r})")
+    vlm = [n for n in backend_names() if n != "template"]
+    for option, value, own in (
+        ("--segment-backend", config.segment_backend, "heuristic"),
+        ("--landmarks", config.landmark_method, "color"),
+    ):
+        if value == own:
+            continue
+        if value not in vlm:
+            looks_like_path = "/" in value or "." in value
+            raise UsageError(
+                f"{option} {value!r}: unknown method"
+                + (" (it names the method, not a file)" if looks_like_path else ""),
+                hint=f"use one of {', '.join([own, *vlm])}",
+            )
+        check_backend(value, config.options, option=option)
+    check_backend(config.backend, config.options, option="--backend")
+    if config.raw is not None:
+        raw = Path(config.raw)
+        if not raw.is_dir():
+            what = (
+                "is a file; expected the folder holding the raw recordings"
+                if raw.exists()
+                else "does not exist"
+            )
+            raise UsageError(f"--raw {raw}: {what}")
+    if config.fixed_splits is not None and not Path(config.fixed_splits).exists():
+        raise UsageError(f"--fixed-splits {config.fixed_splits}: does not exist")
+    if config.verify_file is not None and not Path(config.verify_file).is_file():
+        raise UsageError(
+            f"--reviews {config.verify_file}: no such file", hint="export the Label Studio project as JSON"
+        )
+    if config.verify == "labelstudio":
+        from lcvn_bench.verify.config import LabelStudioConfig, frames_root_from_env
+
+        LabelStudioConfig.from_env()
+        if frames_root_from_env() is None:
+            raise UsageError(
+                "--verify labelstudio needs the server's local-files document root",
+                hint="set LCVN_BENCH_LS_ROOT (see docs/building-the-dataset.md, Label Studio set-up)",
+            )
+    if config.push_repo:
+        from lcvn_bench.dataset.push import PushConfig, resolve_token
+
+        PushConfig(repo_id=config.push_repo, private=config.push_private)
+        resolve_token()
+    if config.executor == "ray":
+        from lcvn_bench.optional import require
+
+        require("ray", extra="scale", purpose="--executor ray")

@@ -80,6 +80,25 @@ class WorkDir:
         return self.reports / f"{stage}.json"
 
 
+# What marks a folder as a build work directory: the build's config, or a stage folder of the layout
+# (``import-lcvn`` writes the layout without a build config).
+_MARKERS = ("build_config.json", "01_trajectories", "02_segments", "06_dataset")
+
+
+def is_workdir(path: Path) -> bool:
+    return path.is_dir() and any((path / m).exists() for m in _MARKERS)
+
+
+def find_workdir(path: Path) -> WorkDir | None:
+    """The build work directory ``path`` is or lies inside of (``work/demo``, ``work/demo/02_segments``,
+    ``work/demo/06_dataset/data`` all give ``work/demo``), or None."""
+    p = path.absolute()
+    for cand in (p, *p.parents):
+        if is_workdir(cand):
+            return WorkDir(cand)
+    return None
+
+
 def _files(path: Path) -> list[Path]:
     if path.is_file():
         return [path]

@@ -7,6 +7,18 @@ from typing import Any
 
 import typer
 
+from lcvn_bench.cli.common import (
+    WORKDIR_HELP,
+    from_workdir,
+    partial_exit,
+    path_argument,
+    path_option,
+    say,
+    store_and_layout,
+)
+
+TARGET_HELP = f"A trajectory store (01_trajectories/ or one .parquet file), or {WORKDIR_HELP}."
+WORKERS_HELP = "Parallel workers (openai: concurrent requests)."
 STYLE_HELP = "Instruction style: concise, intricate, landmark, or all (comma-separated list allowed)."
 
 
@@ -73,8 +85,14 @@ def register(app: typer.Typer) -> None:
 
     @app.command("segment")
     def segment_cmd(
-        store: Path = typer.Argument(..., help="Trajectory store (01_trajectories/ or one .parquet file)."),
-        out: Path = typer.Option(..., "--out", "-o", help="Segments table to write (.parquet)."),
+        target: Path | None = path_argument("path", None, metavar="STORE|WORKDIR", help=TARGET_HELP),
+        out: Path | None = path_option(
+            "out-file",
+            None,
+            "--out",
+            "-o",
+            help="Segments table to write (.parquet; default: WORKDIR/02_segments/segments.parquet).",
+        ),
         backend: str = typer.Option("heuristic", "--backend", help="heuristic (offline), qwen or openai."),
         model: str | None = typer.Option(
             None, "--model", help="VLM: hub id or local path (qwen), served name (openai)."
@@ -86,17 +104,20 @@ def register(app: typer.Typer) -> None:
         max_len: int = typer.Option(
             64, "--max-len", help="Maximum frames per sub-scene (64 = 16 s at 4 Hz)."
         ),
-        workers: int = typer.Option(1, "--workers", help="Parallel workers (openai: concurrent requests)."),
+        workers: int = typer.Option(1, "--workers", "-j", help=WORKERS_HELP),
         executor: str = typer.Option("process", "--executor", help="process or ray."),
         device: str = typer.Option("auto", "--device", help="qwen: auto, cpu, cuda, cuda:1 ..."),
         dtype: str = typer.Option("auto", "--dtype", help="qwen: auto, bfloat16, float16, float32."),
     ) -> int:
         """Cut each trajectory into sub-scenes (each becomes one benchmark trajectory).
 
-        Example: lcvn-bench segment work/01_trajectories --out work/02_segments/segments.parquet
+        Example: lcvn-bench segment work/demo
+        Example: lcvn-bench segment work/01_trajectories --out work/02_segments/segments.parquet -j 4
         """
         from lcvn_bench.annotate.segment import SegmentConfig, segment_store
 
+        store, wd = store_and_layout(target)
+        out = from_workdir(out, wd, "segments", "--out", "out-file")
         _check_backend(backend, ("heuristic", "qwen", "openai"))
         opts = _backend_options(backend, model, base_url, device, dtype, "images", workers)
         rep = segment_store(
@@ -107,57 +128,83 @@ def register(app: typer.Typer) -> None:
             backend_options=opts,
             executor=_executor(backend, workers, executor),
         )
-        typer.echo(
+        say(
             f"{rep.segments} segments from {rep.trajectories} trajectories "
             f"({rep.segments_per_trajectory} per kept trajectory, {rep.min_len}-{rep.max_len} frames, "
             f"mean {rep.mean_len}) -> {out}"
         )
-        for line in rep.skipped + [f"VLM output invalid, heuristic used: {x}" for x in rep.vlm_failed]:
-            typer.echo(f"  skipped {line}" if line in rep.skipped else f"  {line}", err=True)
+        for line in rep.skipped:
+            typer.echo(f"  skipped {line}", err=True)
+        for line in rep.vlm_failed:
+            typer.echo(f"  VLM output invalid, heuristic used: {line}", err=True)
         return 0
 
     @app.command("landmarks")
     def landmarks_cmd(
-        store: Path = typer.Argument(..., help="Trajectory store (01_trajectories/ or one .parquet file)."),
-        out: Path = typer.Option(..., "--out", "-o", help="Landmarks table to write (.parquet)."),
+        target: Path | None = path_argument("path", None, metavar="STORE|WORKDIR", help=TARGET_HELP),
+        out: Path | None = path_option(
+            "out-file",
+            None,
+            "--out",
+            "-o",
+            help="Landmarks table to write (.parquet; default: WORKDIR/03_drafts/landmarks.parquet).",
+        ),
         method: str = typer.Option("color", "--method", help="color (palette colour masks), qwen or openai."),
-        palette: Path | None = typer.Option(
-            None, "--palette", help='JSON {"name": [r, g, b]}; default: demo world.'
+        palette: Path | None = path_option(
+            "file", None, "--palette", help='JSON {"name": [r, g, b]}; default: demo world.'
         ),
         model: str | None = typer.Option(
             None, "--model", help="VLM: hub id or local path (qwen), served name (openai)."
         ),
         base_url: str | None = typer.Option(None, "--base-url", help="openai: server URL."),
-        workers: int = typer.Option(1, "--workers", help="openai: concurrent requests."),
+        workers: int = typer.Option(1, "--workers", "-j", help=WORKERS_HELP),
+        executor: str = typer.Option("process", "--executor", help="process or ray."),
         device: str = typer.Option("auto", "--device", help="qwen: device."),
         dtype: str = typer.Option("auto", "--dtype", help="qwen: dtype."),
     ) -> int:
         """Find landmarks in every frame (colour masks for a known palette, or a VLM).
 
+        Example: lcvn-bench landmarks work/demo
         Example: lcvn-bench landmarks work/01_trajectories --out work/03_drafts/landmarks.parquet
         """
         from lcvn_bench.annotate.landmarks import LandmarkConfig, landmarks_store, load_palette
 
+        store, wd = store_and_layout(target)
+        out = from_workdir(out, wd, "landmarks", "--out", "out-file")
         pal = load_palette(palette) if palette is not None else None
         _check_backend(method, ("color", "qwen", "openai"))
         opts = _backend_options(method, model, base_url, device, dtype, "images", workers)
         rep = landmarks_store(
-            store, out, config=LandmarkConfig(method=method), palette=pal, backend_options=opts
+            store,
+            out,
+            config=LandmarkConfig(method=method),
+            palette=pal,
+            backend_options=opts,
+            executor=_executor(method, workers, executor),
         )
-        typer.echo(
+        say(
             f"{rep.rows} landmark detections in {rep.frames} frames of {rep.trajectories} trajectories"
             f" -> {out}"
         )
         for line in rep.failed:
             typer.echo(f"  failed {line}", err=True)
-        return 0
+        return partial_exit(len(rep.failed))
 
     @app.command("annotate")
     def annotate_cmd(
-        store: Path = typer.Argument(..., help="Trajectory store (01_trajectories/ or one .parquet file)."),
-        segments: Path = typer.Option(..., "--segments", help="Segments table from `lcvn-bench segment`."),
-        out: Path = typer.Option(
-            ..., "--out", "-o", help="Instructions table to write or update (.parquet)."
+        target: Path | None = path_argument("path", None, metavar="STORE|WORKDIR", help=TARGET_HELP),
+        segments: Path | None = path_option(
+            "file",
+            None,
+            "--segments",
+            help="Segments table from `lcvn-bench segment` (default: WORKDIR/02_segments/segments.parquet).",
+        ),
+        out: Path | None = path_option(
+            "out-file",
+            None,
+            "--out",
+            "-o",
+            help="Instructions table to write or update (default: WORKDIR/03_drafts/instructions.parquet).",
         ),
         style: str = typer.Option("all", "--style", help=STYLE_HELP),
         backend: str = typer.Option(
@@ -174,10 +221,14 @@ def register(app: typer.Typer) -> None:
             "--base-url",
             help="openai: server URL (or LCVN_BENCH_OPENAI_BASE_URL); the key comes from OPENAI_API_KEY.",
         ),
-        landmarks: Path | None = typer.Option(
-            None, "--landmarks", help="Landmarks table from `lcvn-bench landmarks`."
+        landmarks: Path | None = path_option(
+            "file",
+            None,
+            "--landmarks",
+            help="Landmarks table from `lcvn-bench landmarks` (default: WORKDIR/03_drafts/landmarks.parquet;"
+            " needed by the landmark style).",
         ),
-        workers: int = typer.Option(1, "--workers", help="Parallel workers (openai: concurrent requests)."),
+        workers: int = typer.Option(1, "--workers", "-j", help=WORKERS_HELP),
         batch_size: int = typer.Option(
             8, "--batch-size", help="Segments per backend call (qwen: per generate)."
         ),
@@ -189,24 +240,40 @@ def register(app: typer.Typer) -> None:
         """Draft instructions in the three styles for every segment, with automatic QA flags.
 
         Re-running is resumable: rows whose inputs, prompt and model are unchanged are kept, and
-        human-verified rows (accepted / edited) are never overwritten.
+        human-verified rows (accepted / edited) are never overwritten. In a build work directory
+        the inputs and the output default to its numbered layout. The landmark style needs the
+        landmarks table (`lcvn-bench landmarks` makes it); without one the command refuses.
 
         Examples:
-          lcvn-bench annotate work/01_trajectories --segments work/02_segments/segments.parquet \\
-            --landmarks work/03_drafts/landmarks.parquet --out work/03_drafts/instructions.parquet
+          lcvn-bench annotate work/demo --style landmark
 
-          lcvn-bench annotate work/01_trajectories --segments seg.parquet --out ins.parquet \\
-            --style landmark --backend openai --base-url http://gpu-host:8000/v1 --workers 8
+          lcvn-bench annotate work/01_trajectories --segments seg.parquet --landmarks lm.parquet \\
+            --out ins.parquet --style landmark --backend openai --base-url http://gpu-host:8000/v1 -j 8
         """
         from lcvn_bench.annotate.drafting import annotate_segments
+        from lcvn_bench.errors import UsageError
 
+        styles = _styles(style)
+        store, wd = store_and_layout(target)
+        named = target or Path(".")
+        segments = from_workdir(segments, wd, "segments", "--segments", "file", f"lcvn-bench segment {named}")
+        out = from_workdir(out, wd, "drafts", "--out", "out-file")
+        if landmarks is None and wd is not None and wd.landmarks.is_file():
+            landmarks = wd.landmarks
+        if "landmark" in styles and landmarks is None:
+            if wd is not None:
+                why, fix = f"{wd.landmarks} does not exist", f"run `lcvn-bench landmarks {named}` first"
+            else:
+                why = "no --landmarks table was given"
+                fix = f"run `lcvn-bench landmarks {named} --out LM.parquet`, then pass --landmarks LM.parquet"
+            raise UsageError(f"--style landmark needs the landmarks table: {why}", hint=fix)
         _check_backend(backend, ("template", "qwen", "openai"))
         opts = _backend_options(backend, model, base_url, device, dtype, frames_as, workers)
         rep = annotate_segments(
             store,
             segments,
             out,
-            styles=_styles(style),
+            styles=styles,
             backend=backend,
             backend_options=opts,
             landmarks_path=landmarks,
@@ -214,10 +281,10 @@ def register(app: typer.Typer) -> None:
             batch_size=batch_size,
         )
         flags = ", ".join(f"{k}={v}" for k, v in rep.flag_counts.items()) or "none"
-        typer.echo(
+        say(
             f"{rep.drafted} drafts ({rep.backend} {rep.model_id}, {rep.items_per_s} items/s), "
             f"{rep.kept_unchanged} unchanged, {rep.kept_verified} verified kept, {len(rep.failed)} failed; "
-            f"QA flags: {flags} -> {out}"
+            f"QA flags ({', '.join(styles)}): {flags} -> {out}"
         )
         for line in rep.failed[:20]:
             typer.echo(f"  failed {line}", err=True)
@@ -227,4 +294,4 @@ def register(app: typer.Typer) -> None:
                 f"{rep.missing_trajectories[0]}",
                 err=True,
             )
-        return 1 if rep.failed else 0
+        return partial_exit(len(rep.failed))

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import WORKDIR_HELP, check_path, dataset_and_layout, path_option
 from lcvn_bench.errors import UsageError
 
 BASELINE_NAMES = "stand-still, straight, retrieval, oracle, copy-last-frame"
@@ -17,8 +18,11 @@ HELP = (
     "length; retrieval replays the training trajectory with the nearest instruction (all-MiniLM-L6-v2); "
     "oracle replays the ground truth (an upper bound); copy-last-frame imagines every frame as the last "
     "context frame.\n\n"
-    "Example: lcvn-bench baseline straight --dataset work/06_dataset --split val_seen "
-    "--out preds/straight.jsonl"
+    "In a build work directory (or with --dataset WORKDIR) the dataset is its 06_dataset and the "
+    "predictions go to WORKDIR/predictions/NAME.SPLIT.jsonl.\n\n"
+    "Example: lcvn-bench baseline straight --dataset work/demo --split val_seen\n\n"
+    "Example: lcvn-bench baseline retrieval --dataset work/demo/06_dataset --split val_seen "
+    "--out preds/retrieval.jsonl --option same_style=true"
 )
 
 
@@ -38,12 +42,23 @@ def register(app: typer.Typer) -> None:
     @app.command("baseline", help=HELP)
     def baseline(
         name: str = typer.Argument(..., help=f"Baseline to run: {BASELINE_NAMES}."),
-        dataset: Path = typer.Option(..., "--dataset", help="Exported dataset dir (data/<split>-*.parquet)."),
-        split: str = typer.Option(..., "--split", help="Split to predict: val_seen, val_unseen or test."),
-        out: Path = typer.Option(
-            ..., "--out", help="predictions.jsonl to write (frames go to <stem>.frames/)."
+        dataset: Path | None = path_option(
+            "dir",
+            None,
+            "--dataset",
+            help=f"Exported dataset dir (data/<split>-*.parquet), or {WORKDIR_HELP}.",
         ),
-        manifest: Path | None = typer.Option(
+        split: str = typer.Option(..., "--split", help="Split to predict: val_seen, val_unseen or test."),
+        out: Path | None = path_option(
+            "out-file",
+            None,
+            "--out",
+            "-o",
+            help="predictions.jsonl to write (frames go to <stem>.frames/; default in a work directory: "
+            "WORKDIR/predictions/NAME.SPLIT.jsonl).",
+        ),
+        manifest: Path | None = path_option(
+            "file",
             None,
             "--manifest",
             help="Ground-truth manifest (default: built from --dataset; the oracle and copy-last-frame "
@@ -55,15 +70,21 @@ def register(app: typer.Typer) -> None:
         option: list[str] = typer.Option(
             [],
             "--option",
-            "-o",
             help="Baseline option KEY=VALUE (repeatable). straight: per_source; retrieval: same_style, "
             "batch_size, cache_dir, model_path; copy-last-frame: context_frames, one_step, rollout_steps.",
         ),
     ) -> None:
-        """Run a baseline on a split and write predictions.jsonl (see HELP)."""
         from lcvn_bench.baselines.run import run_baseline
 
+        data_dir, wd = dataset_and_layout(dataset)
+        if out is None:
+            if wd is None:
+                raise UsageError(
+                    "--out is needed: the dataset is not inside a build work directory",
+                    hint="e.g. --out preds/straight.jsonl",
+                )
+            out = check_path(wd.root / "predictions" / f"{name}.{split}.jsonl", "out-file", "--out")
         path = run_baseline(
-            name, dataset, split, out, manifest=manifest, options=_options(option), train_split=train_split
+            name, data_dir, split, out, manifest=manifest, options=_options(option), train_split=train_split
         )
         typer.echo(f"wrote {path}")

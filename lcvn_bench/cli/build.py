@@ -6,26 +6,28 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import JSON_OPT_HELP, emit_json, path_option, say
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
 
     @app.command("build-dataset")
     def build_dataset(
-        out: Path = typer.Option(
-            ..., "--out", "-o", help="Work directory (00_raw ... 06_dataset, reports/)."
+        out: Path = path_option(
+            "out-dir", ..., "--out", "-o", help="Work directory (00_raw ... 06_dataset, reports/)."
         ),
-        raw: Path | None = typer.Option(
-            None, "--raw", help="Raw root holding the sources in their native layouts."
+        raw: Path | None = path_option(
+            "dir", None, "--raw", help="Raw root holding the sources in their native layouts."
         ),
         demo: bool = typer.Option(
             False, "--demo", help="Build from the procedural demo world (written to 00_raw)."
         ),
         seed: int = typer.Option(0, "--seed", help="Seed of the demo world and of the splits."),
-        demo_max_s: float | None = typer.Option(
+        max_seconds: float | None = typer.Option(
             None,
-            "--demo-max-seconds",
-            help="Cap each demo recording to this many seconds (quick smoke build).",
+            "--max-seconds",
+            help="With --demo: cap each demo recording at this many seconds (quick smoke build).",
         ),
         backend: str = typer.Option(
             "template", "--backend", help="Instruction drafting: template, qwen or openai."
@@ -35,7 +37,8 @@ def register(app: typer.Typer) -> None:
             "--backend-option",
             help="KEY=VALUE option of the backend (repeatable), e.g. model=..., base_url=...",
         ),
-        fixed_splits: Path | None = typer.Option(
+        fixed_splits: Path | None = path_option(
+            "path",
             None,
             "--fixed-splits",
             help="Reuse splits: a 05_splits folder or a released LCVN root ({split}/{id}/).",
@@ -49,8 +52,8 @@ def register(app: typer.Typer) -> None:
         verify: str = typer.Option(
             "none", "--verify", help="none (drafts stay 'draft'), labelstudio (push/pull the review), import."
         ),
-        reviews: Path | None = typer.Option(
-            None, "--reviews", help="With --verify import: the Label Studio JSON export."
+        reviews: Path | None = path_option(
+            "file", None, "--reviews", help="With --verify import: the Label Studio JSON export."
         ),
         require_verified: bool = typer.Option(
             False, "--require-verified", help="Export only human-verified (accepted/edited) instructions."
@@ -67,11 +70,11 @@ def register(app: typer.Typer) -> None:
         ray_address: str | None = typer.Option(
             None, "--ray-address", help="Ray cluster address (default: local)."
         ),
-        push: str | None = typer.Option(
-            None, "--push", help="Push the dataset to this Hub repo id (ORG/NAME)."
+        repo_id: str | None = typer.Option(
+            None, "--repo-id", help="Push the dataset to this Hub dataset repo, ORG/NAME (as `push`)."
         ),
-        public: bool = typer.Option(
-            False, "--public", help="With --push: create the repo public (default private)."
+        private: bool = typer.Option(
+            True, "--private/--public", help="With --repo-id: visibility when the repo is created."
         ),
         until: str | None = typer.Option(None, "--until", help="Stop after this stage."),
         from_stage: str | None = typer.Option(None, "--from", help="Redo this stage and every later one."),
@@ -80,6 +83,7 @@ def register(app: typer.Typer) -> None:
             "--fingerprint",
             help="How finished outputs are checked: sha256 (content) or stat (size+mtime).",
         ),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Build the LCVN dataset end to end: ingest -> segment -> landmarks -> annotate -> verify ->
         split -> export [-> push].
@@ -88,6 +92,11 @@ def register(app: typer.Typer) -> None:
         config and inputs, so a re-run skips finished stages and redoes only what changed, and a
         killed build resumes where it stopped. With --verify none every instruction stays a
         machine draft (status 'draft'), and the report says so.
+
+        Every option is checked before the first stage runs. Ctrl-C names the interrupted stage;
+        re-running the same command resumes (finished stages are skipped, and ingest and landmarks
+        keep their finished recordings / trajectories). Exit code 4 when some raw recordings failed
+        to ingest (the dataset is built from the rest; the report lists them).
 
         Example: lcvn-bench build-dataset --demo --out work/demo
         Example: lcvn-bench build-dataset --raw /data/lcvn_raw --out work/lcvn --backend qwen -j 8
@@ -102,14 +111,12 @@ def register(app: typer.Typer) -> None:
                 raise UsageError(f"--backend-option '{kv}' is not KEY=VALUE")
             k, v = kv.split("=", 1)
             opts.append((k.strip(), v))
-        if verify.startswith("import=") and reviews is None:
-            verify, reviews = "import", Path(verify.split("=", 1)[1])
         config = BuildConfig(
             out=str(out),
             raw=str(raw) if raw else None,
             demo=demo,
             demo_seed=seed,
-            demo_max_duration_s=demo_max_s,
+            demo_max_duration_s=max_seconds,
             split_seed=seed,
             fixed_splits=str(fixed_splits) if fixed_splits else None,
             segment_backend=segment_backend,
@@ -123,19 +130,22 @@ def register(app: typer.Typer) -> None:
             workers=workers,
             executor=executor,
             ray_address=ray_address,
-            push_repo=push,
-            push_private=not public,
+            push_repo=repo_id,
+            push_private=private,
             until=until,
             from_stage=from_stage,
             fingerprint=fingerprint,
         )
 
         def on_stage(name: str, i: int, n: int, status: str) -> None:
-            typer.echo(
+            say(
                 f"[{i + 1}/{n}] {name}: {'up to date, skipped' if status == 'cached' else 'running'}",
                 err=True,
             )
 
         report = run_build(config, on_stage=on_stage)
-        typer.echo(report.render())
-        return 0
+        if as_json:
+            emit_json("build-dataset", report.to_dict(), report.exit_code)
+        else:
+            typer.echo(report.render())
+        return report.exit_code

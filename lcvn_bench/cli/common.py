@@ -16,12 +16,15 @@ import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 import typer
 
 from lcvn_bench.errors import EXIT_PARTIAL, UsageError
+
+if TYPE_CHECKING:
+    from lcvn_bench.build.workdir import WorkDir
 
 # ----------------------------------------------------------------------------------------------------
 # Path options
@@ -33,6 +36,9 @@ PATH_KINDS: dict[str, str] = {
     "out-file": "a file to write",
     "out-dir": "a folder to write into",
     "out-path": "a file or a folder to write",
+    # checked by the command itself, with the stable error codes of its input format (score's
+    # PREDICTIONS: E_FILE_MISSING, E_FILE_UNREADABLE, ...)
+    "input": "an input file the command validates itself",
 }
 
 
@@ -40,6 +46,8 @@ def path_problem(path: Path, kind: str) -> str | None:
     """Why ``path`` cannot serve as ``kind`` (one of PATH_KINDS), or None when it can."""
     if kind not in PATH_KINDS:
         raise ValueError(f"unknown path kind {kind!r}")
+    if kind == "input":
+        return None
     if kind in ("file", "dir", "path"):
         if not path.exists():
             return f"does not exist (expected {PATH_KINDS[kind]})"
@@ -60,18 +68,18 @@ def path_problem(path: Path, kind: str) -> str | None:
     return None
 
 
-def check_path(path: Path, kind: str, option: str) -> Path:
+def check_path(path: Path, kind: str, option: str, *, hint: str | None = None) -> Path:
     """The same check for a path a command resolves itself (a default, or one that depends on
     another option): raises a UsageError naming ``option``."""
     why = path_problem(path, kind)
     if why:
-        raise UsageError(f"{option} {path}: {why}")
+        raise UsageError(f"{option} {path}: {why}", hint=hint)
     return path
 
 
 class PathKind:
-    """The parser of a path option: str -> Path, refusing the wrong kind while the command line is
-    parsed. ``kind`` stays readable on the click parameter (``param.type.func.kind``)."""
+    """The parser of a path option (str -> Path) that also records the option's kind on the click
+    parameter (``param.type.func.kind``), for ``_check_kind`` and for the tests."""
 
     def __init__(self, kind: str) -> None:
         if kind not in PATH_KINDS:
@@ -80,28 +88,114 @@ class PathKind:
         self.__name__ = kind  # click names the type after the parser function
 
     def __call__(self, value: str | Path) -> Path:
-        path = Path(value)
-        why = path_problem(path, self.kind)
+        return Path(value)
+
+
+def _check_kind(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
+    """Parse-time check of a path option (before the command does any work)."""
+    kind = path_kind_of(param)
+    if value is None or kind is None or ctx.resilient_parsing:
+        return value
+    for v in value if isinstance(value, (list, tuple)) else [value]:
+        why = path_problem(Path(v), kind)
         if why:
-            raise click.BadParameter(f"{path}: {why}")
-        return path
+            raise click.BadParameter(f"{v}: {why}", ctx=ctx, param=param)
+    return value
 
 
 def path_option(kind: str, default: Any, *names: str, help: str, **kw: Any) -> Any:
     """``typer.Option`` for a path of ``kind`` (see PATH_KINDS)."""
-    metavar = kw.pop("metavar", "DIR" if kind.endswith("dir") else "FILE" if kind.endswith("file") else "PATH")
-    return typer.Option(default, *names, help=help, parser=PathKind(kind), metavar=metavar, **kw)
+    metavar = kw.pop("metavar", {"dir": "DIR", "file": "FILE"}.get(kind.rpartition("-")[2], "PATH"))
+    return typer.Option(
+        default, *names, help=help, parser=PathKind(kind), callback=_check_kind, metavar=metavar, **kw
+    )
 
 
 def path_argument(kind: str, default: Any, *, help: str, metavar: str, **kw: Any) -> Any:
     """``typer.Argument`` for a path of ``kind`` (see PATH_KINDS)."""
-    return typer.Argument(default, help=help, parser=PathKind(kind), metavar=metavar, **kw)
+    return typer.Argument(
+        default, help=help, parser=PathKind(kind), callback=_check_kind, metavar=metavar, **kw
+    )
 
 
 def path_kind_of(param: click.Parameter) -> str | None:
     """The declared kind of a path parameter (None for a parameter that is not declared as one)."""
-    func = getattr(param.type, "func", None)
+    desc = getattr(param, "type_descriptor", None)
+    info = getattr(desc, "parameter_info", None)
+    func = getattr(info, "parser", None) or getattr(getattr(param, "type", None), "func", None)
     return func.kind if isinstance(func, PathKind) else None
+
+
+def is_path_param(param: click.Parameter) -> bool:
+    """Whether ``param`` takes a filesystem path (its annotation is Path, or list[Path])."""
+    from typing import get_args
+
+    ann = getattr(getattr(param, "type_descriptor", None), "annotation", None)
+    return ann is Path or Path in get_args(ann) or isinstance(getattr(param, "type", None), click.Path)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Build work directories: the numbered layout (01_trajectories, 02_segments, ...) gives the defaults
+
+WORKDIR_HELP = "a build work directory (default: the current folder or the one it lies in)"
+
+
+def workdir_of(target: Path | None) -> WorkDir | None:
+    """The work directory ``target`` (default: the current folder) is or lies in, or None."""
+    from lcvn_bench.build.workdir import find_workdir
+
+    return find_workdir(target if target is not None else Path.cwd())
+
+
+def store_and_layout(target: Path | None) -> tuple[Path, WorkDir | None]:
+    """The trajectory store a stage command reads, and the work directory whose layout gives its
+    other defaults: ``target`` a work directory (or None inside one) -> its 01_trajectories and
+    itself; ``target`` the 01_trajectories of a work directory -> the same; any other store -> that
+    store and no layout (its other paths must be given)."""
+    wd = workdir_of(target)
+    if target is None or (wd is not None and target.absolute() == wd.root):
+        if wd is None:
+            raise UsageError(
+                "no STORE given and the current folder is not a build work directory",
+                hint="pass a work directory (e.g. work/demo) or a trajectory store (01_trajectories/)",
+            )
+        store = check_path(wd.trajectories, "path", "STORE", hint=f"run `lcvn-bench ingest` into {wd.root}")
+        return store, wd
+    if wd is not None and target.absolute() == wd.trajectories:
+        return target, wd
+    return target, None
+
+
+def dataset_and_layout(dataset: Path | None) -> tuple[Path, WorkDir | None]:
+    """The exported dataset folder a command reads and the work directory around it: ``dataset`` a
+    work directory (or None inside one) -> its 06_dataset; a dataset folder -> itself."""
+    from lcvn_bench.build.workdir import is_workdir
+
+    wd = workdir_of(dataset)
+    if dataset is None or is_workdir(dataset):
+        if wd is None:
+            raise UsageError(
+                "--dataset is needed: the current folder is not a build work directory",
+                hint="pass --dataset DIR (an exported 06_dataset, or a work directory)",
+            )
+        return check_path(wd.dataset, "dir", "--dataset", hint=f"run `lcvn-bench export {wd.root}`"), wd
+    return dataset, wd
+
+
+def from_workdir(
+    value: Path | None, wd: WorkDir | None, attr: str, option: str, kind: str, made_by: str = ""
+) -> Path:
+    """``value`` when given, else the work directory's path ``attr`` (checked as ``kind``; ``made_by``
+    names the command that makes it when it is missing)."""
+    if value is not None:
+        return value
+    if wd is None:
+        raise UsageError(
+            f"{option} is needed: no build work directory was given or found around the current folder",
+            hint=f"pass {option}, or a work directory such as work/demo",
+        )
+    path = getattr(wd, attr)
+    return check_path(path, kind, option, hint=f"make it with `{made_by}`" if made_by else None)
 
 
 # ----------------------------------------------------------------------------------------------------

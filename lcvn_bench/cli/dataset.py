@@ -6,22 +6,47 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import (
+    WORKDIR_HELP,
+    check_path,
+    from_workdir,
+    path_argument,
+    path_option,
+    say,
+    workdir_of,
+)
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
 
     @app.command("split")
     def split(
-        segments: Path = typer.Argument(..., help="SEGMENTS table (02_segments/segments.parquet)."),
-        out: Path = typer.Option(
-            ..., "--out", "-o", help="Folder for {split}.txt manifests and report.json/.md."
+        target: Path | None = path_argument(
+            "path",
+            None,
+            metavar="SEGMENTS|WORKDIR",
+            help=f"SEGMENTS table (02_segments/segments.parquet), or {WORKDIR_HELP}.",
+        ),
+        out: Path | None = path_option(
+            "out-dir",
+            None,
+            "--out",
+            "-o",
+            help="Folder for {split}.txt manifests and report.json/.md (default: WORKDIR/05_splits).",
         ),
         seed: int = typer.Option(0, "--seed", help="Seed of the split hash."),
-        instructions: Path | None = typer.Option(
-            None, "--instructions", help="INSTRUCTIONS table (status counts)."
+        instructions: Path | None = path_option(
+            "file",
+            None,
+            "--instructions",
+            help="INSTRUCTIONS table, for the status counts (default: WORKDIR/04_verified, else 03_drafts).",
         ),
-        fixed: Path | None = typer.Option(
-            None, "--fixed", help="Reuse splits: a manifest folder or a released LCVN root ({split}/{id}/)."
+        fixed_splits: Path | None = path_option(
+            "path",
+            None,
+            "--fixed-splits",
+            help="Reuse splits: a manifest folder or a released LCVN root ({split}/{id}/).",
         ),
     ) -> int:
         """Assign trajectories to train / val_seen / val_unseen / test, whole recordings at a time.
@@ -30,26 +55,61 @@ def register(app: typer.Typer) -> None:
         (the paper's proportions), by a seeded hash of the recording id: the same seed always gives
         the same, diffable manifests.
 
+        Example: lcvn-bench split work/demo --seed 0
         Example: lcvn-bench split work/02_segments/segments.parquet --out work/05_splits --seed 0
         """
         from lcvn_bench.dataset.splits import SplitConfig, render_report, split_stage
 
+        wd = workdir_of(target)
+        if target is not None and target.is_file():
+            segments = target
+            wd = wd if wd is not None and target.absolute() == wd.segments else None
+        else:
+            segments = from_workdir(None, wd, "segments", "SEGMENTS", "file", "lcvn-bench segment")
+        out = from_workdir(out, wd, "splits", "--out", "out-dir")
+        if instructions is None and wd is not None:
+            instructions = next((p for p in (wd.verified, wd.drafts) if p.is_file()), None)
         rep = split_stage(
-            segments, out, config=SplitConfig(seed=seed), instructions_path=instructions, fixed_dir=fixed
+            segments,
+            out,
+            config=SplitConfig(seed=seed),
+            instructions_path=instructions,
+            fixed_dir=fixed_splits,
         )
-        typer.echo(render_report(rep))
+        say(render_report(rep))
         return 0
 
     @app.command("export")
     def export(
-        store: Path = typer.Option(..., "--store", help="Trajectory store (01_trajectories)."),
-        segments: Path = typer.Option(..., "--segments", help="SEGMENTS table."),
-        instructions: Path = typer.Option(..., "--instructions", help="INSTRUCTIONS table (04_verified)."),
-        splits: Path = typer.Option(..., "--splits", help="Split manifests folder (05_splits)."),
-        out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (06_dataset)."),
-        lcvn: Path | None = typer.Option(None, "--lcvn", help="Also write LCVN folders here (06_lcvn)."),
-        private: Path | None = typer.Option(
-            None, "--private", help="Private test ground truth folder (06_private)."
+        workdir: Path | None = path_argument(
+            "dir", None, metavar="WORKDIR", help=f"The inputs' {WORKDIR_HELP}; options override."
+        ),
+        store: Path | None = path_option(
+            "path", None, "--store", help="Trajectory store (default: WORKDIR/01_trajectories)."
+        ),
+        segments: Path | None = path_option(
+            "file", None, "--segments", help="SEGMENTS table (default: WORKDIR/02_segments)."
+        ),
+        instructions: Path | None = path_option(
+            "file",
+            None,
+            "--instructions",
+            help="INSTRUCTIONS table (default: WORKDIR/04_verified/instructions.parquet).",
+        ),
+        splits: Path | None = path_option(
+            "dir", None, "--splits", help="Split manifests folder (default: WORKDIR/05_splits)."
+        ),
+        out: Path | None = path_option(
+            "out-dir", None, "--out", "-o", help="Dataset folder to write (default: WORKDIR/06_dataset)."
+        ),
+        lcvn: Path | None = path_option(
+            "out-dir", None, "--lcvn", help="Also write LCVN folders here (default: WORKDIR/06_lcvn)."
+        ),
+        private: Path | None = path_option(
+            "out-dir",
+            None,
+            "--private",
+            help="Private test ground truth folder (default: WORKDIR/06_private).",
         ),
         publish_test_answers: bool = typer.Option(
             False, "--publish-test-answers", help="Publish the test split's frames and poses too."
@@ -62,12 +122,24 @@ def register(app: typer.Typer) -> None:
         """Export the dataset: Parquet shards + dataset card (loads with datasets.load_dataset(DIR)),
         optional LCVN folders, and the test ground truth kept private.
 
+        Example: lcvn-bench export work/demo
+
         Example: lcvn-bench export --store w/01_trajectories --segments w/02_segments/segments.parquet
-        --instructions w/04_verified/instructions.parquet --splits w/05_splits --out w/06_dataset
-        --private w/06_private
+          --instructions w/04_verified/instructions.parquet --splits w/05_splits --out w/06_dataset
+          --private w/06_private
         """
         from lcvn_bench.dataset.export import ExportConfig, export_dataset
 
+        explicit = all(p is not None for p in (store, segments, instructions, splits, out))
+        wd = None if explicit and workdir is None else workdir_of(workdir)
+        store = from_workdir(store, wd, "trajectories", "--store", "path")
+        segments = from_workdir(segments, wd, "segments", "--segments", "file")
+        instructions = from_workdir(instructions, wd, "verified", "--instructions", "file")
+        splits = from_workdir(splits, wd, "splits", "--splits", "dir", "lcvn-bench split")
+        out = from_workdir(out, wd, "dataset", "--out", "out-dir")
+        if wd is not None:
+            lcvn = lcvn or wd.lcvn
+            private = private or wd.private
         cfg = ExportConfig(
             publish_test_answers=publish_test_answers,
             require_verified=require_verified,
@@ -77,20 +149,25 @@ def register(app: typer.Typer) -> None:
             store, segments, instructions, splits, out, lcvn_dir=lcvn, private_dir=private, config=cfg
         )
         for s, v in rep.splits.items():
-            typer.echo(
+            say(
                 f"{s:<11} {v['rows']:>7} trajectories  {v['shards']} shard(s)"
                 + ("" if v["with_answers"] else "  (answers withheld)")
             )
         if rep.dropped:
-            typer.echo(f"{len(rep.dropped)} trajectory(ies) left out (see {out}/export_report.json)")
+            say(f"{len(rep.dropped)} trajectory(ies) left out (see {out}/export_report.json)")
         for n in rep.notes:
-            typer.echo(n)
+            say(n)
         typer.echo(f"dataset: {out}")
         return 0
 
     @app.command("push")
     def push(
-        dataset_dir: Path = typer.Argument(..., help="Exported dataset folder (06_dataset)."),
+        target: Path | None = path_argument(
+            "dir",
+            None,
+            metavar="DATASET|WORKDIR",
+            help=f"Exported dataset folder (06_dataset), or {WORKDIR_HELP}.",
+        ),
         repo_id: str = typer.Option(..., "--repo-id", help="Hub dataset repo, ORG/NAME."),
         private: bool = typer.Option(True, "--private/--public", help="Visibility when the repo is created."),
         revision: str | None = typer.Option(
@@ -99,22 +176,28 @@ def register(app: typer.Typer) -> None:
         create_pr: bool = typer.Option(
             False, "--create-pr", help="Open a pull request instead of committing."
         ),
-        token_file: Path | None = typer.Option(
-            None, "--token-file", help="File holding the token (default: HF_TOKEN)."
+        token_file: Path | None = path_option(
+            "file",
+            None,
+            "--token-file",
+            help="File holding the token (default: HF_TOKEN, then the login saved by `hf auth login`).",
         ),
         endpoint: str | None = typer.Option(
             None, "--endpoint", help="Hub endpoint (default: HF_ENDPOINT or the Hub)."
         ),
     ) -> int:
-        """Push an exported dataset to the Hugging Face Hub (token from HF_TOKEN, never printed).
+        """Push an exported dataset to the Hugging Face Hub (the token is never printed).
 
-        Refuses folders holding private ground truth. Large folders are committed in resumable
-        batches: re-running after an interruption uploads only what is missing.
+        The token is found as huggingface_hub finds it: --token-file, HF_TOKEN, then the token saved
+        by `hf auth login`. Refuses folders holding private ground truth. Large folders are
+        committed in resumable batches: re-running after an interruption uploads only what is
+        missing.
 
-        Example: HF_TOKEN=hf_... lcvn-bench push work/demo/06_dataset --repo-id my-org/lcvn-demo --private
+        Example: lcvn-bench push work/demo --repo-id my-org/lcvn-demo --private
         """
         from lcvn_bench.dataset.push import PushConfig, push_dataset
 
+        dataset_dir = _dataset_of(target)
         cfg = PushConfig(
             repo_id=repo_id,
             private=private,
@@ -124,7 +207,7 @@ def register(app: typer.Typer) -> None:
             endpoint=endpoint,
         )
         res = push_dataset(dataset_dir, cfg)
-        typer.echo(
+        say(
             f"pushed {res.files} files ({res.bytes / 1e6:.1f} MB) in {res.commits} commit(s) via {res.method}"
         )
         typer.echo(res.pr_url or res.url)
@@ -132,10 +215,20 @@ def register(app: typer.Typer) -> None:
 
     @app.command("show")
     def show(
-        target: Path = typer.Argument(..., help="Exported dataset (06_dataset) or build work directory."),
+        target: Path = path_argument(
+            "dir",
+            Path("."),
+            metavar="DATASET|WORKDIR",
+            help=f"Exported dataset (06_dataset), or {WORKDIR_HELP}.",
+        ),
         traj_id: str | None = typer.Argument(None, help="Trajectory id to draw (omit with --index)."),
-        out: Path | None = typer.Option(
-            None, "--out", "-o", help="PNG file, .html card, or folder with --index."
+        out: Path | None = path_option(
+            "out-path",
+            None,
+            "--out",
+            "-o",
+            help="Card to write (.png or .html; default ID.png), or with --index the index folder "
+            "(default: WORKDIR/browse).",
         ),
         index: bool = typer.Option(False, "--index", help="Write a browsable HTML index of a split."),
         split: str | None = typer.Option(None, "--split", help="With --index: the split (default: all)."),
@@ -143,10 +236,31 @@ def register(app: typer.Typer) -> None:
         """Draw one trajectory (frames strip, top-down path with turns and stops, the three
         instructions with status and QA flags) as a PNG or an HTML card; or write an HTML index.
 
-        Example: lcvn-bench show work/demo/06_dataset recon_jackal_..._s0 --out card.png
-        Example: lcvn-bench show work/demo/06_dataset --index --split val_seen --out work/demo/browse
+        Example: lcvn-bench show work/demo recon_jackal_..._s0 --out card.png
+        Example: lcvn-bench show work/demo --index --split val_seen --out work/demo/browse
         """
         from lcvn_bench.dataset.show import show_command
 
+        if index:
+            wd = workdir_of(target)
+            if out is None and wd is not None:
+                out = wd.root / "browse"
+            if out is not None:
+                check_path(out, "out-dir", "--out", hint="with --index, --out names the index folder")
+        elif out is not None:
+            check_path(out, "out-file", "--out", hint="a card is one .png or .html file")
         typer.echo(show_command(target, traj_id, out=out, index=index, split=split))
         return 0
+
+
+def _dataset_of(target: Path | None) -> Path:
+    """The exported dataset folder named by ``target``: the folder itself, or a work directory's
+    06_dataset."""
+    wd = workdir_of(target)
+    if wd is not None and (target is None or target.absolute() == wd.root):
+        return check_path(wd.dataset, "dir", "DATASET", hint=f"run `lcvn-bench export {wd.root}`")
+    if target is None:
+        from lcvn_bench.errors import UsageError
+
+        raise UsageError("no DATASET given and the current folder is not a build work directory")
+    return target

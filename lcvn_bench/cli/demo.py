@@ -7,13 +7,17 @@ from typing import Any
 
 import typer
 
+from lcvn_bench.cli.common import path_argument, say
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
 
     @app.command("demo")
     def demo(
-        out_dir: Path = typer.Argument(..., help="Folder to create (must be new or empty)."),
+        out_dir: Path = path_argument(
+            "out-dir", ..., metavar="OUT_DIR", help="Folder to create (must be new or empty)."
+        ),
         seed: int = typer.Option(0, "--seed", help="World, route and sensor seed: same seed, same bytes."),
         scale: int = typer.Option(
             1,
@@ -22,9 +26,9 @@ def register(app: typer.Typer) -> None:
         ),
         full_res: bool = typer.Option(False, "--full-res", help="Shorthand for --scale 2 when --scale is 1."),
         workers: int = typer.Option(2, "--workers", "-j", help="Recordings written in parallel (processes)."),
-        max_duration: float | None = typer.Option(
+        max_seconds: float | None = typer.Option(
             None,
-            "--max-duration",
+            "--max-seconds",
             help="Cap every recording at this many seconds of robot time (smoke runs).",
         ),
     ) -> int:
@@ -45,9 +49,9 @@ def register(app: typer.Typer) -> None:
             seed=seed,
             scale=2 if full_res and scale == 1 else scale,
             workers=workers,
-            max_duration_s=max_duration,
+            max_duration_s=max_seconds,
         )
-        typer.echo(summary(manifest, out_dir))
+        say(summary(manifest, out_dir))
         return 0
 
 

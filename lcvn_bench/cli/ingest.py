@@ -6,15 +6,19 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import JSON_OPT_HELP, emit_json, path_argument, path_option
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
 
     @app.command("ingest")
     def ingest(
-        raw_root: Path = typer.Argument(..., help="Folder holding raw recordings in their native layouts."),
-        out: Path = typer.Option(
-            ..., "--out", "-o", help="Trajectory store to write (STORE/<source>/<key>.parquet)."
+        raw_root: Path = path_argument(
+            "dir", ..., metavar="RAW_ROOT", help="Folder holding raw recordings in their native layouts."
+        ),
+        out: Path = path_option(
+            "out-dir", ..., "--out", "-o", help="Trajectory store to write (STORE/<source>/<key>.parquet)."
         ),
         source: list[str] = typer.Option(
             [],
@@ -25,7 +29,8 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(
             1, "--workers", "-j", help="Recordings processed in parallel (process pool)."
         ),
-        config: Path | None = typer.Option(
+        config: Path | None = path_option(
+            "file",
             None,
             "--config",
             "-c",
@@ -35,9 +40,10 @@ def register(app: typer.Typer) -> None:
             None, "--size", help="Output frame size WIDTHxHEIGHT (default 160x120)."
         ),
         rate: float | None = typer.Option(None, "--rate", help="Sampling rate for bags, Hz (default 4)."),
-        report: Path | None = typer.Option(
-            None, "--report", help="Where to write the JSON report (default STORE/_report.json)."
+        report: Path | None = path_option(
+            "out-file", None, "--report", help="Where to write the JSON report (default STORE/_report.json)."
         ),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Ingest raw recordings (bags, ReCon HDF5, GO Stanford folders) into normalised trajectories.
 
@@ -72,5 +78,8 @@ def register(app: typer.Typer) -> None:
             custom=custom,
             report_path=report,
         )
-        typer.echo(result.render())
+        if as_json:
+            emit_json("ingest", result.to_dict(), result.exit_code)
+        else:
+            typer.echo(result.render())
         return result.exit_code

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import path_argument
+
 _HELP = (
     "Show what a recording holds, like `rosbag info`, and which source layout it matches.\n\n"
     "Topics/datasets, message types, counts, rates (Hz from the median interval), duration, UTC "
@@ -24,8 +26,10 @@ def register(app: typer.Typer) -> None:
 
     @app.command("inspect", help=_HELP)
     def inspect_cmd(
-        path: Path = typer.Argument(
+        path: Path = path_argument(
+            "path",
             ...,
+            metavar="PATH",
             help="A ROS1 .bag, a ROS2 bag (folder with metadata.yaml, or its .db3/.mcap), a ReCon .hdf5, "
             "a GO Stanford frame folder, or any folder of recordings.",
         ),

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import path_argument, path_option
+
 _HELP = (
     "Import a released LCVN folder tree so later stages can start from the release.\n\n"
     "Validates every folder (traj_data.pkl loaded with a restricted unpickler, len(delta) == "
@@ -23,10 +25,14 @@ def register(app: typer.Typer) -> None:
 
     @app.command("import-lcvn", help=_HELP)
     def import_lcvn_cmd(
-        root: Path = typer.Argument(
-            ..., help="LCVN release root holding {train,val_seen,val_unseen,test}/<trajectory_id>/ folders."
+        root: Path = path_argument(
+            "dir",
+            ...,
+            metavar="ROOT",
+            help="LCVN release root holding {train,val_seen,val_unseen,test}/<trajectory_id>/ folders.",
         ),
-        out: Path = typer.Option(
+        out: Path = path_option(
+            "out-dir",
             ...,
             "--out",
             "-o",

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import JSON_OPT_HELP, emit_json, path_argument, path_option, say
+
 DEFAULT_ENTRIES = Path("leaderboard/entries")
 DEFAULT_OUT = Path("leaderboard")
 
@@ -20,14 +22,17 @@ board = typer.Typer(
 
 @board.command("add")
 def add(
-    scores: Path = typer.Argument(..., help="scores.json written by `lcvn-bench score`."),
-    entries: Path = typer.Option(DEFAULT_ENTRIES, "--entries", help="Entries directory."),
-    predictions: Path | None = typer.Option(
-        None, "--predictions", help="The scored predictions.jsonl: checked against the scores' hash."
+    scores: Path = path_argument(
+        "file", ..., metavar="SCORES", help="<stem>.scores.json written by `lcvn-bench score`."
+    ),
+    entries: Path = path_option("out-dir", DEFAULT_ENTRIES, "--entries", help="Entries directory."),
+    predictions: Path | None = path_option(
+        "file", None, "--predictions", help="The scored predictions.jsonl: checked against the scores' hash."
     ),
     exist_ok: bool = typer.Option(
         False, "--exist-ok", help="Succeed without change when this exact submission is already entered."
     ),
+    as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
 ) -> None:
     """Validate a scores.json and add it as an entry (known protocol hash, no duplicate submission).
 
@@ -36,13 +41,19 @@ def add(
     from lcvn_bench.leaderboard.entries import add_entry
 
     path = add_entry(scores, entries, predictions_path=predictions, exist_ok=exist_ok)
-    typer.echo(f"entry {path}")
+    if as_json:
+        emit_json("leaderboard add", {"entry": str(path)})
+    else:
+        typer.echo(f"entry {path}")
 
 
 @board.command("build")
 def build(
-    entries: Path = typer.Option(DEFAULT_ENTRIES, "--entries", help="Entries directory."),
-    out: Path = typer.Option(DEFAULT_OUT, "--out", help="Board directory (README.md, index.html, paper/)."),
+    entries: Path = path_option("dir", DEFAULT_ENTRIES, "--entries", help="Entries directory."),
+    out: Path = path_option(
+        "out-dir", DEFAULT_OUT, "--out", "-o", help="Board directory (README.md, index.html, paper/)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
 ) -> None:
     """Render the board (markdown, self-contained HTML, the paper's rows) from the entries.
 
@@ -50,14 +61,18 @@ def build(
     """
     from lcvn_bench.leaderboard.render import build_board
 
-    for path in build_board(entries, out):
-        typer.echo(f"wrote {path}")
+    written = [str(p) for p in build_board(entries, out)]
+    if as_json:
+        emit_json("leaderboard build", {"written": written})
+    for path in [] if as_json else written:
+        say(f"wrote {path}")
 
 
 @board.command("check")
 def check(
-    entries: Path = typer.Option(DEFAULT_ENTRIES, "--entries", help="Entries directory."),
-    out: Path = typer.Option(DEFAULT_OUT, "--out", help="Board directory to check."),
+    entries: Path = path_option("dir", DEFAULT_ENTRIES, "--entries", help="Entries directory."),
+    out: Path = path_option("out-dir", DEFAULT_OUT, "--out", "-o", help="Board directory to check."),
+    as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
 ) -> int:
     """Exit 1 when the rendered board is missing or stale relative to the entries (for CI).
 
@@ -66,6 +81,9 @@ def check(
     from lcvn_bench.leaderboard.render import stale_files
 
     stale = stale_files(entries, out)
+    if as_json:
+        emit_json("leaderboard check", {"stale": list(stale), "board": str(out)}, 1 if stale else 0)
+        return 1 if stale else 0
     if stale:
         print(
             f"lcvn-bench: error: leaderboard is stale ({', '.join(stale)} in {out}); "
@@ -73,7 +91,7 @@ def check(
             file=sys.stderr,
         )
         return 1
-    typer.echo(f"leaderboard in {out} is up to date")
+    say(f"leaderboard in {out} is up to date")
     return 0
 
 

@@ -102,6 +102,6 @@ def main(argv: list[str] | None = None) -> None:
 
 def _param_name(param: object) -> str:
     opts = [o for o in getattr(param, "opts", []) if o.startswith("--")]
-    if opts and not getattr(param, "param_type_name", "") == "argument":
+    if opts and getattr(param, "param_type_name", "") != "argument":
         return opts[0]
     return str(getattr(param, "metavar", None) or getattr(param, "name", "") or "").upper()

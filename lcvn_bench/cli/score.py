@@ -1,10 +1,23 @@
-"""CLI: ``score`` (predictions.jsonl -> scores.json under protocol lcvn-v1) and ``manifest``."""
+"""CLI: ``score`` (predictions.jsonl -> <stem>.scores.json under protocol lcvn-v1) and ``manifest``."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 import typer
+
+from lcvn_bench.cli.common import (
+    JSON_OPT_HELP,
+    WORKDIR_HELP,
+    check_path,
+    dataset_and_layout,
+    emit_json,
+    path_argument,
+    path_option,
+    workdir_of,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -12,44 +25,62 @@ def register(app: typer.Typer) -> None:
 
     @app.command("score")
     def score(
-        predictions: Path = typer.Argument(
-            ..., help="predictions.jsonl (header line + one line per episode)."
+        predictions: Path = path_argument(
+            "input",
+            ...,
+            metavar="PREDICTIONS",
+            help="predictions.jsonl (header line + one line per episode).",
         ),
-        dataset: Path | None = typer.Option(
-            None, "--dataset", help="Dataset dir (data/<split>-*.parquet or LCVN folders)."
+        dataset: Path | None = path_option(
+            "dir",
+            None,
+            "--dataset",
+            help="Dataset dir (data/<split>-*.parquet or LCVN folders), or "
+            f"{WORKDIR_HELP}; default: the one the predictions header names.",
         ),
         split: str | None = typer.Option(
-            None, "--split", help="Split to score: val_seen, val_unseen, test, train."
+            None,
+            "--split",
+            help="Split to score: val_seen, val_unseen, test, train (default: the header's split).",
         ),
-        manifest: Path | None = typer.Option(
-            None, "--manifest", help="Ground-truth manifest JSON (e.g. the private test manifest)."
+        manifest: Path | None = path_option(
+            "file", None, "--manifest", help="Ground-truth manifest JSON (e.g. the private test manifest)."
         ),
-        out: Path | None = typer.Option(
-            None, "--out", help="Where to write scores.json (default: next to the predictions)."
+        out: Path | None = path_option(
+            "out-file",
+            None,
+            "--out",
+            "-o",
+            help="Scores JSON to write (default: <predictions stem>.scores.json beside the predictions).",
         ),
-        episodes_csv: Path | None = typer.Option(
-            None, "--episodes-csv", help="Also write per-episode metrics as CSV."
+        episodes_csv: Path | None = path_option(
+            "out-file", None, "--episodes-csv", help="Also write per-episode metrics as CSV."
         ),
-        leaderboard_entry: Path | None = typer.Option(
-            None, "--leaderboard-entry", help="Also write a leaderboard entry JSON."
+        leaderboard_entry: Path | None = path_option(
+            "out-file", None, "--leaderboard-entry", help="Also write a leaderboard entry JSON."
         ),
-        plots: Path | None = typer.Option(
-            None, "--plots", help="Write best/median/worst episode plots (PNG) here."
+        plots: Path | None = path_option(
+            "out-dir", None, "--plots", help="Write best/median/worst episode plots (PNG) into this folder."
         ),
         length_policy: str = typer.Option(
             "hold",
             "--length-policy",
             help="hold (protocol) or truncate (compat only, never for leaderboards).",
         ),
-        torch_home: Path | None = typer.Option(
+        torch_home: Path | None = path_option(
+            "dir",
             None,
             "--torch-home",
             help="TORCH_HOME: hub/checkpoints/alexnet-owt-7be5be79.pth (LPIPS). Env LCVN_BENCH_TORCH_HOME.",
         ),
-        lpips_weights: Path | None = typer.Option(
-            None, "--lpips-weights", help="LPIPS linear-layer weights (default: the file shipped with lpips)."
+        lpips_weights: Path | None = path_option(
+            "file",
+            None,
+            "--lpips-weights",
+            help="LPIPS linear-layer weights (default: the file shipped with lpips).",
         ),
-        dreamsim_cache: Path | None = typer.Option(
+        dreamsim_cache: Path | None = path_option(
+            "dir",
             None,
             "--dreamsim-cache",
             help="DreamSim cache_dir with the ensemble checkpoints. Env: LCVN_BENCH_DREAMSIM_CACHE.",
@@ -60,42 +91,64 @@ def register(app: typer.Typer) -> None:
             help="Fail (exit 3) instead of skipping LPIPS/DreamSim when weights are missing.",
         ),
         device: str = typer.Option("cpu", "--device", help="torch device for LPIPS/DreamSim."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
-        """Score predictions under protocol lcvn-v1 and write scores.json.
+        """Score predictions under protocol lcvn-v1 and write PREDICTIONS-stem.scores.json beside them.
 
-        Exit codes: 0 scored; 2 input rejected (every problem listed); 3 environment problem
-        (missing weights with --strict-weights); 1 internal error.
+        The dataset and split come from the options, else from the predictions header (`lcvn-bench
+        baseline` records both), else from the build work directory the predictions lie in.
+
+        Example: lcvn-bench score work/demo/predictions/straight.val_seen.jsonl
 
         Example: lcvn-bench score preds/predictions.jsonl --dataset out/06_dataset --split val_seen
-        --episodes-csv preds/episodes.csv --plots preds/plots
+          --episodes-csv preds/episodes.csv --plots preds/plots
         """
+        import contextlib
+        import sys
+
         from lcvn_bench.scoring.cli_impl import run_score
 
-        return run_score(
-            predictions=predictions,
-            dataset=dataset,
-            split=split,
-            manifest=manifest,
-            out=out,
-            episodes_csv=episodes_csv,
-            leaderboard_entry=leaderboard_entry,
-            plots=plots,
-            length_policy=length_policy,
-            torch_home=torch_home,
-            lpips_weights=lpips_weights,
-            dreamsim_cache=dreamsim_cache,
-            strict_weights=strict_weights,
-            device=device,
-        )
+        if manifest is None:
+            dataset, split = _dataset_and_split(predictions, dataset, split)
+        out = out or predictions.with_name(f"{predictions.stem}.scores.json")
+        # with --json the text summary goes to stderr and stdout carries the one JSON document
+        redirect = contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext()
+        with redirect:
+            rc = run_score(
+                predictions=predictions,
+                dataset=dataset,
+                split=split,
+                manifest=manifest,
+                out=out,
+                episodes_csv=episodes_csv,
+                leaderboard_entry=leaderboard_entry,
+                plots=plots,
+                length_policy=length_policy,
+                torch_home=torch_home,
+                lpips_weights=lpips_weights,
+                dreamsim_cache=dreamsim_cache,
+                strict_weights=strict_weights,
+                device=device,
+            )
+        if as_json:
+            emit_json("score", {"scores_path": str(out), "scores": json.loads(out.read_text("utf-8"))}, rc)
+        return rc
 
     @app.command("manifest")
     def manifest_cmd(
-        dataset: Path = typer.Option(
-            ..., "--dataset", help="Dataset dir (data/<split>-*.parquet or LCVN folders)."
+        dataset: Path | None = path_option(
+            "dir",
+            None,
+            "--dataset",
+            help=f"Dataset dir (data/<split>-*.parquet or LCVN folders), or {WORKDIR_HELP}.",
         ),
         split: str = typer.Option(..., "--split", help="Split to build the ground truth of."),
-        out: Path = typer.Option(
-            ..., "--out", help="Manifest JSON to write (frames go to <name>.frames.parquet beside it)."
+        out: Path = path_option(
+            "out-file",
+            ...,
+            "--out",
+            "-o",
+            help="Manifest JSON to write (frames go to <name>.frames.parquet beside it).",
         ),
     ) -> int:
         """Build the ground-truth manifest of a split (episodes, start-frame poses, GT actions, s̄).
@@ -106,4 +159,43 @@ def register(app: typer.Typer) -> None:
         """
         from lcvn_bench.scoring.cli_impl import run_manifest
 
-        return run_manifest(dataset=dataset, split=split, out=out)
+        data_dir, _ = dataset_and_layout(dataset)
+        return run_manifest(dataset=data_dir, split=split, out=out)
+
+
+def _header(path: Path) -> dict[str, Any]:
+    """The predictions file's header line, or {} when it cannot be read (validation then reports why)."""
+    try:
+        with path.open("rb") as f:
+            head = json.loads(f.readline(1 << 20).decode("utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return head if isinstance(head, dict) else {}
+
+
+def _dataset_and_split(predictions: Path, dataset: Path | None, split: str | None) -> tuple[Path, str]:
+    """Fill in --dataset and --split: the options, else the header, else the work directory."""
+    from lcvn_bench.errors import UsageError
+
+    check_path(predictions, "file", "PREDICTIONS")
+    head = _header(predictions)
+    split = split or (head.get("split") if isinstance(head.get("split"), str) else None)
+    if dataset is None:
+        extra = head.get("extra") if isinstance(head.get("extra"), dict) else {}
+        named = extra.get("dataset") if isinstance(extra.get("dataset"), str) else None
+        if named and (predictions.parent / named).is_dir():
+            dataset = predictions.parent / named
+        else:
+            wd = workdir_of(predictions) or workdir_of(None)
+            if wd is not None and wd.dataset.is_dir():
+                dataset = wd.dataset
+    else:
+        dataset, _ = dataset_and_layout(dataset)
+    missing = [o for o, v in (("--dataset DIR", dataset), ("--split NAME", split)) if v is None]
+    if missing or dataset is None or split is None:
+        raise UsageError(
+            f"{predictions}: needs {' and '.join(missing)}: the header and the folders around it name "
+            f"no {'dataset' if dataset is None else 'split'}",
+            hint="pass " + " ".join(missing) + ", or --manifest FILE",
+        )
+    return dataset, split

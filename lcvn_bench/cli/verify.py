@@ -9,6 +9,9 @@ from typing import Any
 
 import typer
 
+from lcvn_bench.cli.common import WORKDIR_HELP, from_workdir, path_argument, path_option, workdir_of
+from lcvn_bench.errors import EXIT_PARTIAL
+
 verify_app = typer.Typer(
     name="verify",
     help=(
@@ -17,7 +20,8 @@ verify_app = typer.Typer(
         "-> pull (merge into the instructions table) -> stats. For a server elsewhere: export -> "
         "(import tasks.json there, review, export JSON) -> import.\n\n"
         "Server and token come from --url/--token or LCVN_BENCH_LS_URL / LCVN_BENCH_LS_TOKEN "
-        "(LABEL_STUDIO_URL / LABEL_STUDIO_API_KEY); scripts/labelstudio-server.sh start prints them."
+        "(LABEL_STUDIO_URL / LABEL_STUDIO_API_KEY); scripts/labelstudio-server.sh start prints them.\n\n"
+        "Example: lcvn-bench verify push work/demo && lcvn-bench verify pull work/demo"
     ),
     no_args_is_help=True,
 )
@@ -33,7 +37,12 @@ TOKEN_OPT = typer.Option(
     show_default=False,
 )
 PROJECT_OPT = typer.Option(None, "--project", help="Project title (created on first push, reused by title).")
-REPORT_OPT = typer.Option(None, "--report", help="Also write the full report as JSON to this file.")
+REPORT_OPT = path_option(
+    "out-file", None, "--report", help="Also write the full report as JSON to this file."
+)
+WORKDIR_ARG = path_argument(
+    "dir", None, metavar="WORKDIR", help=f"The inputs' {WORKDIR_HELP}; options override."
+)
 
 
 def _write_report(path: Path | None, report: dict[str, Any]) -> None:
@@ -51,12 +60,21 @@ def _ls_config(url: str | None, token: str | None, project: str | None) -> Any:
 
 @verify_app.command("push")
 def push(
-    instructions: Path = typer.Option(
-        ..., "--instructions", help="INSTRUCTIONS table (03_drafts/instructions.parquet)."
+    workdir: Path | None = WORKDIR_ARG,
+    instructions: Path | None = path_option(
+        "file",
+        None,
+        "--instructions",
+        help="INSTRUCTIONS table (default: WORKDIR/04_verified/instructions.parquet, else 03_drafts).",
     ),
-    segments: Path = typer.Option(..., "--segments", help="SEGMENTS table (02_segments/segments.parquet)."),
-    store: Path = typer.Option(..., "--store", help="Trajectories store (01_trajectories/)."),
-    frames_root: Path | None = typer.Option(
+    segments: Path | None = path_option(
+        "file", None, "--segments", help="SEGMENTS table (default: WORKDIR/02_segments/segments.parquet)."
+    ),
+    store: Path | None = path_option(
+        "path", None, "--store", help="Trajectories store (default: WORKDIR/01_trajectories/)."
+    ),
+    frames_root: Path | None = path_option(
+        "out-dir",
         None,
         "--frames-root",
         help="The server's local-files document root; frames are written under it "
@@ -74,6 +92,7 @@ def push(
 
     Example:
       eval "$(scripts/labelstudio-server.sh start)"
+      lcvn-bench verify push work/demo
       lcvn-bench verify push --instructions W/03_drafts/instructions.parquet
         --segments W/02_segments/segments.parquet --store W/01_trajectories
     """
@@ -81,6 +100,10 @@ def push(
     from lcvn_bench.verify.client import push_for_review
     from lcvn_bench.verify.config import TaskBuildConfig, frames_root_from_env
 
+    wd = None if None not in (instructions, segments, store) and workdir is None else workdir_of(workdir)
+    instructions = instructions or _instructions_of(wd)
+    segments = from_workdir(segments, wd, "segments", "--segments", "file")
+    store = from_workdir(store, wd, "trajectories", "--store", "path")
     root = frames_root_from_env(frames_root)
     if root is None:
         raise UsageError("no frames root", hint="pass --frames-root (the server's local-files document root)")
@@ -105,11 +128,19 @@ def push(
 
 @verify_app.command("pull")
 def pull(
-    instructions: Path = typer.Option(
-        ..., "--instructions", help="INSTRUCTIONS table the reviews merge into."
+    workdir: Path | None = WORKDIR_ARG,
+    instructions: Path | None = path_option(
+        "file",
+        None,
+        "--instructions",
+        help="INSTRUCTIONS table the reviews merge into (default: WORKDIR/04_verified, else 03_drafts).",
     ),
-    out: Path = typer.Option(
-        ..., "--out", help="Merged table to write (e.g. 04_verified/instructions.parquet)."
+    out: Path | None = path_option(
+        "out-file",
+        None,
+        "--out",
+        "-o",
+        help="Merged table to write (default: WORKDIR/04_verified/instructions.parquet).",
     ),
     url: str | None = URL_OPT,
     token: str | None = TOKEN_OPT,
@@ -123,17 +154,22 @@ def pull(
     the reviews fetched so far are merged and written, and the command exits 1.
 
     Example:
+      lcvn-bench verify pull work/demo
       lcvn-bench verify pull --instructions W/03_drafts/instructions.parquet
         --out W/04_verified/instructions.parquet
     """
     from lcvn_bench.verify.client import pull_reviews
+
+    wd = None if instructions is not None and out is not None and workdir is None else workdir_of(workdir)
+    instructions = instructions or _instructions_of(wd)
+    out = from_workdir(out, wd, "verified", "--out", "out-file")
 
     rep = pull_reviews(instructions, config=_ls_config(url, token, project), out_path=out)
     _write_report(report, rep.to_dict())
     _echo_merge(rep)
     if not rep.complete:
         typer.echo(f"lcvn-bench: error: pull incomplete, merged what was fetched: {rep.error}", err=True)
-        return 1
+        return EXIT_PARTIAL
     return 0
 
 
@@ -152,10 +188,12 @@ def _echo_merge(rep: Any) -> None:
 
 @verify_app.command("export")
 def export(
-    instructions: Path = typer.Option(..., "--instructions", help="INSTRUCTIONS table."),
-    segments: Path = typer.Option(..., "--segments", help="SEGMENTS table."),
-    store: Path = typer.Option(..., "--store", help="Trajectories store."),
-    out: Path = typer.Option(..., "--out", help="Folder for tasks.json, files/ and the labelling config."),
+    instructions: Path = path_option("file", ..., "--instructions", help="INSTRUCTIONS table."),
+    segments: Path = path_option("file", ..., "--segments", help="SEGMENTS table."),
+    store: Path = path_option("path", ..., "--store", help="Trajectories store."),
+    out: Path = path_option(
+        "out-dir", ..., "--out", "-o", help="Folder for tasks.json, files/ and the labelling config."
+    ),
     url_base: str = typer.Option(
         "/data/local-files/?d=", "--url-base", help="Prefix of the frame URLs (path under files/ follows)."
     ),
@@ -191,11 +229,13 @@ def export(
 
 @verify_app.command("import")
 def import_(
-    export_file: Path = typer.Argument(..., help="Label Studio JSON export of the review project."),
-    instructions: Path = typer.Option(
-        ..., "--instructions", help="INSTRUCTIONS table the reviews merge into."
+    export_file: Path = path_argument(
+        "file", ..., metavar="EXPORT_FILE", help="Label Studio JSON export of the review project."
     ),
-    out: Path = typer.Option(..., "--out", help="Merged table to write."),
+    instructions: Path = path_option(
+        "file", ..., "--instructions", help="INSTRUCTIONS table the reviews merge into."
+    ),
+    out: Path = path_option("out-file", ..., "--out", "-o", help="Merged table to write."),
     report: Path | None = REPORT_OPT,
 ) -> int:
     """Merge a Label Studio JSON export (Export -> JSON) into the instructions table, exactly like pull.
@@ -214,8 +254,8 @@ def import_(
 
 @verify_app.command("stats")
 def stats(
-    instructions: Path = typer.Option(
-        ..., "--instructions", help="Merged INSTRUCTIONS table (after pull/import)."
+    instructions: Path = path_option(
+        "file", ..., "--instructions", help="Merged INSTRUCTIONS table (after pull/import)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the full statistics as JSON."),
 ) -> int:
@@ -262,6 +302,22 @@ def _pct(v: float | None) -> str:
 
 def _num(v: float | None) -> str:
     return "-" if v is None else f"{v:.3f}"
+
+
+def _instructions_of(wd: Any) -> Path:
+    """The instructions a review reads in a work directory: the verified table once it exists (it
+    carries earlier decisions), else the drafts."""
+    from lcvn_bench.errors import UsageError
+
+    if wd is None:
+        raise UsageError(
+            "--instructions is needed: no build work directory was given or found around the current folder",
+            hint="pass --instructions FILE, or a work directory such as work/demo",
+        )
+    for path in (wd.verified, wd.drafts):
+        if path.is_file():
+            return Path(path)
+    raise UsageError(f"{wd.drafts}: no instructions to review", hint=f"run `lcvn-bench annotate {wd.root}`")
 
 
 def register(app: typer.Typer) -> None:

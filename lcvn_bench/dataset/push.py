@@ -14,8 +14,8 @@ Upload strategy (huggingface_hub's API, checked against the installed version):
   with ``create_commit``, skipping every file whose SHA-256 the remote already has, so an
   interrupted push re-run uploads only what is missing; the card goes in the last commit.
 
-The token comes from ``HF_TOKEN`` or ``--token-file``; it is passed to the client and never printed,
-logged or put into an error message.
+The token comes from ``--token-file``, ``HF_TOKEN`` or the login saved by ``hf auth login``; it is
+passed to the client and never printed, logged or put into an error message.
 """
 
 from __future__ import annotations
@@ -70,7 +70,8 @@ class PushResult:
 
 
 def resolve_token(token_file: str | Path | None = None) -> str:
-    """The Hub token: ``--token-file`` if given, else ``HF_TOKEN``."""
+    """The Hub token: ``--token-file`` if given, else what huggingface_hub itself uses (``HF_TOKEN``,
+    then the token ``hf auth login`` saved under HF_HOME)."""
     if token_file is not None:
         p = Path(token_file)
         try:
@@ -82,9 +83,14 @@ def resolve_token(token_file: str | Path | None = None) -> str:
         return token
     token = os.environ.get("HF_TOKEN", "").strip()
     if not token:
+        from huggingface_hub import get_token
+
+        token = (get_token() or "").strip()
+    if not token:
         raise EnvironmentProblem(
             "no Hugging Face token",
-            hint="set HF_TOKEN or pass --token-file FILE (a write token from hf.co/settings/tokens)",
+            hint="run `hf auth login`, set HF_TOKEN, or pass --token-file FILE "
+            "(a write token from hf.co/settings/tokens)",
         )
     return token
 

@@ -169,24 +169,36 @@ def backend_names() -> list[str]:
     return [n for n, (_t, test_only) in _REGISTRY.items() if not test_only or test_backends_enabled()]
 
 
-def make_backend(name: str, **options: Any) -> Backend:
-    """Build a backend by registry name with its options (the backend's config fields)."""
-    if name not in backend_names():
-        raise UsageError(
-            f"unknown drafting backend '{name}'", hint=f"use one of {', '.join(backend_names())}"
-        )
-    import importlib
+def check_backend(name: str, options: dict[str, Any], *, option: str = "--backend") -> None:
+    """Raise (naming ``option``) unless ``name`` is a selectable backend that accepts ``options``:
+    what ``make_backend`` would refuse, found before any work is done."""
+    factory = _factory(name, option)
     import inspect
 
-    module, func = _REGISTRY[name][0].split(":")
-    factory = getattr(importlib.import_module(module), func)
     params = inspect.signature(factory).parameters
     if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         unknown = sorted(set(options) - set(params))
         if unknown:
             known = ", ".join(sorted(params)) or "none"
             raise ConfigError(
-                f"backend '{name}' has no option {', '.join(unknown)}", hint=f"its options are: {known}"
+                f"backend '{name}' ({option}) has no option {', '.join(unknown)}",
+                hint=f"its options are: {known}",
             )
-    backend: Backend = factory(**options)
+
+
+def _factory(name: str, option: str = "--backend") -> Any:
+    if name not in backend_names():
+        raise UsageError(
+            f"{option} {name!r}: unknown drafting backend", hint=f"use one of {', '.join(backend_names())}"
+        )
+    import importlib
+
+    module, func = _REGISTRY[name][0].split(":")
+    return getattr(importlib.import_module(module), func)
+
+
+def make_backend(name: str, **options: Any) -> Backend:
+    """Build a backend by registry name with its options (the backend's config fields)."""
+    check_backend(name, options)
+    backend: Backend = _factory(name)(**options)
     return backend
