@@ -7,8 +7,8 @@ import os
 import pickle
 from pathlib import Path
 
-import numpy as np
 import click
+import numpy as np
 import pytest
 from PIL import Image
 
