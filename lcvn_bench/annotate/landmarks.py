@@ -239,15 +239,21 @@ def landmarks_store(
         ):
             cols[key].append(val)
 
+    parts_dir = _parts_dir(Path(out_path))
     if config.method == "color":
+        from lcvn_bench.executor import map_ordered
+        from lcvn_bench.progress import track
+
         pal = dict(palette) if palette is not None else demo_palette()
-        for f in table_files(store_dir):
-            for traj in table_to_trajectories(read_table(f, "trajectories")):
-                report.trajectories += 1
-                for i, jpeg in enumerate(traj.frames_jpeg):
-                    report.frames += 1
-                    for det in detect_colors(decode_rgb(jpeg), pal, config.color):
-                        add(traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", "")
+        files = [Path(f) for f in table_files(store_dir)]
+        jobs = [(f, pal, config.color, parts_dir) for f in files]
+        for n_traj, n_frames, rows in track(
+            map_ordered(_color_file, jobs, executor), total=len(jobs), label="landmarks"
+        ):
+            report.trajectories += n_traj
+            report.frames += n_frames
+            for r in rows:
+                add(*r)
     else:
         from lcvn_bench.annotate.vlm_tasks import vlm_landmarks
 
@@ -259,5 +265,56 @@ def landmarks_store(
     table = pa.table(cols, schema=LANDMARKS)
     meta = provenance("landmarks", {"config": config, "palette": palette}, {"store": str(store_dir)})
     write_table(table, out_path, "landmarks", meta)
+    if parts_dir.exists():  # the whole table is written: the per-recording checkpoints are spent
+        import shutil
+
+        shutil.rmtree(parts_dir, ignore_errors=True)
     report.seconds = round(time.perf_counter() - t0, 3)
     return report
+
+
+def _parts_dir(out_path: Path) -> Path:
+    """Per-recording results of an unfinished run (hidden, so never part of a build output)."""
+    return out_path.with_name(f".{out_path.name}.parts")
+
+
+def _color_file(
+    job: tuple[Path, dict[str, tuple[int, int, int]], ColorConfig, Path],
+) -> tuple[int, int, list[tuple[Any, ...]]]:
+    """Colour landmarks of one store part file: (trajectories, frames, rows). The result is kept in
+    ``parts_dir`` under a key of the file's content and the config, so an interrupted run resumes
+    from the recordings it had finished."""
+    import json
+
+    from lcvn_bench.hashing import sha256_file, sha256_json
+    from lcvn_bench.tables import atomic_write_bytes
+
+    f, pal, color, parts_dir = job
+    key = sha256_json({"file": sha256_file(f), "palette": sorted(pal.items()), "color": repr(color)})
+    part = parts_dir / f"{key}.json"
+    if part.is_file():
+        try:
+            done = json.loads(part.read_text(encoding="utf-8"))
+            return int(done["trajectories"]), int(done["frames"]), [tuple(r) for r in done["rows"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # a damaged checkpoint is redone
+    n_traj = n_frames = 0
+    rows: list[tuple[Any, ...]] = []
+    for traj in table_to_trajectories(read_table(f, "trajectories")):
+        n_traj += 1
+        for i, jpeg in enumerate(traj.frames_jpeg):
+            n_frames += 1
+            for det in detect_colors(decode_rgb(jpeg), pal, color):
+                rows.append((traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", ""))
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    doc = {"trajectories": n_traj, "frames": n_frames, "rows": rows}
+    atomic_write_bytes(part, json.dumps(doc, default=_jsonable).encode())
+    return n_traj, n_frames, rows
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(type(value).__name__)

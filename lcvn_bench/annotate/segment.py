@@ -264,7 +264,10 @@ def segment_store(
     report = SegmentReport(method="heuristic" if backend == "heuristic" else "vlm", out_path=str(out_path))
     rows: list[dict[str, Any]] = []
     if backend == "heuristic":
-        for part in map_ordered(_heuristic_file, [(f, config) for f in files], executor):
+        from lcvn_bench.progress import track
+
+        jobs = [(f, config) for f in files]
+        for part in track(map_ordered(_heuristic_file, jobs, executor), total=len(jobs), label="segment"):
             for traj_id, segs, why in part:
                 report.trajectories += 1
                 if why:

@@ -15,10 +15,10 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import click
 import typer
 
 from lcvn_bench.errors import EXIT_PARTIAL, UsageError
@@ -91,7 +91,7 @@ class PathKind:
         return Path(value)
 
 
-def _check_kind(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
+def _check_kind(ctx: typer.Context, param: Any, value: Any) -> Any:
     """Parse-time check of a path option (before the command does any work)."""
     kind = path_kind_of(param)
     if value is None or kind is None or ctx.resilient_parsing:
@@ -99,7 +99,7 @@ def _check_kind(ctx: click.Context, param: click.Parameter, value: Any) -> Any:
     for v in value if isinstance(value, (list, tuple)) else [value]:
         why = path_problem(Path(v), kind)
         if why:
-            raise click.BadParameter(f"{v}: {why}", ctx=ctx, param=param)
+            raise typer.BadParameter(f"{v}: {why}", ctx=ctx, param=param)
     return value
 
 
@@ -118,7 +118,7 @@ def path_argument(kind: str, default: Any, *, help: str, metavar: str, **kw: Any
     )
 
 
-def path_kind_of(param: click.Parameter) -> str | None:
+def path_kind_of(param: Any) -> str | None:
     """The declared kind of a path parameter (None for a parameter that is not declared as one)."""
     desc = getattr(param, "type_descriptor", None)
     info = getattr(desc, "parameter_info", None)
@@ -126,12 +126,12 @@ def path_kind_of(param: click.Parameter) -> str | None:
     return func.kind if isinstance(func, PathKind) else None
 
 
-def is_path_param(param: click.Parameter) -> bool:
+def is_path_param(param: Any) -> bool:
     """Whether ``param`` takes a filesystem path (its annotation is Path, or list[Path])."""
     from typing import get_args
 
     ann = getattr(getattr(param, "type_descriptor", None), "annotation", None)
-    return ann is Path or Path in get_args(ann) or isinstance(getattr(param, "type", None), click.Path)
+    return ann is Path or Path in get_args(ann)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -275,7 +275,22 @@ def emit_json(command: str, result: Any, exit_code: int = 0) -> None:
 JSON_OPT_HELP = "Print one JSON document (schema lcvn-bench/1, see docs/cli.md) instead of text."
 
 
-def _set_verbosity(ctx: click.Context, param: click.Parameter, value: bool) -> None:
+@contextmanager
+def scoped_verbosity() -> Iterator[None]:
+    """--quiet/--verbose last for one command (tests run many in one process)."""
+    saved = {k: os.environ.get(k) for k in (VERBOSITY_ENV, "LCVN_BENCH_PROGRESS")}
+    os.environ.pop(VERBOSITY_ENV, None)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _set_verbosity(ctx: typer.Context, param: Any, value: bool) -> None:
     if value and not ctx.resilient_parsing:
         level = -1 if param.name == "quiet" else 1
         os.environ[VERBOSITY_ENV] = str(level)
@@ -283,7 +298,7 @@ def _set_verbosity(ctx: click.Context, param: click.Parameter, value: bool) -> N
             os.environ.setdefault("LCVN_BENCH_PROGRESS", "0")
 
 
-def _common_options() -> list[click.Parameter]:
+def _common_options() -> list[Any]:
     """--quiet and --verbose, made by typer itself so they render like every other option."""
     holder = typer.Typer(add_completion=False)
 
@@ -317,11 +332,11 @@ def _common_options() -> list[click.Parameter]:
 # The finishing pass over the whole command tree
 
 
-def is_group(cmd: click.Command) -> bool:
+def is_group(cmd: Any) -> bool:
     return isinstance(getattr(cmd, "commands", None), dict)
 
 
-def walk(group: click.Command, prefix: str = "") -> Iterator[tuple[str, click.Command]]:
+def walk(group: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
     """Every command and sub-command as ("verify push", command); groups themselves included."""
     if is_group(group):
         for name, cmd in sorted(group.commands.items()):  # type: ignore[attr-defined]
@@ -360,14 +375,14 @@ def reflow(text: str | None) -> str | None:
 _TYPE_NAMES = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "path": "PATH", "bool": "BOOLEAN"}
 
 
-def _click_style(param: click.Parameter) -> None:
+def _click_style(param: Any) -> None:
     """Render ``param`` as click does: ``STORE`` in the usage line, ``PATH``/``TEXT`` metavars, no
     metavar on flags."""
     cls = type(param)
     if getattr(cls, "_lcvn_styled", False):
         return
 
-    def display_type_rich(self: Any, ctx: click.Context) -> str | None:
+    def display_type_rich(self: Any, ctx: typer.Context) -> str | None:
         if getattr(self, "is_flag", False):
             return None
         if self.metavar is not None and self.param_type_name == "option":
@@ -391,7 +406,7 @@ def _click_style(param: click.Parameter) -> None:
     param.__class__ = type(cls.__name__, (cls,), attrs)
 
 
-def finish_app(app: typer.Typer) -> click.Command:
+def finish_app(app: typer.Typer) -> Any:
     """Build the click command of ``app`` with the CLI-wide conventions applied to every command:
     help text reflowed and escaped, click-style metavars, the exit-code epilogue, --quiet/--verbose."""
     group = typer.main.get_command(app)
@@ -414,10 +429,10 @@ def finish_app(app: typer.Typer) -> click.Command:
     return group
 
 
-def _style_help_option(cmd: click.Command) -> None:
+def _style_help_option(cmd: Any) -> None:
     original = cmd.get_help_option
 
-    def get_help_option(ctx: click.Context) -> click.Option | None:
+    def get_help_option(ctx: typer.Context) -> Any | None:
         option = original(ctx)
         if option is not None:
             _click_style(option)

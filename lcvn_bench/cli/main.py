@@ -70,13 +70,16 @@ for _module in (
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: known errors become one line on stderr and their exit code; bugs keep a traceback."""
-    import click
-
-    from lcvn_bench.cli.common import finish_app
+    from lcvn_bench.cli.common import finish_app, scoped_verbosity
 
     command = finish_app(app)
+    with scoped_verbosity():
+        _run(command, argv)
+
+
+def _run(command: object, argv: list[str] | None) -> None:
     try:
-        rc = command.main(args=argv, prog_name="lcvn-bench", standalone_mode=False)
+        rc = command.main(args=argv, prog_name="lcvn-bench", standalone_mode=False)  # type: ignore[attr-defined]
     except LcvnError as exc:
         print(f"lcvn-bench: error: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)
@@ -88,13 +91,17 @@ def main(argv: list[str] | None = None) -> None:
     except typer.Abort:
         print("lcvn-bench: aborted", file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)
-    except click.BadParameter as exc:  # a wrong value (a path of the wrong kind): one line naming it
+    except typer.BadParameter as exc:  # a wrong value (a path of the wrong kind): one line naming it
         name = _param_name(exc.param) if exc.param is not None else exc.param_hint or "a value"
         print(f"lcvn-bench: error: {name} {exc.message}", file=sys.stderr)
         sys.exit(EXIT_USAGE)
-    except click.ClickException as exc:  # other usage errors: typer prints them with a hint to --help
-        exc.show()
-        sys.exit(exc.exit_code)
+    except typer.TyperException as exc:  # other usage errors: typer prints them with a hint to --help
+        show = getattr(exc, "show", None)
+        if show is not None:
+            show()
+        else:
+            print(f"lcvn-bench: error: {exc}", file=sys.stderr)
+        sys.exit(getattr(exc, "exit_code", EXIT_USAGE))
     if rc == EXIT_INTERRUPTED:  # typer turns Ctrl-C outside a command body into a bare 130
         print("lcvn-bench: interrupted", file=sys.stderr)
     sys.exit(rc if isinstance(rc, int) else 0)
