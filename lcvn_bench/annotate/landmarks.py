@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import io
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,8 +18,13 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from lcvn_bench.annotate import prompts
+from lcvn_bench.annotate.backends.base import BackendRequest
+from lcvn_bench.annotate.runner import backend_identity, run_batches
+from lcvn_bench.annotate.vlm_requests import chunks, rate_hz_of
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import ExecutorConfig
+from lcvn_bench.progress import track
 from lcvn_bench.tables import (
     LANDMARKS,
     provenance,
@@ -242,7 +247,6 @@ def landmarks_store(
     parts_dir = _parts_dir(Path(out_path))
     if config.method == "color":
         from lcvn_bench.executor import map_ordered
-        from lcvn_bench.progress import track
 
         pal = dict(palette) if palette is not None else demo_palette()
         files = [Path(f) for f in table_files(store_dir)]
@@ -255,8 +259,6 @@ def landmarks_store(
             for r in rows:
                 add(*r)
     else:
-        from lcvn_bench.annotate.vlm_tasks import vlm_landmarks
-
         for traj_id, frame, name, model_id, phash in vlm_landmarks(
             store_dir, config, dict(backend_options or {}), executor, report
         ):
@@ -318,3 +320,57 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()
     raise TypeError(type(value).__name__)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The VLM path: requests through a backend; an invalid answer (after the JSON retries) never drops a
+# trajectory: landmarks record the failure.
+
+
+def vlm_landmarks(
+    store_dir: Any,
+    config: LandmarkConfig,
+    options: dict[str, Any],
+    executor: ExecutorConfig,
+    report: LandmarkReport,
+) -> Iterator[tuple[str, int, str, str, str]]:
+    """(traj_id, frame, name, model_id, prompt_hash) for every landmark a VLM names."""
+    _name, model_id = backend_identity(config.method, options)
+    phash = prompts.task_prompt_hash(prompts.LANDMARKS_PROMPT)
+    schema = prompts.schema("landmarks")
+    requests = []
+    for f in table_files(store_dir):
+        for t in table_to_trajectories(read_table(f, "trajectories")):
+            report.trajectories += 1
+            report.frames += len(t)
+            idx = list(range(0, len(t), max(1, config.frame_stride)))
+            for chunk in chunks(idx, config.max_frames_per_request):
+                text = prompts.render_task_prompt(
+                    prompts.LANDMARKS_PROMPT, frame_indices=", ".join(map(str, chunk))
+                )
+                requests.append(
+                    BackendRequest(
+                        item_id=f"{t.traj_id}@{chunk[0]}",
+                        task="landmarks",
+                        prompt=text,
+                        schema=schema,
+                        frames_jpeg=tuple(t.frames_jpeg[i] for i in chunk),
+                        frame_indices=tuple(chunk),
+                        context={"traj_id": t.traj_id},
+                        rate_hz=rate_hz_of(t) / max(1, config.frame_stride),
+                    )
+                )
+    batches = chunks(requests, config.batch_size)
+    done = run_batches(config.method, options, batches, json_retries=config.json_retries, executor=executor)
+    for batch, results in track(zip(batches, done, strict=True), total=len(batches), label="landmarks"):
+        for req, res in zip(batch, results, strict=True):
+            traj_id = req.context["traj_id"]
+            if res.parsed is None:
+                report.failed.append(f"{req.item_id}: {res.error}")
+                continue
+            shown = set(req.frame_indices)
+            for entry in res.parsed["frames"]:
+                if entry["frame"] not in shown:
+                    continue  # a frame the model was not shown: ignore rather than invent
+                for lm in dict.fromkeys(n.strip().lower() for n in entry["landmarks"] if n.strip()):
+                    yield traj_id, int(entry["frame"]), lm, model_id, phash

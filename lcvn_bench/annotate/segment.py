@@ -22,9 +22,14 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from lcvn_bench.annotate import prompts
+from lcvn_bench.annotate.backends.base import BackendRequest
 from lcvn_bench.annotate.metadata import MetadataConfig, TrajectoryMetadata, compute_metadata, render_metadata
+from lcvn_bench.annotate.runner import backend_identity, run_batches
+from lcvn_bench.annotate.vlm_requests import chunks
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import ExecutorConfig, map_ordered
+from lcvn_bench.progress import track
 from lcvn_bench.records import Trajectory
 from lcvn_bench.tables import (
     SEGMENTS,
@@ -264,8 +269,6 @@ def segment_store(
     report = SegmentReport(method="heuristic" if backend == "heuristic" else "vlm", out_path=str(out_path))
     rows: list[dict[str, Any]] = []
     if backend == "heuristic":
-        from lcvn_bench.progress import track
-
         jobs = [(f, config) for f in files]
         for part in track(map_ordered(_heuristic_file, jobs, executor), total=len(jobs), label="segment"):
             for traj_id, segs, why in part:
@@ -274,8 +277,6 @@ def segment_store(
                     report.skipped.append(f"{traj_id}: {why}")
                 rows += segs
     else:
-        from lcvn_bench.annotate.vlm_tasks import vlm_segments
-
         rows = vlm_segments(files, config, backend, dict(backend_options or {}), executor, report)
     table = pa.Table.from_pylist(rows, schema=SEGMENTS) if rows else SEGMENTS.empty_table()
     lengths = [r["stop"] - r["start"] for r in rows]
@@ -306,3 +307,78 @@ __all__ = [
     "segment_store",
     "segment_trajectory",
 ]
+
+
+# ----------------------------------------------------------------------------------------------------
+# The VLM path: requests through a backend; an invalid answer (after the JSON retries) never drops a
+# trajectory: segmentation falls back to the heuristic and says so.
+
+
+def vlm_segments(
+    files: list[str],
+    config: SegmentConfig,
+    backend: str,
+    options: dict[str, Any],
+    executor: ExecutorConfig,
+    report: SegmentReport,
+) -> list[dict[str, Any]]:
+    name, model_id = backend_identity(backend, options)
+    report.model_id = model_id
+    phash = prompts.task_prompt_hash(prompts.SEGMENT_PROMPT)
+    schema = prompts.schema("segment")
+    trajs: list[Trajectory] = []
+    for f in files:
+        trajs += table_to_trajectories(read_table(f, "trajectories"))
+    requests = []
+    metas = {}
+    for t in trajs:
+        meta = compute_metadata(
+            t.xy_m, t.yaw_rad, step_scale_m=t.step_scale_m, t_ns=t.t_ns, config=config.metadata
+        )
+        metas[t.traj_id] = meta
+        idx = prompts.sample_indices(0, len(t), config.max_vlm_frames)
+        text = prompts.render_task_prompt(
+            prompts.SEGMENT_PROMPT,
+            frame_indices=", ".join(map(str, idx)),
+            n_frames=len(t),
+            metadata=render_metadata(meta),
+            min_len=config.min_len,
+            max_len=config.max_len,
+        )
+        requests.append(
+            BackendRequest(
+                item_id=t.traj_id,
+                task="segment",
+                prompt=text,
+                schema=schema,
+                frames_jpeg=tuple(t.frames_jpeg[i] for i in idx),
+                frame_indices=tuple(idx),
+                rate_hz=meta.rate_hz,
+            )
+        )
+    results = []
+    batches = chunks(requests, config.batch_size)
+    for batch in track(
+        run_batches(backend, options, batches, json_retries=config.json_retries, executor=executor),
+        total=len(batches),
+        label="segment",
+    ):
+        results += batch
+    rows: list[dict[str, Any]] = []
+    for t, res in zip(trajs, results, strict=True):
+        report.trajectories += 1
+        if len(t) < config.min_abs_len:
+            report.skipped.append(
+                f"{t.traj_id}: {len(t)} frames, fewer than min_abs_len={config.min_abs_len}"
+            )
+            continue
+        if res.parsed is None:
+            report.vlm_failed.append(f"{t.traj_id}: {res.error}")
+            segs, _ = segment_trajectory(t, config)
+            for s in segs:
+                s["reason"] = f"heuristic fallback ({name} output invalid); {s['reason']}"
+            rows += segs
+            continue
+        score, why = vlm_scores(metas[t.traj_id], res.parsed["boundaries"], config)
+        rows += segments_for(t, place_cuts(score, config), why, "vlm", model_id, phash)
+    return rows

@@ -13,17 +13,7 @@ from collections.abc import Mapping, Sequence
 from html import escape
 from typing import Any
 
-from lcvn_bench.leaderboard.paper import (
-    TABLE1,
-    TABLE1_HEADLINE,
-    TABLE1_SPLITS,
-    TABLE2,
-    TABLE2_HEADLINE,
-    TABLE2_METRICS,
-    TABLE2_SPLIT,
-    paper_rows,
-)
-from lcvn_bench.leaderboard.render import (
+from lcvn_bench.leaderboard.board import (
     IMG_COLUMNS,
     NAV_COLUMNS,
     PAPER_HEADING,
@@ -33,6 +23,16 @@ from lcvn_bench.leaderboard.render import (
     groups,
     protocol_line,
     value,
+)
+from lcvn_bench.leaderboard.paper import (
+    TABLE1,
+    TABLE1_HEADLINE,
+    TABLE1_SPLITS,
+    TABLE2,
+    TABLE2_HEADLINE,
+    TABLE2_METRICS,
+    TABLE2_SPLIT,
+    paper_rows,
 )
 
 CSS = """

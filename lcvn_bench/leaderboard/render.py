@@ -4,21 +4,29 @@ Rendering is a pure function of the entries and the paper rows: no render-time t
 inputs, fixed number formats, so the same entries always give the same bytes and ``check_board``
 can tell a stale board from a fresh one by comparing bytes.
 
-Entries are grouped by (split, manifest hash): two manifests of one split are two different ground
-truths (a demo build and the released data, say) and are never ranked together. Within a group the
-navigation table is sorted by SR (descending), then ATE (ascending), then method name and predictions
-hash; the imagination table (entries that declared imagination) by one-step SSIM, then PSNR.
+The rows, their groups and order come from ``lcvn_bench.leaderboard.board``; this module writes
+the markdown and the files, ``lcvn_bench.leaderboard.html`` the HTML page.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lcvn_bench.leaderboard.entries import BOARD_SPLITS, load_entries
+from lcvn_bench.leaderboard.board import (
+    IMG_COLUMNS,
+    NAV_COLUMNS,
+    PAPER_HEADING,
+    PAPER_JSON,
+    fmt,
+    groups,
+    protocol_line,
+    value,
+)
+from lcvn_bench.leaderboard.entries import load_entries
+from lcvn_bench.leaderboard.html import render_html
 from lcvn_bench.leaderboard.paper import (
     TABLE1,
     TABLE1_HEADLINE,
@@ -33,105 +41,6 @@ from lcvn_bench.tables import atomic_write_bytes
 
 README = "README.md"
 INDEX = "index.html"
-PAPER_JSON = "paper/lcvn_paper.json"
-PAPER_HEADING = "Reported in the paper, not reproduced here"
-
-
-@dataclass(frozen=True)
-class Column:
-    key: str  # path in the entry: "nav.sr", "img.ssim@8", "method", ...
-    label: str
-    digits: int = 3
-    higher_is_better: bool | None = None
-
-
-NAV_COLUMNS = (
-    Column("nav.sr", "SR ↑", 3, True),
-    Column("nav.ate_m", "ATE (m) ↓", 3, False),
-    Column("nav.rpe_m", "RPE (m) ↓", 3, False),
-    Column("nav.rpe_rot_deg", "RPE rot (°) ↓", 2, False),
-    Column("nav.fde_m", "FDE (m) ↓", 3, False),
-    Column("nav.ate_steps", "ATE (steps) ↓", 2, False),
-    Column("nav.stop_rate", "Stop rate", 3, None),
-    Column("nav.n_episodes", "Episodes", 0, None),
-)
-IMG_COLUMNS = (
-    Column("img.context_frames", "k", 0, None),
-    Column("img.ssim", "SSIM ↑", 3, True),
-    Column("img.psnr", "PSNR ↑", 3, True),
-    Column("img.lpips", "LPIPS ↓", 3, False),
-    Column("img.dreamsim", "DreamSim ↓", 3, False),
-    Column("img.ssim@8", "SSIM@8 ↑", 3, True),
-    Column("img.psnr@8", "PSNR@8 ↑", 3, True),
-    Column("img.lpips@8", "LPIPS@8 ↓", 3, False),
-    Column("img.dreamsim@8", "DreamSim@8 ↓", 3, False),
-)
-
-
-@dataclass(frozen=True)
-class Group:
-    split: str
-    manifest_sha256: str
-    entries: tuple[dict[str, Any], ...]  # navigation order
-    imagination: tuple[dict[str, Any], ...]  # imagination order (entries with imagination metrics)
-    title: str
-
-
-def value(entry: Mapping[str, Any], key: str) -> Any:
-    kind, _, name = key.partition(".")
-    metrics = entry["metrics"]
-    if kind == "nav":
-        return metrics["navigation"].get(name)
-    if kind == "img":
-        return (metrics.get("imagination") or {}).get(name)
-    raise KeyError(key)
-
-
-def fmt(v: Any, digits: int) -> str:
-    if v is None:
-        return "—"
-    if digits == 0:
-        return str(int(v))
-    return f"{float(v):.{digits}f}"
-
-
-def _nav_key(e: Mapping[str, Any]) -> tuple[Any, ...]:
-    nav = e["metrics"]["navigation"]
-    return (-nav["sr"], nav["ate_m"], e["method"]["name"], e["predictions_sha256"])
-
-
-def _img_key(e: Mapping[str, Any]) -> tuple[Any, ...]:
-    im = e["metrics"]["imagination"] or {}
-
-    def desc(v: Any) -> float:
-        return -float(v) if v is not None else float("inf")
-
-    return (desc(im.get("ssim")), desc(im.get("psnr")), e["method"]["name"], e["predictions_sha256"])
-
-
-def groups(entries: Sequence[Mapping[str, Any]]) -> list[Group]:
-    """Entries grouped by (split, manifest), splits in benchmark order, manifests by hash."""
-    by: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for e in entries:
-        by.setdefault((e["split"], e["manifest_sha256"]), []).append(dict(e))
-    out = []
-    for split in BOARD_SPLITS:
-        keys = sorted(k for k in by if k[0] == split)
-        for split_, man in keys:
-            es = by[(split_, man)]
-            title = split if len(keys) == 1 else f"{split} (manifest {man[:12]})"
-            out.append(
-                Group(
-                    split=split,
-                    manifest_sha256=man,
-                    entries=tuple(sorted(es, key=_nav_key)),
-                    imagination=tuple(
-                        sorted((e for e in es if e["metrics"].get("imagination")), key=_img_key)
-                    ),
-                    title=title,
-                )
-            )
-    return out
 
 
 def _md_escape(text: str) -> str:
@@ -184,16 +93,6 @@ def paper_markdown() -> list[str]:
     out.append("Bold: the configuration the paper selects (LCVN-Uni k = 2, LCVN-WM k = 4).")
     out.append("")
     return out
-
-
-def protocol_line(entries: Sequence[Mapping[str, Any]]) -> str:
-    protos = sorted({(e["protocol"]["name"], e["protocol"]["sha256"]) for e in entries})
-    if not protos:
-        from lcvn_bench.scoring.protocol import load_protocol
-
-        p = load_protocol()
-        protos = [(p.name, p.sha256)]
-    return ", ".join(f"`{n}` (protocol file sha256 `{h[:12]}`)" for n, h in protos)
 
 
 def render_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
@@ -267,8 +166,6 @@ def paper_json() -> str:
 
 def render_board(entries: Sequence[Mapping[str, Any]]) -> dict[str, bytes]:
     """Every generated file of the board, relative path -> bytes."""
-    from lcvn_bench.leaderboard.html import render_html
-
     return {
         README: render_markdown(entries).encode("utf-8"),
         INDEX: render_html(entries).encode("utf-8"),
