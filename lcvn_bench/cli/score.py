@@ -16,6 +16,7 @@ from lcvn_bench.cli.common import (
     emit_json,
     path_argument,
     path_option,
+    verbosity,
     workdir_of,
 )
 
@@ -104,6 +105,7 @@ def register(app: typer.Typer) -> None:
           --episodes-csv preds/episodes.csv --plots preds/plots
         """
         import contextlib
+        import io
         import sys
 
         from lcvn_bench.scoring.cli_impl import run_score
@@ -112,7 +114,12 @@ def register(app: typer.Typer) -> None:
             dataset, split = _dataset_and_split(predictions, dataset, split)
         out = out or predictions.with_name(f"{predictions.stem}.scores.json")
         # with --json the text summary goes to stderr and stdout carries the one JSON document
-        redirect = contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext()
+        # with --quiet the text summary is dropped
+        redirect: Any = contextlib.nullcontext()
+        if as_json:
+            redirect = contextlib.redirect_stdout(sys.stderr)
+        elif verbosity() < 0:
+            redirect = contextlib.redirect_stdout(io.StringIO())
         with redirect:
             rc = run_score(
                 predictions=predictions,

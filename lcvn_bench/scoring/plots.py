@@ -1,7 +1,8 @@
 """Episode plots with PIL (matplotlib is not a dependency): best / median / worst episodes by ATE.
 
-Each plot is a top-down view of the predicted vs GT trajectory (start frame, x forward = up); with
-imagination, a filmstrip of imagined (top) vs real (bottom) frames is written too.
+Each plot is a top-down view of the predicted vs GT trajectory in the start frame, drawn like the
+trajectory cards of ``lcvn-bench show`` (x to the right, y up, metres on both axes, a scale bar);
+with imagination, a filmstrip of imagined (top) vs real (bottom) frames is written too.
 """
 
 from __future__ import annotations
@@ -17,34 +18,67 @@ from lcvn_bench import geometry
 from lcvn_bench.scoring.images import gt_frame_rgb, load_png_rgb
 from lcvn_bench.scoring.manifest import gt_jpeg_frames, has_frames
 
-_SIZE = 480
-_TOP = 40  # pixels of caption above the plot
+_PLOT = 460  # the square plot area, pixels
+_LEFT, _RIGHT, _TOP, _BOTTOM = 64, 24, 52, 52  # margins: tick labels left/below, caption above
+
+
+def nice_step(span: float, ticks: int = 5) -> float:
+    """A round tick spacing (1, 2 or 5 times a power of ten) giving about ``ticks`` ticks."""
+    raw = max(span, 1e-9) / ticks
+    base = float(10 ** np.floor(np.log10(raw)))
+    return min((m * base for m in (1, 2, 5, 10) if m * base >= raw), default=10 * base)
 
 
 def _trajectory_plot(pred_xy: np.ndarray, gt_xy: np.ndarray, title: str) -> Image.Image:
-    img = Image.new("RGB", (_SIZE, _SIZE + _TOP), "white")
+    """Top-down view in the start frame, oriented as the trajectory cards (``lcvn-bench show``): x to
+    the right, y up, equal scale on both axes, metre ticks and grid, and a scale bar."""
+    w, h = _LEFT + _PLOT + _RIGHT, _TOP + _PLOT + _BOTTOM
+    img = Image.new("RGB", (w, h), "white")
     d = ImageDraw.Draw(img)
-    pts = np.concatenate([pred_xy, gt_xy, np.zeros((1, 2))])
-    # x forward is drawn upwards, y left is drawn leftwards: screen (u, v) = (-y, -x)
-    uv = np.column_stack([-pts[:, 1], -pts[:, 0]])
-    lo = uv.min(axis=0)
-    span = max(float(np.ptp(uv[:, 0])), float(np.ptp(uv[:, 1])), 1e-6)
-    margin = 30
+    pts = np.concatenate([pred_xy.reshape(-1, 2), gt_xy.reshape(-1, 2), np.zeros((1, 2))])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = float(max(hi - lo)) * 1.1 or 1.0  # 5 % of air on each side
+    centre = (lo + hi) / 2
+    scale = _PLOT / span  # pixels per metre, the same on both axes
 
-    def tr(xy: np.ndarray) -> list[tuple[float, float]]:
-        p = (np.column_stack([-xy[:, 1], -xy[:, 0]]) - lo) / span * (_SIZE - 2 * margin) + margin
-        return [(float(a), float(b) + _TOP) for a, b in p]
+    def px(x: float, y: float) -> tuple[float, float]:
+        return (_LEFT + _PLOT / 2 + (x - centre[0]) * scale, _TOP + _PLOT / 2 - (y - centre[1]) * scale)
 
+    # grid and ticks in metres
+    step = nice_step(span)
+    box = (_LEFT, _TOP, _LEFT + _PLOT, _TOP + _PLOT)
+    for axis in (0, 1):
+        first = np.ceil((centre[axis] - span / 2) / step) * step
+        for v in np.arange(first, centre[axis] + span / 2 + 1e-9, step):
+            label = f"{v + 0.0:g}"
+            if axis == 0:
+                u = px(float(v), 0.0)[0]
+                d.line((u, box[1], u, box[3]), fill=(232, 232, 232))
+                d.text((u - 3 * len(label), box[3] + 4), label, fill=(80, 80, 80))
+            else:
+                v_px = px(0.0, float(v))[1]
+                d.line((box[0], v_px, box[2], v_px), fill=(232, 232, 232))
+                d.text((box[0] - 8 - 6 * len(label), v_px - 6), label, fill=(80, 80, 80))
+    d.rectangle(box, outline=(150, 150, 150))
+    d.text((box[0] + _PLOT / 2 - 70, box[3] + 20), "x (m, forward at the start)", fill=(40, 40, 40))
+    d.text((4, _TOP - 14), "y (m, left)", fill=(40, 40, 40))
     for xy, colour in ((gt_xy, (30, 120, 30)), (pred_xy, (200, 40, 40))):
-        line = tr(xy)
+        line = [px(float(x), float(y)) for x, y in xy.reshape(-1, 2)]
         if len(line) > 1:
             d.line(line, fill=colour, width=3)
         for x, y in line:
             d.ellipse((x - 3, y - 3, x + 3, y + 3), fill=colour)
-    sx, sy = tr(np.zeros((1, 2)))[0]
+    sx, sy = px(0.0, 0.0)
     d.rectangle((sx - 5, sy - 5, sx + 5, sy + 5), outline="black", width=2)
+    d.line((sx, sy, sx + 16, sy), fill="black", width=2)  # heading at the start: +x
+    # scale bar, bottom right inside the plot: a round length near a quarter of the span
+    base = float(10 ** np.floor(np.log10(span / 4)))
+    bar = max(m * base for m in (1, 2, 5) if m * base <= span / 4)
+    bx1, by = box[2] - 12, box[3] - 14
+    d.line((bx1 - bar * scale, by, bx1, by), fill="black", width=3)
+    d.text((bx1 - bar * scale, by - 14), f"{bar:g} m", fill="black")
     d.text((8, 4), title, fill="black")
-    d.text((8, 20), "green: ground truth   red: prediction   square: start   (x forward = up)", fill="black")
+    d.text((8, 20), "green: ground truth   red: prediction   square: start (heading +x)", fill="black")
     return img
 
 
