@@ -224,3 +224,24 @@ def test_an_empty_board_still_shows_the_paper(tmp_path: Path) -> None:
     assert "No scored entries yet" in md and PAPER_HEADING in md
     with pytest.raises(UsageError, match="does not exist"):
         build_board(tmp_path / "nope", tmp_path)
+
+
+def test_scatter_labels_of_tied_methods_do_not_overlap() -> None:
+    from lcvn_bench.leaderboard.html import LABEL_H, place_labels
+
+    # two methods tie exactly, a third sits a few pixels below them
+    labels = place_labels([(100, 50, "oracle"), (100, 50, "oracle-copy"), (102, 56, "straight")], width=560)
+    assert len(labels) == 2
+    assert labels[0][3] == "oracle, oracle-copy"
+    assert abs(labels[1][1] - labels[0][1]) >= LABEL_H
+    # a label at the right edge turns to the left of its point instead of running off the picture
+    ((x, _, anchor, _),) = place_labels([(550, 80, "a-long-method-name")], width=560)
+    assert anchor == "end" and x < 550
+
+
+def test_board_tables_scroll_instead_of_overflowing() -> None:
+    from lcvn_bench.leaderboard.html import CSS, render_html
+
+    html = render_html([])
+    assert html.count('<div class="scroll"><table') == html.count("<table")
+    assert ".scroll{overflow-x:auto" in CSS and "svg{max-width:100%" in CSS

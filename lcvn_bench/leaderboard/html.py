@@ -51,6 +51,9 @@ code{font-size:.85em}
 section.paper{background:#fbf7ec;border:2px dashed #b08900;padding:.4rem 1.2rem 1rem;margin-top:2.5rem}
 section.paper h2{border-color:#b08900}
 .banner{font-weight:600;color:#7a5b00}
+.scroll{overflow-x:auto;max-width:100%}
+svg{max-width:100%;height:auto}
+@media (max-width:760px){body{margin:1rem auto;padding:0 .6rem}th,td{padding:.25rem .35rem}}
 svg text{font-size:11px;fill:#1b1f24}
 svg .axis{stroke:#57606a}
 svg .grid{stroke:#e5e8eb}
@@ -128,11 +131,11 @@ def _ranked_table(
         tds.append(f'<td class="text"><code>{escape(e["predictions_sha256"][:12])}</code></td>')
         body.append("<tr>" + "".join(tds) + "</tr>")
     return (
-        '<table class="sortable"><thead><tr>'
+        '<div class="scroll"><table class="sortable"><thead><tr>'
         + "".join(head)
         + "</tr></thead><tbody>\n"
         + "\n".join(body)
-        + "\n</tbody></table>"
+        + "\n</tbody></table></div>"
     )
 
 
@@ -178,18 +181,55 @@ def scatter_svg(g: Group) -> str:
         f'<text x="14" y="{_g(top + ph / 2)}" text-anchor="middle" '
         f'transform="rotate(-90 14 {_g(top + ph / 2)})">SR, higher is better</text>'
     )
+    points = []
     for e in g.entries:
         nav = e["metrics"]["navigation"]
         x = left + min(float(nav["ate_m"]) / xmax, 1.0) * pw
         y = top + ph - min(max(float(nav["sr"]), 0.0), 1.0) * ph
         name = escape(e["method"]["name"])
+        points.append((x, y, e["method"]["name"]))
         parts.append(
             f'<circle cx="{_g(x)}" cy="{_g(y)}" r="4.5"><title>{name}: SR {nav["sr"]:.3f}, '
             f"ATE {nav['ate_m']:.3f} m</title></circle>"
         )
-        parts.append(f'<text x="{_g(x + 7)}" y="{_g(y - 6)}">{name}</text>')
+    for lx, ly, anchor, text in place_labels(points, width=w):
+        parts.append(f'<text x="{_g(lx)}" y="{_g(ly)}" text-anchor="{anchor}">{escape(text)}</text>')
     parts.append("</svg>")
     return "".join(parts)
+
+
+LABEL_H = 13  # px between two label baselines
+CHAR_W = 6.2  # px per character of an 11 px label (an estimate: no font metrics in a static page)
+
+
+def place_labels(
+    points: Sequence[tuple[float, float, str]], *, width: float
+) -> list[tuple[float, float, str, str]]:
+    """Labels for the scatter points that do not overlap: methods at the same point (ties) share
+    one label, and a label that would cover an earlier one moves down below it. Returns
+    (x, y, text-anchor, text), labels right of their point unless that runs off the picture."""
+    clusters: list[list[Any]] = []  # [x, y, names]
+    for x, y, name in points:
+        for c in clusters:
+            if abs(c[0] - x) < 6 and abs(c[1] - y) < 6:
+                c[2].append(name)
+                break
+        else:
+            clusters.append([x, y, [name]])
+    placed: list[tuple[float, float, float, float]] = []  # label boxes: x0, x1, baseline, text
+    out = []
+    for x, y, names in sorted(clusters, key=lambda c: (c[1], c[0])):
+        text = ", ".join(names)
+        tw = len(text) * CHAR_W
+        anchor, x0 = ("start", x + 7) if x + 7 + tw <= width else ("end", x - 7 - tw)
+        x1 = x0 + tw
+        ly = y - 6
+        for bx0, bx1, by, _ in sorted(placed, key=lambda b: b[2]):
+            if bx0 < x1 and x0 < bx1 and abs(by - ly) < LABEL_H:
+                ly = by + LABEL_H
+        placed.append((x0, x1, ly, 0.0))
+        out.append((x + 7 if anchor == "start" else x - 7, ly, anchor, text))
+    return out
 
 
 def _paper_table(head: list[str], table: Any, headline: Any, fmt: str) -> str:
@@ -206,11 +246,11 @@ def _paper_table(head: list[str], table: Any, headline: Any, fmt: str) -> str:
         tds += [f'<td data-v="{v!r}">{fmt.format(v)}</td>' for v in vals]
         rows.append("<tr>" + "".join(tds) + "</tr>")
     return (
-        '<table class="sortable paper-table"><thead><tr>'
+        '<div class="scroll"><table class="sortable paper-table"><thead><tr>'
         + "".join(head)
         + "</tr></thead><tbody>\n"
         + "\n".join(rows)
-        + "\n</tbody></table>"
+        + "\n</tbody></table></div>"
     )
 
 
