@@ -150,3 +150,18 @@ def test_docs_cli_md_lists_the_exit_code_table() -> None:
 def test_unknown_option_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     rc, _, err = _run(["score", "--no-such-option"], capsys)
     assert rc == 2 and "no-such-option" in err and "Traceback" not in err
+
+
+def test_one_spelling_per_option() -> None:
+    """-o is --out, -j is --workers, -q/-v are --quiet/--verbose, wherever they appear."""
+    pairs = {"-o": "--out", "-j": "--workers", "-q": "--quiet", "-v": "--verbose"}
+    for path, cmd in _commands():
+        for p in cmd.params:
+            for short, long in pairs.items():
+                if short in p.opts:
+                    assert long in p.opts, f"`{path}`: {short} is {p.opts}"
+            if "--workers" in p.opts:
+                assert "-j" in p.opts, f"`{path}`: --workers without -j"
+        names = {o for p in cmd.params for o in p.opts}
+        for old in ("--demo-max-seconds", "--max-duration", "--fixed", "--push"):
+            assert old not in names, f"`{path}` still spells {old}"

@@ -90,6 +90,12 @@ def test_push_review_pull_redraft(ls_env, tmp_path) -> None:
     pid = first.project_id
     tasks = _tasks(server, pid)
     assert sorted(tasks) == sorted(SEGMENT_IDS)
+    # The task list of the data manager hides the raw metadata HTML (and lcvn-bench's keys).
+    views = list(server.client.views.list(project=pid))
+    assert len(views) == 1
+    hidden = (views[0].data or {}).get("hiddenColumns") or {}
+    for tab in ("explore", "labeling"):
+        assert {"tasks:data.meta_html", "tasks:data.lcvn", "tasks:data.lcvn_key"} <= set(hidden[tab])
     # Frames come through local-files serving with the token.
     url = cfg.url + tasks["traj_b_0_s0"]["data"]["frames"][0]
     r = httpx.get(url, headers=server.client._client_wrapper.get_headers(), timeout=30)

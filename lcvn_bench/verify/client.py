@@ -23,6 +23,9 @@ from lcvn_bench.verify.tasks import ReviewTask, build_tasks, write_frames
 
 T = TypeVar("T")
 IMPORT_BATCH = 200  # tasks per import request (frames are URLs, so a batch stays small)
+# task fields the data manager's task list would show as raw text: the metadata panel's HTML (it is
+# rendered in the labelling view) and the keys lcvn-bench matches tasks by
+HIDDEN_COLUMNS = ("tasks:data.meta_html", "tasks:data.lcvn", "tasks:data.lcvn_key")
 
 
 class Server:
@@ -93,6 +96,26 @@ class Server:
                 lambda: self.client.projects.update(id=pid, label_config=label_config),
             )
         return pid, False
+
+    def ensure_review_view(self, project_id: int) -> None:
+        """Hide the task fields that are not for reading in the data manager's task list (the
+        metadata panel's HTML, shown rendered in the labelling view; the keys lcvn-bench matches on):
+        every view of the project gets them hidden, and a project without views gets one."""
+        views: list[Any] = self.call("list views", lambda: list(self.client.views.list(project=project_id)))
+        for view in views or [None]:
+            data = dict(getattr(view, "data", None) or {})
+            hidden = dict(data.get("hiddenColumns") or {})
+            tabs = ("explore", "labeling")
+            if view is not None and all(set(HIDDEN_COLUMNS) <= set(hidden.get(t) or []) for t in tabs):
+                continue
+            for tab in tabs:
+                hidden[tab] = sorted(set(hidden.get(tab) or []) | set(HIDDEN_COLUMNS))
+            data["hiddenColumns"] = hidden
+            if view is None:
+                self.call("create view", partial(self.client.views.create, project=project_id, data=data))
+            else:
+                update = partial(self.client.views.update, id=str(view.id), project=project_id, data=data)
+                self.call("update view", update)
 
     def ensure_local_storage(self, project_id: int, path: Path) -> int:
         """A local-files import storage for ``path`` (never synced: it only authorises serving the
@@ -215,6 +238,7 @@ def push_for_review(
     )
     server = Server(config)
     project_id, created = server.ensure_project(config.project_title, label_config_xml())
+    server.ensure_review_view(project_id)
     report = PushReport(
         url=config.url,
         project_id=project_id,
