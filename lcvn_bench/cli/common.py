@@ -339,7 +339,7 @@ def is_group(cmd: Any) -> bool:
 def walk(group: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
     """Every command and sub-command as ("verify push", command); groups themselves included."""
     if is_group(group):
-        for name, cmd in sorted(group.commands.items()):  # type: ignore[attr-defined]
+        for name, cmd in sorted(group.commands.items()):
             path = f"{prefix} {name}".strip()
             yield path, cmd
             yield from walk(cmd, path)
@@ -420,7 +420,7 @@ def finish_app(app: typer.Typer) -> Any:
         _style_help_option(cmd)
         for p in cmd.params:
             if getattr(p, "help", None):
-                p.help = escape_markup(p.help)  # type: ignore[attr-defined]
+                p.help = escape_markup(p.help)
             _click_style(p)
     group.help = escape_markup(reflow(group.help))
     _style_help_option(group)
@@ -438,7 +438,7 @@ def _style_help_option(cmd: Any) -> None:
             _click_style(option)
         return option
 
-    cmd.get_help_option = get_help_option  # type: ignore[method-assign]
+    cmd.get_help_option = get_help_option
 
 
 def partial_exit(failed: int) -> int:

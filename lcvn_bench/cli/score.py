@@ -188,8 +188,9 @@ def _dataset_and_split(predictions: Path, dataset: Path | None, split: str | Non
     head = _header(predictions)
     split = split or (head.get("split") if isinstance(head.get("split"), str) else None)
     if dataset is None:
-        extra = head.get("extra") if isinstance(head.get("extra"), dict) else {}
-        named = extra.get("dataset") if isinstance(extra.get("dataset"), str) else None
+        extra = head.get("extra")
+        named = extra.get("dataset") if isinstance(extra, dict) else None
+        named = named if isinstance(named, str) else None
         if named and (predictions.parent / named).is_dir():
             dataset = predictions.parent / named
         else:
