@@ -36,7 +36,7 @@ class BuildConfig:
     backend: str = "template"  # instruction drafting: template | qwen | openai
     backend_options: tuple[tuple[str, str], ...] = ()  # key=value options of the backend (model, url)
     verify: str = "none"  # none | labelstudio | import
-    verify_file: str | None = None  # --verify import FILE: a Label Studio JSON export
+    verify_file: str | None = None  # --verify import --reviews FILE: a Label Studio JSON export
     require_verified: bool = False
     publish_test_answers: bool = False
     workers: int = 1
@@ -60,7 +60,8 @@ class BuildConfig:
         if self.require_verified and self.verify == "none":
             raise UsageError(
                 "--require-verified with --verify none: no instruction can be human-verified",
-                hint="review the drafts (--verify labelstudio) or import reviews (--verify import FILE)",
+                hint="review the drafts (--verify labelstudio) or import reviews "
+                "(--verify import --reviews FILE)",
             )
         if self.executor not in EXECUTORS:
             raise UsageError(f"unknown executor '{self.executor}'", hint=f"use one of {', '.join(EXECUTORS)}")
