@@ -61,7 +61,7 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     write_demo_tree(tmp_path / "tree", seed=2, workers=1, max_duration_s=8.0)
     raw = tmp_path / "tree" / "raw"
     ref = tmp_path / "ref"
-    run_build(BuildConfig(out=str(ref), raw=str(raw), workers=1))
+    ref_report = run_build(BuildConfig(out=str(ref), raw=str(raw), workers=1))
     want = output_digests(ref)
 
     wd = tmp_path / "wd"
@@ -87,7 +87,8 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     assert (wd / ".06_dataset.staging").is_dir() and not (wd / "06_dataset").exists()
     # 4. resume to the end, with another worker count
     r = subprocess.run(_cmd(raw, wd, "-j", "2"), env=_env(), capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr[-2000:]
+    # the exit code of the uninterrupted build: 4 when the demo's broken recordings are in the tree
+    assert r.returncode == ref_report.exit_code, r.stderr[-2000:]
     assert "dataset:" in r.stdout and "up to date, skipped" in r.stderr  # finished stages were not redone
     assert output_digests(wd) == want
     hidden = [p for p in wd.rglob(".*") if p.name != ".lock"]
