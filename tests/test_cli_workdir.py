@@ -113,6 +113,8 @@ def test_quiet_silences_the_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert rc == 0 and "landmark detections" in out
     rc, out, _ = _run(["landmarks", str(store), "-o", str(tmp_path / "lm.parquet"), "--quiet"], capsys)
     assert rc == 0 and out == ""
+    rc, out, err = _run(["landmarks", str(store), "-o", str(tmp_path / "lm.parquet"), "-v"], capsys)
+    assert rc == 0 and f"store {store} -> " in err and "landmark detections" in out
 
 
 def test_stage_commands_outside_a_workdir_name_the_missing_option(

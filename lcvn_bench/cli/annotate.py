@@ -9,6 +9,7 @@ import typer
 
 from lcvn_bench.cli.common import (
     WORKDIR_HELP,
+    detail,
     from_workdir,
     partial_exit,
     path_argument,
@@ -118,6 +119,7 @@ def register(app: typer.Typer) -> None:
 
         store, wd = store_and_layout(target)
         out = from_workdir(out, wd, "segments", "--out", "out-file")
+        detail(f"store {store} -> {out}")
         _check_backend(backend, ("heuristic", "qwen", "openai"))
         opts = _backend_options(backend, model, base_url, device, dtype, "images", workers)
         rep = segment_store(
@@ -171,6 +173,7 @@ def register(app: typer.Typer) -> None:
 
         store, wd = store_and_layout(target)
         out = from_workdir(out, wd, "landmarks", "--out", "out-file")
+        detail(f"store {store} -> {out}")
         pal = load_palette(palette) if palette is not None else None
         _check_backend(method, ("color", "qwen", "openai"))
         opts = _backend_options(method, model, base_url, device, dtype, "images", workers)
@@ -267,6 +270,7 @@ def register(app: typer.Typer) -> None:
                 why = "no --landmarks table was given"
                 fix = f"run `lcvn-bench landmarks {named} --out LM.parquet`, then pass --landmarks LM.parquet"
             raise UsageError(f"--style landmark needs the landmarks table: {why}", hint=fix)
+        detail(f"store {store}, segments {segments}, landmarks {landmarks} -> {out}")
         _check_backend(backend, ("template", "qwen", "openai"))
         opts = _backend_options(backend, model, base_url, device, dtype, frames_as, workers)
         rep = annotate_segments(

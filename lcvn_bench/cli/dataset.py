@@ -9,6 +9,7 @@ import typer
 from lcvn_bench.cli.common import (
     WORKDIR_HELP,
     check_path,
+    detail,
     from_workdir,
     path_argument,
     path_option,
@@ -69,6 +70,7 @@ def register(app: typer.Typer) -> None:
         out = from_workdir(out, wd, "splits", "--out", "out-dir")
         if instructions is None and wd is not None:
             instructions = next((p for p in (wd.verified, wd.drafts) if p.is_file()), None)
+        detail(f"segments {segments}, instructions {instructions} -> {out}")
         rep = split_stage(
             segments,
             out,
@@ -140,6 +142,7 @@ def register(app: typer.Typer) -> None:
         if wd is not None:
             lcvn = lcvn or wd.lcvn
             private = private or wd.private
+        detail(f"store {store}, segments {segments}, instructions {instructions}, splits {splits} -> {out}")
         cfg = ExportConfig(
             publish_test_answers=publish_test_answers,
             require_verified=require_verified,

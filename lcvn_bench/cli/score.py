@@ -13,6 +13,7 @@ from lcvn_bench.cli.common import (
     WORKDIR_HELP,
     check_path,
     dataset_and_layout,
+    detail,
     emit_json,
     path_argument,
     path_option,
@@ -113,6 +114,7 @@ def register(app: typer.Typer) -> None:
         if manifest is None:
             dataset, split = _dataset_and_split(predictions, dataset, split)
         out = out or predictions.with_name(f"{predictions.stem}.scores.json")
+        detail(f"predictions {predictions}, dataset {dataset}, split {split}, manifest {manifest} -> {out}")
         # with --json the text summary goes to stderr and stdout carries the one JSON document
         # with --quiet the text summary is dropped
         redirect: Any = contextlib.nullcontext()
