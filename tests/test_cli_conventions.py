@@ -79,6 +79,8 @@ def _wrong(kind: str, tmp: Path) -> list[tuple[Path, str]]:
         "out-file": [(a_dir, "is a folder"), (below_file, "is a file")],
         "out-dir": [(a_file, "is a file"), (below_file, "is a file")],
         "out-path": [(below_file, "is a file")],
+        "weights-dir": [(a_file, "is a file")],
+        "weights-file": [(a_dir, "is a folder")],
         "input": [(missing, "does not exist"), (a_dir, "")],
     }[kind]
 

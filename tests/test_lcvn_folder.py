@@ -7,9 +7,9 @@ import os
 import pickle
 from pathlib import Path
 
-import click
 import numpy as np
 import pytest
+import typer
 from PIL import Image
 
 from lcvn_bench.errors import SourceError, UsageError, ValidationFailed
@@ -437,7 +437,7 @@ def test_import_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(ValidationFailed):
         app(args=["import-lcvn", str(root), "--out", str(tmp_path / "s3"), "--strict"], standalone_mode=False)
     # a missing ROOT is refused while the command line is parsed, before any work
-    with pytest.raises(click.BadParameter, match="does not exist"):
+    with pytest.raises(typer.BadParameter, match="does not exist"):
         app(
             args=["import-lcvn", str(tmp_path / "nothing"), "--out", str(tmp_path / "s2")],
             standalone_mode=False,

@@ -166,4 +166,4 @@ def test_navigation_only_scoring_does_not_import_torch(tmp_path: Path) -> None:
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr + r.stdout
-    assert json.loads((tmp_path / "scores.json").read_text())["imagination"] is None
+    assert json.loads((tmp_path / "p.scores.json").read_text())["imagination"] is None

@@ -36,6 +36,10 @@ PATH_KINDS: dict[str, str] = {
     "out-file": "a file to write",
     "out-dir": "a folder to write into",
     "out-path": "a file or a folder to write",
+    # a folder / file where one exists; a missing one is the command's to report (model weights:
+    # the scorer skips the metric, or exits 3 with --strict-weights)
+    "weights-dir": "a folder (when it exists)",
+    "weights-file": "a file (when it exists)",
     # checked by the command itself, with the stable error codes of its input format (score's
     # PREDICTIONS: E_FILE_MISSING, E_FILE_UNREADABLE, ...)
     "input": "an input file the command validates itself",
@@ -48,6 +52,10 @@ def path_problem(path: Path, kind: str) -> str | None:
         raise ValueError(f"unknown path kind {kind!r}")
     if kind == "input":
         return None
+    if kind == "weights-dir":
+        return "is a file; expected a folder" if path.exists() and not path.is_dir() else None
+    if kind == "weights-file":
+        return "is a folder; expected a file" if path.is_dir() else None
     if kind in ("file", "dir", "path"):
         if not path.exists():
             return f"does not exist (expected {PATH_KINDS[kind]})"

@@ -70,19 +70,19 @@ def register(app: typer.Typer) -> None:
             help="hold (protocol) or truncate (compat only, never for leaderboards).",
         ),
         torch_home: Path | None = path_option(
-            "dir",
+            "weights-dir",
             None,
             "--torch-home",
             help="TORCH_HOME: hub/checkpoints/alexnet-owt-7be5be79.pth (LPIPS). Env LCVN_BENCH_TORCH_HOME.",
         ),
         lpips_weights: Path | None = path_option(
-            "file",
+            "weights-file",
             None,
             "--lpips-weights",
             help="LPIPS linear-layer weights (default: the file shipped with lpips).",
         ),
         dreamsim_cache: Path | None = path_option(
-            "dir",
+            "weights-dir",
             None,
             "--dreamsim-cache",
             help="DreamSim cache_dir with the ensemble checkpoints. Env: LCVN_BENCH_DREAMSIM_CACHE.",
