@@ -28,7 +28,11 @@ app = typer.Typer(
     help=(
         "Build, annotate, verify and score the LCVN benchmark (language-conditioned visual navigation).\n\n"
         "Typical flow: demo -> build-dataset (ingest -> segment -> annotate -> verify -> split -> export)"
-        " -> baseline / your model -> score -> leaderboard."
+        " -> baseline / your model -> score -> leaderboard.\n\n"
+        "Inside (or given) a build work directory, the stage commands find their inputs in its numbered"
+        " layout. Exit codes, path rules and --json: docs/cli.md.\n\n"
+        "Example: lcvn-bench build-dataset --demo --out work/demo && "
+        "lcvn-bench annotate work/demo --style landmark"
     ),
     no_args_is_help=True,
     add_completion=False,
