@@ -167,3 +167,8 @@ def test_one_spelling_per_option() -> None:
         names = {o for p in cmd.params for o in p.opts}
         for old in ("--demo-max-seconds", "--max-duration", "--fixed", "--push"):
             assert old not in names, f"`{path}` still spells {old}"
+
+
+def test_root_help_has_an_example(capsys: pytest.CaptureFixture[str]) -> None:
+    rc, out, _ = _run(["--help"], capsys)
+    assert rc == 0 and "Example:" in out and "docs/cli.md" in out
