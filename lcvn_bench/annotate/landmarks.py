@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import io
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,8 +18,13 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from lcvn_bench.annotate import prompts
+from lcvn_bench.annotate.backends.base import BackendRequest
+from lcvn_bench.annotate.runner import backend_identity, run_batches
+from lcvn_bench.annotate.vlm_requests import chunks, rate_hz_of
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import ExecutorConfig
+from lcvn_bench.progress import track
 from lcvn_bench.tables import (
     LANDMARKS,
     input_digest,
@@ -240,18 +245,21 @@ def landmarks_store(
         ):
             cols[key].append(val)
 
+    parts_dir = _parts_dir(Path(out_path))
     if config.method == "color":
-        pal = dict(palette) if palette is not None else demo_palette()
-        for f in table_files(store_dir):
-            for traj in table_to_trajectories(read_table(f, "trajectories")):
-                report.trajectories += 1
-                for i, jpeg in enumerate(traj.frames_jpeg):
-                    report.frames += 1
-                    for det in detect_colors(decode_rgb(jpeg), pal, config.color):
-                        add(traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", "")
-    else:
-        from lcvn_bench.annotate.vlm_tasks import vlm_landmarks
+        from lcvn_bench.executor import map_ordered
 
+        pal = dict(palette) if palette is not None else demo_palette()
+        files = [Path(f) for f in table_files(store_dir)]
+        jobs = [(f, pal, config.color, parts_dir) for f in files]
+        for n_traj, n_frames, rows in track(
+            map_ordered(_color_file, jobs, executor), total=len(jobs), label="landmarks"
+        ):
+            report.trajectories += n_traj
+            report.frames += n_frames
+            for r in rows:
+                add(*r)
+    else:
         for traj_id, frame, name, model_id, phash in vlm_landmarks(
             store_dir, config, dict(backend_options or {}), executor, report
         ):
@@ -260,5 +268,110 @@ def landmarks_store(
     table = pa.table(cols, schema=LANDMARKS)
     meta = provenance("landmarks", {"config": config, "palette": palette}, {"store": input_digest(store_dir)})
     write_table(table, out_path, "landmarks", meta)
+    if parts_dir.exists():  # the whole table is written: the per-recording checkpoints are spent
+        import shutil
+
+        shutil.rmtree(parts_dir, ignore_errors=True)
     report.seconds = round(time.perf_counter() - t0, 3)
     return report
+
+
+def _parts_dir(out_path: Path) -> Path:
+    """Per-recording results of an unfinished run (hidden, so never part of a build output)."""
+    return out_path.with_name(f".{out_path.name}.parts")
+
+
+def _color_file(
+    job: tuple[Path, dict[str, tuple[int, int, int]], ColorConfig, Path],
+) -> tuple[int, int, list[tuple[Any, ...]]]:
+    """Colour landmarks of one store part file: (trajectories, frames, rows). The result is kept in
+    ``parts_dir`` under a key of the file's content and the config, so an interrupted run resumes
+    from the recordings it had finished."""
+    import json
+
+    from lcvn_bench.hashing import sha256_file, sha256_json
+    from lcvn_bench.tables import atomic_write_bytes
+
+    f, pal, color, parts_dir = job
+    key = sha256_json({"file": sha256_file(f), "palette": sorted(pal.items()), "color": repr(color)})
+    part = parts_dir / f"{key}.json"
+    if part.is_file():
+        try:
+            done = json.loads(part.read_text(encoding="utf-8"))
+            return int(done["trajectories"]), int(done["frames"]), [tuple(r) for r in done["rows"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # a damaged checkpoint is redone
+    n_traj = n_frames = 0
+    rows: list[tuple[Any, ...]] = []
+    for traj in table_to_trajectories(read_table(f, "trajectories")):
+        n_traj += 1
+        for i, jpeg in enumerate(traj.frames_jpeg):
+            n_frames += 1
+            for det in detect_colors(decode_rgb(jpeg), pal, color):
+                rows.append((traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", ""))
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    doc = {"trajectories": n_traj, "frames": n_frames, "rows": rows}
+    atomic_write_bytes(part, json.dumps(doc, default=_jsonable).encode())
+    return n_traj, n_frames, rows
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(type(value).__name__)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The VLM path: requests through a backend; an invalid answer (after the JSON retries) never drops a
+# trajectory: landmarks record the failure.
+
+
+def vlm_landmarks(
+    store_dir: Any,
+    config: LandmarkConfig,
+    options: dict[str, Any],
+    executor: ExecutorConfig,
+    report: LandmarkReport,
+) -> Iterator[tuple[str, int, str, str, str]]:
+    """(traj_id, frame, name, model_id, prompt_hash) for every landmark a VLM names."""
+    _name, model_id = backend_identity(config.method, options)
+    phash = prompts.task_prompt_hash(prompts.LANDMARKS_PROMPT)
+    schema = prompts.schema("landmarks")
+    requests = []
+    for f in table_files(store_dir):
+        for t in table_to_trajectories(read_table(f, "trajectories")):
+            report.trajectories += 1
+            report.frames += len(t)
+            idx = list(range(0, len(t), max(1, config.frame_stride)))
+            for chunk in chunks(idx, config.max_frames_per_request):
+                text = prompts.render_task_prompt(
+                    prompts.LANDMARKS_PROMPT, frame_indices=", ".join(map(str, chunk))
+                )
+                requests.append(
+                    BackendRequest(
+                        item_id=f"{t.traj_id}@{chunk[0]}",
+                        task="landmarks",
+                        prompt=text,
+                        schema=schema,
+                        frames_jpeg=tuple(t.frames_jpeg[i] for i in chunk),
+                        frame_indices=tuple(chunk),
+                        context={"traj_id": t.traj_id},
+                        rate_hz=rate_hz_of(t) / max(1, config.frame_stride),
+                    )
+                )
+    batches = chunks(requests, config.batch_size)
+    done = run_batches(config.method, options, batches, json_retries=config.json_retries, executor=executor)
+    for batch, results in track(zip(batches, done, strict=True), total=len(batches), label="landmarks"):
+        for req, res in zip(batch, results, strict=True):
+            traj_id = req.context["traj_id"]
+            if res.parsed is None:
+                report.failed.append(f"{req.item_id}: {res.error}")
+                continue
+            shown = set(req.frame_indices)
+            for entry in res.parsed["frames"]:
+                if entry["frame"] not in shown:
+                    continue  # a frame the model was not shown: ignore rather than invent
+                for lm in dict.fromkeys(n.strip().lower() for n in entry["landmarks"] if n.strip()):
+                    yield traj_id, int(entry["frame"]), lm, model_id, phash
