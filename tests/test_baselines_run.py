@@ -149,23 +149,33 @@ def test_copy_last_frame_imagines_the_last_context_frame(
         tid = e["id"].split("#")[0]
         n_frames = len(rows[tid]["frames"])
         one = e["imagination"]["one_step"]
-        assert [o["t"] for o in one] == list(range(2, n_frames))
+        # lcvn-v2: targets start at k_max = 4 whatever k is
+        assert [o["t"] for o in one] == list(range(4, n_frames))
         for o in one:
             np.testing.assert_array_equal(png(o["frame"]), gt(tid, o["t"] - 1))
-        ro = e["imagination"]["rollout"]
-        assert len(ro) == 3 and all(np.array_equal(png(p), gt(tid, 1)) for p in ro)
+        ro = e["imagination"]["rollout"] or []
+        assert len(ro) == max(0, min(3, n_frames - 4)) and all(np.array_equal(png(p), gt(tid, 3)) for p in ro)
     scores = score_predictions(out, manifest)
-    assert scores["imagination"]["n_one_step_frames"] == sum(len(e["imagination"]["one_step"]) for e in eps)
+    stale = sum(
+        1
+        for e in eps
+        for o in e["imagination"]["one_step"]
+        if o["t"] in manifest["trajectories"][e["id"].split("#")[0]]["stale_frames"]
+    )
+    assert scores["imagination"]["n_one_step_frames"] == (
+        sum(len(e["imagination"]["one_step"]) for e in eps) - stale
+    )
 
 
-def test_copy_last_frame_omits_the_rollout_when_the_episode_is_too_short(
+def test_copy_last_frame_rollout_length_follows_the_episode(
     dataset: Path, manifest: dict, tmp_path: Path
 ) -> None:
     out = run_baseline(
         "copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=manifest
     )  # k 4, n 8
     eps = {e["id"].split("#")[0]: e for e in _lines(out)[1:]}
-    assert eps["recon_traj101_s0"]["imagination"]["rollout"] is None  # T = 7 < 12
+    # lcvn-v2: min(n, T - k_max) entries
+    assert len(eps["recon_traj101_s0"]["imagination"]["rollout"]) == 3  # T = 7
     assert len(eps["go_stanford_traj100_s0"]["imagination"]["rollout"]) == 8  # T = 13
     read_predictions(out, manifest)
 

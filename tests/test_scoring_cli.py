@@ -39,7 +39,7 @@ def test_score_writes_all_outputs(tmp_path: Path) -> None:
     )
     assert rc == 0
     s = json.loads((tmp_path / "scores.json").read_text())
-    assert s["protocol"] == {"name": "lcvn-v1", "sha256": load_protocol().sha256}
+    assert s["protocol"] == {"name": "lcvn-v2", "sha256": load_protocol().sha256}
     assert s["manifest_sha256"] == m["sha256"] and len(s["predictions_sha256"]) == 64
     rows = list(csv.DictReader((tmp_path / "e.csv").open()))
     assert len(rows) == m["n_episodes"] and {"ate_m", "success", "source", "style"} <= set(rows[0])

@@ -36,9 +36,15 @@ def _close(a: Any, b: Any, path: str = "$") -> None:
 
 
 def test_seeded_submission_matches_golden_scores(tmp_path: Path) -> None:
-    m, _ = make_manifest(tmp_path, n=20, seed=11)
+    # The golden file is the frozen lcvn-v1 result: v1 stays scorable and gives the same numbers.
+    m, _ = make_manifest(tmp_path, n=20, seed=11, protocol="lcvn-v1")
     p = write_predictions(tmp_path / "p.jsonl", header(), noisy_episodes(m, 5))
     got = _stable(score_predictions(p, m))
     if os.environ.get("LCVN_BENCH_REGEN_GOLDEN") == "1":
         GOLDEN.write_text(json.dumps(got, indent=2, sort_keys=True) + "\n")
     _close(json.loads(GOLDEN.read_text()), got)
+    # lcvn-v2 changes imagination only: the same submission has the same navigation numbers
+    m2, _ = make_manifest(tmp_path, n=20, seed=11)
+    assert m2["protocol"]["name"] == "lcvn-v2"
+    v2 = score_predictions(p, m2)
+    _close(got["navigation"], v2["navigation"])

@@ -55,7 +55,7 @@ def test_ssim_on_flat_and_odd_sized_images() -> None:
 
 
 def _imag_world(tmp: Path) -> tuple[dict[str, Any], Path, Path]:
-    _m, mpath = make_manifest(tmp, n=3, t_range=(3, 5))
+    _m, mpath = make_manifest(tmp, n=3, t_range=(3, 5), protocol="lcvn-v1")  # v1 rules
     man = load_manifest(mpath)
     eps = []
     for e in oracle_episodes(man):

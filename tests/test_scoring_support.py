@@ -15,6 +15,7 @@ from PIL import Image
 from lcvn_bench import geometry
 from lcvn_bench.records import MEAN_STEP_M, BenchmarkTrajectory
 from lcvn_bench.scoring.manifest import build_manifest, write_manifest
+from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL
 from lcvn_bench.tables import DATASET
 
 STYLES = ("concise", "intricate", "landmark")
@@ -86,10 +87,16 @@ def write_dataset(root: Path, split: str, trajs: list[BenchmarkTrajectory], answ
     return root
 
 
-def make_manifest(tmp: Path, n: int = 12, seed: int = 0, **kw: Any) -> tuple[dict[str, Any], Path]:
+def make_manifest(
+    tmp: Path, n: int = 12, seed: int = 0, protocol: str = DEFAULT_PROTOCOL, **kw: Any
+) -> tuple[dict[str, Any], Path]:
     trajs = synth_trajectories(n, seed, **kw)
     m = build_manifest(
-        trajs, "val_seen", dataset="synthetic", other_split_ids={"test": ["recon_traj_test_9999"]}
+        trajs,
+        "val_seen",
+        dataset="synthetic",
+        other_split_ids={"test": ["recon_traj_test_9999"]},
+        protocol=protocol,
     )
     path = write_manifest(m, tmp / "val_seen.manifest.json")
     return m, path

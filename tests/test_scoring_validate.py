@@ -23,7 +23,7 @@ IMAG = {"context_frames": 1, "one_step": True, "rollout_steps": 2}
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
     d = tmp_path_factory.mktemp("manifest")
-    return make_manifest(d, n=8, t_range=(3, 6))
+    return make_manifest(d, n=8, t_range=(3, 6), protocol="lcvn-v1")  # the v1 rules stay scorable
 
 
 def _ok(m: dict[str, Any]) -> list[Any]:

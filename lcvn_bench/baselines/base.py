@@ -115,7 +115,7 @@ class Prediction:
     actions: F64  # (L, 3) agent-frame dx, dy (m), dyaw (rad); the stop step is not included
     stop: bool = True
     one_step: dict[int, U8] | None = None  # GT index t -> (256, 256, 3) uint8 frame
-    rollout: list[U8] | None = None  # n frames, entry i is GT index k-1+i
+    rollout: list[U8] | None = None  # one frame per RolloutQuery action (targets: scoring.targets)
     extra: dict[str, Any] = field(default_factory=dict)  # written to the episode's "extra"
 
     def __post_init__(self) -> None:

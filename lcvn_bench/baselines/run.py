@@ -115,18 +115,29 @@ class _FrameCache:
         return self.frames
 
 
-def imagination_task(frames: list[U8], actions: np.ndarray, spec: ImaginationSpec) -> ImaginationTask:
-    """The one-step and rollout queries of one episode (scoring.md, predictions format v1)."""
+def imagination_task(
+    frames: list[U8], actions: np.ndarray, spec: ImaginationSpec, protocol: str | None = None
+) -> ImaginationTask:
+    """The one-step and rollout queries of one episode under ``protocol`` (default: the current
+    one); which frames are targets is ``lcvn_bench.scoring.targets``'s single definition."""
+    from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL, load_protocol
+    from lcvn_bench.scoring.targets import rules_of
+
+    rules = rules_of(load_protocol(protocol or DEFAULT_PROTOCOL))
     k, n, t_frames = spec.context_frames, spec.rollout_steps, len(frames)
     one_step: tuple[OneStepQuery, ...] = ()
     if spec.one_step:
         one_step = tuple(
             OneStepQuery(t=t, context=np.stack(frames[t - k : t]), action=actions[t - 1].copy())
-            for t in range(k, t_frames)
+            for t in rules.one_step_required(k, t_frames)
         )
     rollout = None
-    if t_frames >= k + n:
-        rollout = RolloutQuery(context=np.stack(frames[:k]), actions=actions[k - 1 : k - 1 + n].copy())
+    n_ro = rules.rollout_length(k, n, t_frames)
+    if n_ro:
+        s = rules.start(k)
+        rollout = RolloutQuery(
+            context=np.stack(frames[s - k : s]), actions=actions[s - 1 : s - 1 + n_ro].copy()
+        )
     return ImaginationTask(spec=spec, one_step=one_step, rollout=rollout)
 
 
@@ -200,9 +211,9 @@ def episode_record(
             block["one_step"] = entries
         if task is not None and task.rollout is not None:
             ro = pred.rollout or []
-            if len(ro) != spec.rollout_steps:
+            if len(ro) != len(task.rollout.actions):
                 raise ValueError(
-                    f"{name}: episode {ep.id}: {len(ro)} rollout frames, expected {spec.rollout_steps}"
+                    f"{name}: episode {ep.id}: {len(ro)} rollout frames, expected {len(task.rollout.actions)}"
                 )
             block["rollout"] = [save(folder / f"r{i:02d}.png", f) for i, f in enumerate(ro, start=1)]
         rec["imagination"] = block
@@ -288,9 +299,19 @@ def run_baseline(
 
     def records() -> Iterator[dict[str, Any]]:
         for ep in track(inputs, total=len(inputs), label=f"{model.name} on {split}"):
+            tr = man["trajectories"][ep.trajectory_id] if man is not None else {}
+            if tr.get("track") == "navigation":  # blind split: this part has nothing to imagine
+                pred = model.predict(ep) if spec is None else Prediction(actions=np.zeros((0, 3)))
+                yield {
+                    **episode_record(ep, pred, None, frames_root, out.parent, model.name),
+                    "imagination": None,
+                }
+                continue
             if cache is not None and spec is not None and man is not None:
-                gt_actions = np.asarray(man["trajectories"][ep.trajectory_id]["actions"], dtype=np.float64)
-                task = imagination_task(cache.get(ep.trajectory_id), gt_actions.reshape(-1, 3), spec)
+                gt_actions = np.asarray(tr["actions"], dtype=np.float64)
+                task = imagination_task(
+                    cache.get(ep.trajectory_id), gt_actions.reshape(-1, 3), spec, man["protocol"]["name"]
+                )
                 ep = dataclasses.replace(ep, imagination=task)
             yield episode_record(ep, model.predict(ep), spec, frames_root, out.parent, model.name)
 

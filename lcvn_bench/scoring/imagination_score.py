@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from lcvn_bench.errors import EnvironmentProblem, Problem, StoreError, UsageError, ValidationFailed
+from lcvn_bench.executor import ExecutorConfig, map_ordered
 from lcvn_bench.scoring.images import gt_frame_rgb, load_png_rgb
 from lcvn_bench.scoring.imagination import psnr, ssim
-from lcvn_bench.scoring.manifest import gt_jpeg_frames, has_frames
+from lcvn_bench.scoring.manifest import gt_jpeg_frames, has_frames, stale_of
 from lcvn_bench.scoring.protocol import load_protocol
+from lcvn_bench.scoring.targets import rules_of
 
 if TYPE_CHECKING:
     from lcvn_bench.scoring.perceptual import FrameMetric, PerceptualWeights
@@ -66,6 +71,47 @@ def _summ(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+@dataclass(frozen=True)
+class _Item:
+    kind: str  # "one" or "roll"
+    step: int  # one-step: t; rollout: entry (0-based)
+    gt_index: int
+    path: Path
+    episode: int  # position of the episode in the manifest
+
+
+def _frame_scores(job: tuple[list[bytes], list[tuple[int, Path]]]) -> list[tuple[float, float] | str]:
+    """SSIM and PSNR of (GT index, frame file) pairs of one trajectory; a str is a decode error.
+
+    Module level, so a process pool can run it; the values do not depend on where it runs.
+    """
+    jpegs, pairs = job
+    gt: dict[int, Any] = {}
+    out: list[tuple[float, float] | str] = []
+    for gi, p in pairs:
+        try:
+            img = load_png_rgb(p)
+        except (OSError, ValueError, SyntaxError) as exc:
+            out.append(f"cannot decode the PNG ({exc})")
+            continue
+        if gi not in gt:
+            gt[gi] = gt_frame_rgb(jpegs[gi])
+        out.append((ssim(img, gt[gi]), psnr(img, gt[gi])))
+    return out
+
+
+def default_workers() -> int:
+    """All cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+#: Below this many frames a process pool costs more to start than it saves.
+_MIN_FRAMES_FOR_POOL = 64
+
+
 def score_imagination(
     preds: Predictions,
     manifest: Mapping[str, Any],
@@ -74,7 +120,10 @@ def score_imagination(
     weights: PerceptualWeights | None,
     strict_weights: bool,
     frame_metrics: Mapping[str, FrameMetric] | None,
+    workers: int | None = None,
 ) -> tuple[dict[str, Any], dict[str, str], dict[str, dict[str, str]]]:
+    """Imagination block of scores.json. SSIM/PSNR run over ``workers`` processes (default: all
+    cores); the result is identical for any worker count."""
     spec = preds.imagination
     assert spec is not None
     if not has_frames(manifest):
@@ -82,81 +131,72 @@ def score_imagination(
             "imagination is declared but the manifest holds no GT frames",
             hint="keep <manifest>.frames.parquet next to the manifest JSON",
         )
-    proto = load_protocol()
+    proto = load_protocol(manifest["protocol"]["name"])
+    rules = rules_of(proto)
     metrics, skipped, hashes = _perceptual_metrics(weights, strict_weights, frame_metrics)
     names = ["ssim", "psnr", *metrics]
     k, n = spec.context_frames, spec.rollout_steps
+    eps = manifest["episodes"]
+
+    # 1. the frames to score, grouped by trajectory (a trajectory's styles share the GT frames)
+    groups: dict[str, list[_Item]] = {}
+    n_stale_skipped = 0
+    for i, e in enumerate(eps):
+        ep = preds.episodes[e["id"]]
+        tid = e["trajectory"]
+        stale = stale_of(manifest, tid)
+        n_frames = int(manifest["trajectories"][tid]["n_frames"])
+        items = groups.setdefault(tid, [])
+        for t, p in sorted((ep.one_step or {}).items()):
+            if rules.scored(t, stale):
+                items.append(_Item("one", t, t, p, i))
+            else:
+                n_stale_skipped += 1
+        for j, p in enumerate(ep.rollout or []):
+            if rules.in_at_m(k, n, j + 1, n_frames, stale):
+                items.append(_Item("roll", j, rules.rollout_gt_index(k, j), p, i))
+            else:
+                n_stale_skipped += 1
+    tids = [t for t, items in groups.items() if items]
+    jobs = []
+    for tid in tids:
+        jpegs = gt_jpeg_frames(manifest, tid)
+        if len(jpegs) != manifest["trajectories"][tid]["n_frames"]:
+            raise StoreError(f"manifest has {len(jpegs)} GT frames for {tid}, expected one per pose")
+        jobs.append((jpegs, [(it.gt_index, it.path) for it in groups[tid]]))
+
+    # 2. SSIM / PSNR, in parallel, results in input order
+    n_total = sum(len(j[1]) for j in jobs)
+    w = default_workers() if workers is None else workers
+    if w < 1:
+        raise UsageError(f"--workers must be at least 1 (got {w})")
+    config = ExecutorConfig(workers=w if n_total >= _MIN_FRAMES_FOR_POOL else 1)
+    results = list(map_ordered(_frame_scores, jobs, config))
+
+    # 3. aggregate in manifest order
     one: dict[str, list[float]] = {m: [] for m in names}
     roll: dict[str, list[list[float]]] = {m: [[] for _ in range(n)] for m in names}
+    per_ep_one: dict[int, dict[str, list[float]]] = {}
+    per_ep_last: dict[int, dict[str, float]] = {}
     problems: list[Problem] = []
-    pending: list[tuple[str, int, np.ndarray, np.ndarray, dict[str, Any]]] = []  # (kind, step, pred, gt, row)
-
-    def flush() -> None:
-        if not pending:
-            return
-        a = np.stack([p[2] for p in pending])
-        b = np.stack([p[3] for p in pending])
-        for name, m in metrics.items():
-            d = m.distances(a, b)
-            for (kind, step, _, _, row), v in zip(pending, d, strict=True):
-                if kind == "one":
-                    one[name].append(float(v))
-                    row.setdefault(f"_{name}", []).append(float(v))
-                else:
-                    roll[name][step].append(float(v))
-                    if step == n - 1:
-                        row[f"{name}@{n}"] = float(v)
-        pending.clear()
-
-    by_id = {r["id"]: r for r in rows}
-    cached_tid, gt_frames = None, []
-    for e in manifest["episodes"]:
-        ep = preds.episodes[e["id"]]
-        row = by_id[e["id"]]
-        if cached_tid != e["trajectory"]:
-            jpegs = gt_jpeg_frames(manifest, e["trajectory"])
-            if len(jpegs) != manifest["trajectories"][e["trajectory"]]["n_frames"]:
-                raise StoreError(
-                    f"manifest has {len(jpegs)} GT frames for {e['trajectory']}, expected one per pose"
-                )
-            gt_frames = [gt_frame_rgb(j) for j in jpegs]
-            cached_tid = e["trajectory"]
-        items: list[tuple[str, int, int, Any]] = []
-        if ep.one_step is not None:
-            items += [("one", t, t, p) for t, p in sorted(ep.one_step.items())]
-        if ep.rollout is not None:
-            items += [("roll", i, k + i, p) for i, p in enumerate(ep.rollout)]
-        for kind, step, gt_index, p in items:
-            try:
-                img = load_png_rgb(p)
-            except (OSError, ValueError, SyntaxError) as exc:
-                problems.append(
-                    Problem("E_IMAGE_UNREADABLE", f"{p}: cannot decode the PNG ({exc})", ep.line, ep.id)
-                )
+    for tid, res in zip(tids, results, strict=True):
+        for it, r in zip(groups[tid], res, strict=True):
+            ep = preds.episodes[eps[it.episode]["id"]]
+            if isinstance(r, str):
+                written, jpath = preds.frame_refs.get(it.path, (it.path.name, "$.imagination"))
+                problems.append(Problem("E_IMAGE_UNREADABLE", f"{written}: {r}", ep.line, ep.id, jpath))
                 continue
-            gt = gt_frames[gt_index]
-            s, q = ssim(img, gt), psnr(img, gt)
-            if kind == "one":
-                one["ssim"].append(s)
-                one["psnr"].append(q)
-                row.setdefault("_ssim", []).append(s)
-                row.setdefault("_psnr", []).append(q)
-            else:
-                roll["ssim"][step].append(s)
-                roll["psnr"][step].append(q)
-                if step == n - 1:
-                    row[f"ssim@{n}"], row[f"psnr@{n}"] = s, q
-            if metrics:
-                pending.append((kind, step, img, gt, row))
-                if len(pending) >= _BATCH:
-                    flush()
-    flush()
+            _add(it, {"ssim": r[0], "psnr": r[1]}, one, roll, per_ep_one, per_ep_last, n)
     if problems:
         raise ValidationFailed(str(preds.path), problems[:50], total=len(problems))
-    for r in rows:  # per-episode one-step means for the CSV
+    if metrics:
+        _perceptual_pass(groups, tids, manifest, metrics, one, roll, per_ep_one, per_ep_last, n)
+    for i, row in enumerate(rows):  # per-episode one-step means for the CSV
+        vals = per_ep_one.get(i, {})
         for name in names:
-            vals = r.pop(f"_{name}", None)
-            r[name] = float(np.mean(vals)) if vals else None
+            row[name] = float(np.mean(vals[name])) if vals.get(name) else None
+        for name, last in per_ep_last.get(i, {}).items():
+            row[f"{name}@{n}"] = last
     lb_n = int(proto.data["imagination"]["leaderboard_rollout_steps"])
     summary: dict[str, Any] = {}
     for name in ["ssim", "psnr", "lpips", "dreamsim"]:
@@ -169,10 +209,69 @@ def score_imagination(
         "context_frames": k,
         "one_step_declared": spec.one_step,
         "rollout_steps": n,
+        "target_start": rules.fixed_start,
         "n_one_step_frames": len(one["ssim"]),
         "n_rollout_episodes": len(roll["ssim"][n - 1]),
+        "n_rollout_episodes_at": {str(m): len(roll["ssim"][m - 1]) for m in sorted({n, lb_n}) if m <= n},
+        "n_stale_frames_skipped": n_stale_skipped,
         "summary": summary,
         "rollout_curve": curves,
         "leaderboard_rollout_steps": lb_n,
     }
     return result, skipped, hashes
+
+
+def _add(
+    it: _Item,
+    values: Mapping[str, float],
+    one: dict[str, list[float]],
+    roll: dict[str, list[list[float]]],
+    per_ep_one: dict[int, dict[str, list[float]]],
+    per_ep_last: dict[int, dict[str, float]],
+    n: int,
+) -> None:
+    for name, v in values.items():
+        if it.kind == "one":
+            one[name].append(v)
+            per_ep_one.setdefault(it.episode, {}).setdefault(name, []).append(v)
+        else:
+            roll[name][it.step].append(v)
+            if it.step == n - 1:
+                per_ep_last.setdefault(it.episode, {})[name] = v
+
+
+def _perceptual_pass(
+    groups: Mapping[str, list[_Item]],
+    tids: list[str],
+    manifest: Mapping[str, Any],
+    metrics: Mapping[str, Any],
+    one: dict[str, list[float]],
+    roll: dict[str, list[list[float]]],
+    per_ep_one: dict[int, dict[str, list[float]]],
+    per_ep_last: dict[int, dict[str, float]],
+    n: int,
+) -> None:
+    """LPIPS / DreamSim in this process (torch), in batches, in the same order as SSIM/PSNR."""
+    pending: list[tuple[_Item, np.ndarray, np.ndarray]] = []
+
+    def flush() -> None:
+        if not pending:
+            return
+        a = np.stack([p[1] for p in pending])
+        b = np.stack([p[2] for p in pending])
+        for name, m in metrics.items():
+            d = m.distances(a, b)
+            for (it, _, _), v in zip(pending, d, strict=True):
+                _add(it, {name: float(v)}, one, roll, per_ep_one, per_ep_last, n)
+        pending.clear()
+
+    for tid in tids:
+        jpegs = gt_jpeg_frames(manifest, tid)
+        gt: dict[int, np.ndarray] = {}
+        for it in groups[tid]:
+            if it.gt_index not in gt:
+                gt[it.gt_index] = gt_frame_rgb(jpegs[it.gt_index])
+            pending.append((it, load_png_rgb(it.path), gt[it.gt_index]))
+            if len(pending) >= _BATCH:
+                flush()
+    flush()

@@ -29,7 +29,31 @@ def _constant(name: str) -> Any:
     raise StrictJsonError("E_JSON_NONFINITE", f"{name} is not valid JSON; write a finite number")
 
 
-_DECODER = json.JSONDecoder(object_pairs_hook=_pairs, parse_constant=_constant)
+#: Integers longer than this are not converted (Python refuses beyond 4,300 digits, and no value of
+#: the format needs more than a few): the parser returns a ``HugeInt`` that validation reports at its
+#: JSON path.
+MAX_INTEGER_DIGITS = 600
+
+
+class HugeInt:
+    """An integer literal with more than ``MAX_INTEGER_DIGITS`` digits, kept as its length only."""
+
+    __slots__ = ("digits",)
+
+    def __init__(self, digits: int) -> None:
+        self.digits = digits
+
+    def __repr__(self) -> str:
+        return f"<integer of {self.digits} digits>"
+
+
+def _int(text: str) -> int | HugeInt:
+    if len(text) > MAX_INTEGER_DIGITS:
+        return HugeInt(len(text.lstrip("-")))
+    return int(text)
+
+
+_DECODER = json.JSONDecoder(object_pairs_hook=_pairs, parse_constant=_constant, parse_int=_int)
 
 
 def _overflowed(obj: Any, skip: frozenset[str]) -> bool:

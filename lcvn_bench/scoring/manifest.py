@@ -24,16 +24,46 @@ from lcvn_bench import geometry
 from lcvn_bench.errors import StoreError, UsageError
 from lcvn_bench.hashing import canonical_json, sha256_bytes, sha256_json
 from lcvn_bench.records import SPLITS, BenchmarkTrajectory
-from lcvn_bench.scoring.protocol import load_protocol
+from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL, load_protocol
 from lcvn_bench.tables import atomic_write_bytes
 
 MANIFEST_FORMAT = "lcvn-bench/manifest"
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2  # written under lcvn-v2; version 1 (lcvn-v1) manifests stay readable
+MANIFEST_VERSIONS = {1: "lcvn-v1", 2: "lcvn-v2"}
+#: What a trajectory of a manifest is scored on (v2). The blind test split has both kinds; every
+#: other split is "both".
+TRACKS = ("both", "navigation", "imagination")
 _PRIVATE_KEYS = ("_frames", "_frames_path", "_frames_cache", "_verified_sha256", "_gt_actions")
 
 
 def _frames_digest(frames: list[bytes]) -> str:
     return sha256_bytes("".join(sha256_bytes(f) for f in frames).encode())
+
+
+def stale_frames(frames: list[bytes]) -> list[int]:
+    """Indices t >= 1 whose GT frame, as scored (RGB, 256x256 bicubic), equals frame t-1.
+
+    A camera slower than the 4 Hz sampling repeats its last image; such a frame shows the scene at an
+    earlier pose than the one it is labelled with, and copying the previous frame matches it exactly.
+    Identical bytes are stale without decoding; otherwise the decoded frames are compared.
+    """
+    from lcvn_bench.scoring.images import gt_frame_u8
+
+    out: list[int] = []
+    prev_bytes: bytes | None = None
+    prev_img: np.ndarray | None = None
+    for t, f in enumerate(frames):
+        if t and f == prev_bytes:
+            out.append(t)
+            continue
+        try:
+            img = gt_frame_u8(f)
+        except (OSError, ValueError, SyntaxError) as exc:
+            raise StoreError(f"GT frame {t} cannot be decoded ({exc})") from exc
+        if t and prev_img is not None and np.array_equal(img, prev_img):
+            out.append(t)
+        prev_bytes, prev_img = f, img
+    return out
 
 
 def _exclusion_reason(t: BenchmarkTrajectory, min_path_m: float) -> str | None:
@@ -60,13 +90,23 @@ def build_manifest(
     *,
     other_split_ids: Mapping[str, Iterable[str]] | None = None,
     keep_frames: bool = True,
+    protocol: str = DEFAULT_PROTOCOL,
+    tracks: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """Build the GT manifest of ``split`` from its published trajectories (world-frame poses).
 
     ``other_split_ids`` maps other split names to their trajectory ids. ``keep_frames`` keeps the
     JPEG frames (needed to score imagination) in memory until ``write_manifest`` stores them.
+    ``protocol`` names the protocol the manifest is scored under; under lcvn-v2 each trajectory
+    also records its stale GT frames and its ``track`` (``tracks`` maps trajectory id to one of
+    ``TRACKS``; default "both", the blind test split sets the others).
     """
-    proto = load_protocol()
+    proto = load_protocol(protocol)
+    v2 = proto.manifest_version >= 2
+    tracks = dict(tracks or {})
+    bad = sorted({v for v in tracks.values() if v not in TRACKS})
+    if bad:
+        raise UsageError(f"unknown track(s) {bad}", hint=f"use {', '.join(TRACKS)}")
     styles = proto.styles
     min_path = float(proto.data["episodes"]["exclusions"]["min_path_length_m"])
     trajs: dict[str, dict[str, Any]] = {}
@@ -109,6 +149,9 @@ def build_manifest(
             "n_jpeg_frames": len(t.frames_jpeg),
             "frames_sha256": _frames_digest(list(t.frames_jpeg)),
         }
+        if v2:
+            trajs[t.id]["track"] = tracks.get(t.id, "both")
+            trajs[t.id]["stale_frames"] = stale_frames(list(t.frames_jpeg))
         if keep_frames:
             frames[t.id] = list(t.frames_jpeg)
         for s in present:
@@ -123,7 +166,7 @@ def build_manifest(
     }
     body: dict[str, Any] = {
         "format": MANIFEST_FORMAT,
-        "format_version": MANIFEST_VERSION,
+        "format_version": proto.manifest_version,
         "protocol": proto.record(),
         "split": split,
         "dataset": dataset,
@@ -176,8 +219,9 @@ def write_manifest(manifest: Mapping[str, Any], path: str | Path) -> Path:
 
 def validate_manifest(m: Mapping[str, Any], source: str = "manifest") -> None:
     """Structure and hash checks; raises StoreError naming what is wrong."""
-    if m.get("format") != MANIFEST_FORMAT or m.get("format_version") != MANIFEST_VERSION:
-        raise StoreError(f"{source}: not an lcvn-bench manifest v{MANIFEST_VERSION}")
+    version = m.get("format_version")
+    if m.get("format") != MANIFEST_FORMAT or version not in MANIFEST_VERSIONS:
+        raise StoreError(f"{source}: not an lcvn-bench manifest (versions {sorted(MANIFEST_VERSIONS)})")
     for key in ("split", "protocol", "mean_step_m", "trajectories", "episodes", "excluded", "sha256"):
         if key not in m:
             raise StoreError(f"{source}: manifest lacks '{key}'")
@@ -190,12 +234,28 @@ def validate_manifest(m: Mapping[str, Any], source: str = "manifest") -> None:
     proto = load_protocol(m["protocol"]["name"])
     if proto.sha256 != m["protocol"]["sha256"]:
         raise StoreError(f"{source}: built with a different {proto.name} protocol file")
+    if proto.manifest_version != version:
+        raise StoreError(f"{source}: manifest version {version} does not belong to protocol {proto.name}")
     trajs = m["trajectories"]
     for e in m["episodes"]:
         if e["trajectory"] not in trajs or e["id"] != f"{e['trajectory']}#{e['style']}":
             raise StoreError(f"{source}: episode {e.get('id')!r} does not match its trajectory")
         if trajs[e["trajectory"]]["source"] not in m["mean_step_m"]:
             raise StoreError(f"{source}: no mean step for source of {e['id']}")
+    if version >= 2:
+        for tid, tr in trajs.items():
+            if tr.get("track") not in TRACKS or not isinstance(tr.get("stale_frames"), list):
+                raise StoreError(f"{source}: trajectory {tid!r} lacks a valid track / stale_frames")
+
+
+def track_of(manifest: Mapping[str, Any], trajectory_id: str) -> str:
+    """The track a trajectory is scored on ("both" in v1 manifests)."""
+    return str(manifest["trajectories"][trajectory_id].get("track", "both"))
+
+
+def stale_of(manifest: Mapping[str, Any], trajectory_id: str) -> frozenset[int]:
+    """The stale GT frame indices of a trajectory (none in v1 manifests)."""
+    return frozenset(int(t) for t in manifest["trajectories"][trajectory_id].get("stale_frames", ()))
 
 
 def load_manifest(path: str | Path) -> dict[str, Any]:
@@ -376,7 +436,9 @@ def _dataset_label(d: Path) -> str:
     return d.resolve().name
 
 
-def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]:
+def manifest_from_dataset(
+    dataset_dir: str | Path, split: str, *, protocol: str = DEFAULT_PROTOCOL
+) -> dict[str, Any]:
     """Build the manifest of ``split`` from an exported dataset dir or a released LCVN folder tree.
 
     (a) ``<dir>/data/<split>-*.parquet`` (the project's export, read with pyarrow);
@@ -394,6 +456,7 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
             split,
             dataset=_dataset_label(d),
             other_split_ids=_other_ids_parquet(d, split),
+            protocol=protocol,
         )
     if (d / split).is_dir():
         try:
@@ -407,7 +470,9 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
             for s in SPLITS
             if s != split and (d / s).is_dir()
         }
-        return build_manifest(read_split(d, split), split, dataset=_dataset_label(d), other_split_ids=others)
+        return build_manifest(
+            read_split(d, split), split, dataset=_dataset_label(d), other_split_ids=others, protocol=protocol
+        )
     raise UsageError(
         f"{d} holds no split {split!r}",
         hint=f"expected {d}/data/{split}-*.parquet (dataset export) or {d}/{split}/<id>/ (LCVN folders)",

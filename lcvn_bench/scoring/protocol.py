@@ -11,7 +11,9 @@ from typing import Any
 from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_bytes
 
-DEFAULT_PROTOCOL = "lcvn-v1"
+DEFAULT_PROTOCOL = "lcvn-v2"
+#: Every shipped protocol, oldest first. Each stays scorable; the default is the board's.
+PROTOCOLS: tuple[str, ...] = ("lcvn-v1", "lcvn-v2")
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,10 @@ class Protocol:
     def styles(self) -> tuple[str, ...]:
         return tuple(self.data["episodes"]["styles"])
 
+    @property
+    def manifest_version(self) -> int:
+        return int(self.data["manifest_format"]["format_version"])
+
     def record(self) -> dict[str, str]:
         """What every output stores about the protocol."""
         return {"name": self.name, "sha256": self.sha256}
@@ -42,12 +48,12 @@ class Protocol:
 
 @lru_cache(maxsize=8)
 def load_protocol(name: str = DEFAULT_PROTOCOL) -> Protocol:
-    """Load a shipped protocol by name (e.g. ``"lcvn-v1"``)."""
+    """Load a shipped protocol by name (e.g. ``"lcvn-v2"``)."""
     if not name or "/" in name or "\\" in name or name.startswith("."):
         raise UsageError(f"bad protocol name {name!r}")
     res = resources.files("lcvn_bench").joinpath("protocols", f"{name}.json")
     if not res.is_file():
-        raise UsageError(f"unknown protocol {name!r}", hint=f"this version ships {DEFAULT_PROTOCOL}")
+        raise UsageError(f"unknown protocol {name!r}", hint=f"this version ships {', '.join(PROTOCOLS)}")
     raw = res.read_bytes()
     data = json.loads(raw.decode("utf-8"))
     if data.get("name") != name:

@@ -1,4 +1,4 @@
-"""Score a predictions file against a manifest under protocol lcvn-v1: the ``scores.json`` object."""
+"""Score a predictions file against a manifest under its protocol: the ``scores.json`` object."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import numpy as np
 from lcvn_bench import __version__
 from lcvn_bench.errors import StoreError, UsageError
 from lcvn_bench.scoring.manifest import gt_actions as _gt_actions
-from lcvn_bench.scoring.manifest import validate_manifest
+from lcvn_bench.scoring.manifest import track_of, validate_manifest
 from lcvn_bench.scoring.navigation import LENGTH_POLICIES, NavigationBatch, navigation_metrics
 from lcvn_bench.scoring.protocol import load_protocol
 from lcvn_bench.scoring.validate import Predictions, read_predictions
@@ -70,6 +70,8 @@ def score_predictions(
     length_policy: str = "hold",
     weights: PerceptualWeights | None = None,
     strict_weights: bool = False,
+    workers: int | None = None,
+    protocol: str | None = None,
 ) -> dict[str, Any]:
     """Validate and score ``predictions_path``; returns the scores.json object.
 
@@ -82,6 +84,8 @@ def score_predictions(
         length_policy=length_policy,
         weights=weights,
         strict_weights=strict_weights,
+        workers=workers,
+        protocol=protocol,
     ).scores
 
 
@@ -93,16 +97,21 @@ def score_with_details(
     weights: PerceptualWeights | None = None,
     strict_weights: bool = False,
     frame_metrics: Mapping[str, FrameMetric] | None = None,
+    workers: int | None = None,
+    protocol: str | None = None,
 ) -> ScoreDetails:
     """As ``score_predictions`` plus per-episode rows. ``frame_metrics`` replaces the LPIPS/DreamSim
-    builders (tests); an unverified metric is never reported."""
+    builders (tests); an unverified metric is never reported. The manifest's protocol decides the
+    rules; ``protocol``, when given, must be that protocol. ``workers``: processes for SSIM/PSNR
+    (default all cores; the values do not depend on it)."""
     if length_policy not in LENGTH_POLICIES:
         raise UsageError(f"unknown length policy {length_policy!r}", hint="use hold (default) or truncate")
-    proto = load_protocol()
     validate_manifest(manifest)
-    if manifest["protocol"]["name"] != proto.name:
+    proto = load_protocol(manifest["protocol"]["name"])  # every shipped protocol stays scorable
+    if protocol is not None and protocol != proto.name:
         raise StoreError(
-            f"manifest is for protocol {manifest['protocol']['name']}, this scorer implements {proto.name}"
+            f"the manifest was built under protocol {proto.name}, not {protocol}",
+            hint=f"rebuild it with `lcvn-bench manifest --protocol {protocol}`",
         )
     preds = read_predictions(predictions_path, manifest)
 
@@ -115,14 +124,20 @@ def score_with_details(
     style = np.array([e["style"] for e in eps])
     mstep = np.array([sbar[s] for s in src], dtype=np.float64)
     stop = np.array([preds.episodes[e["id"]].stop for e in eps], dtype=bool)
+    track = np.array([track_of(manifest, e["trajectory"]) for e in eps])
     nav = navigation_metrics(pred_actions, gt_actions, mstep, length_policy=length_policy)
 
-    all_sel = np.ones(len(eps), dtype=bool)
+    # the imagination part of a blind split publishes its actions: it is never scored for navigation
+    all_sel = track != "imagination"
     navigation = _nav_summary(nav, all_sel, stop)
     navigation["by_style"] = {
-        s: _nav_summary(nav, style == s, stop) for s in proto.styles if (style == s).any()
+        s: _nav_summary(nav, all_sel & (style == s), stop)
+        for s in proto.styles
+        if (all_sel & (style == s)).any()
     }
-    navigation["by_source"] = {s: _nav_summary(nav, src == s, stop) for s in sorted(set(src.tolist()))}
+    navigation["by_source"] = {
+        s: _nav_summary(nav, all_sel & (src == s), stop) for s in sorted(set(src[all_sel].tolist()))
+    }
 
     rows = []
     for i, e in enumerate(eps):
@@ -142,6 +157,7 @@ def score_with_details(
                 "ate_steps": float(nav.ate_steps[i]),
                 "fde_steps": float(nav.fde_steps[i]),
                 "mean_step_m": float(mstep[i]),
+                "track": str(track[i]),
             }
         )
 
@@ -153,7 +169,13 @@ def score_with_details(
         from lcvn_bench.scoring.imagination_score import score_imagination  # lazy: not for navigation-only
 
         imagination, skipped, env_weights = score_imagination(
-            preds, manifest, rows, weights=weights, strict_weights=strict_weights, frame_metrics=frame_metrics
+            preds,
+            manifest,
+            rows,
+            weights=weights,
+            strict_weights=strict_weights,
+            frame_metrics=frame_metrics,
+            workers=workers,
         )
         packages += ["torch", "lpips", "dreamsim"]
     elif strict_weights:
@@ -168,6 +190,7 @@ def score_with_details(
         "length_policy": length_policy,
         "leaderboard_eligible": length_policy == "hold",
         "n_episodes": len(eps),
+        "n_episodes_by_track": {t: int((track == t).sum()) for t in sorted(set(track.tolist()))},
         "n_excluded_trajectories": len(manifest.get("excluded", [])),
         "mean_step_m": dict(sbar),
         "method": preds.header.get("method"),

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import stat
 from collections.abc import Mapping
 from itertools import chain
 from pathlib import Path
@@ -18,9 +17,10 @@ from typing import Any
 import numpy as np
 
 from lcvn_bench.errors import Problem, ValidationFailed
-from lcvn_bench.hashing import sha256_bytes
 from lcvn_bench.scoring.jsonl import StrictJsonError, loads_strict
 from lcvn_bench.scoring.protocol import load_protocol
+from lcvn_bench.scoring.reader import LineReader, open_checked
+from lcvn_bench.scoring.targets import rules_of
 from lcvn_bench.scoring.validate_common import (
     _NUMERIC_KEYS,
     EPISODE_KEYS,
@@ -45,68 +45,6 @@ __all__ = [
     "problem_codes",
     "read_predictions",
 ]
-
-
-def _read_bytes(path: Path, max_bytes: int) -> bytes:
-    src = str(path)
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        raise ValidationFailed(
-            src, [Problem("E_FILE_MISSING", "file does not exist; check the path")]
-        ) from None
-    except OSError as exc:
-        raise ValidationFailed(
-            src, [Problem("E_FILE_UNREADABLE", f"cannot stat the file ({exc.strerror})")]
-        ) from None
-    if not stat.S_ISREG(st.st_mode):
-        raise ValidationFailed(
-            src, [Problem("E_FILE_UNREADABLE", "not a regular file; pass the predictions.jsonl file")]
-        )
-    if st.st_size > max_bytes:
-        raise ValidationFailed(
-            src,
-            [
-                Problem(
-                    "E_FILE_TOO_LARGE",
-                    f"file is {st.st_size} bytes, the limit is {max_bytes}; keep frames in PNG files",
-                )
-            ],
-        )
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ValidationFailed(
-            src, [Problem("E_FILE_UNREADABLE", f"cannot read the file ({exc.strerror}); check permissions")]
-        ) from None
-    if not data:
-        raise ValidationFailed(src, [Problem("E_FILE_EMPTY", "file is empty; line 1 must be the header")])
-    if data.startswith(b"\xef\xbb\xbf"):
-        raise ValidationFailed(
-            src,
-            [
-                Problem(
-                    "E_FILE_BOM",
-                    "file starts with a UTF-8 byte order mark; save it as UTF-8 without BOM",
-                    line=1,
-                )
-            ],
-        )
-    try:
-        data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data[: exc.start].count(b"\n") + 1
-        raise ValidationFailed(
-            src,
-            [
-                Problem(
-                    "E_FILE_NOT_UTF8",
-                    f"byte {exc.start} is not valid UTF-8; save the file as UTF-8",
-                    line=line,
-                )
-            ],
-        ) from None
-    return data
 
 
 def _check_actions(a: Any, line: int, eid: str, c: _Collector, lim: Mapping[str, Any]) -> np.ndarray | None:
@@ -232,7 +170,10 @@ def _unknown_id_message(eid: str, manifest: Mapping[str, Any]) -> tuple[str, str
         if e["id"] == tid:
             return (
                 "E_ID_EXCLUDED",
-                f"trajectory {tid!r} is excluded from the benchmark ({e['reason']}); drop this episode",
+                f"trajectory {tid!r} is excluded from the benchmark"
+                # the reason can name a private value (T) of a withheld split
+                + ("" if manifest["split"] == "test" else f" ({e['reason']})")
+                + "; drop this episode",
             )
     if tid in manifest["trajectories"]:
         return (
@@ -246,67 +187,109 @@ def _unknown_id_message(eid: str, manifest: Mapping[str, Any]) -> tuple[str, str
 
 
 def read_predictions(path: str | Path, manifest: Mapping[str, Any]) -> Predictions:
-    """Parse and validate a predictions file; raise ``ValidationFailed`` listing every problem."""
+    """Parse and validate a predictions file; raise ``ValidationFailed`` listing every problem.
+
+    The file is read line by line (``reader.LineReader``): memory does not grow with its size.
+    The rules are those of the manifest's protocol.
+    """
     path = Path(path)
-    lim = load_protocol().limits
-    data = _read_bytes(path, int(lim["max_file_bytes"]))
+    proto = load_protocol(manifest["protocol"]["name"])
+    lim = proto.limits
     c = _Collector(int(lim["max_problems_listed"]))
     src = str(path)
-    lines = data.split(b"\n")
-    if lines and lines[-1] == b"":
-        lines.pop()  # one final newline is allowed
     ep_index = {e["id"]: e for e in manifest["episodes"]}
     trajs = manifest["trajectories"]
     header: dict[str, Any] | None = None
     spec: ImaginationSpec | None = None
     header_ok = False
     paths = _PathChecker(path.parent, c)
-    preds = Predictions(path=path, sha256=sha256_bytes(data), header={}, imagination=None)
+    preds = Predictions(path=path, sha256="", header={}, imagination=None)
+    paths.refs = preds.frame_refs
     first_line: dict[str, int] = {}
-    for no, raw in enumerate(lines, start=1):
-        if len(raw) > lim["max_line_bytes"]:
-            c.add("E_LINE_TOO_LARGE", f"line is {len(raw)} bytes, the limit is {lim['max_line_bytes']}", no)
-            continue
-        if not raw.strip():
-            c.add("E_BLANK_LINE", "blank line; only one final newline is allowed, remove empty lines", no)
-            continue
-        try:
-            obj = loads_strict(raw.decode("utf-8"), _NUMERIC_KEYS)
-        except StrictJsonError as exc:
-            c.add(exc.code, exc.message, no)
-            continue
-        except json.JSONDecodeError as exc:
-            c.add("E_JSON_INVALID", f"invalid JSON at column {exc.colno}: {exc.msg}", no)
-            continue
-        except RecursionError:
-            c.add("E_JSON_INVALID", "JSON nested too deeply", no)
-            continue
-        if not isinstance(obj, dict):
-            c.add("E_NOT_OBJECT", f"each line must be a JSON object, got {_type_name(obj)}", no)
-            continue
-        is_header = "format" in obj or "format_version" in obj or ("method" in obj and "id" not in obj)
-        if no == 1:
-            if not is_header:
-                c.add(
-                    "E_HEADER_MISSING",
-                    'line 1 must be the header {"format": "lcvn-bench/predictions", ...}',
-                    1,
+    reader = LineReader(path, int(lim["max_line_bytes"]))
+    n_lines = 0
+    offset = 0
+    with open_checked(path, int(lim["max_file_bytes"])) as f:
+        for ev in reader.lines(f):
+            no = ev.no
+            if ev.blank_run:
+                n_lines = no + ev.blank_run - 1
+                offset += ev.blank_run
+                c.add_many(
+                    "E_BLANK_LINE",
+                    "blank line; only one final newline is allowed, remove empty lines",
+                    no,
+                    ev.blank_run,
                 )
-            else:
-                header = obj
-                preds.header = obj
-                n_before = c.total
-                spec = _check_header(obj, str(manifest["split"]), c)
-                header_ok = c.total == n_before
-                preds.imagination = spec
                 continue
-        elif is_header:
-            c.add("E_HEADER_REPEATED", "a second header; the header is line 1 only", no)
-            continue
-        _check_episode(
-            obj, no, manifest, ep_index, trajs, header, header_ok, spec, c, paths, preds, first_line, lim
-        )
-    if not lines:
+            n_lines = no
+            if ev.too_long:
+                offset += ev.too_long + 1
+                c.add(
+                    "E_LINE_TOO_LARGE",
+                    f"line is {ev.too_long} bytes, the limit is {lim['max_line_bytes']}",
+                    no,
+                )
+                continue
+            raw = ev.raw
+            try:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise ValidationFailed(
+                    src,
+                    [
+                        Problem(
+                            "E_FILE_NOT_UTF8",
+                            f"byte {offset + exc.start} is not valid UTF-8; save the file as UTF-8",
+                            line=no,
+                        )
+                    ],
+                ) from None
+            offset += len(raw) + 1
+            if not text.strip():
+                c.add("E_BLANK_LINE", "blank line; only one final newline is allowed, remove empty lines", no)
+                continue
+            try:
+                obj = loads_strict(text, _NUMERIC_KEYS)
+            except StrictJsonError as exc:
+                c.add(exc.code, exc.message, no)
+                continue
+            except json.JSONDecodeError as exc:
+                c.add("E_JSON_INVALID", f"invalid JSON at column {exc.colno}: {exc.msg}", no)
+                continue
+            except RecursionError:
+                c.add("E_JSON_INVALID", "JSON nested too deeply", no)
+                continue
+            except ValueError as exc:  # any other refusal of the parser: still the user's file
+                c.add("E_JSON_INVALID", f"invalid JSON ({exc})", no)
+                continue
+            if not isinstance(obj, dict):
+                c.add("E_NOT_OBJECT", f"each line must be a JSON object, got {_type_name(obj)}", no)
+                continue
+            is_header = "format" in obj or "format_version" in obj or ("method" in obj and "id" not in obj)
+            if no == 1:
+                if not is_header:
+                    c.add(
+                        "E_HEADER_MISSING",
+                        'line 1 must be the header {"format": "lcvn-bench/predictions", ...}',
+                        1,
+                    )
+                else:
+                    header = obj
+                    preds.header = obj
+                    n_before = c.total
+                    spec = _check_header(obj, str(manifest["split"]), c, proto)
+                    header_ok = c.total == n_before
+                    preds.imagination = spec
+                    continue
+            elif is_header:
+                c.add("E_HEADER_REPEATED", "a second header; the header is line 1 only", no)
+                continue
+            _check_episode(
+                obj, no, manifest, ep_index, trajs, header, header_ok, spec, c, paths, preds, first_line, lim
+            )
+    preds.sha256 = reader.sha256
+    if not n_lines:
         c.add("E_FILE_EMPTY", "file has no lines; line 1 must be the header")
     missing = [i for i in ep_index if i not in first_line]
     if missing:
@@ -388,7 +371,20 @@ def _check_episode(
     )
     declared = header is not None and header.get("imagination") is not None
     block = obj.get("imagination")
-    if not declared:
+    tid = ep_index[eid]["trajectory"]
+    track = str(trajs[tid].get("track", "both"))
+    if track == "navigation":
+        # the navigation part of a blind split: its frames are private, nothing to imagine
+        if block is not None:
+            c.add(
+                "E_IMAG_NOT_IN_TRACK",
+                "this episode belongs to the navigation track of the split (see the split's "
+                "tracks file); give imagination: null",
+                no,
+                eid,
+                "$.imagination",
+            )
+    elif not declared:
         if block is not None:
             c.add(
                 "E_IMAG_UNDECLARED",
@@ -406,8 +402,18 @@ def _check_episode(
             "$.imagination",
         )
     elif spec is not None and header_ok:
-        n_frames = int(trajs[ep_index[eid]["trajectory"]]["n_frames"])
-        _check_imagination(block, spec, n_frames, no, eid, c, paths, ep)
+        n_frames = int(trajs[tid]["n_frames"])
+        _check_imagination(
+            block,
+            spec,
+            n_frames,
+            no,
+            eid,
+            c,
+            paths,
+            ep,
+            rules_of(load_protocol(manifest["protocol"]["name"])),
+        )
     preds.episodes[eid] = ep
 
 

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from lcvn_bench.errors import Problem
+from lcvn_bench.scoring.jsonl import MAX_INTEGER_DIGITS, HugeInt
 
 PREDICTIONS_FORMAT = "lcvn-bench/predictions"
 FORMAT_VERSION = 1
@@ -35,7 +36,7 @@ class EpisodePrediction:
     actions: np.ndarray  # (L, 3) float64
     stop: bool
     one_step: dict[int, Path] | None = None  # GT index t -> frame file
-    rollout: list[Path] | None = None  # entry i (0-based) is GT index k + i
+    rollout: list[Path] | None = None  # entry i (0-based); its GT index: targets.TargetRules
 
 
 @dataclass
@@ -45,6 +46,8 @@ class Predictions:
     header: dict[str, Any]
     imagination: ImaginationSpec | None
     episodes: dict[str, EpisodePrediction] = field(default_factory=dict)
+    #: resolved frame file -> (the path as written, its JSON path), for messages about the file
+    frame_refs: dict[Path, tuple[str, str]] = field(default_factory=dict)
 
 
 class _Collector:
@@ -63,7 +66,16 @@ class _Collector:
     ) -> None:
         self.total += 1
         if len(self.items) < self.cap:
-            self.items.append(Problem(code=code, message=message, line=line, record=record, path=path))
+            rec = None if record is None else printable(record)
+            self.items.append(
+                Problem(code=code, message=printable(message), line=line, record=rec, path=path)
+            )
+
+    def add_many(self, code: str, message: str, first_line: int, count: int) -> None:
+        """``count`` problems of one kind on consecutive lines (e.g. a run of blank lines)."""
+        for i in range(min(count, max(0, self.cap - len(self.items)))):
+            self.items.append(Problem(code=code, message=message, line=first_line + i))
+        self.total += count
 
 
 def _is_number(v: Any) -> bool:
@@ -71,6 +83,18 @@ def _is_number(v: Any) -> bool:
 
 
 def _type_name(v: Any) -> str:
+    if isinstance(v, HugeInt):
+        return f"an integer of {v.digits} digits (more than {MAX_INTEGER_DIGITS})"
     return {bool: "boolean", str: "string", type(None): "null", list: "array", dict: "object"}.get(
         type(v), type(v).__name__
     )
+
+
+def printable(text: str) -> str:
+    """``text`` as it can be printed on any terminal: escaped (repr) when it holds a control
+    character, a lone surrogate or anything else a UTF-8 stream cannot carry."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return ascii(text)
+    return text if text.isprintable() else repr(text)

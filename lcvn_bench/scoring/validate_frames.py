@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from lcvn_bench.scoring.images import check_png
+from lcvn_bench.scoring.targets import TargetRules
 from lcvn_bench.scoring.validate_common import (
     EPISODE_IMAG_KEYS,
     EpisodePrediction,
@@ -21,6 +22,7 @@ class _PathChecker:
         self.base_real = base.resolve()
         self.c = c
         self.used: dict[Path, tuple[int, str]] = {}
+        self.refs: dict[Path, tuple[str, str]] = {}  # resolved -> (as written, JSON path)
 
     def check(self, p: Any, line: int, eid: str, jpath: str) -> Path | None:
         c = self.c
@@ -47,6 +49,10 @@ class _PathChecker:
                 jpath,
             )
             return None
+        bad = _unusable(p)
+        if bad:
+            c.add("E_PATH_INVALID", f"path {p!r} {bad}; use plain file names", line, eid, jpath)
+            return None
         if ".." in p.split("/"):
             c.add(
                 "E_PATH_DOTDOT",
@@ -59,8 +65,10 @@ class _PathChecker:
         full = self.base / p
         try:
             real = full.resolve()
-        except (OSError, RuntimeError):
-            c.add("E_PATH_MISSING", f"path {p!r} cannot be resolved (symlink loop?)", line, eid, jpath)
+            is_file = real.is_file()
+        except (OSError, RuntimeError, ValueError) as exc:
+            why = getattr(exc, "strerror", None) or "symlink loop?"
+            c.add("E_PATH_MISSING", f"path {p!r} cannot be resolved ({why})", line, eid, jpath)
             return None
         if real != self.base_real and self.base_real not in real.parents:
             c.add(
@@ -71,7 +79,7 @@ class _PathChecker:
                 jpath,
             )
             return None
-        if not real.is_file():
+        if not is_file:
             c.add("E_PATH_MISSING", f"frame file {p!r} does not exist", line, eid, jpath)
             return None
         if real in self.used:
@@ -90,7 +98,29 @@ class _PathChecker:
             code, msg = problem
             c.add(code, f"{p}: {msg}", line, eid, jpath)
             return None
+        self.refs[real] = (p, jpath)
         return real
+
+
+_MAX_NAME = 255  # bytes of one path component (NAME_MAX on Linux, macOS and Windows)
+_MAX_PATH = 1024  # bytes of the whole relative path
+
+
+def _unusable(p: str) -> str | None:
+    """Why a relative path string cannot name a file on any platform, checked before the file
+    system sees it (a NUL byte, a lone surrogate or a 300-character name would raise there)."""
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in p):
+        return "contains a control character (e.g. a NUL byte)"
+    try:
+        b = p.encode("utf-8")
+    except UnicodeEncodeError:
+        return "is not valid Unicode (a lone surrogate)"
+    if len(b) > _MAX_PATH:
+        return f"is {len(b)} bytes long (at most {_MAX_PATH})"
+    longest = max((len(part.encode("utf-8")) for part in p.split("/")), default=0)
+    if longest > _MAX_NAME:
+        return f"has a {longest}-byte file name (at most {_MAX_NAME})"
+    return None
 
 
 def _check_imagination(
@@ -102,6 +132,7 @@ def _check_imagination(
     c: _Collector,
     paths: _PathChecker,
     ep: EpisodePrediction,
+    rules: TargetRules,
 ) -> None:
     if not isinstance(block, dict):
         c.add(
@@ -121,6 +152,7 @@ def _check_imagination(
             f"$.imagination.{k}",
         )
     k = spec.context_frames
+    want = rules.one_step_required(k, n_frames)
     one = block.get("one_step")
     if not spec.one_step:
         if one is not None:
@@ -134,7 +166,7 @@ def _check_imagination(
     elif not isinstance(one, list):
         c.add(
             "E_ONESTEP_MISSING",
-            f'one_step must be a list of {{"t", "frame"}} for t in {k}..{n_frames - 1}',
+            f'one_step must be a list of {{"t", "frame"}} for t in {want.start}..{n_frames - 1}',
             line,
             eid,
             "$.imagination.one_step",
@@ -161,10 +193,10 @@ def _check_imagination(
                 c.add("E_ONESTEP_DUPLICATE_T", f"t = {t} appears twice", line, eid, jp + ".t")
                 continue
             seen.add(t)
-            if not k <= t <= n_frames - 1:
+            if t not in want:
                 c.add(
                     "E_ONESTEP_T_RANGE",
-                    f"t = {t} is outside {k}..{n_frames - 1} (context {k}, T = {n_frames})",
+                    f"t = {t} is outside {want.start}..{n_frames - 1} (context {k}, T = {n_frames})",
                     line,
                     eid,
                     jp + ".t",
@@ -173,7 +205,7 @@ def _check_imagination(
             p = paths.check(item["frame"], line, eid, jp + ".frame")
             if p is not None:
                 got[t] = p
-        missing = [t for t in range(k, n_frames) if t not in seen]
+        missing = [t for t in want if t not in seen]
         if missing:
             c.add(
                 "E_ONESTEP_MISSING_T",
@@ -185,11 +217,17 @@ def _check_imagination(
         ep.one_step = got
     n = spec.rollout_steps
     ro = block.get("rollout")
-    if n_frames < k + n:
+    n_ro = rules.rollout_length(k, n, n_frames)
+    rule = (
+        f"k + n = {k + n}"
+        if rules.fixed_start is None
+        else f"rollouts start at GT index {rules.fixed_start} under {rules.protocol}"
+    )
+    if not n_ro:
         if ro is not None:
             c.add(
                 "E_ROLLOUT_UNEXPECTED",
-                f"T = {n_frames} < k + n = {k + n}: this episode has no rollout; omit it or use null",
+                f"T = {n_frames}, {rule}: this episode has no rollout; omit it or use null",
                 line,
                 eid,
                 "$.imagination.rollout",
@@ -198,16 +236,16 @@ def _check_imagination(
     if ro is None:
         c.add(
             "E_ROLLOUT_MISSING",
-            f"rollout of {n} frames is required (T = {n_frames} >= k + n = {k + n})",
+            f"rollout of {n_ro} frames is required (T = {n_frames}, {rule})",
             line,
             eid,
             "$.imagination.rollout",
         )
         return
-    if not isinstance(ro, list) or len(ro) != n:
+    if not isinstance(ro, list) or len(ro) != n_ro:
         c.add(
             "E_ROLLOUT_LENGTH",
-            f"rollout must be a list of exactly {n} frame paths, got "
+            f"rollout must be a list of exactly {n_ro} frame paths (T = {n_frames}, {rule}), got "
             + (str(len(ro)) if isinstance(ro, list) else _type_name(ro)),
             line,
             eid,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from lcvn_bench.records import SPLITS
-from lcvn_bench.scoring.protocol import load_protocol
+from lcvn_bench.scoring.protocol import Protocol
 from lcvn_bench.scoring.validate_common import (
     FORMAT_VERSION,
     HEADER_KEYS,
@@ -69,7 +69,7 @@ def _check_method(m: Any, c: _Collector) -> None:
         )
 
 
-def _check_header(h: Any, split: str, c: _Collector) -> ImaginationSpec | None:
+def _check_header(h: Any, split: str, c: _Collector, proto: Protocol) -> ImaginationSpec | None:
     for k in sorted(set(h) - HEADER_KEYS):
         c.add(
             "E_HEADER_UNKNOWN_KEY",
@@ -143,7 +143,10 @@ def _check_header(h: Any, split: str, c: _Collector) -> ImaginationSpec | None:
         if k not in im:
             c.add("E_HEADER_MISSING_KEY", f"imagination lacks {k!r}", 1, path=f"$.imagination.{k}")
             ok = False
-    lo, hi = load_protocol().limits["context_frames_range"]
+    lo, hi = proto.limits["context_frames_range"]
+    # lcvn-v1 had no upper bound; a value beyond every possible rollout only cost memory, so the
+    # bound of later protocols applies to it too (no v1 submission can use more steps than frames).
+    n_max = int(proto.limits.get("max_rollout_steps", 256))
     k_ = im.get("context_frames")
     if "context_frames" in im:
         if type(k_) is not int:
@@ -175,10 +178,10 @@ def _check_header(h: Any, split: str, c: _Collector) -> ImaginationSpec | None:
                 path="$.imagination.rollout_steps",
             )
             ok = False
-        elif n < 1:
+        elif not 1 <= n <= n_max:
             c.add(
                 "E_IMAG_ROLLOUT_RANGE",
-                f"rollout_steps {n} must be >= 1",
+                f"rollout_steps {n} is outside 1..{n_max}",
                 1,
                 path="$.imagination.rollout_steps",
             )
