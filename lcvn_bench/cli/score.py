@@ -1,4 +1,4 @@
-"""CLI: ``score`` (predictions.jsonl -> scores.json under protocol lcvn-v1) and ``manifest``."""
+"""CLI: ``score`` (predictions.jsonl -> scores.json under the manifest's protocol) and ``manifest``."""
 
 from __future__ import annotations
 
@@ -60,8 +60,16 @@ def register(app: typer.Typer) -> None:
             help="Fail (exit 3) instead of skipping LPIPS/DreamSim when weights are missing.",
         ),
         device: str = typer.Option("cpu", "--device", help="torch device for LPIPS/DreamSim."),
+        workers: int | None = typer.Option(
+            None, "--workers", min=1, help="Processes for SSIM/PSNR (default: all cores; same values)."
+        ),
+        protocol: str | None = typer.Option(
+            None,
+            "--protocol",
+            help="Protocol to score under (lcvn-v2, the default, or lcvn-v1); a --manifest must match.",
+        ),
     ) -> int:
-        """Score predictions under protocol lcvn-v1 and write scores.json.
+        """Score predictions under the manifest's protocol (default lcvn-v2) and write scores.json.
 
         Exit codes: 0 scored; 2 input rejected (every problem listed); 3 environment problem
         (missing weights with --strict-weights); 1 internal error.
@@ -86,6 +94,8 @@ def register(app: typer.Typer) -> None:
             dreamsim_cache=dreamsim_cache,
             strict_weights=strict_weights,
             device=device,
+            workers=workers,
+            protocol=protocol,
         )
 
     @app.command("manifest")
@@ -97,6 +107,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(
             ..., "--out", help="Manifest JSON to write (frames go to <name>.frames.parquet beside it)."
         ),
+        protocol: str | None = typer.Option(
+            None, "--protocol", help="Protocol the manifest is for (default lcvn-v2; lcvn-v1 stays available)."
+        ),
     ) -> int:
         """Build the ground-truth manifest of a split (episodes, start-frame poses, GT actions, s̄).
 
@@ -106,4 +119,4 @@ def register(app: typer.Typer) -> None:
         """
         from lcvn_bench.scoring.cli_impl import run_manifest
 
-        return run_manifest(dataset=dataset, split=split, out=out)
+        return run_manifest(dataset=dataset, split=split, out=out, protocol=protocol)

@@ -9,8 +9,11 @@ import typer
 from lcvn_bench.errors import UsageError
 
 
-def _manifest_for(dataset: Path | None, split: str | None, manifest: Path | None) -> dict:
+def _manifest_for(
+    dataset: Path | None, split: str | None, manifest: Path | None, protocol: str | None = None
+) -> dict:
     from lcvn_bench.scoring.manifest import load_manifest, manifest_from_dataset
+    from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL
 
     if manifest is not None:
         m = load_manifest(manifest)
@@ -19,7 +22,7 @@ def _manifest_for(dataset: Path | None, split: str | None, manifest: Path | None
         return m
     if dataset is None or split is None:
         raise UsageError("give --dataset DIR --split NAME, or --manifest FILE")
-    return manifest_from_dataset(dataset, split)
+    return manifest_from_dataset(dataset, split, protocol=protocol or DEFAULT_PROTOCOL)
 
 
 def run_score(
@@ -38,6 +41,8 @@ def run_score(
     dreamsim_cache: Path | None,
     strict_weights: bool,
     device: str,
+    workers: int | None = None,
+    protocol: str | None = None,
 ) -> int:
     from lcvn_bench.scoring.output import write_episodes_csv, write_json
     from lcvn_bench.scoring.perceptual import PerceptualWeights
@@ -46,10 +51,16 @@ def run_score(
 
     if leaderboard_entry is not None and length_policy != "hold":
         raise UsageError("--leaderboard-entry needs --length-policy hold (truncate is a compat mode)")
-    m = _manifest_for(dataset, split, manifest)
+    m = _manifest_for(dataset, split, manifest, protocol)
     weights = PerceptualWeights.resolve(torch_home, lpips_weights, dreamsim_cache, device)
     det = score_with_details(
-        predictions, m, length_policy=length_policy, weights=weights, strict_weights=strict_weights
+        predictions,
+        m,
+        length_policy=length_policy,
+        weights=weights,
+        strict_weights=strict_weights,
+        workers=workers,
+        protocol=protocol,
     )
     out = out or predictions.parent / "scores.json"
     write_json(det.scores, out)
@@ -77,10 +88,11 @@ def run_score(
     return 0
 
 
-def run_manifest(*, dataset: Path, split: str, out: Path) -> int:
+def run_manifest(*, dataset: Path, split: str, out: Path, protocol: str | None = None) -> int:
     from lcvn_bench.scoring.manifest import manifest_from_dataset, write_manifest
+    from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL
 
-    m = manifest_from_dataset(dataset, split)
+    m = manifest_from_dataset(dataset, split, protocol=protocol or DEFAULT_PROTOCOL)
     write_manifest(m, out)
     typer.echo(
         f"manifest of {split}: {m['n_episodes']} episodes from {len(m['trajectories'])} trajectories, "

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from lcvn_bench.errors import Problem, ValidationFailed
-from lcvn_bench.scoring.jsonl import StrictJsonError, loads_strict
+from lcvn_bench.scoring.jsonl import HugeInt, StrictJsonError, loads_strict
 from lcvn_bench.scoring.protocol import load_protocol
 from lcvn_bench.scoring.reader import LineReader, open_checked
 from lcvn_bench.scoring.targets import rules_of
@@ -130,7 +130,16 @@ def _explain_actions(a: list[Any], line: int, eid: str, c: _Collector) -> bool:
             bad = True
             continue
         for j, v in enumerate(row):
-            if not _is_number(v):
+            if isinstance(v, HugeInt):
+                c.add(
+                    "E_NUMBER_TOO_LONG",
+                    f"{_type_name(v)}; write the value as a JSON number of normal length",
+                    line,
+                    eid,
+                    f"$.actions[{i}][{j}]",
+                )
+                bad = True
+            elif not _is_number(v):
                 code = "E_NUMBER_BOOL" if isinstance(v, bool) else "E_NUMBER_TYPE"
                 c.add(
                     code,

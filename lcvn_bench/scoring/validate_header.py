@@ -88,7 +88,7 @@ def _check_header(h: Any, split: str, c: _Collector, proto: Protocol) -> Imagina
         if type(fv) is not int:
             c.add(
                 "E_HEADER_TYPE",
-                f"format_version must be the integer {FORMAT_VERSION}",
+                f"format_version must be the integer {FORMAT_VERSION}, got {_type_name(fv)}",
                 1,
                 path="$.format_version",
             )
