@@ -108,7 +108,7 @@ def register(app: typer.Typer) -> None:
             ..., "--out", help="Manifest JSON to write (frames go to <name>.frames.parquet beside it)."
         ),
         protocol: str | None = typer.Option(
-            None, "--protocol", help="Protocol the manifest is for (default lcvn-v2; lcvn-v1 stays available)."
+            None, "--protocol", help="Protocol of the manifest (default lcvn-v2; lcvn-v1 stays available)."
         ),
     ) -> int:
         """Build the ground-truth manifest of a split (episodes, start-frame poses, GT actions, s̄).
