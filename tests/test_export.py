@@ -9,6 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from lcvn_bench.dataset.blind import read_tracks
 from lcvn_bench.dataset.export import ExportConfig, export_dataset
 from lcvn_bench.dataset.rows import read_split, shard_files
 from lcvn_bench.dataset.splits import split_stage
@@ -92,7 +93,9 @@ def test_load_dataset_offline(tmp_path, monkeypatch):
     ex = ds["val_unseen"][0]
     assert ex["frames"][0].size == (32, 24) and ex["source"] == "tartan_drive"
     assert len(ex["frames"]) == len(ex["position_m"]) == len(ex["delta"]) + 1
-    t = ds["test"][0]
+    tracks = read_tracks(tmp_path / "06_dataset")
+    nav = [r for r in ds["test"] if tracks[r["id"]] == "navigation"]
+    t = nav[0]
     assert len(t["frames"]) == 1 and t["position_m"] is None and t["delta"] is None
     assert t["instructions"]["concise"]
 
@@ -102,10 +105,22 @@ def test_test_split_withheld_with_private_ground_truth(tmp_path):
     test_ids = _split_ids(tmp_path, "test")
     pub = list(read_split(tmp_path / "06_dataset", "test"))
     assert [t.id for t in pub] == test_ids
-    assert all(len(t.frames_jpeg) == 1 and not t.has_answers for t in pub)
+    # lcvn-v2 blind test split: both parts present, disjoint by recording, each in its public form
+    tracks = read_tracks(tmp_path / "06_dataset")
+    assert set(tracks) == set(test_ids) and set(tracks.values()) == {"navigation", "imagination"}
+    recs = {t: {p.recording_id for p in pub if tracks[p.id] == t} for t in ("navigation", "imagination")}
+    assert not recs["navigation"] & recs["imagination"]
+    for t in pub:
+        if tracks[t.id] == "navigation":
+            assert len(t.frames_jpeg) == 1 and not t.has_answers
+        else:
+            assert t.has_answers and len(t.frames_jpeg) == min(4, len(t.xy_m))
     full = pq.read_table(next((tmp_path / "06_private").glob("test-full-*.parquet"))).to_pylist()
     assert [r["id"] for r in full] == test_ids and all(r["position_m"] for r in full)
     m = json.loads((tmp_path / "06_private" / "test_manifest.json").read_text())
+    assert {tid: tr["track"] for tid, tr in m["trajectories"].items()} == {
+        i: tracks[i] for i in m["trajectories"]
+    }
     text = json.dumps(m)
     assert all(i in text for i in test_ids)
     # nothing of the private ground truth lies in the published folder

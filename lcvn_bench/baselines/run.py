@@ -312,6 +312,8 @@ def run_baseline(
                 task = imagination_task(
                     cache.get(ep.trajectory_id), gt_actions.reshape(-1, 3), spec, man["protocol"]["name"]
                 )
+                if tr.get("track") == "imagination":  # blind split: rollouts only
+                    task = dataclasses.replace(task, one_step=())
                 ep = dataclasses.replace(ep, imagination=task)
             yield episode_record(ep, model.predict(ep), spec, frames_root, out.parent, model.name)
 

@@ -18,13 +18,14 @@ from pathlib import Path
 from typing import Any
 
 from lcvn_bench import __version__
+from lcvn_bench.dataset import blind
 from lcvn_bench.dataset.card import render_card
 from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.progress import track
-from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES, BenchmarkTrajectory
+from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES
 from lcvn_bench.tables import atomic_write_bytes, provenance, write_table
 
 #: Statuses whose text is published by default (a rejected or failed text is never published).
@@ -138,6 +139,7 @@ def export_dataset(
     """Write the dataset of a build. ``build_info`` (build config, input hashes, split seed) goes into
     the card's provenance."""
     assignment = read_manifests(splits_dir)
+    tracks = blind.read_tracks(splits_dir)  # the two parts of the blind test split
     segments = load_segments(segments_path)
     instructions = load_instructions(instructions_path)
     parents = ParentStore(store_dir)
@@ -184,12 +186,13 @@ def export_dataset(
             for s, st in row.traj.instruction_status.items():
                 if s in row.traj.instructions:
                     status_counts[s][st] += 1
-            writer.add(to_dataset_row(row, with_answers=with_answers))
+            public = blind.public_row(row, split, with_answers, tracks)
+            writer.add(public)
             if private is not None:
                 private.add(to_dataset_row(row, with_answers=True))
             kept.append(row.traj.id)
             sources.add(row.traj.source)
-            n_frames += len(row.traj.frames_jpeg)
+            n_frames += len(public["frames"])  # published frames: a withheld split's T stays private
         shards = writer.finish()
         if private is not None:
             private.finish()
@@ -240,8 +243,10 @@ def export_dataset(
         (json.dumps(card_info, indent=2, sort_keys=True, default=str) + "\n").encode(),
     )
 
+    if not report.splits["test"]["with_answers"] and tracks:
+        blind.write_public_tracks(ds_stage, tracks, kept_by_split["test"])
     if priv_stage is not None:
-        report.notes += _write_private_manifests(priv_stage, report, config)
+        report.notes += _write_private_manifests(priv_stage, report, config, tracks)
     if lcvn_dir is not None and config.lcvn_folders:
         answers = {s: v["with_answers"] for s, v in report.splits.items()}
         report.notes += _write_lcvn(
@@ -265,7 +270,9 @@ def _rows_of(parquet_files: list[Path]) -> Iterator[ExportRow]:
                 yield from_dataset_row(r)
 
 
-def _write_private_manifests(priv: Path, report: ExportReport, config: ExportConfig) -> list[str]:
+def _write_private_manifests(
+    priv: Path, report: ExportReport, config: ExportConfig, tracks: Mapping[str, str]
+) -> list[str]:
     """Scorer manifests of the withheld splits, from the full private copies."""
     notes = []
     try:
@@ -279,7 +286,9 @@ def _write_private_manifests(priv: Path, report: ExportReport, config: ExportCon
         if v["with_answers"] or v["rows"] == 0:
             continue
         files = sorted(priv.glob(f"{split}-full-*-of-*.parquet"))
-        manifest = build_manifest((r.traj for r in _rows_of(files)), split, dataset=config.pretty_name)
+        manifest = build_manifest(
+            (r.traj for r in _rows_of(files)), split, dataset=config.pretty_name, tracks=tracks
+        )
         write_manifest(manifest, priv / f"{split}_manifest.json")
         notes.append(f"{split}_manifest.json (private folder): ground truth of the withheld {split} split")
     return notes
@@ -293,14 +302,6 @@ def _lcvn_writer() -> Any:
         except ImportError:
             continue
     return None
-
-
-def _withhold(t: BenchmarkTrajectory) -> BenchmarkTrajectory:
-    """The published form of a trajectory whose answers are withheld: start frame, no poses."""
-    t.frames_jpeg = t.frames_jpeg[:1]
-    t.xy_m = None
-    t.yaw_rad = None
-    return t
 
 
 def _write_lcvn(
@@ -324,7 +325,7 @@ def _write_lcvn(
         rows = iter_rows(ids, split, segments, parents, instructions)
         trajs = (_filter_instructions(r, allowed).traj for r in rows)
         if not with_answers[split]:
-            trajs = (_withhold(t) for t in trajs)
+            trajs = (blind.public_trajectory(t) for t in trajs)
         rep = writer.write_split(stage, split, trajs, primary_style=config.primary_style)
         if getattr(rep, "fallbacks", None):
             notes.append(

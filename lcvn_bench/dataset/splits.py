@@ -35,6 +35,8 @@ class SplitConfig:
     unseen_fractions: tuple[tuple[str, float], ...] = (("val_unseen", 0.5), ("test", 0.5))
     seen_sources: tuple[str, ...] = SEEN_SOURCES
     unseen_sources: tuple[str, ...] = UNSEEN_SOURCES
+    # True: every evaluation split first gets one recording of each source, where recordings allow
+    stratify: bool = True
 
     def __post_init__(self) -> None:
         for name, fr in (("seen", self.seen_fractions), ("unseen", self.unseen_fractions)):
@@ -141,6 +143,12 @@ def assign_splits(
     # seeded hash of the recording id (the random part), then by id (ties, practically never).
     free = [r for r in by_rec if r not in rec_split]
     free.sort(key=lambda r: (rec_source[r], seeded_unit(r, config.seed), r))
+    if config.stratify:
+        for rec in _stratify(free, by_rec, rec_source, rec_split, pools, counts, config):
+            pool = _pool_of(rec_source[rec], config)
+            counts[pool][rec_split[rec]] += len(by_rec[rec])
+            done[pool] += len(by_rec[rec])
+        free = [r for r in free if r not in rec_split]
     for rec in free:
         pool = _pool_of(rec_source[rec], config)
         n = len(by_rec[rec])
@@ -154,6 +162,76 @@ def assign_splits(
 
     assignment = {i.id: rec_split[rec] for rec, its in by_rec.items() for i in its}
     return SplitResult(assignment, rec_split, targets=pools, fixed_recordings=n_fixed)
+
+
+def _stratify(
+    free: list[str],
+    by_rec: Mapping[str, list[SplitItem]],
+    rec_source: Mapping[str, str],
+    rec_split: dict[str, str],
+    pools: Mapping[str, Mapping[str, float]],
+    counts: Mapping[str, Counter[str]],
+    config: SplitConfig,
+) -> list[str]:
+    """Give every evaluation split one recording of each source first, where the recordings allow.
+
+    For each source and each evaluation split of its pool (every split but the pool's largest, which
+    is training or the largest evaluation split), the smallest free recording of that source goes to
+    the split when the source keeps at least one recording for the largest split and the split stays
+    within its trajectory quota. The quota fill of the remaining recordings then runs as before.
+    Returns the recordings placed here (``rec_split`` is updated).
+    """
+    pool_total: Counter[str] = Counter()
+    for rec, its in by_rec.items():
+        pool_total[_pool_of(rec_source[rec], config)] += len(its)
+    placed: list[str] = []
+    load: dict[str, Counter[str]] = {p: Counter(c) for p, c in counts.items()}
+    by_source: dict[str, list[str]] = defaultdict(list)
+    for rec in free:  # already in seeded order within a source
+        by_source[rec_source[rec]].append(rec)
+    for src in sorted(by_source):
+        pool = _pool_of(src, config)
+        fr = pools[pool]
+        largest = max(fr, key=lambda s: (fr[s], s))
+        have = {rec_split[r] for r in by_rec if r in rec_split and rec_source[r] == src}
+        recs = sorted(by_source[src], key=lambda r: len(by_rec[r]))  # stable: seeded order on ties
+        for split in fr:
+            if split == largest or split in have or fr[split] == 0 or len(recs) <= 1:
+                continue
+            quota = fr[split] * pool_total[pool]
+            rec = recs[0]
+            if load[pool][split] + len(by_rec[rec]) > quota:
+                continue
+            recs.pop(0)
+            rec_split[rec] = split
+            load[pool][split] += len(by_rec[rec])
+            placed.append(rec)
+    return placed
+
+
+def source_warnings(report: Mapping[str, Any], config: SplitConfig) -> list[str]:
+    """One line per (evaluation split, source of its pool) with no trajectory of that source."""
+    out = []
+    per_source = report["per_source"]
+    for pool_sources, fractions in (
+        (config.seen_sources, config.seen_fractions),
+        (config.unseen_sources, config.unseen_fractions),
+    ):
+        present = [s for s in pool_sources if s in per_source]
+        for split, f in fractions:
+            if f == 0 or split == "train":
+                continue
+            missing = [s for s in present if not per_source[s].get(split)]
+            if missing:
+                out.append(
+                    f"split {split} has no trajectory of source(s) {', '.join(missing)}: "
+                    "too few recordings of them to stratify; its scores do not cover them"
+                )
+    for part, counts in (report.get("test_tracks") or {}).items():
+        missing = [s for s, c in per_source.items() if c.get("test") and not counts.get(s)]
+        if missing and counts:
+            out.append(f"the {part} part of test has no trajectory of source(s) {', '.join(missing)}")
+    return out
 
 
 def check_splits(items: Iterable[SplitItem], assignment: Mapping[str, str], config: SplitConfig) -> None:
@@ -228,8 +306,10 @@ def split_report(
     result: SplitResult,
     config: SplitConfig,
     instruction_rows: Iterable[Mapping[str, Any]] = (),
+    tracks: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
-    """Counts per split, per (source, split) and per (split, style, status); achieved vs target."""
+    """Counts per split, per (source, split) and per (split, style, status); achieved vs target;
+    the blind test split's parts per source (``tracks``); warnings for missing sources."""
     items = list(items)
     per_split: Counter[str] = Counter()
     per_source: dict[str, Counter[str]] = defaultdict(Counter)
@@ -264,7 +344,11 @@ def split_report(
                 for s, f in fr.items()
             },
         }
-    return {
+    test_tracks: dict[str, Counter[str]] = defaultdict(Counter)
+    for it in items:
+        if tracks and it.id in tracks:
+            test_tracks[tracks[it.id]][it.source] += 1
+    report: dict[str, Any] = {
         "config": asdict(config),
         "trajectories": len(items),
         "recordings": len({i.recording_id for i in items}),
@@ -278,7 +362,10 @@ def split_report(
             for s in SPLITS
             if s in status
         },
+        "test_tracks": {t: dict(sorted(c.items())) for t, c in sorted(test_tracks.items())},
     }
+    report["warnings"] = source_warnings(report, config)
+    return report
 
 
 def render_report(report: Mapping[str, Any]) -> str:
@@ -314,6 +401,16 @@ def render_report(report: Mapping[str, Any]) -> str:
                 f"| {pool} | {s} | {v['target_fraction']:.3f} | {v['target']} | {v['achieved']} | "
                 f"{v['achieved_fraction']:.4f} |"
             )
+    if report.get("test_tracks"):
+        lines += ["", "Blind test split (lcvn-v2): trajectories per part and source", ""]
+        lines += [
+            "| part | " + " | ".join(report["per_source"]) + " |",
+            "|---|" + "---:|" * len(report["per_source"]),
+        ]
+        for part, c in report["test_tracks"].items():
+            lines.append(f"| {part} | " + " | ".join(str(c.get(s, 0)) for s in report["per_source"]) + " |")
+    if report.get("warnings"):
+        lines += ["", "**Warnings**", ""] + [f"- {w}" for w in report["warnings"]]
     if report["instruction_status"]:
         lines += [
             "",
@@ -370,7 +467,11 @@ def split_stage(
         rows = read_table(
             instructions_path, "instructions", columns=["segment_id", "style", "status"]
         ).to_pylist()
-    report = split_report(items, result, config, rows)
+    from lcvn_bench.dataset.blind import assign_tracks, write_tracks
+
+    tracks = assign_tracks(items, result.assignment, config.seed)
+    report = split_report(items, result, config, rows, tracks)
     write_manifests(result, out_dir)
+    write_tracks(tracks, out_dir)
     write_report(report, out_dir)
     return report

@@ -422,6 +422,7 @@ def _check_episode(
             paths,
             ep,
             rules_of(load_protocol(manifest["protocol"]["name"])),
+            track,
         )
     preds.episodes[eid] = ep
 

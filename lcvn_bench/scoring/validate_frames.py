@@ -133,6 +133,7 @@ def _check_imagination(
     paths: _PathChecker,
     ep: EpisodePrediction,
     rules: TargetRules,
+    track: str = "both",
 ) -> None:
     if not isinstance(block, dict):
         c.add(
@@ -154,7 +155,19 @@ def _check_imagination(
     k = spec.context_frames
     want = rules.one_step_required(k, n_frames)
     one = block.get("one_step")
-    if not spec.one_step:
+    if track == "imagination":
+        # the imagination part of a blind split: one-step frames would need the private GT frames as
+        # context, so only rollouts are scored there
+        if one is not None and one != []:
+            c.add(
+                "E_ONESTEP_NOT_IN_TRACK",
+                "this episode is in the imagination part of a blind split, which scores rollouts only; "
+                "give one_step: null",
+                line,
+                eid,
+                "$.imagination.one_step",
+            )
+    elif not spec.one_step:
         if one is not None:
             c.add(
                 "E_ONESTEP_UNDECLARED",
