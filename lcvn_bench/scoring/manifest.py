@@ -53,14 +53,17 @@ def stale_frames(frames: list[bytes]) -> list[int]:
     prev_bytes: bytes | None = None
     prev_img: np.ndarray | None = None
     for t, f in enumerate(frames):
+        if not f:  # no frame stored (a navigation-only manifest): nothing to compare
+            prev_bytes, prev_img = None, None
+            continue
         if t and f == prev_bytes:
             out.append(t)
             continue
         try:
-            img = gt_frame_u8(f)
-        except (OSError, ValueError, SyntaxError) as exc:
-            raise StoreError(f"GT frame {t} cannot be decoded ({exc})") from exc
-        if t and prev_img is not None and np.array_equal(img, prev_img):
+            img: np.ndarray | None = gt_frame_u8(f)
+        except Exception:  # noqa: BLE001 - any undecodable frame: reported when it is scored
+            img = None
+        if t and img is not None and prev_img is not None and np.array_equal(img, prev_img):
             out.append(t)
         prev_bytes, prev_img = f, img
     return out
