@@ -64,7 +64,7 @@ def test_add_build_check_round_trip(tmp_path: Path, scored: dict[str, Path]) -> 
     entries, out = _board(tmp_path, scored)
     assert len(load_entries(entries)) == 3
     e = json.loads(next(entries.glob("val_seen--straight--*.json")).read_text())
-    assert e["protocol"]["name"] == "lcvn-v1" and len(e["protocol"]["sha256"]) == 64
+    assert e["protocol"]["name"] == "lcvn-v2" and len(e["protocol"]["sha256"]) == 64
     assert e["method"]["name"] == "straight" and e["split"] == "val_seen"
     assert e["lcvn_bench_version"] and e["manifest_sha256"] and e["predictions_sha256"]
     assert stale_files(entries, out) == ["README.md", "index.html", "paper/lcvn_paper.json"]
@@ -224,3 +224,22 @@ def test_an_empty_board_still_shows_the_paper(tmp_path: Path) -> None:
     assert "No scored entries yet" in md and PAPER_HEADING in md
     with pytest.raises(UsageError, match="does not exist"):
         build_board(tmp_path / "nope", tmp_path)
+
+
+def test_entries_of_an_older_protocol_are_shown_apart(tmp_path: Path, scored: dict[str, Path]) -> None:
+    from lcvn_bench.scoring.protocol import load_protocol
+
+    entries, out = _board(tmp_path, scored)
+    v1 = load_protocol("lcvn-v1").record()
+    old = _variant(
+        scored["straight"], tmp_path / "old.json", name="old-method", sr=0.99, ate=0.01, protocol=v1
+    )
+    add_entry(old, entries)
+    build_board(entries, out)
+    md = (out / "README.md").read_text(encoding="utf-8")
+    current = md.index("## Navigation: val_seen\n")
+    apart = md.index("## Navigation: val_seen, scored under lcvn-v1 (shown apart")
+    assert current < apart
+    # the v1 entry (best SR) is ranked in its own table only, never above the v2 entries
+    assert "old-method" not in md[current:apart] and "old-method" in md[apart:]
+    assert "old-method" not in _nav_order(md, "val_seen")

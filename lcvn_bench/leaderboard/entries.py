@@ -132,6 +132,8 @@ def entry_from_scores(scores: Mapping[str, Any], *, imagination_extra: bool = Tr
             "context_frames": im.get("context_frames"),
             "n_one_step_frames": im.get("n_one_step_frames"),
             "n_rollout_episodes": im.get("n_rollout_episodes"),
+            # lcvn-v2: the size of the board's @8 set, fixed by the protocol
+            "n_rollout_episodes@8": (im.get("n_rollout_episodes_at") or {}).get("8"),
         }
     scorer = base.get("scorer") or {}
     entry = {

@@ -110,16 +110,23 @@ def _img_key(e: Mapping[str, Any]) -> tuple[Any, ...]:
 
 
 def groups(entries: Sequence[Mapping[str, Any]]) -> list[Group]:
-    """Entries grouped by (split, manifest), splits in benchmark order, manifests by hash."""
-    by: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    """Entries grouped by (protocol, split, manifest): the board's protocol first, splits in
+    benchmark order, manifests by hash; entries scored under another protocol come after, apart
+    (their numbers are not comparable: lcvn-v2 changed the imagination targets)."""
+    from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL, PROTOCOLS
+
+    by: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for e in entries:
-        by.setdefault((e["split"], e["manifest_sha256"]), []).append(dict(e))
+        by.setdefault((e["protocol"]["name"], e["split"], e["manifest_sha256"]), []).append(dict(e))
+    order = [DEFAULT_PROTOCOL, *sorted({k[0] for k in by} - {DEFAULT_PROTOCOL}, key=PROTOCOLS.index)]
     out = []
-    for split in BOARD_SPLITS:
-        keys = sorted(k for k in by if k[0] == split)
-        for split_, man in keys:
-            es = by[(split_, man)]
+    for proto, split in ((p, s) for p in order for s in BOARD_SPLITS):
+        keys = sorted(k for k in by if k[:2] == (proto, split))
+        for _, split_, man in keys:
+            es = by[(proto, split_, man)]
             title = split if len(keys) == 1 else f"{split} (manifest {man[:12]})"
+            if proto != DEFAULT_PROTOCOL:
+                title += f", scored under {proto} (shown apart: not comparable with {DEFAULT_PROTOCOL})"
             out.append(
                 Group(
                     split=split,

@@ -61,7 +61,7 @@ def stale_frames(frames: list[bytes]) -> list[int]:
             continue
         try:
             img: np.ndarray | None = gt_frame_u8(f)
-        except Exception:  # noqa: BLE001 - any undecodable frame: reported when it is scored
+        except Exception:  # any undecodable frame: reported when it is scored
             img = None
         if t and img is not None and prev_img is not None and np.array_equal(img, prev_img):
             out.append(t)
