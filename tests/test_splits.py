@@ -142,3 +142,79 @@ def test_split_stage_writes_report_with_status_counts(tmp_path):
             statuses.update(c)
     assert statuses == {"draft": 90, "accepted": 90}
     assert rep["per_source"]["tartan_drive"]["train"] == 0
+
+
+def _by_source_recordings(counts: dict[str, int], per_rec: int = 6) -> list[SplitItem]:
+    return [
+        SplitItem(f"{src}_rec{r}_{k}_s0", src, f"{src}/rec{r}")
+        for src, n in counts.items()
+        for r in range(n)
+        for k in range(per_rec)
+    ]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_evaluation_splits_cover_every_source_where_recordings_allow(seed: int) -> None:
+    # one big source and three small ones: the quota fill alone gives the small sources' few
+    # recordings to train, stratification puts one of each into val_seen and test
+    counts = {"recon": 60, "go_stanford": 3, "scand": 3, "huron": 4, "tartan_drive": 6}
+    items = _by_source_recordings(counts)
+    res = assign_splits(items, SplitConfig(seed=seed))
+    check_splits(items, res.assignment, SplitConfig(seed=seed))
+    rep = split_report(items, res, SplitConfig(seed=seed))
+    for src in SEEN_SOURCES:
+        assert rep["per_source"][src]["val_seen"] > 0 and rep["per_source"][src]["test"] > 0, src
+        assert rep["per_source"][src]["train"] > 0, src  # training keeps every source
+    assert rep["per_source"]["tartan_drive"]["val_unseen"] and rep["per_source"]["tartan_drive"]["test"]
+    assert rep["warnings"] == []
+    for split in ("train", "val_seen", "test"):  # still within one recording of the quotas
+        v = rep["pools"]["seen"]["splits"][split]
+        assert abs(v["achieved"] - v["target"]) <= 6 * 2, (split, v)
+    plain = split_report(items, assign_splits(items, SplitConfig(seed=seed, stratify=False)), SplitConfig())
+    assert plain["warnings"], "without stratification a small source misses an evaluation split"
+
+
+def test_split_report_warns_when_a_source_is_missing() -> None:
+    # two recordings of go_stanford cannot serve train, val_seen and test
+    items = _by_source_recordings({"recon": 20, "go_stanford": 2, "tartan_drive": 2})
+    res = assign_splits(items, SplitConfig())
+    rep = split_report(items, res, SplitConfig())
+    missing = [s for s in ("val_seen", "test") if not rep["per_source"]["go_stanford"][s]]
+    assert missing
+    for s in missing:
+        assert any(
+            w.startswith(f"split {s} has no trajectory of source(s) go_stanford") for w in rep["warnings"]
+        )
+    from lcvn_bench.dataset.splits import render_report
+
+    assert "**Warnings**" in render_report(rep)
+
+
+def test_blind_test_parts_are_disjoint_recordings_and_keep_sources() -> None:
+    from lcvn_bench.dataset.blind import assign_tracks
+
+    items = _by_source_recordings(
+        {"recon": 40, "go_stanford": 20, "scand": 20, "huron": 20, "tartan_drive": 20}
+    )
+    res = assign_splits(items, SplitConfig())
+    tracks = assign_tracks(items, res.assignment, 0, 0.34)
+    test = [i for i in items if res.assignment[i.id] == "test"]
+    assert set(tracks) == {i.id for i in test}
+    part_recs = defaultdict(set)
+    part_src = defaultdict(set)
+    for i in test:
+        part_recs[tracks[i.id]].add(i.recording_id)
+        part_src[tracks[i.id]].add(i.source)
+    assert not part_recs["navigation"] & part_recs["imagination"]
+    n_img = sum(1 for i in test if tracks[i.id] == "imagination")
+    assert 0.2 * len(test) <= n_img <= 0.5 * len(test)
+    multi = {
+        s
+        for s in part_src["navigation"] | part_src["imagination"]
+        if len({i.recording_id for i in test if i.source == s}) > 1
+    }
+    assert multi <= part_src["navigation"]
+    # two test recordings: one per part
+    few = _by_source_recordings({"recon": 1, "huron": 1})
+    t2 = assign_tracks(few, {i.id: "test" for i in few}, 0, 0.34)
+    assert sorted(set(t2.values())) == ["imagination", "navigation"]
