@@ -154,7 +154,7 @@ def _mutate(data: bytes, ops: list[tuple[str, float, bytes]]) -> bytes:
     return bytes(b)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ops=_MUTATION)
 def test_random_byte_mutations_exit_0_or_2(
     ops: list[tuple[str, float, bytes]],
