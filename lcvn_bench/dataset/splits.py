@@ -189,7 +189,7 @@ def _stratify(
     by_source: dict[str, list[str]] = defaultdict(list)
     for rec in free:  # already in seeded order within a source
         by_source[rec_source[rec]].append(rec)
-    for src in sorted(by_source):
+    for src in sorted(by_source, key=lambda x: (seeded_unit(f"source/{x}", config.seed), x)):  # no favourite
         pool = _pool_of(src, config)
         fr = pools[pool]
         largest = max(fr, key=lambda s: (fr[s], s))
