@@ -48,7 +48,17 @@ class LineReader:
         return self._hash.hexdigest()
 
     def _read(self, f: BinaryIO) -> bytes:
-        b = f.read(self.chunk)
+        try:
+            b = f.read(self.chunk)
+        except OSError as exc:  # e.g. an I/O error or a file truncated under us
+            raise ValidationFailed(
+                str(self.path),
+                [
+                    Problem(
+                        "E_FILE_UNREADABLE", f"cannot read the file ({exc.strerror or exc}); check the disk"
+                    )
+                ],
+            ) from None
         self._hash.update(b)
         self.n_bytes += len(b)
         return b
