@@ -65,8 +65,11 @@ def run_score(
     out = out or predictions.parent / "scores.json"
     write_json(det.scores, out)
     nav = det.scores["navigation"]
+    n_img_part = det.scores.get("n_episodes_by_track", {}).get("imagination", 0)
     typer.echo(
-        f"scored {det.scores['n_episodes']} episodes "
+        f"scored {nav['n_episodes']} episodes"
+        + (f" (+ {n_img_part} of the imagination part, rollouts only)" if n_img_part else "")
+        + " "
         f"({det.scores['split']}, {det.scores['protocol']['name']}, "
         f"{length_policy}): ATE {nav['ate_m']:.4f} m  RPE {nav['rpe_m']:.4f} m  SR {nav['sr']:.4f} -> {out}"
     )
