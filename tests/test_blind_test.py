@@ -219,3 +219,26 @@ def test_no_error_message_reveals_private_ground_truth(build: Path, tmp_path: Pa
             assert not numbers & {t_nav[tid], t_nav[tid] - 1}, msg
         for v in poses:
             assert repr(v) not in msg and f"{v:.4f}" not in msg
+
+
+def test_a_build_without_tracks_file_is_all_navigation(tmp_path: Path) -> None:
+    """Splits made before lcvn-v2 have no tracks file: test is published in the navigation form
+    only, and its private manifest says so (no imagination is asked of data nobody can see)."""
+    p = write_synthetic_build(tmp_path / "in", frames_per_traj=10)
+    split_stage(p["segments"], tmp_path / "05", instructions_path=p["instructions"])
+    (tmp_path / "05" / "test_tracks.json").unlink()
+    export_dataset(
+        p["store"],
+        p["segments"],
+        p["instructions"],
+        tmp_path / "05",
+        tmp_path / "06_dataset",
+        private_dir=tmp_path / "06_private",
+        config=ExportConfig(lcvn_folders=False),
+    )
+    assert not (tmp_path / "06_dataset" / "test_tracks.json").exists()
+    m = _private(tmp_path)
+    assert {tr["track"] for tr in m["trajectories"].values()} == {"navigation"}
+    assert all(
+        len(r["frames"]) == 1 for r in iter_export_rows(tmp_path / "06_dataset", "test", columns=["frames"])
+    )

@@ -133,6 +133,12 @@ def track_of(tracks: Mapping[str, str], split: str, traj_id: str) -> str:
     return tracks.get(traj_id, "navigation")
 
 
+def manifest_tracks(tracks: Mapping[str, str], kept_by_split: Mapping[str, Iterable[str]]) -> dict[str, str]:
+    """The track of every published test trajectory, for its private manifest: a build without a
+    tracks file publishes the whole test split in the navigation form, so it is all navigation."""
+    return {i: track_of(tracks, BLIND_SPLIT, i) for i in kept_by_split.get(BLIND_SPLIT, ())}
+
+
 def public_row(row: Any, split: str, with_answers: bool, tracks: Mapping[str, str]) -> dict[str, Any]:
     """The published dataset row of ``row``: its imagination-part form when it is in that part."""
     from lcvn_bench.dataset.rows import to_dataset_row
@@ -217,6 +223,7 @@ __all__ = [
     "ImaginationInput",
     "assign_tracks",
     "imagination_inputs",
+    "manifest_tracks",
     "public_row",
     "public_tracks",
     "public_trajectory",

@@ -246,7 +246,9 @@ def export_dataset(
     if not report.splits["test"]["with_answers"] and tracks:
         blind.write_public_tracks(ds_stage, tracks, kept_by_split["test"])
     if priv_stage is not None:
-        report.notes += _write_private_manifests(priv_stage, report, config, tracks)
+        report.notes += _write_private_manifests(
+            priv_stage, report, config, blind.manifest_tracks(tracks, kept_by_split)
+        )
     if lcvn_dir is not None and config.lcvn_folders:
         answers = {s: v["with_answers"] for s, v in report.splits.items()}
         report.notes += _write_lcvn(
