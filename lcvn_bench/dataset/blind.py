@@ -183,18 +183,13 @@ class ImaginationInput:
     actions: np.ndarray  # (T-1, 3) agent-frame GT actions
 
 
-def public_tracks(dataset_dir: str | Path) -> dict[str, str]:
-    """The tracks of a published blind test split ({} when the dataset has none)."""
-    return read_tracks(dataset_dir)
-
-
 def imagination_inputs(dataset_dir: str | Path) -> list[ImaginationInput]:
     """The imagination part of a published test split, read from the public files only."""
     from lcvn_bench import geometry
     from lcvn_bench.dataset.rows import iter_export_rows
     from lcvn_bench.records import STYLES
 
-    tracks = public_tracks(dataset_dir)
+    tracks = read_tracks(dataset_dir)  # the dataset's public copy of the tracks file
     out = []
     for r in iter_export_rows(dataset_dir, BLIND_SPLIT):
         if tracks.get(r["id"]) != "imagination":
@@ -225,7 +220,6 @@ __all__ = [
     "imagination_inputs",
     "manifest_tracks",
     "public_row",
-    "public_tracks",
     "public_trajectory",
     "read_tracks",
     "write_public_tracks",
