@@ -70,13 +70,15 @@ class OneStepQuery:
 
 @dataclass(frozen=True)
 class RolloutQuery:
-    """Imagine GT frames k..k-1+n recursively from GT frames 0..k-1, feeding back the model's frames.
+    """Imagine the rollout targets recursively from the context, feeding back the model's frames.
 
-    Entry i (1-based) of the answer is GT index k-1+i, produced with GT action a_{k-2+i}.
+    With s the protocol's first target (lcvn-v2: s = k_max = 4; lcvn-v1: s = k), the context is GT
+    frames s-k..s-1 and entry i (1-based) of the answer is GT index s-1+i, produced with GT action
+    a_{s-2+i} (``lcvn_bench.scoring.targets``).
     """
 
-    context: U8  # (k, 256, 256, 3) GT frames 0..k-1
-    actions: F64  # (n, 3) GT actions a_{k-1} .. a_{k+n-2}
+    context: U8  # (k, 256, 256, 3) GT frames s-k..s-1
+    actions: F64  # (entries, 3) GT actions a_{s-1} ..
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,8 @@ from PIL import Image, ImageDraw
 from lcvn_bench import geometry
 from lcvn_bench.scoring.images import gt_frame_rgb, load_png_rgb
 from lcvn_bench.scoring.manifest import gt_jpeg_frames, has_frames
+from lcvn_bench.scoring.protocol import load_protocol
+from lcvn_bench.scoring.targets import rules_of
 
 _SIZE = 480
 _TOP = 40  # pixels of caption above the plot
@@ -84,7 +86,8 @@ def write_plots(details: Any, manifest: Mapping[str, Any], out_dir: str | Path) 
         frames = sorted((ep.one_step or {}).items())
         if not frames and ep.rollout:
             k = details.predictions.imagination.context_frames
-            frames = [(k + j, p) for j, p in enumerate(ep.rollout)]
+            rules = rules_of(load_protocol(manifest["protocol"]["name"]))  # v2: targets start at k_max
+            frames = [(rules.rollout_gt_index(k, j), p) for j, p in enumerate(ep.rollout)]
         if frames and has_frames(manifest):
             gt = gt_jpeg_frames(manifest, e["trajectory"])
             frames = frames[:8]
