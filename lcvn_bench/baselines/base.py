@@ -83,7 +83,7 @@ class RolloutQuery:
 
 @dataclass(frozen=True)
 class ImaginationTask:
-    """The imagination queries of one episode (``rollout`` is None when T < k + n)."""
+    """The imagination queries of one episode (``rollout`` is None when it has no target)."""
 
     spec: ImaginationSpec
     one_step: tuple[OneStepQuery, ...]
