@@ -1,8 +1,9 @@
 """Push an exported dataset folder to the Hugging Face Hub (``lcvn-bench push``).
 
 What is uploaded is the export folder as built (``README.md`` card, ``data/*.parquet`` shards,
-``export_report.json``); a folder holding anything else, in particular the private test ground truth
-(``06_private``: manifests, ``*-full-*`` shards), is refused, so the leaderboard answers cannot be
+``export_report.json``, the blind test split's public ``test_tracks.json``); a folder holding
+anything else, in particular the private test ground truth (``06_private``: manifests,
+``*-full-*`` shards), is refused, so the leaderboard answers cannot be
 published by accident.
 
 Upload strategy (huggingface_hub's API, checked against the installed version):
@@ -32,7 +33,7 @@ from lcvn_bench.hashing import sha256_file
 from lcvn_bench.optional import require
 from lcvn_bench.redact import redact
 
-ALLOWED_TOP = ("README.md", "export_report.json", "data")
+ALLOWED_TOP = ("README.md", "export_report.json", "test_tracks.json", "data")  # tracks: public (blind split)
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,7 @@ def dataset_files(dataset_dir: str | Path) -> list[Path]:
         bad = rel.parts[0] not in ALLOWED_TOP or "manifest" in f.name or "-full-" in f.name
         if bad or (rel.parts[0] == "data" and f.suffix != ".parquet"):
             raise UsageError(
-                f"{d}: refusing to push '{rel}': only README.md, export_report.json and "
+                f"{d}: refusing to push '{rel}': only README.md, export_report.json, test_tracks.json and "
                 "data/*.parquet are published",
                 hint="private ground truth (06_private) must never go to the Hub",
             )
@@ -164,7 +165,7 @@ def _push(api: Any, d: Path, files: list[Path], total: int, config: PushConfig) 
             revision=config.revision,
             create_pr=config.create_pr,
             commit_message=config.commit_message,
-            allow_patterns=["README.md", "export_report.json", "data/*.parquet"],
+            allow_patterns=["README.md", "export_report.json", "test_tracks.json", "data/*.parquet"],
             delete_patterns=["data/*.parquet"],
         )
         res.commits = 1
@@ -178,7 +179,7 @@ def _push(api: Any, d: Path, files: list[Path], total: int, config: PushConfig) 
             repo_type="dataset",
             revision=config.revision,
             private=config.private,
-            allow_patterns=["README.md", "export_report.json", "data/*.parquet"],
+            allow_patterns=["README.md", "export_report.json", "test_tracks.json", "data/*.parquet"],
         )
         return res
     return _push_batched(api, d, files, config, res)
