@@ -268,7 +268,7 @@ def load_manifest(path: str | Path) -> dict[str, Any]:
         m = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise UsageError(f"manifest {path} does not exist") from exc
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: undecodable, invalid JSON, a NUL in the path
         raise StoreError(f"{path}: not a readable manifest JSON ({exc})") from exc
     if not isinstance(m, dict):
         raise StoreError(f"{path}: not a manifest object")
