@@ -158,3 +158,19 @@ def test_worker_count_does_not_change_a_value(tmp_path: Path, workers: int) -> N
     ref = score_predictions(p, m, workers=1)
     got = score_predictions(p, m, workers=workers)
     assert got["imagination"] == ref["imagination"]
+
+
+def test_protocol_file_declares_the_bounds_the_code_applies() -> None:
+    from lcvn_bench.scoring.jsonl import MAX_INTEGER_DIGITS
+    from lcvn_bench.scoring.validate_common import _Collector
+    from lcvn_bench.scoring.validate_header import _check_header
+
+    p = load_protocol("lcvn-v2")
+    assert p.limits["max_integer_digits"] == MAX_INTEGER_DIGITS
+    assert rules_of(p).fixed_start == p.limits["context_frames_range"][1] == 4
+    n_max = p.limits["max_rollout_steps"]
+    for n, ok in ((n_max, True), (n_max + 1, False)):
+        c = _Collector(10)
+        h = header(imagination={"context_frames": 4, "one_step": True, "rollout_steps": n})
+        spec = _check_header(h, "val_seen", c, p)
+        assert (spec is not None) == ok and (c.total == 0) == ok
