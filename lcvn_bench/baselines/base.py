@@ -70,18 +70,20 @@ class OneStepQuery:
 
 @dataclass(frozen=True)
 class RolloutQuery:
-    """Imagine GT frames k..k-1+n recursively from GT frames 0..k-1, feeding back the model's frames.
+    """Imagine the rollout targets recursively from the context, feeding back the model's frames.
 
-    Entry i (1-based) of the answer is GT index k-1+i, produced with GT action a_{k-2+i}.
+    With s the protocol's first target (lcvn-v2: s = k_max = 4; lcvn-v1: s = k), the context is GT
+    frames s-k..s-1 and entry i (1-based) of the answer is GT index s-1+i, produced with GT action
+    a_{s-2+i} (``lcvn_bench.scoring.targets``).
     """
 
-    context: U8  # (k, 256, 256, 3) GT frames 0..k-1
-    actions: F64  # (n, 3) GT actions a_{k-1} .. a_{k+n-2}
+    context: U8  # (k, 256, 256, 3) GT frames s-k..s-1
+    actions: F64  # (entries, 3) GT actions a_{s-1} ..
 
 
 @dataclass(frozen=True)
 class ImaginationTask:
-    """The imagination queries of one episode (``rollout`` is None when T < k + n)."""
+    """The imagination queries of one episode (``rollout`` is None when it has no target)."""
 
     spec: ImaginationSpec
     one_step: tuple[OneStepQuery, ...]
@@ -115,7 +117,7 @@ class Prediction:
     actions: F64  # (L, 3) agent-frame dx, dy (m), dyaw (rad); the stop step is not included
     stop: bool = True
     one_step: dict[int, U8] | None = None  # GT index t -> (256, 256, 3) uint8 frame
-    rollout: list[U8] | None = None  # n frames, entry i is GT index k-1+i
+    rollout: list[U8] | None = None  # one frame per RolloutQuery action (targets: scoring.targets)
     extra: dict[str, Any] = field(default_factory=dict)  # written to the episode's "extra"
 
     def __post_init__(self) -> None:

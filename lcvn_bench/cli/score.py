@@ -1,4 +1,4 @@
-"""CLI: ``score`` (predictions.jsonl -> <stem>.scores.json under protocol lcvn-v1) and ``manifest``."""
+"""CLI: ``score`` (predictions.jsonl -> <stem>.scores.json under the manifest's protocol) and ``manifest``."""
 
 from __future__ import annotations
 
@@ -93,9 +93,18 @@ def register(app: typer.Typer) -> None:
             help="Fail (exit 3) instead of skipping LPIPS/DreamSim when weights are missing.",
         ),
         device: str = typer.Option("cpu", "--device", help="torch device for LPIPS/DreamSim."),
+        workers: int | None = typer.Option(
+            None, "--workers", "-j", min=1, help="Processes for SSIM/PSNR (default: all cores; same values)."
+        ),
+        protocol: str | None = typer.Option(
+            None,
+            "--protocol",
+            help="Protocol to score under (lcvn-v2, the default, or lcvn-v1); a --manifest must match.",
+        ),
         as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
-        """Score predictions under protocol lcvn-v1 and write PREDICTIONS-stem.scores.json beside them.
+        """Score predictions under the manifest's protocol (default lcvn-v2) and write
+        PREDICTIONS-stem.scores.json beside them.
 
         The dataset and split come from the options, else from the predictions header (`lcvn-bench
         baseline` records both), else from the build work directory the predictions lie in.
@@ -138,6 +147,8 @@ def register(app: typer.Typer) -> None:
                 dreamsim_cache=dreamsim_cache,
                 strict_weights=strict_weights,
                 device=device,
+                workers=workers,
+                protocol=protocol,
             )
         if as_json:
             emit_json("score", {"scores_path": str(out), "scores": json.loads(out.read_text("utf-8"))}, rc)
@@ -159,6 +170,9 @@ def register(app: typer.Typer) -> None:
             "-o",
             help="Manifest JSON to write (frames go to <name>.frames.parquet beside it).",
         ),
+        protocol: str | None = typer.Option(
+            None, "--protocol", help="Protocol of the manifest (default lcvn-v2; lcvn-v1 stays available)."
+        ),
     ) -> int:
         """Build the ground-truth manifest of a split (episodes, start-frame poses, GT actions, s̄).
 
@@ -169,7 +183,7 @@ def register(app: typer.Typer) -> None:
         from lcvn_bench.scoring.cli_impl import run_manifest
 
         data_dir, _ = dataset_and_layout(dataset)
-        return run_manifest(dataset=data_dir, split=split, out=out)
+        return run_manifest(dataset=data_dir, split=split, out=out, protocol=protocol)
 
 
 def _header(path: Path) -> dict[str, Any]:
