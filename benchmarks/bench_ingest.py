@@ -42,9 +42,9 @@ def write_bag(path: Path, minutes: float) -> None:
 def run_ingester(bag: Path) -> dict:
     import rosbags.highlevel  # noqa: F401  (imported before timing, as in the baseline)
 
-    from lcvn_bench.ingest.config import IngestConfig
-    from lcvn_bench.ingest.images import single_threaded
     from lcvn_bench.sources.registry import get_reader
+    from lcvn_bench.streams.config import IngestConfig
+    from lcvn_bench.streams.frames import single_threaded
 
     t0 = time.perf_counter()
     with single_threaded():  # as ingest_recording runs it (one recording per worker process)

@@ -12,9 +12,9 @@ import pytest
 
 from lcvn_bench.executor import ExecutorConfig
 from lcvn_bench.geometry import wrap
-from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.pipeline import ingest_recording, ingest_tree
 from lcvn_bench.sources.registry import detect_sources
+from lcvn_bench.streams.config import IngestConfig
 from lcvn_bench.tables import read_meta, read_table, table_to_trajectories
 
 ODOM_HZ = {"scand": 50.0, "huron": 20.0, "tartan_drive": 50.0}
@@ -197,3 +197,13 @@ def test_part_files_are_plain_trajectory_tables(store):
             "tartan_drive",
         )
         assert pq.read_schema(f).names[0] == "traj_id"
+
+
+def test_every_demo_frame_decodes_to_its_declared_size(store):
+    """The store invariant over every demo recording (HuRoN and SCAND Jackal frames are 2x the output)."""
+    from lcvn_bench.streams.frame_check import check_store
+
+    st, report = store
+    assert check_store(st, decode=True) == sum(r.frames for r in report.recordings)
+    sizes = {(t.width, t.height) for t in table_to_trajectories(read_table(st, "trajectories"))}
+    assert sizes == {(IngestConfig().width, IngestConfig().height)}

@@ -11,15 +11,14 @@ import pytest
 from PIL import Image
 
 from lcvn_bench.errors import ConfigError
-from lcvn_bench.ingest.config import IngestConfig, parse_size
 from lcvn_bench.ingest.filters import (
     apply_yaw_offset,
     forward_components,
     motion_step_reasons,
     segment,
-    stamp_step_reasons,
 )
-from lcvn_bench.ingest.images import (
+from lcvn_bench.streams.config import IngestConfig, parse_size
+from lcvn_bench.streams.frames import (
     FrameError,
     FrameSpec,
     crop_box,
@@ -29,7 +28,8 @@ from lcvn_bench.ingest.images import (
     process_raw,
     reduction_factor,
 )
-from lcvn_bench.ingest.sampling import latest_before, sample_grid, stream_latest_before
+from lcvn_bench.streams.sampling import latest_before, sample_grid, stream_latest_before
+from lcvn_bench.streams.stamps import stamp_step_reasons
 
 # --- sampling ---------------------------------------------------------------------------------
 

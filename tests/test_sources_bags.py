@@ -12,13 +12,13 @@ from test_sources_logs import T0_NS, expected_pose_at, level_of, make_log
 
 from lcvn_bench.errors import SourceError
 from lcvn_bench.geometry import wrap
-from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.pipeline import build_trajectories, ingest_recording
 from lcvn_bench.rawformats.huron import write_huron_bag
 from lcvn_bench.rawformats.scand import write_scand_bag
 from lcvn_bench.rawformats.tartan_drive import write_tartan_drive_bag
 from lcvn_bench.sources import bagread, tartan_drive
 from lcvn_bench.sources._bagsource import BagSourceReader
+from lcvn_bench.streams.config import IngestConfig
 
 
 def _grey(jpeg: bytes) -> float:

@@ -12,11 +12,11 @@ from PIL import Image
 from test_sources_logs import FlatFrames, level_of, route_pose
 
 from lcvn_bench.errors import SourceError
-from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.pipeline import ingest_recording
 from lcvn_bench.rawformats.go_stanford import write_go_stanford_folder
 from lcvn_bench.rawformats.recon import write_not_hdf5, write_recon_hdf5
 from lcvn_bench.rawformats.ros import encode_jpeg
+from lcvn_bench.streams.config import IngestConfig
 
 
 def _rows(n=88):

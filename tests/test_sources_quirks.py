@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from test_sources_logs import make_log
 
 from lcvn_bench.errors import ConfigError
-from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.pipeline import ingest_recording, ingest_tree
 from lcvn_bench.rawformats.ros import (
     Stream,
@@ -23,6 +23,7 @@ from lcvn_bench.rawformats.ros import (
 )
 from lcvn_bench.sources import bagread
 from lcvn_bench.sources.custom_bag import load_custom_config
+from lcvn_bench.streams.config import IngestConfig
 
 
 def _spot(path, log, *, img=None, odom=None, extra=(), ros2=None):
@@ -212,9 +213,14 @@ def test_custom_robot_json_tf(tmp_path):
     bad.write_text(
         '[source]\nname = "x"\nimage_topic = "/cam/compressed"\npose_topic = "/tf"\nmean_step_m = 0.2\n'
     )
-    preset_bad, _ = load_custom_config(bad)
-    with pytest.raises(ConfigError, match="child_frame"):
-        ingest_recording(tmp_path / "tfbot" / "a.bag", "x", config, custom=preset_bad)
+    # found when the config is loaded, before any bag is opened
+    with pytest.raises(ConfigError, match="needs child_frame"):
+        load_custom_config(bad)
+    # a frame the bag's /tf does not carry: the error names the transforms it has
+    wrong = replace(preset, child_frame="base_footprint")
+    with pytest.raises(ConfigError, match="odom -> base_link") as err:
+        ingest_recording(tmp_path / "tfbot" / "a.bag", "tfbot", config, custom=wrong)
+    assert "base_footprint" in str(err.value)
 
 
 @pytest.mark.parametrize(
@@ -241,8 +247,8 @@ def test_only_sampled_frames_are_decoded(tmp_path, monkeypatch):
     calls = []
     import lcvn_bench.sources.custom_bag as cb
 
-    orig = cb.process_jpeg
-    monkeypatch.setattr(cb, "process_jpeg", lambda data, spec: (calls.append(1), orig(data, spec))[1])
+    orig = cb.process_compressed
+    monkeypatch.setattr(cb, "process_compressed", lambda data, spec: (calls.append(1), orig(data, spec))[1])
     _, rep = ingest_recording(path, "scand")
     assert len(calls) <= rep.samples < len(log.image_t_ns) / 5
     assert bagread.norm_topic("odom") == "/odom"

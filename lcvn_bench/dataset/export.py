@@ -25,6 +25,7 @@ from lcvn_bench.dataset.splits import read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES, BenchmarkTrajectory
+from lcvn_bench.streams.frame_check import check_frames
 from lcvn_bench.tables import atomic_write_bytes, provenance, write_table
 
 #: Statuses whose text is published by default (a rejected or failed text is never published).
@@ -176,6 +177,8 @@ def export_dataset(
         rows = iter_rows(ids, split, segments, parents, instructions)
         for row in track(rows, total=len(ids), label=f"export {split}"):
             row = _filter_instructions(row, allowed)
+            parent = parents.get(row.traj.parent_traj_id)  # frames at their declared size, or refuse
+            check_frames(row.traj.frames_jpeg, parent.width, parent.height, where=f"export: {row.traj.id}")
             if not row.traj.instructions:
                 why = "no verified instruction" if config.require_verified else "no publishable instruction"
                 st = ",".join(f"{k}={v}" for k, v in sorted(row.traj.instruction_status.items())) or "none"

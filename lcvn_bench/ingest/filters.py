@@ -4,8 +4,9 @@ Every sample is either valid or has a reason it is not (``"time_gap"``, ``"nan_p
 ``"corrupt_jpeg"``, ...). Every step k -> k+1 is usable or has a reason it is not (an invalid end,
 a cut for frozen / non-monotonic stamps, ``"backwards"``, ``"stationary"``). A segment is a maximal
 run of usable steps; its frames are the run's frames including the last one (``keep_last_frame``;
-the reference drops it). Segments with fewer than ``min_steps`` steps are dropped. Every frame not
-kept is counted under one reason, so a report says exactly what was lost and why.
+the reference drops it, and two at the end of a recording). Segments with fewer than ``min_steps``
+steps are dropped. Every frame not kept is counted under one reason, so a report says exactly what
+was lost and why.
 """
 
 from __future__ import annotations
@@ -100,7 +101,10 @@ def segment(
         a = k
         while k < n - 1 and usable[k]:
             k += 1
-        b = k + 1 if keep_last_frame else k  # frames [a, b)
+        at_end = k == n - 1
+        # frames [a, b). The reference (filter_backwards) drops a segment's last frame, and two when
+        # the segment runs to the end of the recording (its loop never appends the frame before last).
+        b = k + 1 if keep_last_frame else (k - 1 if at_end else k)
         if b - a - 1 >= min_steps and b > a:
             segments.append((a, b))
             for i in range(a, b):
@@ -109,7 +113,8 @@ def segment(
             for i in range(a, b):
                 reason_of[i] = reason_of[i] or "short_segment"
         if not keep_last_frame:
-            reason_of[k] = reason_of[k] or "segment_end"
+            for i in (k - 1, k) if at_end else (k,):
+                reason_of[i] = reason_of[i] or "segment_end"
     dropped: Counter[str] = Counter()
     for i in range(n):
         if kept[i]:
@@ -121,22 +126,3 @@ def segment(
             r = around[0] if around else "isolated"
         dropped[r] += 1
     return Segmentation(segments, dropped, cut_steps)
-
-
-def stamp_step_reasons(ordinals: NDArray[np.int64], stamps_ns: NDArray[np.int64]) -> list[str]:
-    """Per step: "frozen_stamp" / "nonmonotonic_stamp" when a new message's header stamp does not
-    advance past the previous sample's message, else "". A repeated message (same ordinal) is not a
-    stamp problem, and zero stamps (publisher never set them) are not checked.
-    """
-    out = []
-    for k in range(len(ordinals) - 1):
-        o0, o1, s0, s1 = ordinals[k], ordinals[k + 1], stamps_ns[k], stamps_ns[k + 1]
-        if o0 < 0 or o1 < 0 or o0 == o1 or s0 == 0 or s1 == 0:
-            out.append(OK)
-        elif s1 == s0:
-            out.append("frozen_stamp")
-        elif s1 < s0:
-            out.append("nonmonotonic_stamp")
-        else:
-            out.append(OK)
-    return out

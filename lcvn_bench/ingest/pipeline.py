@@ -22,15 +22,15 @@ from lcvn_bench.errors import LcvnError, StoreError, UsageError
 from lcvn_bench.executor import ExecutorConfig, map_ordered
 from lcvn_bench.geometry import path_length
 from lcvn_bench.hashing import sha256_file, sha256_json
-from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.ingest.filters import apply_yaw_offset, motion_step_reasons, segment
-from lcvn_bench.ingest.images import single_threaded
 from lcvn_bench.ingest.report import IngestReport, RecordingReport
 from lcvn_bench.progress import track
 from lcvn_bench.records import Trajectory
 from lcvn_bench.sources.base import Samples, SourceReader
 from lcvn_bench.sources.custom_bag import BagPreset
 from lcvn_bench.sources.registry import get_reader, scan_tree
+from lcvn_bench.streams.config import IngestConfig
+from lcvn_bench.streams.frames import single_threaded
 from lcvn_bench.tables import provenance, read_meta, trajectories_to_table, write_table
 
 REPORT_NAME = "_report.json"
@@ -73,6 +73,7 @@ def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
         width=s.width,
         height=s.height,
         info=dict(s.info),
+        findings=list(s.findings),
     )
     return out, removed
 
@@ -98,6 +99,7 @@ def build_trajectories(
     rep = RecordingReport(source=reader.name, recording_id=recording_id, key=key or id_base, status="written")
     rep.samples = len(samples.t_ns)
     rep.info = dict(samples.info)
+    rep.notes.extend(samples.findings)
     dropped: Counter[str] = Counter()
     if config.duplicates == "drop":
         samples, removed = _drop_duplicates(samples)

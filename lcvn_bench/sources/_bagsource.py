@@ -5,9 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.sources.base import Samples
 from lcvn_bench.sources.custom_bag import BagPreset, read_bag_samples
+from lcvn_bench.streams.config import IngestConfig
 
 
 @dataclass(frozen=True)

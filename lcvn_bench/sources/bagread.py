@@ -31,7 +31,7 @@ def is_bag_path(path: Path) -> bool:
     return (path.is_file() and path.suffix in BAG_SUFFIXES) or is_ros2_dir(path)
 
 
-def _bag_error(path: Path, exc: BaseException) -> SourceError:
+def bag_error(path: Path, exc: BaseException) -> SourceError:
     text = " ".join(str(a) for a in exc.args) or type(exc).__name__
     low = text.lower()
     if "not indexed" in low or "reindex" in low:
@@ -146,14 +146,14 @@ def open_bag(path: Path) -> Iterator[Any]:
     except AnyReaderError as exc:
         text = " ".join(map(str, exc.args)).lower()
         if not any(w in text for w in ("hash mismatch", "type", "parse", "definition")):
-            raise _bag_error(path, exc) from None
+            raise bag_error(path, exc) from None
         try:  # a custom type's definition broke the whole-bag type store: read only what we need
             bag = _NeededTypesBag(path)
             bag.__enter__()
         except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError) as exc2:
-            raise _bag_error(path, exc2) from None
+            raise bag_error(path, exc2) from None
     except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError, KeyError) as exc:
-        raise _bag_error(path, exc) from None
+        raise bag_error(path, exc) from None
     try:
         yield bag
     finally:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from lcvn_bench.ingest.config import IngestConfig
+    from lcvn_bench.streams.config import IngestConfig
 
 
 @dataclass
@@ -33,6 +33,7 @@ class Samples:
     width: int
     height: int
     info: dict[str, str] = field(default_factory=dict)  # topics used, native rate, ...
+    findings: list[str] = field(default_factory=list)  # e.g. a topic's frozen header stamps
 
     def __post_init__(self) -> None:
         self.t_ns = np.asarray(self.t_ns, dtype=np.int64).reshape(-1)

@@ -18,12 +18,12 @@ import numpy as np
 
 from lcvn_bench.errors import ConfigError, SourceError
 from lcvn_bench.geometry import yaw_from_quaternion
-from lcvn_bench.ingest.config import IngestConfig
-from lcvn_bench.ingest.filters import stamp_step_reasons
-from lcvn_bench.ingest.images import FrameError, FrameSpec, process_jpeg, process_raw
-from lcvn_bench.ingest.sampling import stream_latest_before
-from lcvn_bench.sources.bagread import is_ros2_dir, open_bag, pick_topic, topic_table
+from lcvn_bench.sources.bagread import bag_error, is_ros2_dir, open_bag, pick_topic, topic_table
 from lcvn_bench.sources.base import Samples
+from lcvn_bench.streams.config import IngestConfig
+from lcvn_bench.streams.frames import FrameError, FrameSpec, process_compressed, process_raw
+from lcvn_bench.streams.sampling import reference_samples, stream_latest_before
+from lcvn_bench.streams.stamps import checked_step_reasons
 
 IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 POSE_TYPES = {
@@ -101,7 +101,7 @@ def frame_spec(config: IngestConfig, geometry: str | None = None) -> FrameSpec:
 
 def _process_image(msg: Any, msgtype: str, spec: FrameSpec) -> bytes:
     if msgtype.endswith("CompressedImage"):
-        return process_jpeg(bytes(msg.data), spec)
+        return process_compressed(bytes(msg.data), spec)
     return process_raw(msg.encoding, int(msg.height), int(msg.width), int(msg.step), msg.data, spec)
 
 
@@ -170,9 +170,13 @@ def read_bag_samples(
                 hint=f"supported: {', '.join(POSE_TYPES)}",
             )
         if kind == "tf" and not preset.child_frame:
-            raise ConfigError(f"{path}: pose topic {pose_topic} is /tf: set child_frame (and parent_frame)")
+            raise ConfigError(
+                f"{path}: pose topic {pose_topic} is tf2_msgs/TFMessage: set child_frame (and parent_frame)",
+                hint=f"transforms on {pose_topic}: {tf_pairs(bag, pose_conns) or 'none'}",
+            )
         bag.prepare([*img_conns, *pose_conns])
         img_ids = {id(c) for c in img_conns}
+        tf_hits = [0]
 
         def events() -> Any:
             for conn, t_ns, raw in bag.messages([*img_conns, *pose_conns]):
@@ -182,10 +186,12 @@ def read_bag_samples(
                     tf_msg = _deserialize(bag, raw, pose_type)
                     got = None if tf_msg is None else pose_of(tf_msg, kind, preset)
                     if got is not None:
+                        tf_hits[0] += 1
                         yield 1, t_ns, got
                 else:
                     yield 1, t_ns, raw
 
+        sampler = reference_samples if config.sampling == "reference" else stream_latest_before
         t_list: list[int] = []
         xy: list[tuple[float, float]] = []
         yaw: list[float] = []
@@ -195,10 +201,12 @@ def read_bag_samples(
         pose_ord: list[int] = []
         img_stamp: list[int] = []
         pose_stamp: list[int] = []
+        img_rec: list[int] = []
+        pose_rec: list[int] = []
         cache_img: tuple[int, bytes | None, str, int] = (-1, None, "", 0)
         cache_pose: tuple[int, tuple[float, float, float, int] | None] = (-1, None)
         try:
-            for _, t_k, (li, lp) in stream_latest_before(events(), bag.start_time, config.period_ns, 2):
+            for _, t_k, (li, lp) in sampler(events(), bag.start_time, config.period_ns, 2):
                 if li is None or lp is None:
                     continue  # before the first message of one stream: no sample (as the reference)
                 if cache_img[0] != li.ordinal:
@@ -227,18 +235,33 @@ def read_bag_samples(
                 pose_ord.append(lp.ordinal)
                 img_stamp.append(cache_img[3])
                 pose_stamp.append(p[3])
+                img_rec.append(li.t_ns)
+                pose_rec.append(lp.t_ns)
         except SourceError:
             raise
         except Exception as exc:  # rosbags / lz4 / struct errors while reading chunks
-            from lcvn_bench.sources.bagread import _bag_error
-
             if isinstance(exc, (AssertionError, NameError, TypeError)):
                 raise
-            raise _bag_error(path, exc) from None
+            raise bag_error(path, exc) from None
+        if kind == "tf" and not tf_hits[0]:
+            raise ConfigError(
+                f"{path}: no transform {preset.parent_frame or '*'} -> {preset.child_frame} on {pose_topic}",
+                hint=f"transforms on {pose_topic}: {tf_pairs(bag, pose_conns) or 'none'}"
+                + _static_note(bag, preset),
+            )
     io = np.asarray(img_ord, dtype=np.int64)
     po = np.asarray(pose_ord, dtype=np.int64)
-    steps_img = stamp_step_reasons(io, np.asarray(img_stamp, dtype=np.int64))
-    steps_pose = stamp_step_reasons(po, np.asarray(pose_stamp, dtype=np.int64))
+    steps_img, note_img = checked_step_reasons(
+        config.stamps, "image", img_topic, io, np.asarray(img_stamp, np.int64), np.asarray(img_rec, np.int64)
+    )
+    steps_pose, note_pose = checked_step_reasons(
+        config.stamps,
+        "pose",
+        pose_topic,
+        po,
+        np.asarray(pose_stamp, np.int64),
+        np.asarray(pose_rec, np.int64),
+    )
     step_reasons = [a or b for a, b in zip(steps_pose, steps_img, strict=True)]
     return Samples(
         t_ns=np.asarray(t_list, dtype=np.int64),
@@ -256,7 +279,33 @@ def read_bag_samples(
             "image_type": img_type,
             "pose_type": pose_type,
         },
+        findings=[n for n in (note_pose, note_img) if n],
     )
+
+
+def tf_pairs(bag: Any, conns: list[Any], limit: int = 200) -> str:
+    """'parent -> child' pairs seen in the first ``limit`` messages of TF connections."""
+    pairs: dict[str, None] = {}
+    for n, (_, _, raw) in enumerate(bag.messages(conns)):
+        if n >= limit:
+            break
+        msg = _deserialize(bag, raw, conns[0].msgtype)
+        for tr in getattr(msg, "transforms", []) if msg is not None else []:
+            pairs[f"{_strip(tr.header.frame_id)} -> {_strip(tr.child_frame_id)}"] = None
+    return ", ".join(sorted(pairs))
+
+
+def _static_note(bag: Any, preset: BagPreset) -> str:
+    static = [c for c in bag.connections if c.topic.strip("/") == "tf_static"]
+    if not static:
+        return ""
+    found = tf_pairs(bag, static)
+    if f"-> {_strip(preset.child_frame)}" in found:
+        return (
+            f"; {preset.child_frame} is only on /tf_static (a fixed transform, not a moving pose): "
+            "choose the robot frame the odometry moves"
+        )
+    return f"; on /tf_static: {found or 'none'}"
 
 
 # --- user config files -------------------------------------------------------------------------
@@ -306,10 +355,23 @@ def preset_from_dict(data: dict[str, Any], where: str = "config") -> BagPreset:
     geometry = str(data.get("geometry", "crop"))
     if geometry not in ("crop", "squeeze"):
         raise ConfigError(f"{where}: geometry must be 'crop' or 'squeeze'")
+    pose_topics = topics("pose_topic", "pose_topics")
+    tf_topics = [t for t in pose_topics if t.strip().strip("/") in ("tf", "tf_static")]
+    if any(t.strip().strip("/") == "tf_static" for t in tf_topics):
+        raise ConfigError(
+            f"{where}: pose topic /tf_static holds fixed transforms, not a moving pose",
+            hint="use /tf (with child_frame) or the odometry topic",
+        )
+    if tf_topics and not str(data.get("child_frame", "")).strip():
+        raise ConfigError(
+            f"{where}: pose topic {tf_topics[0]} needs child_frame (the robot frame, e.g. base_link)",
+            hint='add child_frame = "..." (and parent_frame, e.g. "odom") to [source]; '
+            "`lcvn-bench inspect BAG` lists the bag's topics",
+        )
     return BagPreset(
         name=name,
         image_topics=topics("image_topic", "image_topics"),
-        pose_topics=topics("pose_topic", "pose_topics"),
+        pose_topics=pose_topics,
         yaw_offset_rad=offset,
         mean_step_m=step,
         id_prefix=str(data.get("id_prefix", name)),

@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from lcvn_bench.errors import SourceError
-from lcvn_bench.ingest.config import IngestConfig
-from lcvn_bench.ingest.images import FrameError, process_jpeg
 from lcvn_bench.safepickle import safe_load
 from lcvn_bench.sources.base import Samples, synthetic_times
 from lcvn_bench.sources.custom_bag import frame_spec
 from lcvn_bench.sources.specs import SPECS, TRAJ_PICKLE
+from lcvn_bench.streams.config import IngestConfig
+from lcvn_bench.streams.frames import FrameError, process_compressed
 
 SPEC = SPECS["go_stanford"]
 
@@ -76,7 +76,7 @@ class GoStanfordReader:
                 reasons.append("missing_frame")
                 continue
             try:
-                frames.append(process_jpeg(by_index[k].read_bytes(), spec))
+                frames.append(process_compressed(by_index[k].read_bytes(), spec))
                 reasons.append("")
             except FrameError:
                 frames.append(None)

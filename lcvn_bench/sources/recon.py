@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from lcvn_bench.errors import SourceError
-from lcvn_bench.ingest.config import IngestConfig
-from lcvn_bench.ingest.images import FrameError, process_jpeg
 from lcvn_bench.sources.base import Samples, synthetic_times
 from lcvn_bench.sources.custom_bag import frame_spec
 from lcvn_bench.sources.specs import RECON_IMAGES, RECON_POSITION, RECON_YAW, SPECS
+from lcvn_bench.streams.config import IngestConfig
+from lcvn_bench.streams.frames import FrameError, process_compressed
 
 SPEC = SPECS["recon"]
 
@@ -76,7 +76,7 @@ class ReconReader:
                         continue
                     row = bytes(images[k]).rstrip(b"\0")
                     try:
-                        frames.append(process_jpeg(row, spec))
+                        frames.append(process_compressed(row, spec))
                         reasons.append("")
                     except FrameError:
                         frames.append(None)

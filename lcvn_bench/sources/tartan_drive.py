@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lcvn_bench.ingest.config import IngestConfig
 from lcvn_bench.sources._bagsource import BagSourceReader
 from lcvn_bench.sources.custom_bag import BagPreset
 from lcvn_bench.sources.specs import SPECS
+from lcvn_bench.streams.config import IngestConfig
 
 SPEC = SPECS["tartan_drive"]
 

@@ -72,3 +72,26 @@ def stream_latest_before(
         yield k, t_k, list(latest)
         k += 1
         t_k = start_ns + k * period_ns
+
+
+def reference_samples(
+    messages: Iterable[tuple[int, int, Any]], start_ns: int, period_ns: int, n_streams: int
+) -> Iterator[tuple[int, int, list[Latest | None]]]:
+    """The reference's rule (visualnav-transformer, ``process_data_utils.get_images_and_odom``).
+
+    Each message first becomes its stream's latest; then, if its record time is at least one period
+    after the previous sample's (the bag start before the first sample) and every stream has a
+    message, a sample is taken at that message's time with the latest message of each stream.
+    Steps are therefore a little longer than 1/rate and follow message timing.
+    """
+    latest: list[Latest | None] = [None] * n_streams
+    counts = [0] * n_streams
+    current = start_ns
+    k = 0
+    for stream, t_ns, payload in messages:
+        latest[stream] = Latest(counts[stream], t_ns, payload)
+        counts[stream] += 1
+        if t_ns - current >= period_ns and all(m is not None for m in latest):
+            yield k, t_ns, list(latest)
+            k += 1
+            current = t_ns

@@ -80,8 +80,8 @@ def reduction_factor(src_w: int, src_h: int, spec: FrameSpec) -> int:
     return 1
 
 
-def jpeg_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a JPEG's SOF marker without decoding; None if not found."""
+def jpeg_header(data: bytes) -> tuple[int, int, int] | None:
+    """(width, height, colour components) from a JPEG's SOF marker without decoding; None if absent."""
     if len(data) < 4 or data[0] != 0xFF or data[1] != 0xD8:
         return None
     i, n = 2, len(data)
@@ -97,13 +97,19 @@ def jpeg_size(data: bytes) -> tuple[int, int] | None:
             continue
         seg_len = int.from_bytes(data[i + 2 : i + 4], "big")
         if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
-            if i + 9 > n:
+            if i + 10 > n:
                 return None
             h = int.from_bytes(data[i + 5 : i + 7], "big")
             w = int.from_bytes(data[i + 7 : i + 9], "big")
-            return w, h
+            return w, h, data[i + 9]
         i += 2 + seg_len
     return None
+
+
+def jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's SOF marker without decoding; None if not found."""
+    head = jpeg_header(data)
+    return None if head is None else (head[0], head[1])
 
 
 def _looks_complete(data: bytes) -> bool:
@@ -131,8 +137,11 @@ def encode(bgr: Frame, spec: FrameSpec) -> bytes:
     return buf.tobytes()
 
 
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
 def decode_jpeg(data: bytes, spec: FrameSpec) -> Frame:
-    """Decode a JPEG to BGR, at 1/2, 1/4 or 1/8 size when the output allows it."""
+    """Decode a JPEG to BGR, at 1/2, 1/4 or 1/8 size when the output allows it (grey -> 3 channels)."""
     data = bytes(data)
     if not _looks_complete(data):
         raise FrameError("corrupt or truncated JPEG (no start/end-of-image marker)")
@@ -145,16 +154,38 @@ def decode_jpeg(data: bytes, spec: FrameSpec) -> Frame:
     return bgr
 
 
+def decode_png(data: bytes) -> Frame:
+    """Decode a PNG (8 or 16 bit, grey, RGB or RGBA) to 8-bit BGR."""
+    data = bytes(data)
+    if b"IEND" not in data[-16:]:
+        raise FrameError("corrupt or truncated PNG (no IEND chunk)")
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FrameError("corrupt PNG (decoder rejected it)")
+    return img
+
+
+def process_compressed(data: bytes, spec: FrameSpec) -> bytes:
+    """A ``sensor_msgs/CompressedImage`` payload (JPEG or PNG, told apart by their magic bytes) ->
+    output JPEG of exactly ``spec.width x spec.height``, 3 channels."""
+    data = bytes(data)
+    if data[:8] == PNG_MAGIC:
+        return encode(geometry(decode_png(data), spec), spec)
+    return process_jpeg(data, spec)
+
+
 def process_jpeg(data: bytes, spec: FrameSpec) -> bytes:
-    """A compressed frame -> output JPEG. A frame already at the output size is kept byte for byte."""
+    """A JPEG -> output JPEG of exactly ``spec.width x spec.height``, 3 channels.
+
+    The input bytes are kept as they are only when the *source* JPEG is already a 3-component frame
+    of the output size (ReCon, GO Stanford): what a reduced decode returns says nothing about the
+    stored bytes (a 320x240 source decoded at 1/2 is 160x120, but its bytes are still 320x240).
+    """
+    data = bytes(data)
     bgr = decode_jpeg(data, spec)
-    if bgr.shape[1] == spec.width and bgr.shape[0] == spec.height:
-        return bytes(data).rstrip(b"\0") if _is_plain_jpeg(data) else encode(bgr, spec)
+    if jpeg_header(data) == (spec.width, spec.height, 3):
+        return data.rstrip(b"\0")
     return encode(geometry(bgr, spec), spec)
-
-
-def _is_plain_jpeg(data: bytes) -> bool:
-    return data[:2] == b"\xff\xd8"
 
 
 def raw_to_bgr(encoding: str, height: int, width: int, step: int, data: Frame | bytes) -> Frame:

@@ -11,6 +11,8 @@ from lcvn_bench.hashing import sha256_json
 GEOMETRIES = ("crop", "squeeze")
 DUPLICATE_POLICIES = ("keep", "drop")
 FINGERPRINTS = ("stat", "sha256")
+SAMPLING_RULES = ("grid", "reference")
+STAMP_MODES = ("record", "header", "auto")  # lcvn_bench.streams.stamps
 
 
 @dataclass(frozen=True)
@@ -19,6 +21,14 @@ class IngestConfig:
 
     # Sampling (bags): fixed grid on record time from the bag-wide start, latest-before association.
     rate_hz: float = 4.0
+    # "grid": t_k = start + k / rate (exact steps). "reference": visualnav-transformer's rule, a
+    # sample at the first message at least 1/rate after the previous sample (process_data_utils.py,
+    # get_images_and_odom), so reference mode matches its frames one for one.
+    sampling: str = "grid"
+    # Header stamps: "record" (ignored), "header" (every new message's stamp must advance, else the
+    # step is cut), "auto" (as "header", but a topic whose stamps are frozen or far from record time
+    # is reported and left on record time). See lcvn_bench/streams/stamps.py.
+    stamps: str = "auto"
     # A sample whose image or pose message is older than this is a time gap (the trajectory is cut).
     max_stale_s: float = 0.5
     # "keep": a frame repeated because the camera is slower than rate_hz stays (reference; counted in
@@ -38,7 +48,8 @@ class IngestConfig:
     min_forward_m: float = 1e-5  # reference threshold; with it a stationary step cuts, as in the reference
     # Steps shorter than this (metres) are reported as "stationary" rather than "backwards".
     stationary_m: float = 1e-3
-    # Keep the last frame of a segment (the pose reached by its last forward step). False = reference.
+    # Keep the last frame of a segment (the pose reached by its last forward step). False = reference
+    # (filter_backwards), which also loses the last two frames of a segment that runs to the end.
     keep_last_frame: bool = True
     # Minimum segment length in steps (transitions between frames): the paper drops "shorter than
     # three steps", so a kept segment has at least min_steps + 1 frames.
@@ -59,6 +70,10 @@ class IngestConfig:
             raise ConfigError(f"tartan_geometry must be one of {GEOMETRIES} (got {self.tartan_geometry!r})")
         if self.duplicates not in DUPLICATE_POLICIES:
             raise ConfigError(f"duplicates must be one of {DUPLICATE_POLICIES} (got {self.duplicates!r})")
+        if self.sampling not in SAMPLING_RULES:
+            raise ConfigError(f"sampling must be one of {SAMPLING_RULES} (got {self.sampling!r})")
+        if self.stamps not in STAMP_MODES:
+            raise ConfigError(f"stamps must be one of {STAMP_MODES} (got {self.stamps!r})")
         if self.fingerprint not in FINGERPRINTS:
             raise ConfigError(f"fingerprint must be one of {FINGERPRINTS} (got {self.fingerprint!r})")
         if self.min_steps < 0 or self.max_stale_s <= 0:
