@@ -145,8 +145,12 @@ def inspect_tree(root: str | Path) -> TreeInfo:
     from lcvn_bench.sources.registry import scan_tree
 
     root = Path(root)
-    found, unmatched = scan_tree(root)
+    scan = scan_tree(root)
+    found, unmatched = scan.found, scan.unmatched
     tree = TreeInfo(path=str(root))
+    for p, error in scan.unreadable:  # a bag no reader can open is an error, not "no layout"
+        size = _size(p) if os.access(p, os.R_OK) else 0
+        tree.recordings.append(RecordingInfo(path=str(p), kind="?", size_bytes=size, error=error))
     for p, why in unmatched:
         if p.is_file() and p.suffix in (*BAG_SUFFIXES, *HDF5_SUFFIXES):
             try:  # say what is wrong with it rather than only that no layout matched

@@ -152,8 +152,8 @@ def _check_rates(info) -> None:
     by = {t.name: t for t in info.topics}
     assert by["/image_raw/compressed"].rate_hz == pytest.approx(10.0)
     odom = by["/odom"]
-    assert odom.rate_hz == pytest.approx(50.0)  # median interval: robust to the gap
-    assert odom.mean_rate_hz == pytest.approx(99 / ((ODOM_T[-1] - ODOM_T[0]) / 1e9), abs=1e-3)
+    assert odom.median_rate_hz == pytest.approx(50.0)  # median interval: robust to the gap
+    assert odom.rate_hz == pytest.approx(99 / ((ODOM_T[-1] - ODOM_T[0]) / 1e9), abs=1e-3)
     assert odom.max_gap_s == pytest.approx((ODOM_T[60] - ODOM_T[59]) / 1e9)
 
 

@@ -38,7 +38,8 @@ def test_detect_each_native_layout(tmp_path):
     # a bag in a folder that says nothing: its topics decide (these are HuRoN's)
     write_huron_bag(tmp_path / "misc" / "run.bag", log)
     (tmp_path / "misc" / "notes.txt").write_text("x")
-    found, unmatched = scan_tree(tmp_path)
+    scan = scan_tree(tmp_path)
+    found, unmatched = scan.found, scan.unmatched
     rel = {k: [p.relative_to(tmp_path).as_posix() for p in v] for k, v in found.items()}
     assert rel == {
         "go_stanford": ["go/no3_1", "go/no3_2"],
@@ -66,7 +67,7 @@ def test_match_layout_says_why_not(tmp_path):
     junk = tmp_path / "junk.bag"
     junk.write_bytes(b"#ROSBAG V2.0\nbroken")
     src, why = match_layout(junk)
-    assert src is None and "cannot be opened" in why
+    assert src is None and why.startswith("unreadable: ") and "not a readable bag" in why
 
 
 def test_custom_preset_claims_its_bags(tmp_path):

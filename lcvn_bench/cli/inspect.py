@@ -9,11 +9,11 @@ import typer
 
 _HELP = (
     "Show what a recording holds, like `rosbag info`, and which source layout it matches.\n\n"
-    "Topics/datasets, message types, counts, rates (Hz from the median interval), duration, UTC "
+    "Topics/datasets, message types, counts, rates (count / duration, as rosbag info; the median-interval rate beside it), duration, UTC "
     "time range, size, compression and indexing, plus a check against the matched source's "
     "expected topics. For a folder, every recording beneath it is summarised per source. "
-    "Unreadable files (truncated, unindexed, not a bag or HDF5) get a one-line error; exit code "
-    "4 if any under a folder is unreadable.\n\n"
+    "Unreadable files (truncated, unindexed, not a bag or HDF5) get a one-line error with the fix "
+    "and count as errors: exit code 4 if any under a folder is unreadable.\n\n"
     "Example: lcvn-bench inspect "
     "demo/raw/scand/random_mdps/A_Spot_Library_Fountain_Tue_Nov_9_35.bag"
 )

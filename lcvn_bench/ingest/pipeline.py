@@ -10,6 +10,7 @@ Results come back in input order through ``map_ordered``, so 1 or N workers writ
 from __future__ import annotations
 
 import itertools
+import os
 import traceback
 from collections import Counter
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ from lcvn_bench.hashing import sha256_file, sha256_json
 from lcvn_bench.ingest.filters import apply_yaw_offset, motion_step_reasons, segment
 from lcvn_bench.ingest.report import IngestReport, RecordingReport
 from lcvn_bench.progress import track
-from lcvn_bench.records import Trajectory
+from lcvn_bench.records import SOURCES, Trajectory
 from lcvn_bench.sources.base import Samples, SourceReader
 from lcvn_bench.sources.custom_bag import BagPreset
 from lcvn_bench.sources.registry import get_reader, scan_tree
@@ -162,14 +163,20 @@ def build_trajectories(
     return trajs, rep
 
 
+def _abs(path: Path) -> Path:
+    """Absolute path *as given*: symlinks are not followed, so ids come from the names the user sees."""
+    return Path(os.path.abspath(path))
+
+
 def _recording_id(path: Path, raw_root: Path | None) -> str:
-    path = Path(path)
+    """The split unit: the recording's path relative to RAW_ROOT (as given, links not followed)."""
+    path = _abs(path)
     if raw_root is not None:
         try:
-            return path.resolve().relative_to(Path(raw_root).resolve()).as_posix()
+            return path.relative_to(_abs(raw_root)).as_posix()
         except ValueError:
             pass
-    return f"{path.resolve().parent.name}/{path.name}"
+    return f"{path.parent.name}/{path.name}"
 
 
 def ingest_recording(
@@ -273,19 +280,24 @@ def ingest_tree(
     report_path: Path | None = None,
 ) -> IngestReport:
     """Ingest every recording found under ``raw_root`` into ``store_dir`` (resumable, parallel)."""
-    raw_root, store_dir = Path(raw_root), Path(store_dir)
-    found, unmatched = scan_tree(raw_root, custom)
-    if raw_root.is_file():  # one recording given directly: ids relative to its folder
+    raw_root, store_dir = _abs(raw_root), Path(store_dir)
+    scan = scan_tree(raw_root, custom)
+    found = scan.found
+    single = raw_root in scan.paths  # one recording given directly: ids relative to its folder
+    if single:
         raw_root = raw_root.parent
-    known = {"go_stanford", "recon", "scand", "huron", "tartan_drive", *([custom.name] if custom else [])}
+    known = [*SOURCES, *([custom.name] if custom else [])]
     if sources:
-        bad = sorted(set(sources) - known)
+        bad = sorted(set(sources) - set(known))
         if bad:
-            raise UsageError(f"unknown source(s) {', '.join(bad)}", hint=f"known: {', '.join(sorted(known))}")
+            raise UsageError(f"unknown source(s) {', '.join(bad)}", hint=f"known: {', '.join(known)}")
         found = {k: v for k, v in found.items() if k in sources}
-    if not any(found.values()):
+    # a recording given on its own that no source claims is a failure, with the reason
+    failures = list(scan.unreadable) + (list(scan.unmatched) if single else [])
+    if not any(found.values()) and not failures:
+        first = f"; e.g. {scan.unmatched[0][0]}: {scan.unmatched[0][1]}" if scan.unmatched else ""
         raise UsageError(
-            f"{raw_root}: no recordings of {', '.join(sources or sorted(known))} found",
+            f"{raw_root}: no recordings of {', '.join(sources or known)} found{first}",
             hint="expected layouts: random_mdps/*.bag, recon_release/*.hdf5, <session>/<8digits>.bag, "
             "<date>_heightmaps_<n>/*.bag, <traj>/<i>.jpg + traj_data.pkl (see `lcvn-bench inspect`)",
         )
@@ -320,7 +332,10 @@ def ingest_tree(
             reports.append(None)
     done = iter(track(map_ordered(_run_item, items, executor), total=len(items), label="ingest"))
     recs = [r if r is not None else next(done) for r in reports]
-    for path, why in unmatched:
+    for path, why in failures:
+        error = why if why.startswith(str(path)) else f"{path}: {why}"
+        recs.append(RecordingReport("", _recording_id(path, raw_root), "", "failed", error=error))
+    for path, why in scan.unmatched if not single else []:
         recs.append(RecordingReport("", _recording_id(path, raw_root), "", "unmatched", error=why))
     report = IngestReport(recordings=recs, config=config.to_dict(), store=str(store_dir))
     report.write(report_path or store_dir / REPORT_NAME)

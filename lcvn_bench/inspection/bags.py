@@ -30,8 +30,10 @@ def _topic_rates(name: str, msgtype: str, stamps: list[int] | np.ndarray) -> Top
         dt = np.diff(t)
         med = float(np.median(dt))
         span = float(t[-1] - t[0])
-        info.rate_hz = round(1e9 / med, 3) if med > 0 else None
-        info.mean_rate_hz = round((len(t) - 1) * 1e9 / span, 3) if span > 0 else None
+        # count / duration, as `rosbag info` reports it: bursty record times (a recorder that writes
+        # messages in batches) give tiny median intervals, so the median rate is only shown beside it
+        info.rate_hz = round((len(t) - 1) * 1e9 / span, 3) if span > 0 else None
+        info.median_rate_hz = round(1e9 / med, 3) if med > 0 else None
         info.max_gap_s = round(float(dt.max()) / 1e9, 6)
     return info
 

@@ -17,8 +17,8 @@ class TopicInfo:
     count: int
     first_ns: int | None = None
     last_ns: int | None = None
-    rate_hz: float | None = None  # 1 / median interval (robust to gaps)
-    mean_rate_hz: float | None = None  # (count - 1) / (last - first)
+    rate_hz: float | None = None  # (count - 1) / (last - first), as `rosbag info`
+    median_rate_hz: float | None = None  # 1 / median interval (robust to gaps, not to bursts)
     max_gap_s: float | None = None  # longest interval between two messages
 
 
@@ -76,6 +76,7 @@ class TreeInfo:
 
     @property
     def errors(self) -> int:
+        """Recordings that cannot be read: those of a source layout and bags no reader can open."""
         return sum(1 for r in self.recordings if r.error)
 
 

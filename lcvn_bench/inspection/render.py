@@ -67,12 +67,16 @@ def render_recording(info: RecordingInfo) -> str:
                 t.msgtype,
                 str(t.count),
                 f"{t.rate_hz:.2f}" if t.rate_hz else "-",
+                f"{t.median_rate_hz:.2f}" if t.median_rate_hz else "-",
                 f"{t.max_gap_s:.3f}" if t.max_gap_s is not None else "-",
             ]
             for t in info.topics
         ]
         out += ["topics:"] + [
-            "  " + ln for ln in _table(["topic", "type", "msgs", "Hz", "max gap s"], rows, right={2, 3, 4})
+            "  " + ln
+            for ln in _table(
+                ["topic", "type", "msgs", "Hz", "median Hz", "max gap s"], rows, right={2, 3, 4, 5}
+            )
         ]
     if info.datasets:
         rows = [
@@ -113,7 +117,7 @@ def render_tree(tree: TreeInfo, limit: int = 10) -> str:
         out.append("no recordings of a known source layout found")
     by_source: dict[str, list[RecordingInfo]] = {}
     for r in tree.recordings:
-        by_source.setdefault(r.layout or "?", []).append(r)
+        by_source.setdefault(r.layout or "no source layout", []).append(r)
     for source, recs in sorted(by_source.items()):
         out += ["", f"{source}:"]
         shown = recs if limit <= 0 else recs[:limit]

@@ -41,7 +41,10 @@ def bag_error(path: Path, exc: BaseException) -> SourceError:
         )
     if any(w in low for w in ("truncat", "not enough bytes", "damaged", "unexpected end", "eof")):
         return SourceError(f"{path}: truncated or damaged bag ({text})", hint="re-download or reindex it")
-    return SourceError(f"{path}: not a readable bag ({text})", hint="check it with `lcvn-bench inspect`")
+    return SourceError(
+        f"{path}: not a readable bag ({text})",
+        hint="re-copy it; a recording cut off mid-write needs `rosbag reindex` or a re-record",
+    )
 
 
 class _Bag:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,7 +54,7 @@ class BagPreset:
 
     def id_base(self, path: Path) -> str:
         stem = path.name if is_ros2_dir(path) else path.stem
-        prefix = self.id_prefix if self.id_prefix is not None else path.resolve().parent.name
+        prefix = self.id_prefix if self.id_prefix is not None else Path(os.path.abspath(path)).parent.name
         return f"{prefix}_{stem}" if prefix else stem
 
 

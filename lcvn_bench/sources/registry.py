@@ -9,15 +9,19 @@ says why, for ``lcvn-bench inspect``.
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
-from lcvn_bench.errors import UsageError
+from lcvn_bench.errors import SourceError, UsageError
 from lcvn_bench.sources import go_stanford, huron, recon, scand, tartan_drive
 from lcvn_bench.sources._bagsource import BagSourceReader
 from lcvn_bench.sources.bagread import BAG_SUFFIXES, is_ros2_dir, norm_topic
 from lcvn_bench.sources.base import SourceReader
 from lcvn_bench.sources.custom_bag import BagPreset
 from lcvn_bench.sources.specs import SPECS, TRAJ_PICKLE
+
+#: Start of ``match_layout``'s reason for a bag no reader can open (the reader's error follows).
+UNREADABLE = "unreadable: "
 
 READERS: dict[str, SourceReader] = {
     "go_stanford": go_stanford.READER,
@@ -49,28 +53,52 @@ def _bag_stem(path: Path) -> str:
     return path.name if path.is_dir() else path.stem
 
 
-def _topics_of(path: Path) -> set[str] | None:
-    """Topics with messages in a bag, or None when it cannot be opened."""
-    from lcvn_bench.errors import SourceError
+def _topics_of(path: Path) -> dict[str, int] | SourceError:
+    """Topics of a bag with their message counts, or the reader's error when it cannot be opened."""
     from lcvn_bench.sources.bagread import open_bag
 
     try:
         with open_bag(path) as bag:
-            return {norm_topic(c.topic) for c in bag.connections if int(c.msgcount) > 0}
-    except SourceError:
-        return None
+            counts: dict[str, int] = {}
+            for c in bag.connections:
+                counts[norm_topic(c.topic)] = counts.get(norm_topic(c.topic), 0) + int(c.msgcount)
+            return counts
+    except SourceError as exc:
+        return exc
 
 
-def _source_by_topics(topics: set[str], custom: BagPreset | None) -> tuple[str | None, str]:
+def _source_by_topics(topics: dict[str, int], custom: BagPreset | None) -> tuple[str | None, str]:
+    """The first bag source whose image and pose topics have messages here, or why none matched:
+    the configured robot's (or the built-in sources') missing topics and the topics the bag has."""
     presets = dict(_BAG_PRESETS)
     if custom is not None:
         presets = {custom.name: custom, **presets}
+    live = {t for t, n in topics.items() if n > 0}
     for name, p in presets.items():
-        img = [t for t in p.image_topics if norm_topic(t) in topics]
-        pose = [t for t in p.pose_topics if norm_topic(t) in topics]
+        img = [t for t in p.image_topics if norm_topic(t) in live]
+        pose = [t for t in p.pose_topics if norm_topic(t) in live]
         if img and pose:
             return name, f"topics {img[0]} + {pose[0]} are {name}'s"
-    return None, "no known image + pose topic pair among the bag's topics"
+    have = ", ".join(f"{t} [{n}]" for t, n in sorted(topics.items())) or "none"
+    if custom is not None:
+        missing = [
+            f"no messages on image topic {' or '.join(custom.image_topics)}"
+            if not any(norm_topic(t) in live for t in custom.image_topics)
+            else "",
+            f"no messages on pose topic {' or '.join(custom.pose_topics)}"
+            if not any(norm_topic(t) in live for t in custom.pose_topics)
+            else "",
+        ]
+        why = "; ".join(m for m in missing if m)
+        return None, f"not a {custom.name} bag: {why} (topics in the bag: {have})"
+    names = " / ".join(_BAG_PRESETS)
+    any_img = any(norm_topic(t) in live for p in _BAG_PRESETS.values() for t in p.image_topics)
+    any_pose = any(norm_topic(t) in live for p in _BAG_PRESETS.values() for t in p.pose_topics)
+    missing = [m for m, ok in (("image topic", any_img), ("pose topic", any_pose)) if not ok]
+    what = (
+        f"no {' and no '.join(missing)} of {names}" if missing else f"no image + pose topic pair of {names}"
+    )
+    return None, f"{what} (topics in the bag: {have}); for another robot use --config"
 
 
 def match_layout(
@@ -109,8 +137,8 @@ def match_layout(
         if not check_topics:
             return None, "bag whose folder and name match no source layout"
         topics = _topics_of(path)
-        if topics is None:
-            return None, "bag that cannot be opened (see `lcvn-bench ingest` report for the error)"
+        if isinstance(topics, SourceError):
+            return None, f"{UNREADABLE}{topics}"
         name, why = _source_by_topics(topics, custom)
         return name, f"bag whose folder and name match no layout; {why}"
     if parent == "recon_release" and path.suffix.lower() not in _SIDE_FILES:
@@ -120,17 +148,34 @@ def match_layout(
 
 def detect_sources(raw_root: Path, custom: BagPreset | None = None) -> dict[str, list[Path]]:
     """Recordings under ``raw_root`` grouped by source name (sorted paths; known sources only)."""
-    return scan_tree(raw_root, custom)[0]
+    return scan_tree(raw_root, custom).found
 
 
-def scan_tree(
-    raw_root: Path, custom: BagPreset | None = None
-) -> tuple[dict[str, list[Path]], list[tuple[Path, str]]]:
-    """(recordings by source, [(candidate that matched no layout, why)]) under ``raw_root``."""
+@dataclass
+class TreeScan:
+    """What ``scan_tree`` found: recordings by source, candidates no layout claims (with why), and
+    bags no reader can open (with the reader's error and its fix)."""
+
+    found: dict[str, list[Path]]
+    unmatched: list[tuple[Path, str]]
+    unreadable: list[tuple[Path, str]]
+
+    @property
+    def paths(self) -> list[Path]:
+        return sorted(
+            [
+                *(p for v in self.found.values() for p in v),
+                *(p for p, _ in self.unmatched),
+                *(p for p, _ in self.unreadable),
+            ]
+        )
+
+
+def scan_tree(raw_root: Path, custom: BagPreset | None = None) -> TreeScan:
+    """Every candidate recording under ``raw_root`` (or ``raw_root`` itself), sorted by outcome."""
     raw_root = Path(raw_root)
     if not raw_root.exists():
         raise UsageError(f"{raw_root}: no such directory", hint="give the folder holding the raw recordings")
-    found: dict[str, list[Path]] = {}
     candidates: list[Path] = []
     roots = [raw_root]
     if raw_root.is_file():
@@ -150,14 +195,21 @@ def scan_tree(
             for f in sorted(d.iterdir()):
                 if f.is_file() and not f.name.startswith(".") and f.suffix in (*BAG_SUFFIXES, ".hdf5", ".h5"):
                     candidates.append(f)
+    found: dict[str, list[Path]] = {}
     unmatched: list[tuple[Path, str]] = []
+    unreadable: list[tuple[Path, str]] = []
     for c in candidates:
         name, why = match_layout(c, custom)
         if name is not None:
             found.setdefault(name, []).append(c)
+        elif why.startswith(UNREADABLE):
+            unreadable.append((c, why[len(UNREADABLE) :]))
+        elif custom is not None and (c.suffix in BAG_SUFFIXES or is_ros2_dir(c)):
+            # a bag no built-in source claims is the configured robot's: its reader says what is missing
+            found.setdefault(custom.name, []).append(c)
         else:
             unmatched.append((c, why))
-    return {k: sorted(v) for k, v in sorted(found.items())}, unmatched
+    return TreeScan({k: sorted(v) for k, v in sorted(found.items())}, unmatched, unreadable)
 
 
-__all__ = ["READERS", "SPECS", "detect_sources", "get_reader", "match_layout", "scan_tree"]
+__all__ = ["READERS", "SPECS", "TreeScan", "detect_sources", "get_reader", "match_layout", "scan_tree"]
