@@ -9,7 +9,8 @@ import typer
 
 _HELP = (
     "Show what a recording holds, like `rosbag info`, and which source layout it matches.\n\n"
-    "Topics/datasets, message types, counts, rates (count / duration, as rosbag info; the median-interval rate beside it), duration, UTC "
+    "Topics/datasets, message types, counts, rates (count / duration, as rosbag info; the "
+    "median-interval rate beside it), duration, UTC "
     "time range, size, compression and indexing, plus a check against the matched source's "
     "expected topics. For a folder, every recording beneath it is summarised per source. "
     "Unreadable files (truncated, unindexed, not a bag or HDF5) get a one-line error with the fix "
