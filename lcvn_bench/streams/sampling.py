@@ -86,12 +86,20 @@ def reference_samples(
     """
     latest: list[Latest | None] = [None] * n_streams
     counts = [0] * n_streams
-    current = start_ns
+    # in float seconds, as rospy's Time.to_sec(), so boundary cases round as in the reference
+    period_s = 1.0 / (1e9 / period_ns)
+    current = ros_to_sec(start_ns)
     k = 0
     for stream, t_ns, payload in messages:
         latest[stream] = Latest(counts[stream], t_ns, payload)
         counts[stream] += 1
-        if t_ns - current >= period_ns and all(m is not None for m in latest):
+        t_s = ros_to_sec(t_ns)
+        if (t_s - current) >= period_s and all(m is not None for m in latest):
             yield k, t_ns, list(latest)
             k += 1
-            current = t_ns
+            current = t_s
+
+
+def ros_to_sec(t_ns: int) -> float:
+    """``rospy.Time.to_sec()``: float(secs) + float(nsecs) / 1e9."""
+    return float(t_ns // 1_000_000_000) + float(t_ns % 1_000_000_000) / 1e9
