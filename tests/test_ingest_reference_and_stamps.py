@@ -38,7 +38,7 @@ def oracle_sampling(messages, start_ns, rate):
         else:
             curr_od = counts[1]
         counts[topic] += 1
-        if (to_sec(t) - currtime) >= 1.0 / rate:
+        if (to_sec(t) - currtime) >= 1.0 / rate:  # noqa: SIM102  (the reference's shape)
             if curr_im is not None and curr_od is not None:
                 out.append((curr_im, curr_od, t))
                 currtime = to_sec(t)
