@@ -7,22 +7,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-#: The five source datasets, by registry name.
-SOURCES: tuple[str, ...] = ("go_stanford", "recon", "scand", "huron", "tartan_drive")
+from lcvn_bench.sources.specs import SPECS
+
+#: The source datasets by registry name, their split roles and mean steps: all derived from the one
+#: table of source facts, ``lcvn_bench.sources.specs.SPECS`` (adding a source = one entry there plus
+#: its reader module ``lcvn_bench.sources.<name>``).
+SOURCES: tuple[str, ...] = tuple(SPECS)
 
 #: Sources used for train / val_seen / test ("seen") and for val_unseen / test ("unseen").
-SEEN_SOURCES: tuple[str, ...] = ("go_stanford", "recon", "scand", "huron")
-UNSEEN_SOURCES: tuple[str, ...] = ("tartan_drive",)
+SEEN_SOURCES: tuple[str, ...] = tuple(n for n, s in SPECS.items() if s.split_role == "seen")
+UNSEEN_SOURCES: tuple[str, ...] = tuple(n for n, s in SPECS.items() if s.split_role == "unseen")
 
 #: Mean step at 4 Hz per source, metres (visualnav-transformer's ``metric_waypoint_spacing``).
 #: Stored with every trajectory as ``step_scale_m`` so normalised units can be turned back into metres.
-MEAN_STEP_M: dict[str, float] = {
-    "go_stanford": 0.12,
-    "recon": 0.25,
-    "scand": 0.38,
-    "huron": 0.255,
-    "tartan_drive": 0.72,
-}
+MEAN_STEP_M: dict[str, float] = {n: s.mean_step_m for n, s in SPECS.items()}
 
 #: The three instruction styles of the LCVN paper.
 STYLES: tuple[str, ...] = ("concise", "intricate", "landmark")

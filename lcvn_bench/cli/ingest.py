@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.sources.specs import SPECS  # plain data, no heavy imports
+
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
@@ -20,7 +22,7 @@ def register(app: typer.Typer) -> None:
             [],
             "--source",
             "-s",
-            help="Only this source (repeatable): go_stanford, recon, scand, huron, tartan_drive.",
+            help=f"Only this source (repeatable): {', '.join(SPECS)}.",
         ),
         workers: int = typer.Option(
             1, "--workers", "-j", help="Recordings processed in parallel (process pool)."

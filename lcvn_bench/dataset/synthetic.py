@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from lcvn_bench.records import MEAN_STEP_M, STYLES, Trajectory
+from lcvn_bench.records import MEAN_STEP_M, SOURCES, STYLES, Trajectory
 from lcvn_bench.tables import INSTRUCTIONS, SEGMENTS, trajectories_to_table, write_table
 
 
@@ -63,11 +63,7 @@ def write_synthetic_build(
     """
     root = Path(root)
     if recordings is None:
-        recordings = [
-            (src, f"{src}/rec{k}", 1 + k % 2)
-            for src in ("go_stanford", "recon", "scand", "huron", "tartan_drive")
-            for k in range(4)
-        ]
+        recordings = [(src, f"{src}/rec{k}", 1 + k % 2) for src in SOURCES for k in range(4)]
     segs: list[dict[str, object]] = []
     ins: list[dict[str, object]] = []
     seed = 0

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from importlib import import_module
 from pathlib import Path
 
 from lcvn_bench.errors import SourceError, UsageError
-from lcvn_bench.sources import go_stanford, huron, recon, scand, tartan_drive
 from lcvn_bench.sources._bagsource import BagSourceReader
 from lcvn_bench.sources.bagread import BAG_SUFFIXES, is_ros2_dir, norm_topic
 from lcvn_bench.sources.base import SourceReader
@@ -23,19 +23,19 @@ from lcvn_bench.sources.specs import SPECS, TRAJ_PICKLE
 #: Start of ``match_layout``'s reason for a bag no reader can open (the reader's error follows).
 UNREADABLE = "unreadable: "
 
+#: Source name -> reader: the ``READER`` of module ``lcvn_bench.sources.<name>``, for every SPECS entry.
 READERS: dict[str, SourceReader] = {
-    "go_stanford": go_stanford.READER,
-    "recon": recon.READER,
-    "scand": scand.READER,
-    "huron": huron.READER,
-    "tartan_drive": tartan_drive.READER,
+    name: import_module(f"lcvn_bench.sources.{name}").READER for name in SPECS
 }
 
 #: Files that sit beside recordings (notes, manifests, ground truth) and are never recordings.
 _SIDE_FILES = (".json", ".yaml", ".yml", ".txt", ".md", ".csv", ".png", ".jpg", ".pkl")
 _TARTAN_DIR = re.compile(r"^\d{8}_heightmaps_\d+$")
 _HURON_STEM = re.compile(r"^\d{8}$")
-_BAG_PRESETS = {"scand": scand.PRESET, "huron": huron.PRESET, "tartan_drive": tartan_drive.PRESET}
+#: The bag sources' presets (their topics decide a bag that no folder layout names).
+_BAG_PRESETS: dict[str, BagPreset] = {
+    name: r.preset for name, r in READERS.items() if isinstance(r, BagSourceReader)
+}
 
 
 def get_reader(name: str, custom: BagPreset | None = None) -> SourceReader:

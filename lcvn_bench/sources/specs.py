@@ -1,4 +1,9 @@
-"""What each of the five raw sources looks like: the facts every reader, writer and ``inspect`` share.
+"""What each raw source looks like: the one table of source facts every list is derived from.
+
+``records.SOURCES`` / ``SEEN_SOURCES`` / ``UNSEEN_SOURCES`` / ``MEAN_STEP_M``, the reader registry
+(``sources.registry.READERS``: the ``READER`` of module ``lcvn_bench.sources.<name>``), the ingest
+``--source`` choices and ``inspect``'s checks all come from ``SPECS``. Adding a source is one entry
+here and one reader module. This module imports nothing of the package (``records`` imports it).
 
 Facts come from the public reference processing (visualnav-transformer) and the datasets' own docs;
 see docs/sources.md. Topic lists are in priority order: the first topic with messages wins.
@@ -8,8 +13,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-from lcvn_bench.records import MEAN_STEP_M
 
 IMAGE_COMPRESSED = "sensor_msgs/msg/CompressedImage"
 IMAGE_RAW = "sensor_msgs/msg/Image"
@@ -27,7 +30,7 @@ class SourceSpec:
     pose_topics: tuple[str, ...] = ()  # bags: candidates, priority order
     pose_type: str = ODOMETRY
     yaw_offset_rad: float = 0.0  # added to the odometry yaw to get the driving direction
-    mean_step_m: float = 0.0  # metric_waypoint_spacing
+    mean_step_m: float = 0.0  # metres per step at 4 Hz (visualnav-transformer metric_waypoint_spacing)
     native_rate_hz: float | None = None  # rows per second where the format has no timestamps
     split_role: str = "seen"  # "seen" (train/val_seen/test) or "unseen" (val_unseen/test)
 
@@ -38,7 +41,7 @@ SPECS: dict[str, SourceSpec] = {
         title="GO Stanford",
         container="folders",
         layout="<traj>/<i>.jpg + <traj>/traj_data.pkl (already processed, ~4 Hz, no timestamps)",
-        mean_step_m=MEAN_STEP_M["go_stanford"],
+        mean_step_m=0.12,
         native_rate_hz=4.0,
     ),
     "recon": SourceSpec(
@@ -46,7 +49,7 @@ SPECS: dict[str, SourceSpec] = {
         title="ReCon",
         container="hdf5",
         layout="recon_release/jackal_<date>_<s>_r<k>.hdf5 (one trajectory per file, ~4 Hz rows)",
-        mean_step_m=MEAN_STEP_M["recon"],
+        mean_step_m=0.25,
         native_rate_hz=4.0,
     ),
     "scand": SourceSpec(
@@ -57,7 +60,7 @@ SPECS: dict[str, SourceSpec] = {
         image_topics=("/image_raw/compressed", "/camera/rgb/image_raw/compressed"),
         image_type=IMAGE_COMPRESSED,
         pose_topics=("/odom", "/jackal_velocity_controller/odom"),
-        mean_step_m=MEAN_STEP_M["scand"],
+        mean_step_m=0.38,
     ),
     "huron": SourceSpec(
         name="huron",
@@ -67,7 +70,7 @@ SPECS: dict[str, SourceSpec] = {
         image_topics=("/fisheye_image/compressed",),
         image_type=IMAGE_COMPRESSED,
         pose_topics=("/odometry",),
-        mean_step_m=MEAN_STEP_M["huron"],
+        mean_step_m=0.255,
     ),
     "tartan_drive": SourceSpec(
         name="tartan_drive",
@@ -78,7 +81,7 @@ SPECS: dict[str, SourceSpec] = {
         image_type=IMAGE_RAW,
         pose_topics=("/odometry/filtered_odom",),
         yaw_offset_rad=math.pi / 2,
-        mean_step_m=MEAN_STEP_M["tartan_drive"],
+        mean_step_m=0.72,
         split_role="unseen",
     ),
 }
