@@ -1,17 +1,23 @@
-"""Ingest throughput and memory: this ingester vs. a reference-style baseline, on one SCAND Spot bag.
+"""Ingest speed and memory against the reference processing, whole process and per stage, in one run.
 
-Writes (with the project's writers) demo SCAND Spot bags with 1280x720 JPEG frames at 15 Hz and 50 Hz
-odometry, of two lengths, then runs each method in its own subprocess (so peak RSS is the method's
-own) and prints sampled frames per second and peak memory, and checks both methods sample identical
-poses.
+Writes (with the project's writers) SCAND Spot bags with 1280x720 JPEG frames at 15 Hz and 50 Hz
+odometry, of the given lengths, one per folder, then for each bag runs, each in a fresh process:
 
-Baseline = what the reference pipeline does: deserialise every message of the image and odometry
-topics, keep the sampled messages in lists, then decode each sampled JPEG at full size with PIL,
-centre-crop to 4:3 and resize to 160x120 with PIL (and JPEG-encode it for the store). It uses the
-same fixed 4 Hz grid as the ingester so the poses can be compared one for one.
+- ``reference``: ``benchmarks/reference_visualnav.py`` — visualnav-transformer's ``process_bags.py``
+  step by step (``get_images_and_odom``: every message of both topics deserialised, its sampling
+  rule, full-size PIL decode + torchvision centre crop + PIL resize; ``filter_backwards``; pickle
+  + ``PIL.Image.save`` per frame; its torch/torchvision import), see that file's docstring.
+- ``lcvn-bench ingest`` (default config) and ``lcvn-bench ingest`` in reference mode
+  (``sampling = "reference"``, ``keep_last_frame = false``, ``min_steps = 0``, ``stamps = "record"``),
+  the console command end to end (start-up, imports, scan, read, filter, Parquet write, report).
+
+Whole-process wall time and peak RSS (``os.wait4``'s ``ru_maxrss`` of that child) are the best of
+``--repeat`` runs. Then one in-process run per method splits the time into stages. Reference mode
+must give the reference's trajectories exactly (same count, identical positions and yaws); frames
+are compared after decoding (different resize filters and JPEG quality, so close, not equal).
 
     .venv/bin/python benchmarks/bench_ingest.py                  # 1 and 3 minute bags
-    .venv/bin/python benchmarks/bench_ingest.py --minutes 0.5 1  # quicker
+    .venv/bin/python benchmarks/bench_ingest.py --minutes 1 --repeat 2
 """
 
 from __future__ import annotations
@@ -19,16 +25,20 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import os
+import pickle
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
-IMAGE_TOPIC = "/image_raw/compressed"
-ODOM_TOPIC = "/odom"
+HERE = Path(__file__).resolve().parent
+REFERENCE = HERE / "reference_visualnav.py"
+REFERENCE_MODE = (
+    '[ingest]\nsampling = "reference"\nkeep_last_frame = false\nmin_steps = 0\nstamps = "record"\n'
+)
 
 
 def write_bag(path: Path, minutes: float) -> None:
@@ -39,129 +49,127 @@ def write_bag(path: Path, minutes: float) -> None:
     write_scand_bag(path, rec.log, robot="spot")
 
 
-def run_ingester(bag: Path) -> dict:
-    import rosbags.highlevel  # noqa: F401  (imported before timing, as in the baseline)
+def _lcvn_bench() -> str:
+    exe = Path(sys.executable).with_name("lcvn-bench")
+    return str(exe) if exe.exists() else "lcvn-bench"
 
-    from lcvn_bench.sources.registry import get_reader
-    from lcvn_bench.streams.config import IngestConfig
-    from lcvn_bench.streams.frames import single_threaded
 
+def _timed(cmd: list[str]) -> tuple[float, float, str]:
+    """(wall seconds, peak RSS MiB, stderr) of one child process."""
     t0 = time.perf_counter()
-    with single_threaded():  # as ingest_recording runs it (one recording per worker process)
-        samples = get_reader("scand").read(bag, IngestConfig())
-    dt = time.perf_counter() - t0
-    ok = [i for i, r in enumerate(samples.frame_reasons) if not r]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    err = proc.stderr.read()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - t0
+    if proc.returncode not in (0,):
+        raise SystemExit(f"{' '.join(cmd)} exited {proc.returncode}: {err[-2000:]}")
+    return wall, usage.ru_maxrss / 1024, err
+
+
+def _commands(bag_dir: Path, out: Path, cfg: Path) -> dict[str, list[str]]:
     return {
-        "seconds": dt,
-        "frames": len(ok),
-        "t_ns": samples.t_ns[ok].tolist(),
-        "xy": samples.xy_m[ok].tolist(),
-        "yaw": samples.yaw_rad[ok].tolist(),
+        "reference": [
+            sys.executable,
+            str(REFERENCE),
+            "-d",
+            "scand",
+            "-i",
+            str(bag_dir),
+            "-o",
+            str(out),
+            "--stages",
+        ],
+        "lcvn ingest": [_lcvn_bench(), "ingest", str(bag_dir), "--out", str(out), "--workers", "1"],
+        "lcvn ingest (reference mode)": [
+            _lcvn_bench(),
+            "ingest",
+            str(bag_dir),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--config",
+            str(cfg),
+        ],
     }
 
 
-def run_baseline(bag: Path) -> dict:
-    from PIL import Image
-    from rosbags.highlevel import AnyReader
-
-    from lcvn_bench.geometry import yaw_from_quaternion
-
+def _stages_ours(bag: str, reference_mode: bool) -> None:
+    """In-process stage split of one ``ingest_tree`` run (start-up counted by the parent)."""
     t0 = time.perf_counter()
-    period = 250_000_000
-    synced_img: list = []
-    synced_odom: list = []
-    times: list[int] = []
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic in (IMAGE_TOPIC, ODOM_TOPIC)]
-        start = reader.start_time
-        k = 0
-        cur_img = cur_odom = None
-        for conn, t, raw in reader.messages(connections=conns):
-            while start + k * period < t:  # grid time passed: take the latest messages
-                if cur_img is not None and cur_odom is not None:
-                    synced_img.append(cur_img)
-                    synced_odom.append(cur_odom)
-                    times.append(start + k * period)
-                k += 1
-            msg = reader.deserialize(raw, conn.msgtype)  # every message of both topics
-            if conn.topic == IMAGE_TOPIC:
-                cur_img = msg
-            else:
-                cur_odom = msg
-        if cur_img is not None and cur_odom is not None and start + k * period <= t:
-            synced_img.append(cur_img)
-            synced_odom.append(cur_odom)
-            times.append(start + k * period)
-    frames = []
-    for msg in synced_img:
-        img = Image.open(io.BytesIO(msg.data.tobytes())).convert("RGB")  # full-size decode
-        w, h = img.size
-        cw = round(h * 4 / 3) if w * 3 > h * 4 else w
-        ch = h if w * 3 > h * 4 else round(w * 3 / 4)
-        x0, y0 = (w - cw) // 2, (h - ch) // 2
-        img = img.crop((x0, y0, x0 + cw, y0 + ch)).resize((160, 120))
-        out = io.BytesIO()
-        img.save(out, format="JPEG", quality=90)
-        frames.append(out.getvalue())
-    xy = [(m.pose.pose.position.x, m.pose.pose.position.y) for m in synced_odom]
-    q = np.array(
-        [
-            [
-                m.pose.pose.orientation.x,
-                m.pose.pose.orientation.y,
-                m.pose.pose.orientation.z,
-                m.pose.pose.orientation.w,
-            ]
-            for m in synced_odom
-        ]
+    from lcvn_bench.ingest.pipeline import build_trajectories
+    from lcvn_bench.sources.registry import get_reader
+    from lcvn_bench.streams.config import IngestConfig
+    from lcvn_bench.streams.frames import single_threaded
+    from lcvn_bench.tables import trajectories_to_table, write_table
+
+    cfg = (
+        IngestConfig(sampling="reference", keep_last_frame=False, min_steps=0, stamps="record")
+        if reference_mode
+        else IngestConfig()
     )
-    yaw = yaw_from_quaternion(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
-    dt = time.perf_counter() - t0
-    return {"seconds": dt, "frames": len(frames), "t_ns": times, "xy": xy, "yaw": yaw.tolist()}
-
-
-def _rss_mib(field: str = "VmRSS") -> float:
-    """Resident memory of this process (VmRSS) or its peak (VmHWM), MiB.
-
-    VmHWM belongs to the process image and starts afresh at exec, unlike getrusage's ru_maxrss,
-    which Linux carries over from the parent through fork + exec (and so would report the parent's
-    size whenever that is larger)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(f"{field}:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _child(method: str, bag: str) -> None:
-    import cv2  # noqa: F401  (both methods start with the same libraries loaded)
-    import PIL.Image  # noqa: F401
-    import rosbags.highlevel  # noqa: F401
-
-    import lcvn_bench.sources.registry  # noqa: F401
-
-    fn = run_ingester if method == "ingester" else run_baseline
-    start_rss = _rss_mib()
-    out = fn(Path(bag))
-    out["peak_rss_mib"] = _rss_mib("VmHWM")
-    out["growth_mib"] = out["peak_rss_mib"] - start_rss
-    print(json.dumps(out))
-
-
-def _measure(method: str, bag: Path, repeat: int) -> dict:
-    """Best of ``repeat`` runs (each in a fresh process): the machine may be shared."""
-    best: dict | None = None
-    for _ in range(repeat):
-        proc = subprocess.run(
-            [sys.executable, __file__, "--child", method, str(bag)],
-            capture_output=True,
-            text=True,
-            check=True,
+    t1 = time.perf_counter()
+    reader = get_reader("scand")
+    with single_threaded():
+        samples = reader.read(Path(bag), cfg)
+    t2 = time.perf_counter()
+    trajs, _ = build_trajectories(samples, reader, cfg, recording_id="b", id_base=reader.id_base(Path(bag)))
+    t3 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as d:
+        write_table(trajectories_to_table(trajs), Path(d) / "x.parquet", "trajectories", {})
+    t4 = time.perf_counter()
+    print(
+        json.dumps(
+            {
+                "imports": t1 - t0,
+                "read+sample+decode+encode": t2 - t1,
+                "filter+build": t3 - t2,
+                "parquet write": t4 - t3,
+            }
         )
-        got = json.loads(proc.stdout.strip().splitlines()[-1])
-        if best is None or got["seconds"] < best["seconds"]:
-            best = got
-    assert best is not None
-    return best
+    )
+
+
+def _compare(ref_out: Path, store: Path) -> dict[str, object]:
+    """Reference trajectories vs reference-mode store: counts, poses, decoded frames."""
+    import numpy as np
+    from PIL import Image
+
+    from lcvn_bench.tables import read_table, table_to_trajectories
+
+    ours = {t.traj_id: t for t in table_to_trajectories(read_table(store, "trajectories"))}
+    ref = sorted(p for p in ref_out.iterdir() if p.is_dir())
+    same_ids = {p.name for p in ref} == set(ours)
+    pose_equal = same_ids
+    diffs = []
+    frames = 0
+    for p in ref:
+        t = ours.get(p.name)
+        if t is None:
+            continue
+        with open(p / "traj_data.pkl", "rb") as f:
+            data = pickle.load(f)
+        n = len(data["yaw"])
+        pose_equal &= n == len(t)
+        if n != len(t):
+            continue
+        pose_equal &= bool(np.array_equal(data["position"], t.xy_m))
+        pose_equal &= bool(np.allclose(np.angle(np.exp(1j * (data["yaw"] - t.yaw_rad))), 0, atol=1e-12))
+        for j in range(n):
+            a = np.asarray(Image.open(p / f"{j}.jpg").convert("RGB"), dtype=np.int16)
+            b = np.asarray(Image.open(io.BytesIO(t.frames_jpeg[j])).convert("RGB"), dtype=np.int16)
+            diffs.append(float(np.abs(a - b).mean()))
+            frames += 1
+    return {
+        "trajectories": len(ref),
+        "frames": frames,
+        "same_ids": same_ids,
+        "identical_poses": pose_equal,
+        "frame_mean_abs_diff": round(float(np.mean(diffs)), 2) if diffs else None,
+        "frame_max_mean_abs_diff": round(float(np.max(diffs)), 2) if diffs else None,
+    }
 
 
 def main() -> None:
@@ -173,56 +181,69 @@ def main() -> None:
         default=Path(tempfile.gettempdir()) / "lcvn_bench_ingest",
         help="where the bags are written (kept, so a second run skips writing them)",
     )
-    ap.add_argument("--repeat", type=int, default=3, help="runs per method; the fastest is reported")
-    ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.child:
-        _child(*args.child)
-        return
-    rows = []
-    for minutes in args.minutes:
-        bag = args.work / "random_mdps" / f"bench_spot_{minutes:g}min.bag"
-        if not bag.exists():
-            bag.parent.mkdir(parents=True, exist_ok=True)
-            t0 = time.perf_counter()
-            write_bag(bag, minutes)
-            print(
-                f"wrote {bag} ({bag.stat().st_size / 2**20:.0f} MiB) in {time.perf_counter() - t0:.0f} s",
-                file=sys.stderr,
-            )
-        res = {m: _measure(m, bag, args.repeat) for m in ("baseline", "ingester")}
-        a, b = res["baseline"], res["ingester"]
-        same = (
-            a["t_ns"] == b["t_ns"]
-            and np.array_equal(a["xy"], b["xy"])
-            and np.allclose(a["yaw"], b["yaw"], atol=0)
-        )
-        if not same:
-            raise SystemExit(f"poses differ between baseline and ingester on {bag}")
-        for m in ("baseline", "ingester"):
-            r = res[m]
-            rows.append(
-                (
-                    minutes,
-                    bag.stat().st_size / 2**20,
-                    m,
-                    r["frames"],
-                    r["seconds"],
-                    r["frames"] / r["seconds"],
-                    r["peak_rss_mib"],
-                    r["growth_mib"],
-                )
-            )
-    print(
-        f"{'bag':>8} {'MiB':>6} {'method':<9} {'frames':>6} {'seconds':>8} {'frames/s':>9} "
-        f"{'peak RSS MiB':>13} {'RSS growth MiB':>15}"
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="whole-process runs per method; the fastest is kept"
     )
-    for mins, mib, m, n, s, fps, rss, growth in rows:
-        print(f"{mins:>6g}min {mib:>6.0f} {m:<9} {n:>6} {s:>8.2f} {fps:>9.1f} {rss:>13.0f} {growth:>15.0f}")
-    for mins in args.minutes:
-        base = next(r for r in rows if r[0] == mins and r[2] == "baseline")
-        mine = next(r for r in rows if r[0] == mins and r[2] == "ingester")
-        print(f"{mins:g} min: ingester {mine[5] / base[5]:.1f}x baseline frames/s; identical poses: yes")
+    ap.add_argument("--stages-ours", nargs=2, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.stages_ours:
+        _stages_ours(args.stages_ours[0], args.stages_ours[1] == "1")
+        return
+    print(f"load average at start: {Path('/proc/loadavg').read_text().strip()}")
+    cfg = args.work / "reference_mode.toml"
+    args.work.mkdir(parents=True, exist_ok=True)
+    cfg.write_text(REFERENCE_MODE)
+    rows, stage_rows, checks = [], [], []
+    for minutes in args.minutes:
+        bag_dir = args.work / f"{minutes:g}min" / "random_mdps"
+        bag = bag_dir / "bench_spot.bag"
+        if not bag.exists():
+            bag_dir.mkdir(parents=True, exist_ok=True)
+            write_bag(bag, minutes)
+        mib = bag.stat().st_size / 2**20
+        outs = {}
+        for name, _ in _commands(bag_dir, Path("x"), cfg).items():
+            best = None
+            for _ in range(args.repeat):
+                out = args.work / "out" / f"{minutes:g}-{name.replace(' ', '_')}"
+                shutil.rmtree(out, ignore_errors=True)
+                wall, rss, err = _timed(_commands(bag_dir, out, cfg)[name])
+                if best is None or wall < best[0]:
+                    best = (wall, rss, err)
+            assert best is not None
+            outs[name] = out
+            rows.append((minutes, mib, name, best[0], best[1]))
+            if name == "reference":
+                st = json.loads(best[2].strip().splitlines()[-1])
+                st["start-up + imports"] = best[0] - sum(st.values())
+                stage_rows.append((minutes, name, st))
+        for mode, label in ((False, "lcvn ingest"), (True, "lcvn ingest (reference mode)")):
+            proc = subprocess.run(
+                [sys.executable, __file__, "--stages-ours", str(bag), "1" if mode else "0"],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            st = json.loads(proc.stdout.strip().splitlines()[-1])
+            whole = next(r[3] for r in rows if r[0] == minutes and r[2] == label)
+            st["start-up + scan + report (rest)"] = whole - sum(st.values())
+            stage_rows.append((minutes, label, st))
+        checks.append((minutes, _compare(outs["reference"], outs["lcvn ingest (reference mode)"])))
+
+    print(f"\n{'bag':>7} {'MiB':>5}  {'method':<30} {'wall s':>7} {'peak RSS MiB':>13} {'vs reference':>13}")
+    for minutes, mib, name, wall, rss in rows:
+        ref = next(r[3] for r in rows if r[0] == minutes and r[2] == "reference")
+        print(f"{minutes:>5g}min {mib:>5.0f}  {name:<30} {wall:>7.2f} {rss:>13.0f} {ref / wall:>12.2f}x")
+    print("\nstages (one in-process run each; seconds)")
+    for minutes, name, st in stage_rows:
+        parts = ", ".join(f"{k} {v:.2f}" for k, v in st.items())
+        print(f"  {minutes:g} min  {name}: {parts}")
+    print("\nreference mode vs reference output")
+    for minutes, c in checks:
+        print(f"  {minutes:g} min: {json.dumps(c)}")
+        if not (c["same_ids"] and c["identical_poses"]):
+            raise SystemExit("reference mode does not reproduce the reference's trajectories")
+    print(f"\nload average at end: {Path('/proc/loadavg').read_text().strip()}")
 
 
 if __name__ == "__main__":

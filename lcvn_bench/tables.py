@@ -154,6 +154,10 @@ def provenance(stage: str, config: Any = None, inputs: dict[str, str] | None = N
     }
 
 
+#: Columns of already-compressed bytes (JPEG frames), written without a Parquet codec.
+_INCOMPRESSIBLE = frozenset({"frames_jpeg"})
+
+
 def _umask_mode() -> int:
     """The mode a plain ``open()`` would give a new file (mkstemp always makes 0600)."""
     mask = os.umask(0)
@@ -182,7 +186,9 @@ def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, An
     """Validate ``table`` against the ``kind`` schema and write it atomically with its metadata."""
     schema, version = SCHEMAS[kind]
     try:
-        table = table.select(schema.names).cast(schema)
+        table = table.select(schema.names)
+        if not table.schema.equals(schema):  # the first cast of a process costs ~0.15 s: only if needed
+            table = table.cast(schema)
     except (KeyError, pa.ArrowInvalid, pa.ArrowTypeError) as exc:
         raise StoreError(f"table for {kind} does not match schema v{version}: {exc}") from exc
     info = {"kind": kind, "schema_version": version, **(meta or {})}
@@ -194,7 +200,9 @@ def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, An
     os.close(fd)
     try:
         # Small row groups: a row is a whole trajectory with its frames.
-        pq.write_table(table, tmp, row_group_size=16, compression="zstd")
+        # JPEG frames do not compress: storing them as they are saves the zstd pass (~0.1 s a part)
+        codecs = {n: "none" if n in _INCOMPRESSIBLE else "zstd" for n in table.column_names}
+        pq.write_table(table, tmp, row_group_size=16, compression=codecs)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -244,8 +252,77 @@ def read_table(path: str | Path, kind: str, columns: list[str] | None = None) ->
     return pa.concat_tables(parts)
 
 
+def _offsets(lengths: list[int]) -> Any:
+    off = np.zeros(len(lengths) + 1, dtype=np.int32)
+    if lengths:
+        np.cumsum(lengths, out=off[1:])
+    return pa.py_buffer(off)
+
+
+def _binary(values: list[bytes], typ: pa.DataType) -> pa.Array:
+    return pa.Array.from_buffers(
+        typ, len(values), [None, _offsets([len(v) for v in values]), pa.py_buffer(b"".join(values))]
+    )
+
+
+def _numbers(values: Any, typ: pa.DataType) -> pa.Array:
+    arr = np.ascontiguousarray(values, dtype=typ.to_pandas_dtype())
+    return pa.Array.from_buffers(typ, len(arr), [None, pa.py_buffer(arr)])
+
+
+def _lists(lengths: list[int], child: pa.Array, typ: pa.DataType) -> pa.Array:
+    return pa.Array.from_buffers(typ, len(lengths), [None, _offsets(lengths)], children=[child])
+
+
 def trajectories_to_table(trajs: list[Trajectory]) -> pa.Table:
-    """Rows of the ``trajectories`` schema, in the given order."""
+    """Rows of the ``trajectories`` schema, in the given order.
+
+    Columns are assembled from buffers (``Array.from_buffers``) rather than converted from Python
+    lists: pyarrow's list conversion imports pandas (~0.3-0.5 s per ingest worker) and is slower.
+    """
+    frames = [bytes(f) for t in trajs for f in t.frames_jpeg]
+    if sum(map(len, frames)) >= 2**31 - 1:  # beyond int32 offsets: let pyarrow choose the layout
+        return _trajectories_to_table_converted(trajs)
+    n = [len(t.t_ns) for t in trajs]
+    s = TRAJECTORIES
+
+    def strings(vals: list[str]) -> pa.Array:
+        return _binary([v.encode() for v in vals], pa.string())
+
+    def floats(get: Any) -> pa.Array:
+        flat = np.concatenate([get(t) for t in trajs]) if trajs else np.zeros(0)
+        return _lists(n, _numbers(flat, pa.float64()), s.field("x_m").type)
+
+    extra = [sorted(t.extra.items()) for t in trajs]
+    entries = pa.StructArray.from_arrays(
+        [strings([k for e in extra for k, _ in e]), strings([v for e in extra for _, v in e])],
+        fields=[s.field("extra").type.key_field, s.field("extra").type.item_field],
+    )
+    t_ns = np.concatenate([t.t_ns for t in trajs]) if trajs else np.zeros(0, np.int64)
+    columns = [
+        strings([t.traj_id for t in trajs]),
+        strings([t.source for t in trajs]),
+        strings([t.recording_id for t in trajs]),
+        _numbers([t.segment_index for t in trajs], pa.int32()),
+        _lists(n, _numbers(t_ns, pa.int64()), s.field("t_ns").type),
+        floats(lambda t: t.xy_m[:, 0]),
+        floats(lambda t: t.xy_m[:, 1]),
+        floats(lambda t: t.yaw_rad),
+        _lists(
+            [len(t.frames_jpeg) for t in trajs], _binary(frames, pa.binary()), s.field("frames_jpeg").type
+        ),
+        _numbers([t.width for t in trajs], pa.int32()),
+        _numbers([t.height for t in trajs], pa.int32()),
+        _numbers([t.step_scale_m for t in trajs], pa.float64()),
+        _numbers([t.duplicate_frames for t in trajs], pa.int32()),
+        pa.Array.from_buffers(
+            s.field("extra").type, len(trajs), [None, _offsets([len(e) for e in extra])], children=[entries]
+        ),
+    ]
+    return pa.Table.from_arrays(columns, schema=s)
+
+
+def _trajectories_to_table_converted(trajs: list[Trajectory]) -> pa.Table:
     cols: dict[str, list[Any]] = {name: [] for name in TRAJECTORIES.names}
     for t in trajs:
         cols["traj_id"].append(t.traj_id)
