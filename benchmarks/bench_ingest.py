@@ -11,7 +11,7 @@ odometry, of the given lengths, one per folder, then for each bag runs, each in 
   (``sampling = "reference"``, ``keep_last_frame = false``, ``min_steps = 0``, ``stamps = "record"``),
   the console command end to end (start-up, imports, scan, read, filter, Parquet write, report).
 
-Whole-process wall time and peak RSS (``os.wait4``'s ``ru_maxrss`` of that child) are the best of
+Whole-process wall time and peak RSS (the child's VmHWM, printed at its exit) are the best of
 ``--repeat`` runs. Then one in-process run per method splits the time into stages. Reference mode
 must give the reference's trajectories exactly (same count, identical positions and yaws); frames
 are compared after decoding (different resize filters and JPEG quality, so close, not equal).
@@ -49,50 +49,51 @@ def write_bag(path: Path, minutes: float) -> None:
     write_scand_bag(path, rec.log, robot="spot")
 
 
-def _lcvn_bench() -> str:
-    exe = Path(sys.executable).with_name("lcvn-bench")
-    return str(exe) if exe.exists() else "lcvn-bench"
+#: Every measured command runs as ``python -c WRAP <lcvn|script> ARGS...``: it prints the process's
+#: peak RSS (VmHWM, which starts afresh at exec) at exit. getrusage's ru_maxrss is not used because
+#: Linux carries it over from the forking parent.
+WRAP = """
+import atexit, sys
+def _peak():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            sys.stderr.write("VMHWM_KB " + line.split()[1] + "\\n")
+atexit.register(_peak)
+what, sys.argv = sys.argv[1], sys.argv[1:]
+if what == "lcvn":
+    from lcvn_bench.cli.main import main
+    sys.exit(main())
+import runpy
+runpy.run_path(what, run_name="__main__")
+"""
 
 
-def _timed(cmd: list[str]) -> tuple[float, float, str]:
+def _timed(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, str]:
     """(wall seconds, peak RSS MiB, stderr) of one child process."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    err = proc.stderr.read()
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    proc = subprocess.run(
+        [sys.executable, "-c", WRAP, *cmd],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **(env or {})},
+    )
     wall = time.perf_counter() - t0
-    if proc.returncode not in (0,):
-        raise SystemExit(f"{' '.join(cmd)} exited {proc.returncode}: {err[-2000:]}")
-    return wall, usage.ru_maxrss / 1024, err
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} exited {proc.returncode}: {proc.stderr[-2000:]}")
+    lines = proc.stderr.strip().splitlines()
+    peak = next(int(ln.split()[1]) for ln in reversed(lines) if ln.startswith("VMHWM_KB "))
+    return wall, peak / 1024, "\n".join(ln for ln in lines if not ln.startswith("VMHWM_KB "))
 
 
-def _commands(bag_dir: Path, out: Path, cfg: Path) -> dict[str, list[str]]:
+def _commands(bag_dir: Path, out: Path, cfg: Path, before: Path | None) -> dict[str, list[str]]:
+    ingest = ["lcvn", "ingest", str(bag_dir), "--out", str(out), "--workers", "1"]
+    old = {"lcvn ingest (before)": ingest} if before is not None else {}
     return {
-        "reference": [
-            sys.executable,
-            str(REFERENCE),
-            "-d",
-            "scand",
-            "-i",
-            str(bag_dir),
-            "-o",
-            str(out),
-            "--stages",
-        ],
-        "lcvn ingest": [_lcvn_bench(), "ingest", str(bag_dir), "--out", str(out), "--workers", "1"],
-        "lcvn ingest (reference mode)": [
-            _lcvn_bench(),
-            "ingest",
-            str(bag_dir),
-            "--out",
-            str(out),
-            "--workers",
-            "1",
-            "--config",
-            str(cfg),
-        ],
+        "reference": [str(REFERENCE), "-d", "scand", "-i", str(bag_dir), "-o", str(out), "--stages"],
+        **old,
+        "lcvn ingest": ingest,
+        "lcvn ingest (reference mode)": [*ingest, "--config", str(cfg)],
     }
 
 
@@ -184,6 +185,11 @@ def main() -> None:
     ap.add_argument(
         "--repeat", type=int, default=3, help="whole-process runs per method; the fastest is kept"
     )
+    ap.add_argument(
+        "--before",
+        type=Path,
+        help="a checkout of an earlier version (its lcvn_bench/ on PYTHONPATH) to time beside this one",
+    )
     ap.add_argument("--stages-ours", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.stages_ours:
@@ -202,12 +208,13 @@ def main() -> None:
             write_bag(bag, minutes)
         mib = bag.stat().st_size / 2**20
         outs = {}
-        for name, _ in _commands(bag_dir, Path("x"), cfg).items():
+        for name in _commands(bag_dir, Path("x"), cfg, args.before):
             best = None
             for _ in range(args.repeat):
                 out = args.work / "out" / f"{minutes:g}-{name.replace(' ', '_')}"
                 shutil.rmtree(out, ignore_errors=True)
-                wall, rss, err = _timed(_commands(bag_dir, out, cfg)[name])
+                env = {"PYTHONPATH": str(args.before)} if "(before)" in name else None
+                wall, rss, err = _timed(_commands(bag_dir, out, cfg, args.before)[name], env)
                 if best is None or wall < best[0]:
                     best = (wall, rss, err)
             assert best is not None
