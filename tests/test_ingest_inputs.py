@@ -260,3 +260,33 @@ def test_store_files_respect_the_umask(tmp_path, mask, mode):
     assert len(files) >= 3
     for p in files:
         assert stat.S_IMODE(p.stat().st_mode) == mode, p
+
+
+# --- store tables built from buffers ------------------------------------------------------------
+
+
+def test_store_table_from_buffers_equals_pyarrows_conversion_and_needs_no_pandas():
+    import subprocess
+    import sys
+
+    code = """
+import sys, numpy as np
+from lcvn_bench.records import Trajectory
+from lcvn_bench import tables
+rng = np.random.default_rng(1)
+ts = [Trajectory(traj_id=f"t_{i}", source="scand", recording_id="r/x.bag", segment_index=i,
+                 t_ns=np.arange(n, dtype=np.int64) * 250, xy_m=rng.normal(size=(n, 2)),
+                 yaw_rad=rng.normal(size=n),
+                 frames_jpeg=[rng.bytes(int(rng.integers(0, 50))) for _ in range(n)],
+                 width=160, height=120, step_scale_m=0.38, duplicate_frames=i,
+                 extra=({"image_topic": "/cam", "é": "ü"} if i % 2 else {}))
+      for i, n in enumerate([5, 1, 0, 7])]
+fast = tables.trajectories_to_table(ts)
+assert "pandas" not in sys.modules
+fast.validate(full=True)
+assert fast.equals(tables._trajectories_to_table_converted(ts))
+assert tables.trajectories_to_table([]).num_rows == 0
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
