@@ -57,3 +57,22 @@ def test_readers_and_streams_never_import_the_ingest_pipeline():
     for f in (PKG / "streams").glob("*.py"):
         bad = {m for m in _imports(f) if m.startswith("lcvn_bench.sources")}
         assert not bad, f"{f.relative_to(PKG)} imports {bad}"
+
+
+def test_a_new_sources_folder_rule_lives_in_its_specs_entry(tmp_path, monkeypatch):
+    from lcvn_bench.sources.registry import match_layout
+    from lcvn_bench.sources.specs import SourceSpec
+
+    bag = tmp_path / "mybot_runs" / "a.bag"
+    bag.parent.mkdir()
+    bag.write_bytes(b"")
+    spec = SourceSpec(
+        name="mybot",
+        title="MyBot",
+        container="bag",
+        layout="mybot_runs/<stem>.bag",
+        parent_pattern="mybot_runs",
+        parent_hint="in mybot_runs/",
+    )
+    monkeypatch.setitem(SPECS, "mybot", spec)
+    assert match_layout(bag, check_topics=False) == ("mybot", "bag in mybot_runs/ (MyBot layout)")

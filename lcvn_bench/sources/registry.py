@@ -9,9 +9,11 @@ says why, for ``lcvn-bench inspect``.
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import import_module
 from pathlib import Path
+from typing import Any
 
 from lcvn_bench.errors import SourceError, UsageError
 from lcvn_bench.sources._bagsource import BagSourceReader
@@ -30,8 +32,6 @@ READERS: dict[str, SourceReader] = {
 
 #: Files that sit beside recordings (notes, manifests, ground truth) and are never recordings.
 _SIDE_FILES = (".json", ".yaml", ".yml", ".txt", ".md", ".csv", ".png", ".jpg", ".pkl")
-_TARTAN_DIR = re.compile(r"^\d{8}_heightmaps_\d+$")
-_HURON_STEM = re.compile(r"^\d{8}$")
 #: The bag sources' presets (their topics decide a bag that no folder layout names).
 _BAG_PRESETS: dict[str, BagPreset] = {
     name: r.preset for name, r in READERS.items() if isinstance(r, BagSourceReader)
@@ -123,17 +123,18 @@ def match_layout(
             )
         return None, "folder without <i>.jpg frames, a bag or metadata.yaml"
     if path.suffix in (".hdf5", ".h5"):
-        if parent == "recon_release" or path.name.startswith("jackal_"):
-            why = "in recon_release/" if parent == "recon_release" else "named jackal_*"
-            return "recon", f"HDF5 file {why} (ReCon layout)"
-        return None, "HDF5 file outside recon_release/ and not named jackal_*.hdf5"
+        hdf5 = [(n, sp) for n, sp in SPECS.items() if sp.container == "hdf5"]
+        for name, why in _by_name(path, parent, hdf5, stems=True):
+            return name, f"HDF5 file {why}"
+        return None, "HDF5 file that no source's layout names (" + "; ".join(
+            f"{sp.title}: {' or '.join(h for h in (sp.parent_hint, sp.stem_hint) if h)}" for _, sp in hdf5
+        ) + ")"
     if path.suffix in BAG_SUFFIXES or is_ros2_dir(path):
-        if parent == "random_mdps":
-            return "scand", "bag in random_mdps/ (SCAND layout)"
-        if _TARTAN_DIR.match(parent):
-            return "tartan_drive", f"bag in {parent}/ (<date>_heightmaps_<n>, TartanDrive layout)"
-        if _HURON_STEM.match(_bag_stem(path)) and custom is None:
-            return "huron", f"bag named {_bag_stem(path)} (8 digits) in a session folder (HuRoN layout)"
+        bags = [(n, sp) for n, sp in SPECS.items() if sp.container == "bag"]
+        # folder names first, then file names: a stem rule (HuRoN's 8 digits) is weak evidence, so a
+        # configured robot's bags are left to their topics
+        for name, why in _by_name(path, parent, bags, stems=custom is None):
+            return name, f"bag {why}"
         if not check_topics:
             return None, "bag whose folder and name match no source layout"
         topics = _topics_of(path)
@@ -141,9 +142,24 @@ def match_layout(
             return None, f"{UNREADABLE}{topics}"
         name, why = _source_by_topics(topics, custom)
         return name, f"bag whose folder and name match no layout; {why}"
-    if parent == "recon_release" and path.suffix.lower() not in _SIDE_FILES:
-        return "recon", "file in recon_release/ (ReCon layout; it is not HDF5 and will be reported)"
+    for name, sp in SPECS.items():
+        named = sp.container == "hdf5" and sp.parent_pattern and re.fullmatch(sp.parent_pattern, parent)
+        if named and path.suffix.lower() not in _SIDE_FILES:
+            return name, f"file {sp.parent_hint} ({sp.title} layout; it is not HDF5 and will be reported)"
     return None, f"'{path.suffix or path.name}' is not a bag, HDF5 file or frame folder"
+
+
+def _by_name(
+    path: Path, parent: str, specs: list[tuple[str, Any]], *, stems: bool
+) -> Iterator[tuple[str, str]]:
+    """(source, why) for each source whose parent-folder or stem pattern names ``path``."""
+    for name, sp in specs:
+        if sp.parent_pattern and re.fullmatch(sp.parent_pattern, parent):
+            yield name, f"{sp.parent_hint} ({sp.title} layout)"
+    if stems:
+        for name, sp in specs:
+            if sp.stem_pattern and re.fullmatch(sp.stem_pattern, _bag_stem(path)):
+                yield name, f"{sp.stem_hint} ({sp.title} layout)"
 
 
 def detect_sources(raw_root: Path, custom: BagPreset | None = None) -> dict[str, list[Path]]:

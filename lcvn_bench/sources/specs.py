@@ -33,6 +33,12 @@ class SourceSpec:
     mean_step_m: float = 0.0  # metres per step at 4 Hz (visualnav-transformer metric_waypoint_spacing)
     native_rate_hz: float | None = None  # rows per second where the format has no timestamps
     split_role: str = "seen"  # "seen" (train/val_seen/test) or "unseen" (val_unseen/test)
+    # How a recording of this source is recognised by name (regexes, fullmatch), for bag and HDF5
+    # containers: its parent folder's name, or its own stem; ``*_hint`` is what the reason says.
+    parent_pattern: str = ""
+    parent_hint: str = ""
+    stem_pattern: str = ""
+    stem_hint: str = ""
 
 
 SPECS: dict[str, SourceSpec] = {
@@ -51,6 +57,10 @@ SPECS: dict[str, SourceSpec] = {
         layout="recon_release/jackal_<date>_<s>_r<k>.hdf5 (one trajectory per file, ~4 Hz rows)",
         mean_step_m=0.25,
         native_rate_hz=4.0,
+        parent_pattern="recon_release",
+        parent_hint="in recon_release/",
+        stem_pattern=r"jackal_.*",
+        stem_hint="named jackal_*",
     ),
     "scand": SourceSpec(
         name="scand",
@@ -61,6 +71,8 @@ SPECS: dict[str, SourceSpec] = {
         image_type=IMAGE_COMPRESSED,
         pose_topics=("/odom", "/jackal_velocity_controller/odom"),
         mean_step_m=0.38,
+        parent_pattern="random_mdps",
+        parent_hint="in random_mdps/",
     ),
     "huron": SourceSpec(
         name="huron",
@@ -71,6 +83,8 @@ SPECS: dict[str, SourceSpec] = {
         image_type=IMAGE_COMPRESSED,
         pose_topics=("/odometry",),
         mean_step_m=0.255,
+        stem_pattern=r"\d{8}",
+        stem_hint="named with 8 digits, in a session folder",
     ),
     "tartan_drive": SourceSpec(
         name="tartan_drive",
@@ -83,6 +97,8 @@ SPECS: dict[str, SourceSpec] = {
         yaw_offset_rad=math.pi / 2,
         mean_step_m=0.72,
         split_role="unseen",
+        parent_pattern=r"\d{8}_heightmaps_\d+",
+        parent_hint="in a <date>_heightmaps_<n>/ folder",
     ),
 }
 
