@@ -140,8 +140,8 @@ def match_layout(
         topics = _topics_of(path)
         if isinstance(topics, SourceError):
             return None, f"{UNREADABLE}{topics}"
-        name, why = _source_by_topics(topics, custom)
-        return name, f"bag whose folder and name match no layout; {why}"
+        by_topics, why = _source_by_topics(topics, custom)
+        return by_topics, f"bag whose folder and name match no layout; {why}"
     for name, sp in SPECS.items():
         named = sp.container == "hdf5" and sp.parent_pattern and re.fullmatch(sp.parent_pattern, parent)
         if named and path.suffix.lower() not in _SIDE_FILES:
