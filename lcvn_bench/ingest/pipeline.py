@@ -30,6 +30,7 @@ from lcvn_bench.records import SOURCES, Trajectory
 from lcvn_bench.sources.base import Samples, SourceReader
 from lcvn_bench.sources.custom_bag import BagPreset
 from lcvn_bench.sources.registry import get_reader, scan_tree
+from lcvn_bench.sources.specs import SPECS
 from lcvn_bench.streams.config import IngestConfig
 from lcvn_bench.streams.frames import single_threaded
 from lcvn_bench.tables import provenance, read_meta, trajectories_to_table, write_table
@@ -298,8 +299,9 @@ def ingest_tree(
         first = f"; e.g. {scan.unmatched[0][0]}: {scan.unmatched[0][1]}" if scan.unmatched else ""
         raise UsageError(
             f"{raw_root}: no recordings of {', '.join(sources or known)} found{first}",
-            hint="expected layouts: random_mdps/*.bag, recon_release/*.hdf5, <session>/<8digits>.bag, "
-            "<date>_heightmaps_<n>/*.bag, <traj>/<i>.jpg + traj_data.pkl (see `lcvn-bench inspect`)",
+            hint="expected layouts: "
+            + "; ".join(f"{name}: {spec.layout}" for name, spec in SPECS.items())
+            + " (see `lcvn-bench inspect`)",
         )
     items: list[_Item] = []
     reports: list[RecordingReport | None] = []
