@@ -94,7 +94,7 @@ def test_folder_report_names_missing_image_and_pose_topics(tmp_path):
         assert by[name].status == "unmatched" and "topics in the bag:" in by[name].error
     assert "/odom [" in by["odom_only.bag"].error
     # with the robot's config, the same bags are that robot's and fail naming what is missing
-    from lcvn_bench.sources.custom_bag import load_custom_config
+    from lcvn_bench.sources.bag_config import load_custom_config
 
     (tmp_path / "c.toml").write_text(CONFIG)
     preset, cfg = load_custom_config(tmp_path / "c.toml")
@@ -156,7 +156,7 @@ def test_tf_without_child_frame_fails_at_config_load_before_any_work(tmp_path, c
 def test_child_frame_only_on_tf_static_names_the_frames(tmp_path):
     from lcvn_bench.ingest.pipeline import ingest_recording
     from lcvn_bench.rawformats.ros import tf_stream
-    from lcvn_bench.sources.custom_bag import preset_from_dict
+    from lcvn_bench.sources.bag_config import preset_from_dict
 
     log = make_log(duration_s=4)
     t = log.odom_t_ns[::5]

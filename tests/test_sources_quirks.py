@@ -22,7 +22,7 @@ from lcvn_bench.rawformats.ros import (
     write_bag,
 )
 from lcvn_bench.sources import bagread
-from lcvn_bench.sources.custom_bag import load_custom_config
+from lcvn_bench.sources.bag_config import load_custom_config
 from lcvn_bench.streams.config import IngestConfig
 
 

@@ -53,7 +53,7 @@ def register(app: typer.Typer) -> None:
 
         from lcvn_bench.executor import ExecutorConfig
         from lcvn_bench.ingest.pipeline import ingest_tree
-        from lcvn_bench.sources.custom_bag import load_custom_config
+        from lcvn_bench.sources.bag_config import load_custom_config
         from lcvn_bench.streams.config import IngestConfig, parse_size
 
         custom = None
