@@ -1,9 +1,9 @@
 """Bag recordings of any robot: one image topic, one pose topic, a heading offset, a mean step.
 
 The three bag sources (SCAND, HuRoN, TartanDrive) are presets of ``BagPreset``; a user's robot is
-one more preset loaded from a small TOML or JSON file (``sources.bag_config.load_custom_config``, format in
+one more preset loaded from a small TOML or JSON file (``sources.bag_config``, format in
 docs/ingestion.md). ``read_bag_samples`` does the work for all of them in one streaming pass:
-sample times on the fixed grid, latest-before image and pose, decode only sampled frames.
+sample times (grid or reference rule), latest-before image and pose, decode only sampled frames.
 """
 
 from __future__ import annotations
