@@ -12,9 +12,10 @@ odometry, of the given lengths, one per folder, then for each bag runs, each in 
   the console command end to end (start-up, imports, scan, read, filter, Parquet write, report).
 
 Whole-process wall time and peak RSS (the child's VmHWM, printed at its exit) are the best of
-``--repeat`` runs. Then one in-process run per method splits the time into stages. Reference mode
-must give the reference's trajectories exactly (same count, identical positions and yaws); frames
-are compared after decoding (different resize filters and JPEG quality, so close, not equal).
+``--repeat`` runs, taken round robin over the methods (a change of machine load hits all of them).
+Then one in-process run per method splits the time into stages. Reference mode must give the
+reference's trajectories exactly (same count, identical positions and yaws); frames are compared
+after decoding (different resize filters and JPEG quality, so close, not equal).
 
     .venv/bin/python benchmarks/bench_ingest.py                  # 1 and 3 minute bags
     .venv/bin/python benchmarks/bench_ingest.py --minutes 1 --repeat 2
@@ -207,22 +208,24 @@ def main() -> None:
             bag_dir.mkdir(parents=True, exist_ok=True)
             write_bag(bag, minutes)
         mib = bag.stat().st_size / 2**20
-        outs = {}
-        for name in _commands(bag_dir, Path("x"), cfg, args.before):
-            best = None
-            for _ in range(args.repeat):
+        outs: dict[str, Path] = {}
+        best: dict[str, tuple[float, float, str]] = {}
+        names = list(_commands(bag_dir, Path("x"), cfg, args.before))
+        for _ in range(args.repeat):  # round robin, so a change of machine load hits every method
+            for name in names:
                 out = args.work / "out" / f"{minutes:g}-{name.replace(' ', '_')}"
                 shutil.rmtree(out, ignore_errors=True)
                 env = {"PYTHONPATH": str(args.before)} if "(before)" in name else None
-                wall, rss, err = _timed(_commands(bag_dir, out, cfg, args.before)[name], env)
-                if best is None or wall < best[0]:
-                    best = (wall, rss, err)
-            assert best is not None
-            outs[name] = out
-            rows.append((minutes, mib, name, best[0], best[1]))
+                got = _timed(_commands(bag_dir, out, cfg, args.before)[name], env)
+                if name not in best or got[0] < best[name][0]:
+                    best[name] = got
+                outs[name] = out
+        for name in names:
+            wall, rss, err = best[name]
+            rows.append((minutes, mib, name, wall, rss))
             if name == "reference":
-                st = json.loads(best[2].strip().splitlines()[-1])
-                st["start-up + imports"] = best[0] - sum(st.values())
+                st = json.loads(err.strip().splitlines()[-1])
+                st["start-up + imports"] = wall - sum(st.values())
                 stage_rows.append((minutes, name, st))
         for mode, label in ((False, "lcvn ingest"), (True, "lcvn ingest (reference mode)")):
             proc = subprocess.run(
