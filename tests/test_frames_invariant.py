@@ -151,17 +151,20 @@ def test_raw_image_encodings(encoding, sw, sh):
     _colours_right(_decoded(out, 160, 120), grey=encoding == "mono8")
 
 
-def test_check_frames_refuses_a_mismatch_and_names_it():
+@pytest.mark.parametrize("decode", [False, True])
+def test_check_frames_refuses_a_mismatch_and_names_it(decode):
     good = process_compressed(_jpeg(_scene(320, 240)), FrameSpec())
-    check_frames([good, good], 160, 120, where="t")
+    check_frames([good, good], 160, 120, where="t", decode=decode)
     with pytest.raises(StoreError, match=r"frame 1 is 320x240 pixels, declared 160x120"):
-        check_frames([good, _jpeg(_scene(320, 240))], 160, 120, where="t")
+        check_frames([good, _jpeg(_scene(320, 240))], 160, 120, where="t", decode=decode)
     with pytest.raises(StoreError, match="colour mode L"):
-        check_frames([_jpeg(_scene(160, 120, grey=True))], 160, 120, where="t")
+        check_frames([_jpeg(_scene(160, 120, grey=True))], 160, 120, where="t", decode=decode)
     with pytest.raises(StoreError, match="PNG image, not a JPEG"):
-        check_frames([_png(_scene(160, 120))], 160, 120, where="t")
+        check_frames([_png(_scene(160, 120))], 160, 120, where="t", decode=decode)
     with pytest.raises(StoreError, match="not a decodable image"):
-        check_frames([b"\xff\xd8junk"], 160, 120, where="t")
+        check_frames([b"\xff\xd8junk"], 160, 120, where="t", decode=decode)
+    with pytest.raises(StoreError, match="not a decodable image"):
+        check_frames([good[: len(good) // 2]], 160, 120, where="t", decode=decode)
 
 
 def _bag_with_frames(tmp_path, name, msgtype, frames, fields):

@@ -1,9 +1,10 @@
 """The frame invariant: every stored frame is a 3-channel JPEG of exactly its declared size.
 
 A trajectory declares ``width`` x ``height`` for all its frames; the exported dataset inherits them.
-The check reads each frame with Pillow (a decoder independent of the OpenCV path that wrote it):
-by default only the JPEG header (size, components), which is cheap enough to run on every export;
-``decode=True`` also decodes the pixels (tests, ``check_store``).
+By default the check reads each frame's JPEG markers (start and end of image, the SOF header's
+size and colour components), cheap enough for every row of an export; ``decode=True`` decodes the
+whole frame with Pillow, a decoder independent of the OpenCV path that wrote it (tests,
+``check_store``).
 """
 
 from __future__ import annotations
@@ -13,22 +14,40 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from lcvn_bench.errors import StoreError
+from lcvn_bench.streams.frames import PNG_MAGIC, jpeg_header
 
 
 def frame_problem(data: bytes, width: int, height: int, *, decode: bool = False) -> str | None:
-    """What is wrong with one frame against its declared size, or None."""
+    """What is wrong with one frame against its declared size, or None.
+
+    ``decode=False`` (export): the JPEG markers only — start/end of image and the SOF header's size
+    and colour components, ~20 us a frame. ``decode=True`` (tests, ``check_store``): Pillow opens and
+    decodes the whole frame.
+    """
+    data = bytes(data)
+    if not decode:
+        if data[:8] == PNG_MAGIC:
+            return "a PNG image, not a JPEG"
+        head = jpeg_header(data)
+        if head is None or b"\xff\xd9" not in data[-16:]:
+            return "not a decodable image (no complete JPEG: start, frame header or end marker missing)"
+        w, h, comps = head
+        if (w, h) != (width, height):
+            return f"{w}x{h} pixels, declared {width}x{height}"
+        if comps != 3:
+            return f"colour mode {'L' if comps == 1 else f'{comps} components'}, expected RGB (3 channels)"
+        return None
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(io.BytesIO(bytes(data))) as im:
+        with Image.open(io.BytesIO(data)) as im:
             if im.format != "JPEG":
                 return f"a {im.format} image, not a JPEG"
             if im.size != (width, height):
                 return f"{im.size[0]}x{im.size[1]} pixels, declared {width}x{height}"
             if im.mode != "RGB":
                 return f"colour mode {im.mode}, expected RGB (3 channels)"
-            if decode:
-                im.load()
+            im.load()
     except (UnidentifiedImageError, OSError, SyntaxError) as exc:
         return f"not a decodable image ({exc})"
     return None
