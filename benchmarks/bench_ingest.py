@@ -13,9 +13,11 @@ odometry, of the given lengths, one per folder, then for each bag runs, each in 
 
 Whole-process wall time and peak RSS (the child's VmHWM, printed at its exit) are the best of
 ``--repeat`` runs, taken round robin over the methods (a change of machine load hits all of them).
-Then one in-process run per method splits the time into stages. Reference mode must give the
-reference's trajectories exactly (same count, identical positions and yaws); frames are compared
-after decoding (different resize filters and JPEG quality, so close, not equal).
+Then in-process runs (best of ``--repeat``, round robin) split the time into stages; the rest of
+the whole-process time is start-up, scan and report (a difference of two noisy numbers).
+Reference mode must give the reference's trajectories exactly (same count, identical positions and
+yaws); frames are compared after decoding (different resize filters and JPEG quality, so close,
+not equal).
 
     .venv/bin/python benchmarks/bench_ingest.py                  # 1 and 3 minute bags
     .venv/bin/python benchmarks/bench_ingest.py --minutes 1 --repeat 2
@@ -103,9 +105,14 @@ def _stages_ours(bag: str, reference_mode: bool) -> None:
     t0 = time.perf_counter()
     from lcvn_bench.ingest.pipeline import build_trajectories
     from lcvn_bench.sources.registry import get_reader
-    from lcvn_bench.streams.config import IngestConfig
-    from lcvn_bench.streams.frames import single_threaded
     from lcvn_bench.tables import trajectories_to_table, write_table
+
+    try:
+        from lcvn_bench.streams.config import IngestConfig
+        from lcvn_bench.streams.frames import single_threaded
+    except ImportError:  # a --before checkout from before lcvn_bench.streams existed
+        from lcvn_bench.ingest.config import IngestConfig  # type: ignore[no-redef]
+        from lcvn_bench.ingest.images import single_threaded  # type: ignore[no-redef]
 
     cfg = (
         IngestConfig(sampling="reference", keep_last_frame=False, min_steps=0, stamps="record")
@@ -227,14 +234,25 @@ def main() -> None:
                 st = json.loads(err.strip().splitlines()[-1])
                 st["start-up + imports"] = wall - sum(st.values())
                 stage_rows.append((minutes, name, st))
-        for mode, label in ((False, "lcvn ingest"), (True, "lcvn ingest (reference mode)")):
-            proc = subprocess.run(
-                [sys.executable, __file__, "--stages-ours", str(bag), "1" if mode else "0"],
-                capture_output=True,
-                text=True,
-                check=True,
-            )
-            st = json.loads(proc.stdout.strip().splitlines()[-1])
+        labels = [("lcvn ingest", False), ("lcvn ingest (reference mode)", True)]
+        if args.before is not None:
+            labels.insert(0, ("lcvn ingest (before)", False))
+        best_st: dict[str, dict[str, float]] = {}
+        for _ in range(args.repeat):  # round robin; the run with the least total is kept
+            for label, mode in labels:
+                env = {**os.environ, "PYTHONPATH": str(args.before)} if "(before)" in label else None
+                proc = subprocess.run(
+                    [sys.executable, __file__, "--stages-ours", str(bag), "1" if mode else "0"],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                    env=env,
+                )
+                st = json.loads(proc.stdout.strip().splitlines()[-1])
+                if label not in best_st or sum(st.values()) < sum(best_st[label].values()):
+                    best_st[label] = st
+        for label, _ in labels:
+            st = best_st[label]
             whole = next(r[3] for r in rows if r[0] == minutes and r[2] == label)
             st["start-up + scan + report (rest)"] = whole - sum(st.values())
             stage_rows.append((minutes, label, st))
@@ -244,7 +262,7 @@ def main() -> None:
     for minutes, mib, name, wall, rss in rows:
         ref = next(r[3] for r in rows if r[0] == minutes and r[2] == "reference")
         print(f"{minutes:>5g}min {mib:>5.0f}  {name:<30} {wall:>7.2f} {rss:>13.0f} {ref / wall:>12.2f}x")
-    print("\nstages (one in-process run each; seconds)")
+    print("\nstages (in-process, best of --repeat; seconds)")
     for minutes, name, st in stage_rows:
         parts = ", ".join(f"{k} {v:.2f}" for k, v in st.items())
         print(f"  {minutes:g} min  {name}: {parts}")
