@@ -83,13 +83,13 @@ def test_ros1_and_ros2_copies_identical(spot):
 def test_only_needed_connections_deserialised(spot, monkeypatch):
     _, bag, _ = spot
     seen: list[str] = []
-    orig = bagread._AnyBag.deserialize
+    orig = bagread._Bag.deserialize
 
     def spy(self, raw, msgtype):
         seen.append(msgtype)
         return orig(self, raw, msgtype)
 
-    monkeypatch.setattr(bagread._AnyBag, "deserialize", spy)
+    monkeypatch.setattr(bagread._Bag, "deserialize", spy)
     _, rep = ingest_recording(bag, "scand")
     # /tf and /velodyne_points are never deserialised; images and poses only once per sample at most
     assert set(seen) == {"sensor_msgs/msg/CompressedImage", "nav_msgs/msg/Odometry"}
@@ -116,9 +116,9 @@ def test_tartan_offset_raw_bgr8_and_unknown_type(tmp_path, monkeypatch):
     bag = tmp_path / "20210902_heightmaps_1" / "20210902_29.bag"
     write_tartan_drive_bag(bag, log, imu_hz=100)
     seen: list[str] = []
-    orig = bagread._AnyBag.deserialize
+    orig = bagread._Bag.deserialize
     monkeypatch.setattr(
-        bagread._AnyBag, "deserialize", lambda self, raw, typ: (seen.append(typ), orig(self, raw, typ))[1]
+        bagread._Bag, "deserialize", lambda self, raw, typ: (seen.append(typ), orig(self, raw, typ))[1]
     )
     trajs, rep = ingest_recording(bag, "tartan_drive")
     assert "racepak_msgs/msg/rp_controls" not in seen and "sensor_msgs/msg/Imu" not in seen

@@ -1,10 +1,13 @@
-"""ROS1 ``.bag`` and ROS2 ``.db3`` / ``.mcap`` access through ``rosbags.highlevel.AnyReader``.
+"""ROS1 ``.bag`` and ROS2 ``.db3`` / ``.mcap`` access through rosbags.
 
-Only the connections a reader needs are read and only sampled messages are deserialised. Topic
-names are compared without their leading slash (real bags have both spellings). If the bag's type
+ROS1 bags are read with ``rosbags.rosbag1.Reader`` and a type store built from the needed
+connections' own definitions (what ``AnyReader`` does for ROS1, minus importing the ROS2 side and
+parsing every distractor's definition); ROS2 bags through ``rosbags.highlevel.AnyReader``. Only the
+connections a reader needs are read and only sampled messages are deserialised. Topic names are
+compared without their leading slash (real bags have both spellings). If a ROS2 bag's type
 definitions as a whole cannot be loaded (a custom message type whose definition does not parse or
-whose hash does not match), the bag is re-opened with the plain rosbag1/rosbag2 reader and a type
-store built from the needed connections only, so an unknown distractor type never stops a recording.
+whose hash does not match), the bag is re-opened with the plain rosbag2 reader and a type store
+built from the needed connections only, so an unknown distractor type never stops a recording.
 """
 
 from __future__ import annotations
@@ -66,9 +69,21 @@ class _Bag:
     def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
         yield from self.reader.messages(connections=list(connections))
 
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        """One message (the only place messages are decoded: tests count calls here)."""
+        return self._decode(raw, msgtype)
+
+    def _decode(self, raw: bytes, msgtype: str) -> Any:  # pragma: no cover - every subclass has one
+        raise NotImplementedError
+
 
 class _NeededTypesBag(_Bag):
-    """Plain rosbag1/rosbag2 reader with a type store limited to the needed connections."""
+    """Plain rosbag1/rosbag2 reader with a type store limited to the needed connections.
+
+    The first choice for ROS1 ``.bag`` files (it imports and parses less than ``AnyReader``: only the
+    needed connections' definitions), and the fallback for any bag whose type definitions as a
+    whole do not load.
+    """
 
     def __init__(self, path: Path) -> None:
         from rosbags.rosbag1 import Reader as Reader1
@@ -77,6 +92,7 @@ class _NeededTypesBag(_Bag):
         self.is2 = path.suffix != ".bag"
         self.reader: Any = Reader2(path) if self.is2 else Reader1(path)
         self.typestore: Any = None
+        self._registered: set[str] = set()
 
     def __enter__(self) -> _NeededTypesBag:
         self.reader.open()
@@ -86,17 +102,23 @@ class _NeededTypesBag(_Bag):
         from rosbags.interfaces import MessageDefinitionFormat
         from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-        store = get_typestore(Stores.ROS2_HUMBLE if self.is2 else Stores.ROS1_NOETIC)
+        if self.typestore is None:
+            # ROS1 connections carry their full definitions (as AnyReader, start from an empty store);
+            # ROS2 ones may not, so the standard Humble types fill in
+            self.typestore = get_typestore(Stores.ROS2_HUMBLE if self.is2 else Stores.EMPTY)
         typs: dict[str, Any] = {}
         for conn in needed:
+            if conn.msgtype in self._registered:
+                continue
+            self._registered.add(conn.msgtype)
             if conn.msgdef.format == MessageDefinitionFormat.MSG and conn.msgdef.data:
                 typs.update(get_types_from_msg(conn.msgdef.data, conn.msgtype))
             elif conn.msgdef.format == MessageDefinitionFormat.IDL and conn.msgdef.data:
                 typs.update(get_types_from_idl(conn.msgdef.data))
-        store.register(typs)
-        self.typestore = store
+        if typs:
+            self.typestore.register(typs)
 
-    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+    def _decode(self, raw: bytes, msgtype: str) -> Any:
         if self.is2:
             return self.typestore.deserialize_cdr(raw, msgtype)
         return self.typestore.deserialize_ros1(raw, msgtype)
@@ -129,7 +151,7 @@ class _AnyBag(_Bag):
     def prepare(self, needed: Sequence[Any]) -> None:
         pass
 
-    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+    def _decode(self, raw: bytes, msgtype: str) -> Any:
         return self.reader.deserialize(raw, msgtype)
 
 
@@ -144,7 +166,8 @@ def open_bag(path: Path) -> Iterator[Any]:
     path = Path(path)
     bag: Any
     try:
-        bag = _AnyBag(path)
+        # ROS1: the plain reader with only the needed types (less to import and parse than AnyReader)
+        bag = _NeededTypesBag(path) if path.is_file() and path.suffix == ".bag" else _AnyBag(path)
         bag.__enter__()
     except AnyReaderError as exc:
         text = " ".join(map(str, exc.args)).lower()

@@ -169,12 +169,12 @@ def read_bag_samples(
                 f"{path}: pose topic {pose_topic} has type {pose_type}",
                 hint=f"supported: {', '.join(POSE_TYPES)}",
             )
+        bag.prepare([*img_conns, *pose_conns])
         if kind == "tf" and not preset.child_frame:
             raise ConfigError(
                 f"{path}: pose topic {pose_topic} is tf2_msgs/TFMessage: set child_frame (and parent_frame)",
                 hint=f"transforms on {pose_topic}: {tf_pairs(bag, pose_conns) or 'none'}",
             )
-        bag.prepare([*img_conns, *pose_conns])
         img_ids = {id(c) for c in img_conns}
         tf_hits = [0]
 
@@ -299,6 +299,7 @@ def _static_note(bag: Any, preset: BagPreset) -> str:
     static = [c for c in bag.connections if c.topic.strip("/") == "tf_static"]
     if not static:
         return ""
+    bag.prepare(static)
     found = tf_pairs(bag, static)
     if f"-> {_strip(preset.child_frame)}" in found:
         return (
