@@ -86,11 +86,15 @@ class _NeededTypesBag(_Bag):
     """
 
     def __init__(self, path: Path) -> None:
-        from rosbags.rosbag1 import Reader as Reader1
-        from rosbags.rosbag2 import Reader as Reader2
-
         self.is2 = path.suffix != ".bag"
-        self.reader: Any = Reader2(path) if self.is2 else Reader1(path)
+        if self.is2:
+            from rosbags.rosbag2 import Reader
+
+            self.reader: Any = Reader(path)
+        else:
+            from rosbags.rosbag1 import Reader as Reader1
+
+            self.reader = Reader1(path)
         self.typestore: Any = None
         self._registered: set[str] = set()
 
@@ -158,33 +162,44 @@ class _AnyBag(_Bag):
 @contextmanager
 def open_bag(path: Path) -> Iterator[Any]:
     """Open a bag; errors become one ``SourceError`` naming the file and the fix."""
-    from rosbags.highlevel import AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
-    from rosbags.typesys import TypesysError
-
     path = Path(path)
-    bag: Any
-    try:
-        # ROS1: the plain reader with only the needed types (less to import and parse than AnyReader)
-        bag = _NeededTypesBag(path) if path.is_file() and path.suffix == ".bag" else _AnyBag(path)
-        bag.__enter__()
-    except AnyReaderError as exc:
-        text = " ".join(map(str, exc.args)).lower()
-        if not any(w in text for w in ("hash mismatch", "type", "parse", "definition")):
-            raise bag_error(path, exc) from None
-        try:  # a custom type's definition broke the whole-bag type store: read only what we need
-            bag = _NeededTypesBag(path)
-            bag.__enter__()
-        except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError) as exc2:
-            raise bag_error(path, exc2) from None
-    except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError, KeyError) as exc:
-        raise bag_error(path, exc) from None
+    bag = _open_ros1(path) if path.is_file() and path.suffix == ".bag" else _open_ros2(path)
     try:
         yield bag
     finally:
         with suppress(Exception):  # closing a half-read damaged bag must not mask the real error
             bag.__exit__(None, None, None)
+
+
+def _open_ros1(path: Path) -> Any:
+    """The plain ROS1 reader with only the needed types (imports neither AnyReader nor rosbag2)."""
+    from rosbags.rosbag1 import ReaderError
+    from rosbags.typesys import TypesysError
+
+    try:
+        return _NeededTypesBag(path).__enter__()
+    except (ReaderError, TypesysError, OSError, ValueError, KeyError) as exc:
+        raise bag_error(path, exc) from None
+
+
+def _open_ros2(path: Path) -> Any:
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.typesys import TypesysError
+
+    try:
+        return _AnyBag(path).__enter__()
+    except AnyReaderError as exc:
+        text = " ".join(map(str, exc.args)).lower()
+        if not any(w in text for w in ("hash mismatch", "type", "parse", "definition")):
+            raise bag_error(path, exc) from None
+        try:  # a custom type's definition broke the whole-bag type store: read only what we need
+            return _NeededTypesBag(path).__enter__()
+        except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError) as exc2:
+            raise bag_error(path, exc2) from None
+    except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError, KeyError) as exc:
+        raise bag_error(path, exc) from None
 
 
 def topic_table(bag: Any) -> dict[str, tuple[str, int]]:
