@@ -92,7 +92,9 @@ def test_folder_report_names_missing_image_and_pose_topics(tmp_path):
     assert by["A_Spot_ok.bag"].status == "written"
     for name in ("odom_only.bag", "cam_only.bag"):
         assert by[name].status == "unmatched" and "topics in the bag:" in by[name].error
-    assert "/odom [" in by["odom_only.bag"].error
+    assert "/odom [" in by["odom_only.bag"].error and "no image topic of" in by["odom_only.bag"].error
+    # a camera no source knows and no pose at all
+    assert "no image topic and no pose topic" in by["cam_only.bag"].error
     # with the robot's config, the same bags are that robot's and fail naming what is missing
     from lcvn_bench.sources.bag_config import load_custom_config
 
