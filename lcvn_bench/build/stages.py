@@ -170,7 +170,7 @@ def run_ingest(ctx: Context) -> dict[str, Any]:
 
     if not ctx.raw_root.is_dir():
         raise UsageError(f"{ctx.raw_root}: raw root does not exist", hint="pass --raw RAW_ROOT or --demo")
-    from lcvn_bench.ingest.config import IngestConfig
+    from lcvn_bench.streams.config import IngestConfig
 
     # The demo stage rewrites its recordings on every run: identify them by content, since size +
     # mtime (the default) would differ between two identical builds and enter the tables' provenance.

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from lcvn_bench.cli.common import JSON_OPT_HELP, emit_json, path_argument, path_option
+from lcvn_bench.sources.specs import SPECS  # plain data, no heavy imports
 
 
 def register(app: typer.Typer) -> None:
@@ -24,7 +25,7 @@ def register(app: typer.Typer) -> None:
             [],
             "--source",
             "-s",
-            help="Only this source (repeatable): go_stanford, recon, scand, huron, tartan_drive.",
+            help=f"Only this source (repeatable): {', '.join(SPECS)}.",
         ),
         workers: int = typer.Option(
             1, "--workers", "-j", help="Recordings processed in parallel (process pool)."
@@ -56,9 +57,9 @@ def register(app: typer.Typer) -> None:
         from dataclasses import replace
 
         from lcvn_bench.executor import ExecutorConfig
-        from lcvn_bench.ingest.config import IngestConfig, parse_size
         from lcvn_bench.ingest.pipeline import ingest_tree
-        from lcvn_bench.sources.custom_bag import load_custom_config
+        from lcvn_bench.sources.bag_config import load_custom_config
+        from lcvn_bench.streams.config import IngestConfig, parse_size
 
         custom = None
         cfg = IngestConfig()

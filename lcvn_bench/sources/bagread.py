@@ -1,10 +1,13 @@
-"""ROS1 ``.bag`` and ROS2 ``.db3`` / ``.mcap`` access through ``rosbags.highlevel.AnyReader``.
+"""ROS1 ``.bag`` and ROS2 ``.db3`` / ``.mcap`` access through rosbags.
 
-Only the connections a reader needs are read and only sampled messages are deserialised. Topic
-names are compared without their leading slash (real bags have both spellings). If the bag's type
+ROS1 bags are read with ``rosbags.rosbag1.Reader`` and a type store built from the needed
+connections' own definitions (what ``AnyReader`` does for ROS1, minus importing the ROS2 side and
+parsing every distractor's definition); ROS2 bags through ``rosbags.highlevel.AnyReader``. Only the
+connections a reader needs are read and only sampled messages are deserialised. Topic names are
+compared without their leading slash (real bags have both spellings). If a ROS2 bag's type
 definitions as a whole cannot be loaded (a custom message type whose definition does not parse or
-whose hash does not match), the bag is re-opened with the plain rosbag1/rosbag2 reader and a type
-store built from the needed connections only, so an unknown distractor type never stops a recording.
+whose hash does not match), the bag is re-opened with the plain rosbag2 reader and a type store
+built from the needed connections only, so an unknown distractor type never stops a recording.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ def is_bag_path(path: Path) -> bool:
     return (path.is_file() and path.suffix in BAG_SUFFIXES) or is_ros2_dir(path)
 
 
-def _bag_error(path: Path, exc: BaseException) -> SourceError:
+def bag_error(path: Path, exc: BaseException) -> SourceError:
     text = " ".join(str(a) for a in exc.args) or type(exc).__name__
     low = text.lower()
     if "not indexed" in low or "reindex" in low:
@@ -41,7 +44,10 @@ def _bag_error(path: Path, exc: BaseException) -> SourceError:
         )
     if any(w in low for w in ("truncat", "not enough bytes", "damaged", "unexpected end", "eof")):
         return SourceError(f"{path}: truncated or damaged bag ({text})", hint="re-download or reindex it")
-    return SourceError(f"{path}: not a readable bag ({text})", hint="check it with `lcvn-bench inspect`")
+    return SourceError(
+        f"{path}: not a readable bag ({text})",
+        hint="re-copy it; a recording cut off mid-write needs `rosbag reindex` or a re-record",
+    )
 
 
 class _Bag:
@@ -63,17 +69,34 @@ class _Bag:
     def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
         yield from self.reader.messages(connections=list(connections))
 
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        """One message (the only place messages are decoded: tests count calls here)."""
+        return self._decode(raw, msgtype)
+
+    def _decode(self, raw: bytes, msgtype: str) -> Any:  # pragma: no cover - every subclass has one
+        raise NotImplementedError
+
 
 class _NeededTypesBag(_Bag):
-    """Plain rosbag1/rosbag2 reader with a type store limited to the needed connections."""
+    """Plain rosbag1/rosbag2 reader with a type store limited to the needed connections.
+
+    The first choice for ROS1 ``.bag`` files (it imports and parses less than ``AnyReader``: only the
+    needed connections' definitions), and the fallback for any bag whose type definitions as a
+    whole do not load.
+    """
 
     def __init__(self, path: Path) -> None:
-        from rosbags.rosbag1 import Reader as Reader1
-        from rosbags.rosbag2 import Reader as Reader2
-
         self.is2 = path.suffix != ".bag"
-        self.reader: Any = Reader2(path) if self.is2 else Reader1(path)
+        if self.is2:
+            from rosbags.rosbag2 import Reader
+
+            self.reader: Any = Reader(path)
+        else:
+            from rosbags.rosbag1 import Reader as Reader1
+
+            self.reader = Reader1(path)
         self.typestore: Any = None
+        self._registered: set[str] = set()
 
     def __enter__(self) -> _NeededTypesBag:
         self.reader.open()
@@ -83,17 +106,23 @@ class _NeededTypesBag(_Bag):
         from rosbags.interfaces import MessageDefinitionFormat
         from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-        store = get_typestore(Stores.ROS2_HUMBLE if self.is2 else Stores.ROS1_NOETIC)
+        if self.typestore is None:
+            # ROS1 connections carry their full definitions (as AnyReader, start from an empty store);
+            # ROS2 ones may not, so the standard Humble types fill in
+            self.typestore = get_typestore(Stores.ROS2_HUMBLE if self.is2 else Stores.EMPTY)
         typs: dict[str, Any] = {}
         for conn in needed:
+            if conn.msgtype in self._registered:
+                continue
+            self._registered.add(conn.msgtype)
             if conn.msgdef.format == MessageDefinitionFormat.MSG and conn.msgdef.data:
                 typs.update(get_types_from_msg(conn.msgdef.data, conn.msgtype))
             elif conn.msgdef.format == MessageDefinitionFormat.IDL and conn.msgdef.data:
                 typs.update(get_types_from_idl(conn.msgdef.data))
-        store.register(typs)
-        self.typestore = store
+        if typs:
+            self.typestore.register(typs)
 
-    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+    def _decode(self, raw: bytes, msgtype: str) -> Any:
         if self.is2:
             return self.typestore.deserialize_cdr(raw, msgtype)
         return self.typestore.deserialize_ros1(raw, msgtype)
@@ -126,39 +155,51 @@ class _AnyBag(_Bag):
     def prepare(self, needed: Sequence[Any]) -> None:
         pass
 
-    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+    def _decode(self, raw: bytes, msgtype: str) -> Any:
         return self.reader.deserialize(raw, msgtype)
 
 
 @contextmanager
 def open_bag(path: Path) -> Iterator[Any]:
     """Open a bag; errors become one ``SourceError`` naming the file and the fix."""
-    from rosbags.highlevel import AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
-    from rosbags.typesys import TypesysError
-
     path = Path(path)
-    bag: Any
-    try:
-        bag = _AnyBag(path)
-        bag.__enter__()
-    except AnyReaderError as exc:
-        text = " ".join(map(str, exc.args)).lower()
-        if not any(w in text for w in ("hash mismatch", "type", "parse", "definition")):
-            raise _bag_error(path, exc) from None
-        try:  # a custom type's definition broke the whole-bag type store: read only what we need
-            bag = _NeededTypesBag(path)
-            bag.__enter__()
-        except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError) as exc2:
-            raise _bag_error(path, exc2) from None
-    except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError, KeyError) as exc:
-        raise _bag_error(path, exc) from None
+    bag = _open_ros1(path) if path.is_file() and path.suffix == ".bag" else _open_ros2(path)
     try:
         yield bag
     finally:
         with suppress(Exception):  # closing a half-read damaged bag must not mask the real error
             bag.__exit__(None, None, None)
+
+
+def _open_ros1(path: Path) -> Any:
+    """The plain ROS1 reader with only the needed types (imports neither AnyReader nor rosbag2)."""
+    from rosbags.rosbag1 import ReaderError
+    from rosbags.typesys import TypesysError
+
+    try:
+        return _NeededTypesBag(path).__enter__()
+    except (ReaderError, TypesysError, OSError, ValueError, KeyError) as exc:
+        raise bag_error(path, exc) from None
+
+
+def _open_ros2(path: Path) -> Any:
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.typesys import TypesysError
+
+    try:
+        return _AnyBag(path).__enter__()
+    except AnyReaderError as exc:
+        text = " ".join(map(str, exc.args)).lower()
+        if not any(w in text for w in ("hash mismatch", "type", "parse", "definition")):
+            raise bag_error(path, exc) from None
+        try:  # a custom type's definition broke the whole-bag type store: read only what we need
+            return _NeededTypesBag(path).__enter__()
+        except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError) as exc2:
+            raise bag_error(path, exc2) from None
+    except (Reader1Error, Reader2Error, TypesysError, OSError, ValueError, KeyError) as exc:
+        raise bag_error(path, exc) from None
 
 
 def topic_table(bag: Any) -> dict[str, tuple[str, int]]:
