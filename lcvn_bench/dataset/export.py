@@ -25,7 +25,7 @@ from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.progress import track
-from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES, BenchmarkTrajectory
+from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES
 from lcvn_bench.streams.frame_check import check_frames
 from lcvn_bench.tables import atomic_write_bytes, provenance, write_table
 
