@@ -16,7 +16,11 @@ def register(app: typer.Typer) -> None:
     @app.command("ingest")
     def ingest(
         raw_root: Path = path_argument(
-            "dir", ..., metavar="RAW_ROOT", help="Folder holding raw recordings in their native layouts."
+            "path",
+            ...,
+            metavar="RAW_ROOT",
+            help="Folder holding raw recordings in their native layouts, or one recording (a bag file, "
+            "a rosbag2 folder, an HDF5 file, a trajectory folder).",
         ),
         out: Path = path_option(
             "out-dir", ..., "--out", "-o", help="Trajectory store to write (STORE/<source>/<key>.parquet)."
