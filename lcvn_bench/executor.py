@@ -6,8 +6,9 @@ worker count or on which worker finished first. ``fn`` must be a module-level fu
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, TypeVar
@@ -34,22 +35,48 @@ class ExecutorConfig:
             raise UsageError(f"--workers must be at least 1 (got {self.workers})")
 
 
-def map_ordered(fn: Callable[[T], R], items: Sequence[T], config: ExecutorConfig) -> Iterator[R]:
-    """Yield ``fn(item)`` for each item, in input order, as soon as each next result is ready."""
+#: Items in flight per worker: enough to keep every worker busy, few enough that a lazily produced
+#: stream of items (frames of a whole store) is never held in memory at once.
+IN_FLIGHT_PER_WORKER = 4
+
+
+def map_ordered(fn: Callable[[T], R], items: Iterable[T], config: ExecutorConfig) -> Iterator[R]:
+    """Yield ``fn(item)`` for each item, in input order, as soon as each next result is ready.
+
+    ``items`` may be a lazy iterator: it is consumed as results are taken, at most
+    ``IN_FLIGHT_PER_WORKER * workers`` items ahead of the consumer.
+    """
     if config.kind == "ray":
         yield from _map_ray(fn, items, config)
-    elif config.workers == 1 or len(items) <= 1:
-        for item in items:
+        return
+    it = iter(items)
+    first = next(it, _END)
+    if first is _END:
+        return
+    second = next(it, _END)
+    if config.workers == 1 or second is _END:
+        yield fn(first)  # type: ignore[arg-type]
+        if second is not _END:
+            yield fn(second)  # type: ignore[arg-type]
+        for item in it:
             yield fn(item)
-    else:
-        # spawn: workers never inherit a parent's torch/threads state (fork + OpenMP can deadlock).
-        with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(fn, item) for item in items]
-            for fut in futures:
-                yield fut.result()
+        return
+    # spawn: workers never inherit a parent's torch/threads state (fork + OpenMP can deadlock).
+    with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
+        window: deque[Future[R]] = deque(pool.submit(fn, x) for x in (first, second))  # type: ignore[arg-type]
+        limit = IN_FLIGHT_PER_WORKER * config.workers
+        for item in it:
+            window.append(pool.submit(fn, item))
+            while len(window) >= limit:
+                yield window.popleft().result()
+        while window:
+            yield window.popleft().result()
 
 
-def _map_ray(fn: Callable[[T], R], items: Sequence[T], config: ExecutorConfig) -> Iterator[R]:
+_END: Any = object()
+
+
+def _map_ray(fn: Callable[[T], R], items: Iterable[T], config: ExecutorConfig) -> Iterator[R]:
     ray: Any = require("ray", extra="scale", purpose="--executor ray")
     started_here = not ray.is_initialized()
     if started_here:
@@ -59,9 +86,13 @@ def _map_ray(fn: Callable[[T], R], items: Sequence[T], config: ExecutorConfig) -
             ray.init(num_cpus=config.workers, include_dashboard=False, log_to_driver=False)
     try:
         remote = ray.remote(fn)
-        refs = [remote.remote(item) for item in items]
-        for ref in refs:
-            yield ray.get(ref)
+        window: deque[Any] = deque()
+        for item in items:
+            window.append(remote.remote(item))
+            while len(window) >= IN_FLIGHT_PER_WORKER * config.workers:
+                yield ray.get(window.popleft())
+        while window:
+            yield ray.get(window.popleft())
     finally:
         if started_here:
             ray.shutdown()

@@ -9,9 +9,12 @@ supplemented with metadata including turning information and pre-extracted landm
 
 from __future__ import annotations
 
+import shutil
 import time
-from collections import Counter
+from collections import Counter, deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -83,15 +86,30 @@ def merge_drafts(existing: pa.Table, new: pa.Table) -> pa.Table:
     The one rule every stage shares: a row whose existing status is human-verified (accepted /
     edited) is never replaced; any other existing row is replaced by a new row with the same key;
     rows present on one side only are kept. Output sorted by segment id, then style order.
+
+    Works on the key and status columns only and gathers the kept rows with one ``take``, so the
+    cost is one pass and one sort over the keys (no per-row Python dicts of the whole table).
     """
-    rows = {(r["segment_id"], r["style"]): r for r in existing.select(INSTRUCTIONS.names).to_pylist()}
-    for r in new.select(INSTRUCTIONS.names).to_pylist():
-        old = rows.get((r["segment_id"], r["style"]))
-        if old is not None and old["status"] in VERIFIED_STATUSES:
+    both = pa.concat_tables(
+        [
+            existing.select(INSTRUCTIONS.names).cast(INSTRUCTIONS),
+            new.select(INSTRUCTIONS.names).cast(INSTRUCTIONS),
+        ]
+    )
+    if both.num_rows == 0:
+        return INSTRUCTIONS.empty_table()
+    seg = both.column("segment_id").to_pylist()
+    sty = both.column("style").to_pylist()
+    status = both.column("status").to_pylist()
+    chosen: dict[tuple[str, str], int] = {}
+    for i, key in enumerate(zip(seg, sty, strict=True)):
+        prev = chosen.get(key)
+        if prev is not None and status[prev] in VERIFIED_STATUSES:
             continue
-        rows[(r["segment_id"], r["style"])] = r
-    out = sorted(rows.values(), key=_key)
-    return pa.Table.from_pylist(out, schema=INSTRUCTIONS) if out else INSTRUCTIONS.empty_table()
+        chosen[key] = i
+    rank = {s: k for k, s in enumerate(STYLES)}
+    order = sorted(chosen.items(), key=lambda kv: (kv[0][0], rank.get(kv[0][1], len(STYLES)), kv[0][1]))
+    return both.take(pa.array([i for _, i in order], type=pa.int64()))
 
 
 def _slice(t: Trajectory, start: int, stop: int) -> Trajectory:
@@ -163,6 +181,52 @@ def _rows_for(
     return rows
 
 
+def journal_dir(out_path: str | Path) -> Path:
+    """Where a run keeps its checkpoint parts until the merged table is written (hidden, beside it)."""
+    out_path = Path(out_path)
+    return out_path.with_name(f".{out_path.name}.journal")
+
+
+class _Journal:
+    """Checkpoints of one run as part files of new rows only: a checkpoint costs the rows it holds,
+    never a rewrite of the whole table (which made a run quadratic in its length). A killed run's
+    parts are merged in by the next run, so its work is kept."""
+
+    def __init__(self, out_path: Path, meta: dict[str, Any]) -> None:
+        self.dir = journal_dir(out_path)
+        self.meta = meta
+        self.rows: list[dict[str, Any]] = []
+        self.parts = len(table_files(self.dir)) if self.dir.is_dir() else 0
+
+    def previous(self) -> pa.Table:
+        """Rows a killed earlier run had drafted (empty when there was none)."""
+        if not self.dir.is_dir() or not table_files(self.dir):
+            return INSTRUCTIONS.empty_table()
+        return read_table(self.dir, "instructions")
+
+    def add(self, rows: list[dict[str, Any]]) -> None:
+        self.rows += rows
+
+    def flush(self) -> None:
+        if self.rows:
+            part = self.dir / f"part-{self.parts:06d}.parquet"
+            write_table(pa.Table.from_pylist(self.rows, schema=INSTRUCTIONS), part, "instructions", self.meta)
+            self.parts += 1
+            self.rows = []
+
+    def close(self) -> None:
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _decision_columns(table: pa.Table) -> dict[tuple[str, str], tuple[str, str, str, str, str]]:
+    """(segment_id, style) -> (status, inputs_hash, prompt_hash, model_id, producer)."""
+    cols = [
+        table.column(c).to_pylist()
+        for c in ("segment_id", "style", "status", "inputs_hash", "prompt_hash", "model_id", "producer")
+    ]
+    return {(r[0], r[1]): r[2:] for r in zip(*cols, strict=True)}  # type: ignore[misc]
+
+
 def annotate_segments(
     store_dir: str | Path,
     segments_path: str | Path,
@@ -176,7 +240,12 @@ def annotate_segments(
     batch_size: int = 8,
     config: DraftConfig = DraftConfig(),
 ) -> AnnotateReport:
-    """Draft every (segment, style) of the segments table and write/merge the INSTRUCTIONS table."""
+    """Draft every (segment, style) of the segments table and write/merge the INSTRUCTIONS table.
+
+    Streams: the store is read part file by part file, requests (with their frames) are made as the
+    backend takes them (at most a few batches per worker ahead), and drafted rows go to checkpoint
+    parts; only the ids, hashes and texts of the table are held, never the frames of the store.
+    """
     t0 = time.perf_counter()
     styles = tuple(dict.fromkeys(styles))
     bad = [s for s in styles if s not in STYLES]
@@ -194,78 +263,6 @@ def annotate_segments(
     lm_rows = read_landmark_rows(landmarks_path)
     vocab = sorted({r["name"] for rows in lm_rows.values() for r in rows})
     out_path = Path(out_path)
-    existing = read_table(out_path, "instructions") if out_path.exists() else INSTRUCTIONS.empty_table()
-    old = {(r["segment_id"], r["style"]): r for r in existing.to_pylist()}
-    phash = {s: prompts.draft_prompt_hash(s) for s in styles}
-
-    items: list[_Item] = []
-    seen_trajs: set[str] = set()
-    for f in table_files(store_dir):
-        for traj in table_to_trajectories(read_table(f, "trajectories")):
-            if traj.traj_id not in segs_by_traj:
-                continue
-            seen_trajs.add(traj.traj_id)
-            for seg in segs_by_traj[traj.traj_id]:
-                sub = _slice(traj, seg["start"], seg["stop"])
-                meta = compute_metadata(
-                    sub.xy_m,
-                    sub.yaw_rad,
-                    step_scale_m=sub.step_scale_m,
-                    t_ns=sub.t_ns,
-                    config=config.metadata,
-                )
-                lms = summarize_landmarks(
-                    lm_rows.get(traj.traj_id, []), seg["start"], seg["stop"], traj.width
-                )
-                inputs_hash = sha256_json(
-                    {
-                        "frames": [sha256_bytes(b) for b in sub.frames_jpeg],
-                        "metadata": meta.to_dict(),
-                        "landmarks": lms,
-                    }
-                )
-                todo = []
-                for style in styles:
-                    prev = old.get((seg["segment_id"], style))
-                    if prev is not None and prev["status"] in VERIFIED_STATUSES:
-                        report.kept_verified += 1
-                        report.verified_stale += int(prev["inputs_hash"] != inputs_hash)
-                    elif (
-                        prev is not None
-                        and prev["status"] != "failed"
-                        and (prev["inputs_hash"], prev["prompt_hash"], prev["model_id"], prev["producer"])
-                        == (inputs_hash, phash[style], model_id, name)
-                    ):
-                        report.kept_unchanged += 1
-                    else:
-                        todo.append(style)
-                if not todo:
-                    continue
-                idx = prompts.sample_indices(0, len(sub), config.max_frames)
-                request = BackendRequest(
-                    item_id=seg["segment_id"],
-                    task="draft",
-                    prompt=prompts.render_draft_prompt(meta, lms, tuple(todo), idx),
-                    schema=prompts.schema("draft", tuple(todo)),
-                    frames_jpeg=tuple(sub.frames_jpeg[i] for i in idx),
-                    frame_indices=tuple(idx),
-                    rate_hz=meta.rate_hz * len(idx) / max(1, len(sub)),
-                    context={"styles": list(todo), "metadata": meta.to_dict(), "landmarks": lms},
-                )
-                items.append(_Item(seg["segment_id"], tuple(todo), meta, lms, inputs_hash, request))
-    report.missing_trajectories = sorted(set(segs_by_traj) - seen_trajs)
-
-    batches = [items[i : i + batch_size] for i in range(0, len(items), batch_size)]
-    new_rows: list[dict[str, Any]] = []
-    table = existing
-    td = time.perf_counter()
-    results = run_batches(
-        name,
-        options,
-        [[it.request for it in b] for b in batches],
-        json_retries=config.json_retries,
-        executor=executor,
-    )
     meta_info = provenance(
         "annotate",
         {
@@ -278,29 +275,117 @@ def annotate_segments(
         },
         {"store": str(store_dir), "segments": str(segments_path), "landmarks": str(landmarks_path or "")},
     )
-    for k, (batch, res) in enumerate(
-        track(zip(batches, results, strict=True), total=len(batches), label="draft")
-    ):
+    journal = _Journal(out_path, meta_info)
+    existing = read_table(out_path, "instructions") if out_path.exists() else INSTRUCTIONS.empty_table()
+    earlier = journal.previous()
+    if earlier.num_rows:
+        existing = merge_drafts(existing, earlier)
+    old = _decision_columns(existing)
+    phash = {s: prompts.draft_prompt_hash(s) for s in styles}
+    seen_trajs: set[str] = set()
+
+    def segments_in_store() -> Iterator[tuple[Trajectory, dict[str, Any]]]:
+        for f in table_files(store_dir):
+            for traj in table_to_trajectories(read_table(f, "trajectories")):
+                if traj.traj_id not in segs_by_traj:
+                    continue
+                seen_trajs.add(traj.traj_id)
+                for seg in segs_by_traj[traj.traj_id]:
+                    yield traj, seg
+
+    def items() -> Iterator[_Item]:
+        for traj, seg in track(segments_in_store(), total=report.segments, label="draft"):
+            item = _item_for(traj, seg, styles, old, phash, name, model_id, lm_rows, config, report)
+            if item is not None:
+                yield item
+
+    pending: deque[list[_Item]] = deque()  # batches handed to the backend, results not yet back
+
+    def batches() -> Iterator[list[BackendRequest]]:
+        for batch in _chunks(items(), batch_size):
+            pending.append(batch)
+            yield [it.request for it in batch]
+
+    flags: Counter[str] = Counter()
+    td = time.perf_counter()
+    results = run_batches(name, options, batches(), json_retries=config.json_retries, executor=executor)
+    for k, res in enumerate(results):
+        batch = pending.popleft()
         stamp = _now()
         for item, r in zip(batch, res, strict=True):
-            new_rows += _rows_for(item, r, name, model_id, vocab, config.qa, stamp)
+            rows = _rows_for(item, r, name, model_id, vocab, config.qa, stamp)
+            report.drafted += len(rows)
+            for row in rows:
+                if row["status"] == "failed":
+                    report.failed.append(f"{row['segment_id']}/{row['style']}: {row['qa_flags'][0]}")
+                flags.update(flag_codes(row["qa_flags"]))
+            journal.add(rows)
         if (k + 1) % config.checkpoint_every == 0:
-            write_table(
-                merge_drafts(table, pa.Table.from_pylist(new_rows, schema=INSTRUCTIONS)),
-                out_path,
-                "instructions",
-                meta_info,
-            )
+            journal.flush()
+    journal.flush()
     report.draft_seconds = round(time.perf_counter() - td, 3)
-    new = pa.Table.from_pylist(new_rows, schema=INSTRUCTIONS) if new_rows else INSTRUCTIONS.empty_table()
-    table = merge_drafts(existing, new)
+    report.missing_trajectories = sorted(set(segs_by_traj) - seen_trajs)
+    table = merge_drafts(existing, journal.previous()) if report.drafted else existing
     write_table(table, out_path, "instructions", meta_info)
-    report.drafted = len(new_rows)
-    report.failed = [
-        f"{r['segment_id']}/{r['style']}: {r['qa_flags'][0]}" for r in new_rows if r["status"] == "failed"
-    ]
-    report.flag_counts = dict(sorted(Counter(c for r in new_rows for c in flag_codes(r["qa_flags"])).items()))
+    journal.close()
+    report.flag_counts = dict(sorted(flags.items()))
     report.rows_total = table.num_rows
     report.seconds = round(time.perf_counter() - t0, 3)
     report.items_per_s = round(report.drafted / report.draft_seconds, 2) if report.draft_seconds > 0 else 0.0
     return report
+
+
+def _chunks(it: Iterator[_Item], n: int) -> Iterator[list[_Item]]:
+    while batch := list(islice(it, n)):
+        yield batch
+
+
+def _item_for(
+    traj: Trajectory,
+    seg: dict[str, Any],
+    styles: tuple[str, ...],
+    old: dict[tuple[str, str], tuple[str, str, str, str, str]],
+    phash: dict[str, str],
+    name: str,
+    model_id: str,
+    lm_rows: dict[str, list[dict[str, Any]]],
+    config: DraftConfig,
+    report: AnnotateReport,
+) -> _Item | None:
+    """The backend request of one segment for the styles that need a (new) draft, or None."""
+    sub = _slice(traj, seg["start"], seg["stop"])
+    meta = compute_metadata(
+        sub.xy_m, sub.yaw_rad, step_scale_m=sub.step_scale_m, t_ns=sub.t_ns, config=config.metadata
+    )
+    lms = summarize_landmarks(lm_rows.get(traj.traj_id, []), seg["start"], seg["stop"], traj.width)
+    inputs_hash = sha256_json(
+        {"frames": [sha256_bytes(b) for b in sub.frames_jpeg], "metadata": meta.to_dict(), "landmarks": lms}
+    )
+    todo = []
+    for style in styles:
+        prev = old.get((seg["segment_id"], style))
+        if prev is not None and prev[0] in VERIFIED_STATUSES:
+            report.kept_verified += 1
+            report.verified_stale += int(prev[1] != inputs_hash)
+        elif (
+            prev is not None
+            and prev[0] != "failed"
+            and prev[1:] == (inputs_hash, phash[style], model_id, name)
+        ):
+            report.kept_unchanged += 1
+        else:
+            todo.append(style)
+    if not todo:
+        return None
+    idx = prompts.sample_indices(0, len(sub), config.max_frames)
+    request = BackendRequest(
+        item_id=seg["segment_id"],
+        task="draft",
+        prompt=prompts.render_draft_prompt(meta, lms, tuple(todo), idx),
+        schema=prompts.schema("draft", tuple(todo)),
+        frames_jpeg=tuple(sub.frames_jpeg[i] for i in idx),
+        frame_indices=tuple(idx),
+        rate_hz=meta.rate_hz * len(idx) / max(1, len(sub)),
+        context={"styles": list(todo), "metadata": meta.to_dict(), "landmarks": lms},
+    )
+    return _Item(seg["segment_id"], tuple(todo), meta, lms, inputs_hash, request)

@@ -7,7 +7,7 @@ come back in input order for any worker count or executor kind.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 from lcvn_bench.annotate.backends.base import (
@@ -38,13 +38,13 @@ def _run_batch(job: tuple[str, dict[str, Any], int, list[BackendRequest]]) -> li
 def run_batches(
     backend: str,
     options: dict[str, Any],
-    batches: Sequence[list[BackendRequest]],
+    batches: Iterable[list[BackendRequest]],
     *,
     json_retries: int,
     executor: ExecutorConfig,
 ) -> Iterator[list[BackendResult]]:
-    """Yield the results of each batch, in order."""
-    jobs = [(backend, dict(options), json_retries, b) for b in batches]
+    """Yield the results of each batch, in order; ``batches`` may be lazy (consumed as workers free up)."""
+    jobs = ((backend, dict(options), json_retries, b) for b in batches)
     yield from map_ordered(_run_batch, jobs, executor)
 
 

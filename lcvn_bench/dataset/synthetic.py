@@ -126,3 +126,86 @@ def write_synthetic_build(
         "segments": root / "segments.parquet",
         "instructions": root / "instructions.parquet",
     }
+
+
+def _frame_bank(size: tuple[int, int], n_yaw: int = 24) -> list[list[bytes]]:
+    """JPEG views per heading bin (rows) and distance to a box landmark (columns), drawn once."""
+    from lcvn_bench.annotate.synthetic import BoxLandmark, draw_frames
+    from lcvn_bench.demo.world import LANDMARK_PALETTE
+
+    names = list(LANDMARK_PALETTE)
+    bank = []
+    for k in range(n_yaw):
+        yaw = -np.pi + 2 * np.pi * k / n_yaw
+        lm = BoxLandmark(names[k % len(names)], LANDMARK_PALETTE[names[k % len(names)]], 0.0, 0.0)
+        # Camera 3..12 m behind the landmark, looking at it: the box grows as the walk goes on.
+        dist = np.linspace(12.0, 3.0, 6)
+        xy = np.stack([-np.cos(yaw) * dist, -np.sin(yaw) * dist], axis=1)
+        bank.append(draw_frames(xy, np.full(len(dist), yaw), [lm], size=size))
+    return bank
+
+
+def write_scale_store(
+    store_dir: str | Path,
+    n_trajectories: int,
+    *,
+    frames_per_traj: int = 36,
+    size: tuple[int, int] = (32, 24),
+    per_recording: int = 16,
+    seed: int = 0,
+) -> dict[str, int]:
+    """A trajectory store of ``n_trajectories`` in the real table format, for scale tests and benchmarks.
+
+    Like an ingested store: one part file per recording (``per_recording`` processed trajectories
+    each), spread over all sources, 4 Hz poses with straight runs, one or two turns and a stop, and
+    real JPEG frames (``size``) that show a coloured box landmark the colour pass can find. Frames come
+    from a small bank drawn once (by heading and distance), so generating 40,000 trajectories takes
+    seconds, not the hours that drawing 1.4 M distinct frames would.
+    """
+    from lcvn_bench.records import SOURCES
+
+    store_dir = Path(store_dir)
+    bank = _frame_bank(size)
+    rng = np.random.default_rng(seed)
+    n_rec = -(-n_trajectories // per_recording)
+    written = frames = 0
+    for r in range(n_rec):
+        src = SOURCES[r % len(SOURCES)]
+        rec = f"{src}/scale{r:06d}"
+        step = MEAN_STEP_M.get(src, 0.25)
+        trajs = []
+        for j in range(min(per_recording, n_trajectories - written)):
+            n = int(frames_per_traj + rng.integers(-frames_per_traj // 4, frames_per_traj // 4 + 1))
+            turn = np.zeros(n)
+            for _ in range(int(rng.integers(1, 3))):
+                at, sign = int(rng.integers(n // 5, 4 * n // 5)), rng.choice([-1.0, 1.0])
+                turn[at : at + 4] += sign * np.radians(rng.uniform(60, 100)) / 4
+            yaw = np.cumsum(turn) + rng.uniform(-np.pi, np.pi)
+            speed = np.full(n, step)
+            speed[0] = 0.0
+            speed[-3:] = 0.0  # the stop
+            xy = np.cumsum(np.stack([np.cos(yaw) * speed, np.sin(yaw) * speed], axis=1), axis=0)
+            yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
+            bins = ((yaw + np.pi) / (2 * np.pi) * len(bank)).astype(int) % len(bank)
+            near = np.minimum(np.arange(n) * len(bank[0]) // n, len(bank[0]) - 1)
+            trajs.append(
+                Trajectory(
+                    traj_id=f"{src}_scale{r:06d}_{j}",
+                    source=src,
+                    recording_id=rec,
+                    segment_index=j,
+                    t_ns=np.arange(n, dtype=np.int64) * 250_000_000,
+                    xy_m=xy,
+                    yaw_rad=yaw,
+                    frames_jpeg=[bank[b][d] for b, d in zip(bins, near, strict=True)],
+                    width=size[0],
+                    height=size[1],
+                    step_scale_m=step,
+                )
+            )
+            frames += n
+        written += len(trajs)
+        write_table(
+            trajectories_to_table(trajs), store_dir / src / f"{rec.replace('/', '_')}.parquet", "trajectories"
+        )
+    return {"trajectories": written, "recordings": n_rec, "frames": frames}

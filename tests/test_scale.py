@@ -1,0 +1,116 @@
+"""Stages stay linear in the data: throughput does not fall with the size of the store, and the
+streaming paths hold their bounds (a quadratic step or an unbounded buffer cannot come back)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from lcvn_bench.annotate.drafting import annotate_segments, journal_dir
+from lcvn_bench.dataset.synthetic import write_scale_store
+from lcvn_bench.demo.world import LANDMARK_PALETTE
+from lcvn_bench.tables import LANDMARKS, SEGMENTS, read_table, table_files, write_table
+
+
+def _inputs(root: Path, n: int) -> tuple[Path, Path, Path]:
+    """A store of ``n`` trajectories, one segment per trajectory, and a landmark every 4th frame."""
+    info = write_scale_store(root / "store", n, frames_per_traj=24, seed=n)
+    assert info["trajectories"] == n
+    segs, lms = [], []
+    names = list(LANDMARK_PALETTE)
+    for f in table_files(root / "store"):
+        t = pq.read_table(f, columns=["traj_id", "source", "recording_id", "t_ns"]).to_pylist()
+        for k, r in enumerate(t):
+            n_frames = len(r["t_ns"])
+            segs.append(
+                dict(
+                    segment_id=f"{r['traj_id']}_s0",
+                    traj_id=r["traj_id"],
+                    source=r["source"],
+                    recording_id=r["recording_id"],
+                    start=0,
+                    stop=n_frames,
+                    method="heuristic",
+                    model_id="",
+                    prompt_hash="",
+                    reason="test",
+                )
+            )
+            for i in range(0, n_frames, 4):
+                name = names[(k + i) % len(names)]
+                lms.append(
+                    dict(
+                        traj_id=r["traj_id"],
+                        frame=i,
+                        name=name,
+                        confidence=0.9,
+                        bbox=[2, 2, 12, 14],
+                        method="color",
+                        model_id="",
+                        prompt_hash="",
+                    )
+                )
+    write_table(pa.Table.from_pylist(segs, schema=SEGMENTS), root / "seg.parquet", "segments")
+    write_table(pa.Table.from_pylist(lms, schema=LANDMARKS), root / "lm.parquet", "landmarks")
+    return root / "store", root / "seg.parquet", root / "lm.parquet"
+
+
+def _items_per_s(root: Path, n: int, repeats: int = 2) -> float:
+    store, seg, lm = _inputs(root, n)
+    best = 0.0
+    for k in range(repeats):
+        out = root / f"ins{k}.parquet"
+        t0 = time.perf_counter()
+        rep = annotate_segments(store, seg, out, landmarks_path=lm, config=_config())
+        seconds = time.perf_counter() - t0
+        assert rep.drafted == 3 * n == read_table(out, "instructions").num_rows
+        best = max(best, rep.drafted / seconds)  # whole stage: reading, drafting, QA, merge, write
+    return best
+
+
+def _config():  # checkpoints as often as a real run at full size makes them, relative to its length
+    from lcvn_bench.annotate.drafting import DraftConfig
+
+    return DraftConfig(checkpoint_every=5)
+
+
+@pytest.mark.slow
+def test_annotate_throughput_does_not_fall_with_n(tmp_path):
+    small = _items_per_s(tmp_path / "small", 500)
+    large = _items_per_s(tmp_path / "large", 2000)
+    assert large * 1.5 >= small, f"items/s fell from {small:.0f} at 500 to {large:.0f} at 2,000 trajectories"
+
+
+def test_annotate_checkpoints_are_parts_and_a_killed_run_keeps_them(tmp_path, monkeypatch):
+    store, seg, lm = _inputs(tmp_path, 40)
+    out = tmp_path / "ins.parquet"
+    import lcvn_bench.annotate.drafting as dr
+
+    written: list[int] = []
+    real_flush = dr._Journal.flush
+
+    def flush_then_die(self):
+        real_flush(self)
+        written.append(self.parts)
+        if self.parts == 2:
+            raise KeyboardInterrupt  # killed after two checkpoints
+
+    monkeypatch.setattr(dr._Journal, "flush", flush_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        annotate_segments(
+            store, seg, out, landmarks_path=lm, batch_size=2, config=dr.DraftConfig(checkpoint_every=3)
+        )
+    parts = table_files(journal_dir(out))
+    assert not out.exists() and len(parts) == 2
+    # each checkpoint holds only its own rows (3 batches x 2 segments x 3 styles), never the whole table
+    assert [pq.read_metadata(p).num_rows for p in parts] == [18, 18]
+    monkeypatch.setattr(dr._Journal, "flush", real_flush)
+    rep = annotate_segments(
+        store, seg, out, landmarks_path=lm, batch_size=2, config=dr.DraftConfig(checkpoint_every=3)
+    )
+    assert rep.kept_unchanged == 36 and rep.drafted == 3 * 40 - 36
+    assert read_table(out, "instructions").num_rows == 120 and not journal_dir(out).exists()
