@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -99,3 +100,70 @@ def test_missing_model_directory_is_an_environment_problem(tmp_path: Path) -> No
 
     with pytest.raises(EnvironmentProblem, match=r"config\.json"):
         create_predictor("retrieval", {"model_path": str(tmp_path)})
+
+
+class _HashEncoder:
+    """Deterministic unit vectors per text (no model): the search is checked on its own."""
+
+    def __init__(self, dim: int = 24) -> None:
+        self.dim = dim
+        self.calls = 0
+
+    def encode(self, texts):
+        self.calls += 1
+        out = []
+        for t in texts:
+            rng = np.random.default_rng(int.from_bytes(t.encode()[:8].ljust(8, b"\0"), "little") + len(t))
+            v = rng.normal(size=self.dim)
+            out.append(v / np.linalg.norm(v))
+        return np.asarray(out, dtype=np.float32).reshape(len(texts), self.dim)
+
+
+def _brute_force(model, text: str, style: str | None) -> tuple[str, str]:
+    """The rule as first written: float64 cosine to every key, ties within 1e-6 by (id, style)."""
+    q = model._query(text).astype(np.float64)
+    sims = np.array([float(model.embeddings[k].astype(np.float64) @ q) for k in model.key_text])
+    if style is not None and model.config.same_style:
+        sims = np.where(np.array([s for _, s in model.keys]) == style, sims, -np.inf)
+    best = sims.max()
+    k = next(i for i, v in enumerate(sims) if v >= best - 1e-6)
+    return model.keys[k][0], model.keys[k][1]
+
+
+@pytest.mark.parametrize("same_style", [False, True])
+def test_blocked_search_matches_brute_force_including_ties(same_style: bool, monkeypatch) -> None:
+    from lcvn_bench.baselines import retrieval as rt
+    from lcvn_bench.baselines.base import TrainingSet, TrainingTrajectory
+
+    monkeypatch.setattr(rt, "QUERY_BLOCK", 7)  # several blocks and a ragged last one
+    model = create_predictor("retrieval", {"cache_dir": "none", "same_style": str(same_style)})
+    model.encoder = _HashEncoder()
+    styles = ("concise", "intricate", "landmark")
+    trajs = []
+    for i in range(40):
+        texts = {s: f"text {i % 13} {s if i % 3 else 'shared'}" for s in styles}  # duplicates: ties
+        xy = np.cumsum(np.ones((4, 2)) * (i + 1) * 0.1, axis=0)
+        trajs.append(
+            TrainingTrajectory(
+                f"t{i:03d}", "recon", xy, np.zeros(4), geometry.agent_actions(xy, np.zeros(4)), texts
+            )
+        )
+    model.fit(TrainingSet(tuple(trajs)))
+    # near-ties: a training text's vector nudged by less than the tie tolerance, and by more
+    base = model.embeddings[3].copy()
+    model.embeddings[5] = base + 4e-7
+    model.embeddings[6] = base + 5e-5
+    model.embeddings /= np.linalg.norm(model.embeddings, axis=1, keepdims=True)
+    queries = [(f"query {k}", styles[k % 3]) for k in range(30)] + [(model.texts[3], "landmark")]
+    eps = [EpisodeInput(id=f"q{k}#{s}", trajectory_id=f"q{k}", source="recon", style=s, instruction=t,
+                        start_frame_jpeg=None) for k, (t, s) in enumerate(queries)]  # fmt: skip
+    model.prepare(eps)
+    assert len(model.answers) == len(queries)
+    for t, s in queries:
+        got = model.nearest(t, s)[:2]
+        assert got == _brute_force(model, t, s), (t, s)
+    # a query prepare() never saw goes through the bounded LRU cache
+    model.config = dataclasses.replace(model.config, query_cache=2)
+    for k in range(5):
+        assert model.nearest(f"late {k}")[:2] == _brute_force(model, f"late {k}", None)
+    assert len(model.query_cache) <= 2

@@ -98,6 +98,18 @@ def public_inputs(dataset_dir: str | Path, split: str) -> list[EpisodeInput]:
     return out
 
 
+def _with_start_frames(inputs: list[EpisodeInput], dataset_dir: Path, split: str) -> list[EpisodeInput]:
+    """The episodes with their start frames from the dataset rows, read a row group at a time."""
+    from lcvn_bench.dataset.rows import iter_export_rows
+
+    wanted = {e.trajectory_id for e in inputs}
+    start: dict[str, bytes] = {}
+    for row in iter_export_rows(dataset_dir, split, columns=["id", "frames"]):
+        if row["id"] in wanted and row["frames"]:
+            start[row["id"]] = row["frames"][0]["bytes"]
+    return [dataclasses.replace(e, start_frame_jpeg=start.get(e.trajectory_id)) for e in inputs]
+
+
 class _FrameCache:
     """GT frames of the latest trajectory, resized to 256x256 (a trajectory's episodes are adjacent)."""
 
@@ -224,9 +236,12 @@ def _load_manifest(
         return manifest
     if manifest is not None:
         return load_manifest(manifest)
-    needs_gt = predictor.uses_ground_truth or predictor.imagination_spec() is not None
+    imagines = predictor.imagination_spec() is not None
+    needs_gt = predictor.uses_ground_truth or imagines
     try:
-        return manifest_from_dataset(dataset_dir, split)
+        # Without imagination only start frames are needed: read apart (_with_start_frames), so
+        # the split's frames are never all in memory.
+        return manifest_from_dataset(dataset_dir, split, keep_frames=imagines)
     except UsageError as exc:
         if "without answers" not in str(exc) or needs_gt:
             raise
@@ -273,6 +288,8 @@ def run_baseline(
         raise UsageError(f"the manifest is of split {man.get('split')!r}, not {split!r}")
     spec = model.imagination_spec()
     inputs = _manifest_inputs(man, model) if man is not None else public_inputs(dataset, split)
+    if man is not None and inputs and all(e.start_frame_jpeg is None for e in inputs):
+        inputs = _with_start_frames(inputs, dataset, split)
     model.prepare(inputs)
 
     frames_root = out.parent / f"{out.stem}.frames"

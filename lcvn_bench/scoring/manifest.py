@@ -376,8 +376,11 @@ def _dataset_label(d: Path) -> str:
     return d.resolve().name
 
 
-def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]:
+def manifest_from_dataset(dataset_dir: str | Path, split: str, *, keep_frames: bool = True) -> dict[str, Any]:
     """Build the manifest of ``split`` from an exported dataset dir or a released LCVN folder tree.
+
+    ``keep_frames=False``: poses and frame digests only (what scoring navigation needs), so memory
+    does not hold every frame of the split.
 
     (a) ``<dir>/data/<split>-*.parquet`` (the project's export, read with pyarrow);
     (b) ``<dir>/<split>/<id>/0..n.jpg + traj_data.pkl`` (LCVN folder release).
@@ -394,6 +397,7 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
             split,
             dataset=_dataset_label(d),
             other_split_ids=_other_ids_parquet(d, split),
+            keep_frames=keep_frames,
         )
     if (d / split).is_dir():
         try:
@@ -407,7 +411,13 @@ def manifest_from_dataset(dataset_dir: str | Path, split: str) -> dict[str, Any]
             for s in SPLITS
             if s != split and (d / s).is_dir()
         }
-        return build_manifest(read_split(d, split), split, dataset=_dataset_label(d), other_split_ids=others)
+        return build_manifest(
+            read_split(d, split),
+            split,
+            dataset=_dataset_label(d),
+            other_split_ids=others,
+            keep_frames=keep_frames,
+        )
     raise UsageError(
         f"{d} holds no split {split!r}",
         hint=f"expected {d}/data/{split}-*.parquet (dataset export) or {d}/{split}/<id>/ (LCVN folders)",
