@@ -193,6 +193,48 @@ def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, An
     return path
 
 
+class TableWriter:
+    """Write one table file of ``kind`` a row group at a time: memory holds one row group, not the
+    table. The file appears (atomically) on ``close``; ``abort`` leaves nothing behind."""
+
+    def __init__(self, path: str | Path, kind: str, meta: dict[str, Any] | None = None) -> None:
+        self.schema, version = SCHEMAS[kind]
+        self.kind = kind
+        info = {"kind": kind, "schema_version": version, **(meta or {})}
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        os.close(fd)
+        self._tmp = Path(tmp)
+        schema = self.schema.with_metadata({META_KEY: json.dumps(info, sort_keys=True).encode()})
+        self._writer: pq.ParquetWriter | None = pq.ParquetWriter(tmp, schema, compression="zstd")
+        self.rows = 0
+
+    def write(self, table: pa.Table) -> None:
+        """Append ``table`` (validated against the schema) as row groups of at most 16 rows."""
+        assert self._writer is not None, "write after close"
+        try:
+            table = table.select(self.schema.names).cast(self.schema)
+        except (KeyError, pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+            self.abort()
+            raise StoreError(f"table for {self.kind} does not match its schema: {exc}") from exc
+        self._writer.write_table(table, row_group_size=16)
+        self.rows += table.num_rows
+
+    def close(self) -> Path:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+            os.replace(self._tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+        self._tmp.unlink(missing_ok=True)
+
+
 def table_files(path: str | Path) -> list[Path]:
     """The part files of a table: the file itself, or the sorted ``*.parquet`` files under a directory."""
     p = Path(path)

@@ -25,7 +25,7 @@ from lcvn_bench.dataset.splits import read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES, BenchmarkTrajectory
-from lcvn_bench.tables import atomic_write_bytes, provenance, write_table
+from lcvn_bench.tables import TableWriter, atomic_write_bytes, provenance
 
 #: Statuses whose text is published by default (a rejected or failed text is never published).
 PUBLISHABLE: frozenset[str] = frozenset({"draft", "accepted", "edited"})
@@ -90,30 +90,42 @@ def _swap_in(stage: Path, final: Path) -> None:
 
 
 class _ShardWriter:
-    """Buffers rows of one split and writes shards of about ``max_bytes`` frame bytes each."""
+    """Streams rows of one split into shards of about ``max_bytes`` frame bytes each, a row group
+    (``ROW_GROUP`` rows) at a time: memory holds one row group, whatever the size of the split."""
+
+    ROW_GROUP = 16
 
     def __init__(self, out_dir: Path, split: str, max_bytes: int, meta: dict[str, Any]) -> None:
         self.out_dir, self.split, self.max_bytes, self.meta = out_dir, split, max_bytes, meta
         self.buf: list[dict[str, Any]] = []
-        self.buf_bytes = 0
+        self.part_bytes = 0
         self.parts: list[Path] = []
+        self._open: TableWriter | None = None
 
     def add(self, row: dict[str, Any]) -> None:
         self.buf.append(row)
-        self.buf_bytes += sum(len(f["bytes"]) for f in row["frames"])
-        if self.buf_bytes >= self.max_bytes:
+        self.part_bytes += sum(len(f["bytes"]) for f in row["frames"])
+        if len(self.buf) >= self.ROW_GROUP or self.part_bytes >= self.max_bytes:
             self.flush()
 
     def flush(self) -> None:
-        if not self.buf:
-            return
-        p = self.out_dir / f".{self.split}-{len(self.parts):05d}.part"
-        write_table(rows_to_table(self.buf), p, "dataset", self.meta)
-        self.parts.append(p)
-        self.buf, self.buf_bytes = [], 0
+        """Write the buffered rows as a row group; close the shard once it holds ``max_bytes``."""
+        if self.buf:
+            if self._open is None:
+                p = self.out_dir / f".{self.split}-{len(self.parts):05d}.part"
+                self._open = TableWriter(p, "dataset", self.meta)
+                self.parts.append(p)
+            self._open.write(rows_to_table(self.buf))
+            self.buf = []
+        if self._open is not None and self.part_bytes >= self.max_bytes:
+            self._open.close()
+            self._open, self.part_bytes = None, 0
 
     def finish(self) -> list[Path]:
         self.flush()
+        if self._open is not None:
+            self._open.close()
+            self._open = None
         n = len(self.parts)
         final = []
         for i, p in enumerate(self.parts):
@@ -279,8 +291,13 @@ def _write_private_manifests(priv: Path, report: ExportReport, config: ExportCon
         if v["with_answers"] or v["rows"] == 0:
             continue
         files = sorted(priv.glob(f"{split}-full-*-of-*.parquet"))
-        manifest = build_manifest((r.traj for r in _rows_of(files)), split, dataset=config.pretty_name)
-        write_manifest(manifest, priv / f"{split}_manifest.json")
+        # Two passes over the private shards (poses, then frames) instead of holding every frame.
+        manifest = build_manifest(
+            (r.traj for r in _rows_of(files)), split, dataset=config.pretty_name, keep_frames=False
+        )
+        scored = manifest["trajectories"]
+        frames = ((r.traj.id, r.traj.frames_jpeg) for r in _rows_of(files) if r.traj.id in scored)
+        write_manifest(manifest, priv / f"{split}_manifest.json", frames=frames)
         notes.append(f"{split}_manifest.json (private folder): ground truth of the withheld {split} split")
     return notes
 

@@ -11,7 +11,7 @@ by the manifest hash. A private test manifest is therefore self-contained.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -152,26 +152,47 @@ def sidecar_path(path: str | Path) -> Path:
     return p.with_name(p.name.removesuffix(".json") + ".frames.parquet")
 
 
-def write_manifest(manifest: Mapping[str, Any], path: str | Path) -> Path:
-    """Write the manifest JSON (and its frames sidecar when frames are held) atomically."""
+def write_manifest(
+    manifest: Mapping[str, Any],
+    path: str | Path,
+    *,
+    frames: Iterable[tuple[str, Sequence[bytes]]] | None = None,
+) -> Path:
+    """Write the manifest JSON (and its frames sidecar when frames are held) atomically.
+
+    ``frames``: (trajectory id, JPEG frames) in id order, streamed into the sidecar for a manifest
+    built with ``keep_frames=False`` (a split's frames need not fit in memory).
+    """
     path = Path(path)
     body = {k: v for k, v in manifest.items() if k not in _PRIVATE_KEYS}
-    frames = manifest.get("_frames")
-    if frames is None and manifest.get("_frames_path"):
-        frames = {tid: gt_jpeg_frames(manifest, tid) for tid in manifest["trajectories"]}
-    if frames:
-        ids = sorted(frames)
-        table = pa.table(
-            {"trajectory_id": ids, "frames": [frames[i] for i in ids]},
-            schema=pa.schema([("trajectory_id", pa.string()), ("frames", pa.list_(pa.binary()))]),
-        )
-        side = sidecar_path(path)
-        side.parent.mkdir(parents=True, exist_ok=True)
-        tmp = side.with_name(side.name + ".tmp")
-        pq.write_table(table, tmp, row_group_size=16)
-        tmp.replace(side)
+    held = manifest.get("_frames")
+    if held is None and manifest.get("_frames_path"):
+        held = {tid: gt_jpeg_frames(manifest, tid) for tid in manifest["trajectories"]}
+    if held:
+        frames = ((i, held[i]) for i in sorted(held))
+    if frames is not None:
+        write_frames_sidecar(sidecar_path(path), frames)
     atomic_write_bytes(path, (canonical_json(body) + "\n").encode("utf-8"))
     return path
+
+
+def write_frames_sidecar(side: Path, frames: Iterable[tuple[str, Sequence[bytes]]]) -> None:
+    """The frames sidecar, 16 trajectories per row group, written as they come."""
+    schema = pa.schema([("trajectory_id", pa.string()), ("frames", pa.list_(pa.binary()))])
+    side.parent.mkdir(parents=True, exist_ok=True)
+    tmp = side.with_name(side.name + ".tmp")
+    with pq.ParquetWriter(tmp, schema) as writer:
+        ids: list[str] = []
+        group: list[Sequence[bytes]] = []
+        for tid, fr in frames:
+            ids.append(tid)
+            group.append(list(fr))
+            if len(ids) == 16:
+                writer.write_table(pa.table({"trajectory_id": ids, "frames": group}, schema=schema))
+                ids, group = [], []
+        if ids:
+            writer.write_table(pa.table({"trajectory_id": ids, "frames": group}, schema=schema))
+    tmp.replace(side)
 
 
 def validate_manifest(m: Mapping[str, Any], source: str = "manifest") -> None:
