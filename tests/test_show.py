@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 import pytest
 from PIL import Image
@@ -13,6 +11,7 @@ from lcvn_bench.dataset.show import _simple_events, draw_card, find_row, show_co
 from lcvn_bench.dataset.splits import split_stage
 from lcvn_bench.dataset.synthetic import write_synthetic_build
 from lcvn_bench.errors import UsageError
+from lcvn_bench.records import SPLITS
 
 
 @pytest.fixture(scope="module")
@@ -61,16 +60,50 @@ def test_html_card_and_withheld_test_uses_private_copy(ds, tmp_path):
     assert not find_row(ds / "06_dataset", tid).traj.has_answers
 
 
+def _index_data(folder):
+    import json
+
+    js = (folder / "rows.js").read_text()
+    assert js.startswith("window.LCVN_INDEX=") and js.endswith(";\n")
+    return json.loads(js[len("window.LCVN_INDEX=") : -2])
+
+
 def test_index(ds, tmp_path):
     p = write_index(ds / "06_dataset", tmp_path / "idx", "train")
     page = p.read_text()
+    assert "rows.js" in page and "data:image" not in page  # no image inline: the page stays light
+    data = _index_data(tmp_path / "idx")
     ids = (ds / "05_splits" / "train.txt").read_text().split()
-    links = re.findall(r"href='cards/([^']+)\.html'", page)
-    assert links == ids
-    assert all((tmp_path / "idx" / "cards" / f"{i}.html").is_file() for i in ids)
-    assert page.count("data:image/jpeg;base64,") == len(ids)
+    assert [r[0] for r in data["rows"]] == sorted(ids)
+    for r in data["rows"]:
+        img = Image.open(tmp_path / "idx" / "img" / r[6])
+        assert img.format == "JPEG" and img.size == (380, 48)
+        assert r[2] == "train" and len(r[7]) == len(r[8]) == len(r[9]) == 3
     with pytest.raises(UsageError, match="unknown split"):
         show_command(ds / "06_dataset", None, out=tmp_path / "x", index=True, split="dev")
+
+
+def test_index_reuses_images_and_drops_stale_ones(ds, tmp_path):
+    out = tmp_path / "idx"
+    write_index(ds / "06_dataset", out)  # all splits
+    rows = _index_data(out)["rows"]
+    from lcvn_bench.dataset.rows import iter_export_rows
+
+    exported = [(r["id"], s) for s in SPLITS for r in iter_export_rows(ds / "06_dataset", s, columns=["id"])]
+    assert [(r[0], r[2]) for r in rows] == exported
+    imgs = {p.name: p.stat().st_mtime_ns for p in (out / "img").iterdir()}
+    assert sorted(imgs) == sorted(r[6] for r in rows)
+    withheld = [r for r in rows if r[2] == "test"]
+    assert withheld and all(r[5] is None for r in withheld)  # published without poses
+    (out / "img" / rows[0][6]).unlink()
+    stale = out / "img" / "gone.0123456789ab.jpg"
+    stale.write_bytes(b"x")
+    write_index(ds / "06_dataset", out, workers=2)
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "img").iterdir()}
+    assert sorted(after) == sorted(imgs) and not stale.exists()
+    redrawn = [n for n in after if after[n] != imgs.get(n)]
+    assert redrawn == [rows[0][6]]  # only the missing image was drawn again
+    assert _index_data(out)["rows"] == rows  # same rows with 2 workers as with 1
 
 
 def test_unknown_id(ds):

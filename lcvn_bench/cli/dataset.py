@@ -139,6 +139,7 @@ def register(app: typer.Typer) -> None:
         ),
         index: bool = typer.Option(False, "--index", help="Write a browsable HTML index of a split."),
         split: str | None = typer.Option(None, "--split", help="With --index: the split (default: all)."),
+        workers: int = typer.Option(1, "--workers", "-j", help="With --index: processes drawing images."),
     ) -> int:
         """Draw one trajectory (frames strip, top-down path with turns and stops, the three
         instructions with status and QA flags) as a PNG or an HTML card; or write an HTML index.
@@ -148,5 +149,5 @@ def register(app: typer.Typer) -> None:
         """
         from lcvn_bench.dataset.show import show_command
 
-        typer.echo(show_command(target, traj_id, out=out, index=index, split=split))
+        typer.echo(show_command(target, traj_id, out=out, index=index, split=split, workers=workers))
         return 0

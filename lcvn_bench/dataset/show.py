@@ -13,7 +13,6 @@ import base64
 import html
 import io
 import textwrap
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from lcvn_bench.dataset.inputs import ExportRow
-from lcvn_bench.dataset.rows import from_dataset_row, iter_export_rows
+from lcvn_bench.dataset.rows import from_dataset_row
 from lcvn_bench.errors import UsageError
 from lcvn_bench.geometry import path_length, wrap
 from lcvn_bench.records import SPLITS, STYLES
@@ -357,59 +356,24 @@ def _page(title: str, body: str) -> str:
 
 
 def write_index(
-    dataset_dir: str | Path, out_dir: str | Path, split: str | None = None, *, limit: int | None = None
+    target: str | Path,
+    out_dir: str | Path,
+    split: str | None = None,
+    *,
+    limit: int | None = None,
+    workers: int = 1,
 ) -> Path:
-    """``out_dir/index.html`` listing a split (or all splits): start-frame thumbnail inline, the three
-    instructions with statuses, and a link to each trajectory's card ``cards/<id>.html``."""
-    ds = _dataset_dir(Path(dataset_dir))
+    """The browsable index of an exported dataset (or a work directory's): ``lcvn_bench.dataset.index``."""
+    from lcvn_bench.dataset import index
+
+    ds = _dataset_dir(Path(target))
     if ds is None:
-        raise UsageError(f"{dataset_dir}: not an exported dataset", hint="run the export first (06_dataset)")
-    out = Path(out_dir)
-    (out / "cards").mkdir(parents=True, exist_ok=True)
-    splits = [split] if split else list(SPLITS)
-    rows_html = []
-    n = 0
-    for s in splits:
-        for r in _rows(ds, s):
-            if limit is not None and n >= limit:
-                break
-            t = r.traj
-            (out / "cards" / f"{t.id}.html").write_text(card_html(r), encoding="utf-8")
-            thumb = _decode(t.frames_jpeg[0])
-            thumb.thumbnail((120, 90))
-            b64 = base64.b64encode(_jpeg(thumb)).decode()
-            ins = "".join(
-                f"<div><span class='st {t.instruction_status.get(st, 'missing')}'>{st}: "
-                f"{t.instruction_status.get(st, 'missing')}</span> "
-                f"{html.escape(t.instructions.get(st) or '')}</div>"
-                for st in STYLES
-            )
-            rows_html.append(
-                f"<tr><td><img src='data:image/jpeg;base64,{b64}'></td>"
-                f"<td><a href='cards/{html.escape(t.id)}.html'>{html.escape(t.id)}</a>"
-                f"<br>{t.source} · {s} · {len(t.frames_jpeg)} frames</td><td>{ins}</td></tr>"
-            )
-            n += 1
-    title = f"LCVN {split or 'all splits'}: {n} trajectories"
-    header = "<tr><th>start</th><th>trajectory</th><th>instructions</th></tr>"
-    body = f"<h1>{title}</h1><table>{header}{''.join(rows_html)}</table>"
-    (out / "index.html").write_text(_page(title, body), encoding="utf-8")
-    return out / "index.html"
-
-
-def _rows(ds: Path, split: str) -> Iterator[ExportRow]:
-    for r in iter_export_rows(ds, split):
-        yield from_dataset_row(r)
-
-
-def _jpeg(img: Any) -> bytes:
-    buf = io.BytesIO()
-    img.save(buf, format="JPEG", quality=85)
-    return buf.getvalue()
+        raise UsageError(f"{target}: not an exported dataset", hint="run the export first (06_dataset)")
+    return index.write_index(ds, out_dir, split, limit=limit, workers=workers)
 
 
 def show_command(
-    target: Path, traj_id: str | None, *, out: Path | None, index: bool, split: str | None
+    target: Path, traj_id: str | None, *, out: Path | None, index: bool, split: str | None, workers: int = 1
 ) -> str:
     """What ``lcvn-bench show`` does; returns the line to print."""
     if index:
@@ -417,7 +381,7 @@ def show_command(
             raise UsageError("--index needs --out DIR")
         if split is not None and split not in SPLITS:
             raise UsageError(f"unknown split '{split}'", hint=f"use one of {', '.join(SPLITS)}")
-        p = write_index(target, out, split)
+        p = write_index(target, out, split, workers=workers)
         return f"index: {p}"
     if traj_id is None:
         raise UsageError("give a trajectory ID, or --index --out DIR")
