@@ -119,3 +119,40 @@ def test_landmark_checks():
     assert flag_codes(flags) == ["landmark_unseen"] and "green tree" in flags[0]
     # the concise style needs no landmark
     assert codes("Walk straight ahead and stop.", "concise", STRAIGHT, LMS) == []
+
+
+def test_vocabulary_lookup_matches_a_scan_of_every_name():
+    """The indexed vocabulary finds exactly what testing every name with a regex finds."""
+    import random
+    import re
+
+    from lcvn_bench.annotate.qa import LandmarkVocabulary, _norm, check_landmarks
+
+    def scan(text, seen, names):  # the rule written out: head noun or its plural, as a word
+        norm = f" {_norm(text)} "
+        heads_seen = {_norm(n).split()[-1] for n in seen if _norm(n)}
+        out = []
+        for n in dict.fromkeys(names):
+            words = _norm(n).split()
+            if n in seen or not words or words[-1] in heads_seen:
+                continue
+            if re.search(rf"\b{re.escape(words[-1])}(?:e?s)?\b", norm):
+                out.append(n)
+        return out
+
+    rng = random.Random(7)
+    nouns = ["door", "box", "bench", "tree", "stall", "sign", "bus", "glass", "class", "cart"]
+    adjs = ["red", "gray", "big", "old", "blue-green", "tall"]
+    names = [f"{a} {n}" for a in adjs for n in nouns] + ["door", "Bus-Stop", "glass office", "!!"]
+    vocab = LandmarkVocabulary(names)
+    fillers = ["walk", "to", "the", "stop", "left", "boxes", "doors", "buses", "glasses", "classes", "carts"]
+    for _ in range(300):
+        words = [rng.choice(fillers + nouns + adjs) for _ in range(rng.randint(3, 14))]
+        text = " ".join(words).capitalize() + "."
+        seen = [{"name": n} for n in rng.sample(names, rng.randint(0, 3))]
+        got = check_landmarks(text, "landmark", seen, vocab)
+        assert got == check_landmarks(text, "landmark", seen, names)  # plain list: same answer
+        want = scan(text, [s["name"] for s in seen], names)
+        unseen = [f for f in got if f.startswith("landmark_unseen")]
+        assert unseen == ([f"landmark_unseen: draft names {', '.join(want)}, not detected in this segment"]
+                          if want else []), text  # fmt: skip

@@ -24,7 +24,7 @@ from lcvn_bench.annotate import prompts
 from lcvn_bench.annotate.backends.base import BackendRequest, BackendResult
 from lcvn_bench.annotate.landmarks import read_landmark_rows, summarize_landmarks
 from lcvn_bench.annotate.metadata import MetadataConfig, TrajectoryMetadata, compute_metadata
-from lcvn_bench.annotate.qa import QAConfig, check_draft, flag_codes
+from lcvn_bench.annotate.qa import LandmarkVocabulary, QAConfig, check_draft, flag_codes
 from lcvn_bench.annotate.runner import backend_identity, run_batches
 from lcvn_bench.clock import utc_now_iso
 from lcvn_bench.errors import UsageError
@@ -139,7 +139,13 @@ class _Item:
 
 
 def _rows_for(
-    item: _Item, res: BackendResult, name: str, model_id: str, vocab: list[str], qa: QAConfig, stamp: str
+    item: _Item,
+    res: BackendResult,
+    name: str,
+    model_id: str,
+    vocab: LandmarkVocabulary,
+    qa: QAConfig,
+    stamp: str,
 ) -> list[dict[str, Any]]:
     rows = []
     for style in item.styles:
@@ -261,7 +267,7 @@ def annotate_segments(
         segs_by_traj.setdefault(s["traj_id"], []).append(s)
     report.segments = sum(len(v) for v in segs_by_traj.values())
     lm_rows = read_landmark_rows(landmarks_path)
-    vocab = sorted({r["name"] for rows in lm_rows.values() for r in rows})
+    vocab = LandmarkVocabulary(sorted({r["name"] for rows in lm_rows.values() for r in rows}))
     out_path = Path(out_path)
     meta_info = provenance(
         "annotate",

@@ -138,6 +138,10 @@ def _norm(name: str) -> str:
 
 
 def _mentions(text_norm: str, name: str) -> bool:
+    """Does the normalised text name ``name``: its head noun (or the plural) as a word?
+
+    (The whole phrase can only appear where its head word does, so the head decides.)
+    """
     words = _norm(name).split()
     if not words:
         return False
@@ -147,8 +151,33 @@ def _mentions(text_norm: str, name: str) -> bool:
     return bool(re.search(rf"\b{re.escape(head)}(?:e?s)?\b", text_norm))
 
 
+class LandmarkVocabulary:
+    """Every landmark name of a build, indexed by head noun once: a draft is checked against it by
+    looking up its own words, so the cost per draft does not grow with the size of the vocabulary
+    (open-vocabulary VLM landmarks reach thousands of names at full size)."""
+
+    def __init__(self, names: Iterable[str]) -> None:
+        self.names = list(dict.fromkeys(names))
+        self.heads: dict[str, list[int]] = {}
+        for k, n in enumerate(self.names):
+            words = _norm(n).split()
+            if words:
+                self.heads.setdefault(words[-1], []).append(k)
+
+    def mentioned(self, text_norm: str) -> list[str]:
+        """The names whose head noun (or its plural) is a word of the text, in vocabulary order."""
+        hits: set[int] = set()
+        for w in set(text_norm.split()):
+            for head in {w, w[:-1] if w.endswith("s") else w, w[:-2] if w.endswith("es") else w}:
+                hits.update(self.heads.get(head, ()))
+        return [self.names[k] for k in sorted(hits)]
+
+
 def check_landmarks(
-    text: str, style: str, landmarks: Sequence[dict[str, Any]], vocabulary: Iterable[str]
+    text: str,
+    style: str,
+    landmarks: Sequence[dict[str, Any]],
+    vocabulary: Iterable[str] | LandmarkVocabulary,
 ) -> list[str]:
     norm = f" {_norm(text)} "
     seen = [lm["name"] for lm in landmarks]
@@ -161,10 +190,9 @@ def check_landmarks(
         elif not any(_mentions(norm, n) for n in seen):
             flags.append(f"landmark_missing: draft names none of the detected landmarks ({', '.join(seen)})")
         seen_heads = {_norm(n).split()[-1] for n in seen if _norm(n)}
+        vocab = vocabulary if isinstance(vocabulary, LandmarkVocabulary) else LandmarkVocabulary(vocabulary)
         unseen = [
-            n
-            for n in dict.fromkeys(vocabulary)
-            if n not in seen and _norm(n) and _norm(n).split()[-1] not in seen_heads and _mentions(norm, n)
+            n for n in vocab.mentioned(norm) if n not in seen and _norm(n).split()[-1] not in seen_heads
         ]
         if unseen:
             flags.append(f"landmark_unseen: draft names {', '.join(unseen)}, not detected in this segment")
@@ -177,7 +205,7 @@ def check_draft(
     meta: TrajectoryMetadata,
     landmarks: Sequence[dict[str, Any]] = (),
     *,
-    vocabulary: Iterable[str] = (),
+    vocabulary: Iterable[str] | LandmarkVocabulary = (),
     config: QAConfig = QAConfig(),
 ) -> list[str]:
     """All QA flags of one draft (an empty list when it passes)."""
