@@ -114,3 +114,41 @@ def test_annotate_checkpoints_are_parts_and_a_killed_run_keeps_them(tmp_path, mo
     )
     assert rep.kept_unchanged == 36 and rep.drafted == 3 * 40 - 36
     assert read_table(out, "instructions").num_rows == 120 and not journal_dir(out).exists()
+
+
+def test_export_streams_row_groups_into_bounded_shards(tmp_path):
+    """Shards are written a row group (16 rows) at a time and roll over at ``shard_max_bytes``; the
+    private manifest's frames sidecar is streamed, and every trajectory's frames match its digest."""
+    from lcvn_bench.dataset.export import ExportConfig, export_dataset
+    from lcvn_bench.dataset.rows import read_split, shard_files
+    from lcvn_bench.dataset.splits import split_stage
+    from lcvn_bench.dataset.synthetic import write_synthetic_build
+    from lcvn_bench.records import SPLITS
+    from lcvn_bench.scoring.manifest import gt_jpeg_frames, load_manifest, sidecar_path
+
+    recs = [(src, f"{src}/r{k}", 6) for src in ("recon", "scand", "tartan_drive") for k in range(8)]
+    p = write_synthetic_build(tmp_path / "in", recs, frames_per_traj=12)
+    split_stage(p["segments"], tmp_path / "splits")
+    cfg = ExportConfig(shard_max_bytes=20_000, lcvn_folders=False)
+    rep = export_dataset(p["store"], p["segments"], p["instructions"], tmp_path / "splits", tmp_path / "ds",
+                         private_dir=tmp_path / "priv", config=cfg)  # fmt: skip
+    frame_bytes = max(len(f) for t in read_split(tmp_path / "ds", "train") for f in t.frames_jpeg)
+    for split in SPLITS:
+        shards = shard_files(tmp_path / "ds", split)
+        assert len(shards) == rep.splits[split]["shards"]
+        rows = 0
+        for f in shards:
+            md = pq.read_metadata(f)
+            groups = [md.row_group(i).num_rows for i in range(md.num_row_groups)]
+            assert max(groups) <= 16
+            rows += md.num_rows
+            frames = pq.read_table(f, columns=["frames"]).column("frames").to_pylist()
+            size = sum(len(x["bytes"]) for t in frames for x in t)
+            assert size < cfg.shard_max_bytes + 16 * 12 * frame_bytes  # at most one row group over
+        assert rows == rep.splits[split]["rows"]
+    assert rep.splits["train"]["shards"] > 1
+    man = load_manifest(tmp_path / "priv" / "test_manifest.json")
+    side = pq.read_table(sidecar_path(tmp_path / "priv" / "test_manifest.json"))
+    assert side.column("trajectory_id").to_pylist() == sorted(man["trajectories"])
+    for tid in man["trajectories"]:
+        assert len(gt_jpeg_frames(man, tid)) == man["trajectories"][tid]["n_jpeg_frames"]  # digest checked
