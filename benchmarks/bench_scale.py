@@ -20,6 +20,7 @@ Goals (issue 16): each stage within 1.3x of linear between 5k and 40k, peak RSS 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import shutil
@@ -47,7 +48,7 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
     jobs = ["--workers", str(workers)]
     return {
         "segment": ["segment", str(store), "--out", str(seg), *jobs],
-        "landmarks": ["landmarks", str(store), "--out", str(lm)],
+        "landmarks": ["landmarks", str(store), "--out", str(lm), *jobs],
         "annotate": [
             "annotate",
             str(store),
@@ -58,7 +59,7 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
             "--out",
             str(ins),
             *jobs,
-        ],  # fmt: skip
+        ],
         "split": ["split", str(seg), "--out", str(w / "05_splits"), "--instructions", str(ins)],
         "export": [
             "export",
@@ -74,7 +75,7 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
             str(ds),
             "--private",
             str(w / "06_private"),
-        ],  # fmt: skip
+        ],
         "retrieval": [
             "baseline",
             "retrieval",
@@ -94,7 +95,7 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
             "val_seen",
             "--out",
             str(w / "preds" / "retrieval.scores.json"),
-        ],  # fmt: skip
+        ],
         "show-index": ["show", str(ds), "--index", "--split", "val_seen", "--out", str(w / "browse"), *jobs],
     }
 
@@ -126,8 +127,12 @@ def bench_size(
     shutil.rmtree(w, ignore_errors=True)
     t0 = time.perf_counter()
     info = write_scale_store(w / "01_trajectories", n, size=frame_size, seed=n)
-    print(f"N={n:,}: store of {info['trajectories']:,} trajectories, {info['frames']:,} frames, "
-          f"{info['recordings']:,} part files, written in {time.perf_counter() - t0:.1f} s", flush=True)  # fmt: skip
+    made = time.perf_counter() - t0
+    print(
+        f"N={n:,}: store of {info['trajectories']:,} trajectories, {info['frames']:,} frames, "
+        f"{info['recordings']:,} part files, written in {made:.1f} s",
+        flush=True,
+    )
     env = {**os.environ, "LCVN_BENCH_PROGRESS": "0", "LCVN_BENCH_CACHE": str(w / "cache")}
     cmds = _commands(w, workers)
     out: dict[str, dict] = {}
@@ -147,7 +152,7 @@ def bench_size(
 def report(results: list[dict]) -> str:
     sizes = [r["n"] for r in results]
     head = "| stage | " + " | ".join(f"N = {n:,}: s, peak MiB" for n in sizes)
-    head += "".join(f" | growth {a // 1000}k->{b // 1000}k (x linear)" for a, b in zip(sizes, sizes[1:]))
+    head += "".join(f" | growth {a // 1000}k->{b // 1000}k (x linear)" for a, b in itertools.pairwise(sizes))
     lines = [head + " |", "|" + "---|" * (1 + len(sizes) + len(sizes) - 1)]
     stages = [s for s in STAGES if any(s in r["stages"] for r in results)]
     for st in stages:
@@ -155,7 +160,7 @@ def report(results: list[dict]) -> str:
         for r in results:
             v = r["stages"].get(st)
             cells.append(f"{v['seconds']:.1f} s, {v['peak_rss_mib']:.0f}" if v and v["rc"] == 0 else "-")
-        for a, b in zip(results, results[1:]):
+        for a, b in itertools.pairwise(results):
             va, vb = a["stages"].get(st), b["stages"].get(st)
             if va and vb and va["rc"] == vb["rc"] == 0 and va["seconds"] > 0:
                 g = (vb["seconds"] / va["seconds"]) / (b["n"] / a["n"])

@@ -152,3 +152,16 @@ def test_export_streams_row_groups_into_bounded_shards(tmp_path):
     assert side.column("trajectory_id").to_pylist() == sorted(man["trajectories"])
     for tid in man["trajectories"]:
         assert len(gt_jpeg_frames(man, tid)) == man["trajectories"][tid]["n_jpeg_frames"]  # digest checked
+
+
+def test_landmarks_colour_pass_in_parallel_gives_the_same_table(tmp_path):
+    from lcvn_bench.annotate.landmarks import landmarks_store
+    from lcvn_bench.executor import ExecutorConfig
+
+    write_scale_store(tmp_path / "store", 40, frames_per_traj=12, per_recording=8)
+    one = landmarks_store(tmp_path / "store", tmp_path / "one.parquet")
+    two = landmarks_store(tmp_path / "store", tmp_path / "two.parquet", executor=ExecutorConfig(workers=2))
+    assert one.trajectories == two.trajectories == 40 and one.rows == two.rows > 0
+    assert read_table(tmp_path / "one.parquet", "landmarks").equals(
+        read_table(tmp_path / "two.parquet", "landmarks")
+    )

@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 
 from lcvn_bench.errors import ConfigError, UsageError
-from lcvn_bench.executor import ExecutorConfig
+from lcvn_bench.executor import ExecutorConfig, map_ordered
 from lcvn_bench.tables import (
     LANDMARKS,
     provenance,
@@ -190,6 +190,22 @@ def read_landmark_rows(path: str | Path | None) -> dict[str, list[dict[str, Any]
     return out
 
 
+def _color_file(
+    job: tuple[str, Palette, ColorConfig],
+) -> list[tuple[str, int, list[tuple[int, str, float, list[int] | None]]]]:
+    """The colour pass over one part file: (traj_id, frames, [(frame, name, confidence, bbox)])."""
+    path, pal, color = job
+    out = []
+    for traj in table_to_trajectories(read_table(path, "trajectories")):
+        dets = [
+            (i, d["name"], d["confidence"], d["bbox"])
+            for i, jpeg in enumerate(traj.frames_jpeg)
+            for d in detect_colors(decode_rgb(jpeg), pal, color)
+        ]
+        out.append((traj.traj_id, len(traj.frames_jpeg), dets))
+    return out
+
+
 @dataclass(frozen=True)
 class LandmarkConfig:
     method: str = "color"  # "color" or a VLM backend name ("qwen", "openai")
@@ -241,13 +257,13 @@ def landmarks_store(
 
     if config.method == "color":
         pal = dict(palette) if palette is not None else demo_palette()
-        for f in table_files(store_dir):
-            for traj in table_to_trajectories(read_table(f, "trajectories")):
+        jobs = [(str(f), pal, config.color) for f in table_files(store_dir)]
+        for part in map_ordered(_color_file, jobs, executor):  # one part file per job, in order
+            for traj_id, n_frames, dets in part:
                 report.trajectories += 1
-                for i, jpeg in enumerate(traj.frames_jpeg):
-                    report.frames += 1
-                    for det in detect_colors(decode_rgb(jpeg), pal, config.color):
-                        add(traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", "")
+                report.frames += n_frames
+                for i, name, conf, bbox in dets:
+                    add(traj_id, i, name, conf, bbox, "color", "", "")
     else:
         from lcvn_bench.annotate.vlm_tasks import vlm_landmarks
 

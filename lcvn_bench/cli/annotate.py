@@ -128,7 +128,9 @@ def register(app: typer.Typer) -> None:
             None, "--model", help="VLM: hub id or local path (qwen), served name (openai)."
         ),
         base_url: str | None = typer.Option(None, "--base-url", help="openai: server URL."),
-        workers: int = typer.Option(1, "--workers", help="openai: concurrent requests."),
+        workers: int = typer.Option(
+            1, "--workers", help="color: processes (one part file each); openai: concurrent requests."
+        ),
         device: str = typer.Option("auto", "--device", help="qwen: device."),
         dtype: str = typer.Option("auto", "--dtype", help="qwen: dtype."),
     ) -> int:
@@ -142,7 +144,12 @@ def register(app: typer.Typer) -> None:
         _check_backend(method, ("color", "qwen", "openai"))
         opts = _backend_options(method, model, base_url, device, dtype, "images", workers)
         rep = landmarks_store(
-            store, out, config=LandmarkConfig(method=method), palette=pal, backend_options=opts
+            store,
+            out,
+            config=LandmarkConfig(method=method),
+            palette=pal,
+            backend_options=opts,
+            executor=_executor(method, workers, "process"),
         )
         typer.echo(
             f"{rep.rows} landmark detections in {rep.frames} frames of {rep.trajectories} trajectories"
