@@ -100,15 +100,16 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
     }
 
 
-def run_stage(argv: list[str], env: dict[str, str], log: Path) -> tuple[float, float, int]:
-    """(seconds, peak RSS MiB, exit code) of one CLI process."""
+def run_stage(argv: list[str], env: dict[str, str], log: Path) -> tuple[float, float, float, int]:
+    """(wall seconds, CPU seconds, peak RSS MiB, exit code) of one CLI process (CPU and RSS include
+    the worker processes it waited for)."""
     with log.open("w") as out:
         t0 = time.perf_counter()
         proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env)
         _, status, usage = os.wait4(proc.pid, 0)
         seconds = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
-    return seconds, usage.ru_maxrss / 1024, proc.returncode
+    return seconds, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024, proc.returncode
 
 
 def _loadavg() -> str:
@@ -138,10 +139,14 @@ def bench_size(
     out: dict[str, dict] = {}
     for stage in stages:
         load0 = _loadavg()
-        sec, rss, rc = run_stage(_cli() + cmds[stage], env, w / f"{stage}.log")
-        out[stage] = {"seconds": round(sec, 2), "peak_rss_mib": round(rss, 1), "rc": rc, "load": load0}
+        sec, cpu, rss, rc = run_stage(_cli() + cmds[stage], env, w / f"{stage}.log")
+        out[stage] = dict(
+            seconds=round(sec, 2), cpu_s=round(cpu, 2), peak_rss_mib=round(rss, 1), rc=rc, load=load0
+        )
         flag = "" if rc == 0 else f"  FAILED (exit {rc}, see {w / f'{stage}.log'})"
-        print(f"  {stage:<11} {sec:8.1f} s  {rss:7.0f} MiB  load {load0}{flag}", flush=True)
+        print(
+            f"  {stage:<11} {sec:8.1f} s wall {cpu:8.1f} s CPU {rss:7.0f} MiB  load {load0}{flag}", flush=True
+        )
         if rc != 0:
             break
     size_mb = sum(f.stat().st_size for f in (w / "06_dataset").rglob("*") if f.is_file()) / 2**20 \
@@ -151,26 +156,31 @@ def bench_size(
 
 def report(results: list[dict]) -> str:
     sizes = [r["n"] for r in results]
-    head = "| stage | " + " | ".join(f"N = {n:,}: s, peak MiB" for n in sizes)
-    head += "".join(f" | growth {a // 1000}k->{b // 1000}k (x linear)" for a, b in itertools.pairwise(sizes))
+    head = "| stage | " + " | ".join(f"N = {n:,}: wall s / CPU s, peak MiB" for n in sizes)
+    head += "".join(f" | {a:,}->{b:,}: wall, CPU (x linear)" for a, b in itertools.pairwise(sizes))
     lines = [head + " |", "|" + "---|" * (1 + len(sizes) + len(sizes) - 1)]
     stages = [s for s in STAGES if any(s in r["stages"] for r in results)]
     for st in stages:
         cells = []
         for r in results:
             v = r["stages"].get(st)
-            cells.append(f"{v['seconds']:.1f} s, {v['peak_rss_mib']:.0f}" if v and v["rc"] == 0 else "-")
+            ok = v and v["rc"] == 0
+            cells.append(f"{v['seconds']:.1f} / {v['cpu_s']:.1f}, {v['peak_rss_mib']:.0f}" if ok else "-")
         for a, b in itertools.pairwise(results):
             va, vb = a["stages"].get(st), b["stages"].get(st)
-            if va and vb and va["rc"] == vb["rc"] == 0 and va["seconds"] > 0:
-                g = (vb["seconds"] / va["seconds"]) / (b["n"] / a["n"])
-                cells.append(f"{vb['seconds'] / va['seconds']:.2f}x ({g:.2f})")
+            if va and vb and va["rc"] == vb["rc"] == 0 and va["seconds"] > 0 and va["cpu_s"] > 0:
+                k = b["n"] / a["n"]
+                gw, gc = vb["seconds"] / va["seconds"], vb["cpu_s"] / va["cpu_s"]
+                cells.append(f"{gw:.2f}x ({gw / k:.2f}), {gc:.2f}x ({gc / k:.2f})")
             else:
                 cells.append("-")
         lines.append(f"| {st} | " + " | ".join(cells) + " |")
-    totals = [sum(v["seconds"] for v in r["stages"].values()) for r in results]
-    lines.append("| **all stages** | " + " | ".join(f"{t:.1f} s" for t in totals) + " |"
-                 + " |" * (len(sizes) - 1))  # fmt: skip
+    totals = [
+        (sum(v["seconds"] for v in r["stages"].values()), sum(v["cpu_s"] for v in r["stages"].values()))
+        for r in results
+    ]
+    cells = [f"{w:.1f} / {c:.1f}" for w, c in totals] + ["" for _ in sizes[1:]]
+    lines.append("| **all stages** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
