@@ -306,15 +306,24 @@ function render(){
     var on=th.getAttribute("data-k")===state.key;th.className=on?"sorted":"";
     th.setAttribute("data-dir",state.asc?"\\u2191":"\\u2193");});
   $("dir").innerHTML=state.asc?"&#8593;":"&#8595;";}
-["q","f-source","f-split","f-status","f-flag"].forEach(function(id){$(id).addEventListener("input",apply);});
-$("sort").addEventListener("change",function(){state.key=this.value;apply();});
-$("dir").addEventListener("click",function(){state.asc=!state.asc;apply();});
+var CTL={q:"q",source:"f-source",split:"f-split",status:"f-status",flag:"f-flag",sort:"sort"};
+function fromHash(){  // index.html#split=val_seen&flag=turn_missing&sort=length&desc: a view to share
+  var h=new URLSearchParams(location.hash.slice(1));
+  Object.keys(CTL).forEach(function(k){if(h.has(k))$(CTL[k]).value=h.get(k);});
+  state.key=$("sort").value;state.asc=!h.has("desc");}
+function toHash(){var h=new URLSearchParams();
+  Object.keys(CTL).forEach(function(k){var v=$(CTL[k]).value;if(v&&!(k==="sort"&&v==="id"))h.set(k,v);});
+  if(!state.asc)h.set("desc","");history.replaceState(null,"","#"+h.toString());}
+["q","f-source","f-split","f-status","f-flag"].forEach(function(id){
+  $(id).addEventListener("input",function(){apply();toHash();});});
+$("sort").addEventListener("change",function(){state.key=this.value;apply();toHash();});
+$("dir").addEventListener("click",function(){state.asc=!state.asc;apply();toHash();});
 [].forEach.call(document.querySelectorAll("th"),function(th){th.addEventListener("click",function(){
   var k=th.getAttribute("data-k");if(state.key===k)state.asc=!state.asc;else{state.key=k;state.asc=true;}
-  $("sort").value=k;apply();});});
+  $("sort").value=k;apply();toHash();});});
 $("prev").addEventListener("click",function(){state.page--;render();window.scrollTo(0,0);});
 $("next").addEventListener("click",function(){state.page++;render();window.scrollTo(0,0);});
-apply();
+fromHash();apply();
 })();
 </script></body></html>
 """
