@@ -41,14 +41,19 @@ def _cli() -> list[str]:
     return [str(exe)] if exe.is_file() else [sys.executable, "-m", "lcvn_bench.cli.main"]
 
 
-def _commands(w: Path, workers: int) -> dict[str, list[str]]:
-    store, seg = w / "01_trajectories", w / "02_segments" / "segments.parquet"
+def _commands(
+    w: Path, workers: int, out: Path | None = None, store: Path | None = None
+) -> dict[str, list[str]]:
+    """The CLI line of each stage; inputs under ``w``, each stage's outputs under ``out`` (default ``w``)."""
+    o = out or w
+    store = store or w / "01_trajectories"
+    seg = w / "02_segments" / "segments.parquet"
     lm, ins = w / "03_drafts" / "landmarks.parquet", w / "03_drafts" / "instructions.parquet"
     ds, preds = w / "06_dataset", w / "preds" / "retrieval.jsonl"
     jobs = ["--workers", str(workers)]
     return {
-        "segment": ["segment", str(store), "--out", str(seg), *jobs],
-        "landmarks": ["landmarks", str(store), "--out", str(lm), *jobs],
+        "segment": ["segment", str(store), "--out", str(o / "02_segments" / "segments.parquet"), *jobs],
+        "landmarks": ["landmarks", str(store), "--out", str(o / "03_drafts" / "landmarks.parquet"), *jobs],
         "annotate": [
             "annotate",
             str(store),
@@ -57,10 +62,10 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
             "--landmarks",
             str(lm),
             "--out",
-            str(ins),
+            str(o / "03_drafts" / "instructions.parquet"),
             *jobs,
         ],
-        "split": ["split", str(seg), "--out", str(w / "05_splits"), "--instructions", str(ins)],
+        "split": ["split", str(seg), "--out", str(o / "05_splits"), "--instructions", str(ins)],
         "export": [
             "export",
             "--store",
@@ -72,9 +77,9 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
             "--splits",
             str(w / "05_splits"),
             "--out",
-            str(ds),
+            str(o / "06_dataset"),
             "--private",
-            str(w / "06_private"),
+            str(o / "06_private"),
         ],
         "retrieval": [
             "baseline",
@@ -84,7 +89,7 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
             "--split",
             "val_seen",
             "--out",
-            str(preds),
+            str(o / "preds" / "retrieval.jsonl"),
         ],
         "score": [
             "score",
@@ -94,9 +99,9 @@ def _commands(w: Path, workers: int) -> dict[str, list[str]]:
             "--split",
             "val_seen",
             "--out",
-            str(w / "preds" / "retrieval.scores.json"),
+            str(o / "preds" / "retrieval.scores.json"),
         ],
-        "show-index": ["show", str(ds), "--index", "--split", "val_seen", "--out", str(w / "browse"), *jobs],
+        "show-index": ["show", str(ds), "--index", "--split", "val_seen", "--out", str(o / "browse"), *jobs],
     }
 
 
@@ -119,15 +124,13 @@ def _loadavg() -> str:
         return "?"
 
 
-def bench_size(
-    n: int, root: Path, frame_size: tuple[int, int], workers: int, stages: tuple[str, ...]
-) -> dict:
+def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
     from lcvn_bench.dataset.synthetic import write_scale_store
 
     w = root / f"n{n}"
     shutil.rmtree(w, ignore_errors=True)
     t0 = time.perf_counter()
-    info = write_scale_store(w / "01_trajectories", n, size=frame_size, seed=n)
+    info = write_scale_store(w / "01_trajectories", n, size=args.frames, seed=n)
     made = time.perf_counter() - t0
     print(
         f"N={n:,}: store of {info['trajectories']:,} trajectories, {info['frames']:,} frames, "
@@ -135,23 +138,48 @@ def bench_size(
         flush=True,
     )
     env = {**os.environ, "LCVN_BENCH_PROGRESS": "0", "LCVN_BENCH_CACHE": str(w / "cache")}
-    cmds = _commands(w, workers)
     out: dict[str, dict] = {}
-    for stage in stages:
+
+    def run(name: str, argv: list[str], env: dict[str, str]) -> bool:
         load0 = _loadavg()
-        sec, cpu, rss, rc = run_stage(_cli() + cmds[stage], env, w / f"{stage}.log")
-        out[stage] = dict(
+        sec, cpu, rss, rc = run_stage(argv, env, w / f"{name}.log")
+        out[name] = dict(
             seconds=round(sec, 2), cpu_s=round(cpu, 2), peak_rss_mib=round(rss, 1), rc=rc, load=load0
         )
-        flag = "" if rc == 0 else f"  FAILED (exit {rc}, see {w / f'{stage}.log'})"
+        flag = "" if rc == 0 else f"  FAILED (exit {rc}, see {w / f'{name}.log'})"
         print(
-            f"  {stage:<11} {sec:8.1f} s wall {cpu:8.1f} s CPU {rss:7.0f} MiB  load {load0}{flag}", flush=True
+            f"  {name:<20} {sec:8.1f} s wall {cpu:8.1f} s CPU {rss:7.0f} MiB  load {load0}{flag}", flush=True
         )
-        if rc != 0:
+        return rc == 0
+
+    cmds = _commands(w, args.workers)
+    base_cmds = _commands(w, args.workers, out=w / "baseline")
+    base_env = {
+        **env,
+        "PYTHONPATH": str(args.baseline_src),
+        "LCVN_BENCH_CACHE": str(w / "baseline" / "cache"),
+    }
+    base_cli = [sys.executable, "-m", "lcvn_bench.cli.main"]
+    with_base = args.baseline_src is not None and (args.baseline_max_n is None or n <= args.baseline_max_n)
+    for stage in args.stages:
+        if not run(stage, _cli() + cmds[stage], env):
             break
-    size_mb = sum(f.stat().st_size for f in (w / "06_dataset").rglob("*") if f.is_file()) / 2**20 \
-        if (w / "06_dataset").is_dir() else 0.0  # fmt: skip
-    return {"n": n, "store": info, "stages": out, "dataset_mib": round(size_mb, 1)}
+        if with_base and stage in args.baseline_stages:
+            run(f"{stage} (baseline)", base_cli + base_cmds[stage], base_env)
+    if args.export_frames and "export" in out and out["export"]["rc"] == 0:
+        wf, hf = args.export_frames
+        big = w / f"store_{wf}x{hf}"
+        write_scale_store(big, n, size=(wf, hf), seed=n)  # same ids, poses and frame counts
+        tag = f"export {wf}x{hf}"
+        run(tag, _cli() + _commands(w, args.workers, out=w / tag.replace(" ", "_"), store=big)["export"], env)
+        if with_base and "export" in args.baseline_stages:
+            alt = w / "baseline" / tag.replace(" ", "_")
+            run(
+                f"{tag} (baseline)",
+                base_cli + _commands(w, args.workers, out=alt, store=big)["export"],
+                base_env,
+            )
+    return {"n": n, "store": info, "stages": out}
 
 
 def report(results: list[dict]) -> str:
@@ -159,7 +187,7 @@ def report(results: list[dict]) -> str:
     head = "| stage | " + " | ".join(f"N = {n:,}: wall s / CPU s, peak MiB" for n in sizes)
     head += "".join(f" | {a:,}->{b:,}: wall, CPU (x linear)" for a, b in itertools.pairwise(sizes))
     lines = [head + " |", "|" + "---|" * (1 + len(sizes) + len(sizes) - 1)]
-    stages = [s for s in STAGES if any(s in r["stages"] for r in results)]
+    stages = list(dict.fromkeys(s for r in results for s in r["stages"]))
     for st in stages:
         cells = []
         for r in results:
@@ -176,11 +204,14 @@ def report(results: list[dict]) -> str:
                 cells.append("-")
         lines.append(f"| {st} | " + " | ".join(cells) + " |")
     totals = [
-        (sum(v["seconds"] for v in r["stages"].values()), sum(v["cpu_s"] for v in r["stages"].values()))
+        (
+            sum(v["seconds"] for k, v in r["stages"].items() if k in STAGES),
+            sum(v["cpu_s"] for k, v in r["stages"].items() if k in STAGES),
+        )
         for r in results
     ]
     cells = [f"{w:.1f} / {c:.1f}" for w, c in totals] + ["" for _ in sizes[1:]]
-    lines.append("| **all stages** | " + " | ".join(cells) + " |")
+    lines.append("| **all stages (this code)** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -193,14 +224,25 @@ def main() -> None:
     ap.add_argument("--stages", nargs="+", default=list(STAGES), choices=STAGES)
     ap.add_argument("--root", type=Path, default=Path("/tmp/lcvn-bench-scale"), help="work folder")
     ap.add_argument("--json", type=Path, help="also write the raw results here")
+    ap.add_argument(
+        "--baseline-src",
+        type=Path,
+        help="source tree of code to compare with, in the same run (git archive COMMIT | tar -x -C DIR)",
+    )
+    ap.add_argument("--baseline-stages", nargs="+", default=["annotate", "export"], choices=STAGES)
+    ap.add_argument("--baseline-max-n", type=int, default=None, help="run the baseline only up to this N")
+    ap.add_argument("--export-frames", help="also export a copy of the store with WxH frames (e.g. 160x120)")
     args = ap.parse_args()
     big = [n for n in args.sizes if n >= LARGE]
     if big and not args.large:
         ap.error(f"sizes {big} take tens of minutes: pass --large")
     w, h = (int(v) for v in args.frame_size.lower().split("x"))
+    args.frames = (w, h)
+    if args.export_frames:
+        args.export_frames = tuple(int(v) for v in args.export_frames.lower().split("x"))
     print(f"lcvn-bench scale benchmark: sizes {args.sizes}, frames {w}x{h}, {args.workers} workers, "
           f"{os.cpu_count()} CPUs, load average {_loadavg()}", flush=True)  # fmt: skip
-    results = [bench_size(n, args.root, (w, h), args.workers, tuple(args.stages)) for n in args.sizes]
+    results = [bench_size(n, args.root, args) for n in args.sizes]
     print()
     print(report(results))
     print(f"\nload average at the end: {_loadavg()}")
