@@ -182,6 +182,70 @@ def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
     return {"n": n, "store": info, "stages": out}
 
 
+class _HashEncoder:
+    """Unit vectors from a text's hash (D = 384, as all-MiniLM-L6-v2): the search without the model."""
+
+    def encode(self, texts):  # the SentenceEncoder.encode interface
+        import numpy as np
+
+        out = np.empty((len(texts), 384), dtype=np.float32)
+        for i, t in enumerate(texts):
+            v = np.random.default_rng(abs(hash(t)) % 2**32).normal(size=384)
+            out[i] = v / np.linalg.norm(v)
+        return out
+
+
+def retrieval_search(sizes: list[int], old_queries: int = 100) -> None:
+    """The nearest-instruction search alone, at the key and query counts of N trajectories (train:
+    80% x 3 styles, val_seen: 10% x 3): the rule as first written (per query, the whole float64
+    similarity vector from a float64 copy of the embeddings; timed on ``old_queries`` queries and
+    scaled to all) against ``prepare`` (blocks of float32 products, leaders re-scored in float64)."""
+    import resource
+
+    import numpy as np
+
+    from lcvn_bench.baselines import create_predictor
+    from lcvn_bench.baselines.base import EpisodeInput, TrainingSet, TrainingTrajectory
+
+    print("\nretrieval search (no model: hash embeddings, D = 384); old rule timed on "
+          f"{old_queries} queries and scaled; load average {_loadavg()}")  # fmt: skip
+    print("| N | keys | queries | old rule, s (est.) | blocked, s | speed-up | same answers |")
+    print("|---|---|---|---|---|---|---|")
+    for n in sizes:
+        n_train, n_q = int(0.8 * n), int(0.1 * n)
+        xy = np.cumsum(np.full((5, 2), 0.25), axis=0)
+        acts = np.zeros((4, 3))
+        styles = ("concise", "intricate", "landmark")
+        trajs = tuple(
+            TrainingTrajectory(
+                f"t{i:06d}", "recon", xy, np.zeros(5), acts, {s: f"{s} text {i}" for s in styles}
+            )
+            for i in range(n_train)
+        )
+        model = create_predictor("retrieval", {"cache_dir": "none"})
+        model.encoder = _HashEncoder()
+        model.fit(TrainingSet(trajs))
+        eps = [EpisodeInput(id=f"q{i}#{s}", trajectory_id=f"q{i}", source="recon", style=s,
+                            instruction=f"{s} query {i}", start_frame_jpeg=None)
+               for i in range(n_q) for s in styles]  # fmt: skip
+        vecs = model.encoder.encode([e.instruction for e in eps[:old_queries]])
+        t0 = time.process_time()
+        old = []
+        for v in vecs:  # the old nearest(): a float64 copy of all embeddings per query
+            sims = model.embeddings.astype(np.float64) @ v.astype(np.float64)
+            per_key = sims[model.key_text]
+            k = int(np.flatnonzero(per_key >= per_key.max() - 1e-6)[0])
+            old.append(model.keys[k][:2])
+        t_old = (time.process_time() - t0) * len(eps) / len(vecs)
+        t0 = time.process_time()
+        model.prepare(eps)
+        t_new = time.process_time() - t0
+        same = all(model.nearest(e.instruction)[:2] == o for e, o in zip(eps, old, strict=False))
+        print(f"| {n:,} | {len(model.keys):,} | {len(eps):,} | {t_old:.1f} | {t_new:.1f} | "
+              f"{t_old / max(t_new, 1e-9):.1f}x | {same} |", flush=True)  # fmt: skip
+    print(f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+
+
 def report(results: list[dict]) -> str:
     sizes = [r["n"] for r in results]
     head = "| stage | " + " | ".join(f"N = {n:,}: wall s / CPU s, peak MiB" for n in sizes)
@@ -232,10 +296,16 @@ def main() -> None:
     ap.add_argument("--baseline-stages", nargs="+", default=["annotate", "export"], choices=STAGES)
     ap.add_argument("--baseline-max-n", type=int, default=None, help="run the baseline only up to this N")
     ap.add_argument("--export-frames", help="also export a copy of the store with WxH frames (e.g. 160x120)")
+    ap.add_argument(
+        "--retrieval-search", action="store_true", help="only time the retrieval search (no model) at --sizes"
+    )
     args = ap.parse_args()
     big = [n for n in args.sizes if n >= LARGE]
     if big and not args.large:
         ap.error(f"sizes {big} take tens of minutes: pass --large")
+    if args.retrieval_search:
+        retrieval_search(args.sizes)
+        return
     w, h = (int(v) for v in args.frame_size.lower().split("x"))
     args.frames = (w, h)
     if args.export_frames:
