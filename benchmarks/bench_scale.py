@@ -36,9 +36,13 @@ LARGE = 20_000  # sizes at or above this need --large
 STAGES = ("segment", "landmarks", "annotate", "split", "export", "retrieval", "score", "show-index")
 
 
+#: The CLI as a Python one-liner (cli/main.py has no ``__main__`` block), for the baseline source tree.
+PY_CLI = [sys.executable, "-c", "from lcvn_bench.cli.main import main; main()"]
+
+
 def _cli() -> list[str]:
     exe = Path(sys.executable).with_name("lcvn-bench")
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "lcvn_bench.cli.main"]
+    return [str(exe)] if exe.is_file() else PY_CLI
 
 
 def _commands(
@@ -125,7 +129,7 @@ def _loadavg() -> str:
 
 
 def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
-    from lcvn_bench.dataset.synthetic import write_scale_store
+    from lcvn_bench.dataset.synthetic import write_scale_cuts, write_scale_store
 
     w = root / f"n{n}"
     shutil.rmtree(w, ignore_errors=True)
@@ -152,6 +156,11 @@ def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
         )
         return rc == 0
 
+    if args.synthetic_cuts:
+        t0 = time.perf_counter()
+        n_seg = write_scale_cuts(w / "01_trajectories", w / "02_segments" / "segments.parquet",
+                                 w / "03_drafts" / "landmarks.parquet")  # fmt: skip
+        print(f"  synthetic cuts: {n_seg:,} segments + landmark rows in {time.perf_counter() - t0:.1f} s")
     cmds = _commands(w, args.workers)
     base_cmds = _commands(w, args.workers, out=w / "baseline")
     base_env = {
@@ -159,14 +168,14 @@ def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
         "PYTHONPATH": str(args.baseline_src),
         "LCVN_BENCH_CACHE": str(w / "baseline" / "cache"),
     }
-    base_cli = [sys.executable, "-m", "lcvn_bench.cli.main"]
+    base_cli = PY_CLI
     with_base = args.baseline_src is not None and (args.baseline_max_n is None or n <= args.baseline_max_n)
     for stage in args.stages:
         if not run(stage, _cli() + cmds[stage], env):
             break
         if with_base and stage in args.baseline_stages:
             run(f"{stage} (baseline)", base_cli + base_cmds[stage], base_env)
-    if args.export_frames and "export" in out and out["export"]["rc"] == 0:
+    if args.export_frames and n <= args.export_frames_max_n and "export" in out and out["export"]["rc"] == 0:
         wf, hf = args.export_frames
         big = w / f"store_{wf}x{hf}"
         write_scale_store(big, n, size=(wf, hf), seed=n)  # same ids, poses and frame counts
@@ -296,16 +305,25 @@ def main() -> None:
     ap.add_argument("--baseline-stages", nargs="+", default=["annotate", "export"], choices=STAGES)
     ap.add_argument("--baseline-max-n", type=int, default=None, help="run the baseline only up to this N")
     ap.add_argument("--export-frames", help="also export a copy of the store with WxH frames (e.g. 160x120)")
+    ap.add_argument("--export-frames-max-n", type=int, default=10**9, help="... only up to this N")
+    ap.add_argument(
+        "--synthetic-cuts",
+        action="store_true",
+        help="skip segment and landmarks: one segment per trajectory, landmark rows written directly",
+    )
     ap.add_argument(
         "--retrieval-search", action="store_true", help="only time the retrieval search (no model) at --sizes"
     )
     args = ap.parse_args()
-    big = [n for n in args.sizes if n >= LARGE]
-    if big and not args.large:
-        ap.error(f"sizes {big} take tens of minutes: pass --large")
+    if args.synthetic_cuts:
+        args.stages = [s for s in args.stages if s not in ("segment", "landmarks")]
     if args.retrieval_search:
         retrieval_search(args.sizes)
         return
+    big = [n for n in args.sizes if n >= LARGE]
+    if big and not args.large:
+        ap.error(f"sizes {big} take tens of minutes: pass --large")
+
     w, h = (int(v) for v in args.frame_size.lower().split("x"))
     args.frames = (w, h)
     if args.export_frames:

@@ -6,56 +6,19 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from lcvn_bench.annotate.drafting import annotate_segments, journal_dir
-from lcvn_bench.dataset.synthetic import write_scale_store
-from lcvn_bench.demo.world import LANDMARK_PALETTE
-from lcvn_bench.tables import LANDMARKS, SEGMENTS, read_table, table_files, write_table
+from lcvn_bench.dataset.synthetic import write_scale_cuts, write_scale_store
+from lcvn_bench.tables import read_table, table_files
 
 
 def _inputs(root: Path, n: int) -> tuple[Path, Path, Path]:
     """A store of ``n`` trajectories, one segment per trajectory, and a landmark every 4th frame."""
     info = write_scale_store(root / "store", n, frames_per_traj=24, seed=n)
     assert info["trajectories"] == n
-    segs, lms = [], []
-    names = list(LANDMARK_PALETTE)
-    for f in table_files(root / "store"):
-        t = pq.read_table(f, columns=["traj_id", "source", "recording_id", "t_ns"]).to_pylist()
-        for k, r in enumerate(t):
-            n_frames = len(r["t_ns"])
-            segs.append(
-                dict(
-                    segment_id=f"{r['traj_id']}_s0",
-                    traj_id=r["traj_id"],
-                    source=r["source"],
-                    recording_id=r["recording_id"],
-                    start=0,
-                    stop=n_frames,
-                    method="heuristic",
-                    model_id="",
-                    prompt_hash="",
-                    reason="test",
-                )
-            )
-            for i in range(0, n_frames, 4):
-                name = names[(k + i) % len(names)]
-                lms.append(
-                    dict(
-                        traj_id=r["traj_id"],
-                        frame=i,
-                        name=name,
-                        confidence=0.9,
-                        bbox=[2, 2, 12, 14],
-                        method="color",
-                        model_id="",
-                        prompt_hash="",
-                    )
-                )
-    write_table(pa.Table.from_pylist(segs, schema=SEGMENTS), root / "seg.parquet", "segments")
-    write_table(pa.Table.from_pylist(lms, schema=LANDMARKS), root / "lm.parquet", "landmarks")
+    assert write_scale_cuts(root / "store", root / "seg.parquet", root / "lm.parquet") == n
     return root / "store", root / "seg.parquet", root / "lm.parquet"
 
 

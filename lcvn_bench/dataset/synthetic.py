@@ -209,3 +209,42 @@ def write_scale_store(
             trajectories_to_table(trajs), store_dir / src / f"{rec.replace('/', '_')}.parquet", "trajectories"
         )
     return {"trajectories": written, "recordings": n_rec, "frames": frames}
+
+
+def write_scale_cuts(store_dir: str | Path, segments_path: str | Path, landmarks_path: str | Path) -> int:
+    """Segments and landmarks of a scale store without running those stages: one segment per
+    trajectory (all its frames) and a palette landmark every 4th frame. For measuring the later
+    stages at sizes where segmenting and colour detection would take most of the time."""
+    import pyarrow.parquet as pq
+
+    from lcvn_bench.demo.world import LANDMARK_PALETTE
+    from lcvn_bench.tables import LANDMARKS, table_files
+
+    names = list(LANDMARK_PALETTE)
+    segs: list[dict[str, object]] = []
+    lms: dict[str, list[object]] = {n: [] for n in LANDMARKS.names}
+    for f in table_files(store_dir):
+        part = pq.read_table(f, columns=["traj_id", "source", "recording_id", "t_ns"]).to_pylist()
+        for k, r in enumerate(part):
+            n_frames = len(r["t_ns"])
+            segs.append(
+                dict(
+                    segment_id=f"{r['traj_id']}_s0",
+                    traj_id=r["traj_id"],
+                    source=r["source"],
+                    recording_id=r["recording_id"],
+                    start=0,
+                    stop=n_frames,
+                    method="heuristic",
+                    model_id="",
+                    prompt_hash="",
+                    reason="synthetic cut",
+                )
+            )
+            for i in range(0, n_frames, 4):
+                row = (r["traj_id"], i, names[(k + i) % len(names)], 0.9, [2, 2, 12, 14], "color", "", "")
+                for col, v in zip(LANDMARKS.names, row, strict=True):
+                    lms[col].append(v)
+    write_table(pa.Table.from_pylist(segs, schema=SEGMENTS), segments_path, "segments")
+    write_table(pa.table(lms, schema=LANDMARKS), landmarks_path, "landmarks")
+    return len(segs)
