@@ -178,7 +178,9 @@ def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
     if args.export_frames and n <= args.export_frames_max_n and "export" in out and out["export"]["rc"] == 0:
         wf, hf = args.export_frames
         big = w / f"store_{wf}x{hf}"
-        write_scale_store(big, n, size=(wf, hf), seed=n)  # same ids, poses and frame counts
+        write_scale_store(
+            big, n, size=(wf, hf), seed=n, texture=args.texture
+        )  # same ids, poses, frame counts
         tag = f"export {wf}x{hf}"
         run(tag, _cli() + _commands(w, args.workers, out=w / tag.replace(" ", "_"), store=big)["export"], env)
         if with_base and "export" in args.baseline_stages:
@@ -305,6 +307,8 @@ def main() -> None:
     ap.add_argument("--baseline-stages", nargs="+", default=["annotate", "export"], choices=STAGES)
     ap.add_argument("--baseline-max-n", type=int, default=None, help="run the baseline only up to this N")
     ap.add_argument("--export-frames", help="also export a copy of the store with WxH frames (e.g. 160x120)")
+    ap.add_argument("--texture", type=float, default=6.0,
+                    help="pixel noise of the --export-frames copy (6: ~4.9 KB per 160x120 JPEG, camera-like)")  # fmt: skip
     ap.add_argument("--export-frames-max-n", type=int, default=10**9, help="... only up to this N")
     ap.add_argument(
         "--synthetic-cuts",

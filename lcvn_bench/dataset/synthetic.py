@@ -128,8 +128,12 @@ def write_synthetic_build(
     }
 
 
-def _frame_bank(size: tuple[int, int], n_yaw: int = 24) -> list[list[bytes]]:
-    """JPEG views per heading bin (rows) and distance to a box landmark (columns), drawn once."""
+def _frame_bank(size: tuple[int, int], texture: float = 0.0, n_yaw: int = 24) -> list[list[bytes]]:
+    """JPEG views per heading bin (rows) and distance to a box landmark (columns), drawn once.
+
+    ``texture``: Gaussian pixel noise (grey levels) added before encoding, so that frames compress
+    like camera images (~5 KB at 160x120 with 8) rather than flat drawings (~1.4 KB).
+    """
     from lcvn_bench.annotate.synthetic import BoxLandmark, draw_frames
     from lcvn_bench.demo.world import LANDMARK_PALETTE
 
@@ -141,8 +145,21 @@ def _frame_bank(size: tuple[int, int], n_yaw: int = 24) -> list[list[bytes]]:
         # Camera 3..12 m behind the landmark, looking at it: the box grows as the walk goes on.
         dist = np.linspace(12.0, 3.0, 6)
         xy = np.stack([-np.cos(yaw) * dist, -np.sin(yaw) * dist], axis=1)
-        bank.append(draw_frames(xy, np.full(len(dist), yaw), [lm], size=size))
+        views = draw_frames(xy, np.full(len(dist), yaw), [lm], size=size)
+        if texture > 0:
+            views = [_textured(v, texture, seed=k * 100 + i) for i, v in enumerate(views)]
+        bank.append(views)
     return bank
+
+
+def _textured(jpeg: bytes, sigma: float, seed: int) -> bytes:
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(io.BytesIO(jpeg)).convert("RGB"), dtype=np.float64)
+    rgb += np.random.default_rng(seed).normal(0.0, sigma, rgb.shape)
+    buf = io.BytesIO()
+    Image.fromarray(np.clip(rgb, 0, 255).astype(np.uint8)).save(buf, format="JPEG", quality=90)
+    return buf.getvalue()
 
 
 def write_scale_store(
@@ -153,6 +170,7 @@ def write_scale_store(
     size: tuple[int, int] = (32, 24),
     per_recording: int = 16,
     seed: int = 0,
+    texture: float = 0.0,
 ) -> dict[str, int]:
     """A trajectory store of ``n_trajectories`` in the real table format, for scale tests and benchmarks.
 
@@ -165,7 +183,7 @@ def write_scale_store(
     from lcvn_bench.records import SOURCES
 
     store_dir = Path(store_dir)
-    bank = _frame_bank(size)
+    bank = _frame_bank(size, texture)
     rng = np.random.default_rng(seed)
     n_rec = -(-n_trajectories // per_recording)
     written = frames = 0
