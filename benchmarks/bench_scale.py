@@ -307,8 +307,12 @@ def main() -> None:
     ap.add_argument("--baseline-stages", nargs="+", default=["annotate", "export"], choices=STAGES)
     ap.add_argument("--baseline-max-n", type=int, default=None, help="run the baseline only up to this N")
     ap.add_argument("--export-frames", help="also export a copy of the store with WxH frames (e.g. 160x120)")
-    ap.add_argument("--texture", type=float, default=6.0,
-                    help="pixel noise of the --export-frames copy (6: ~4.9 KB per 160x120 JPEG, camera-like)")  # fmt: skip
+    ap.add_argument(
+        "--texture",
+        type=float,
+        default=6.0,
+        help="pixel noise of the --export-frames copy (6: ~4.9 KB/frame)",
+    )
     ap.add_argument("--export-frames-max-n", type=int, default=10**9, help="... only up to this N")
     ap.add_argument(
         "--synthetic-cuts",
