@@ -55,15 +55,15 @@ def map_ordered(fn: Callable[[T], R], items: Iterable[T], config: ExecutorConfig
         return
     second = next(it, _END)
     if config.workers == 1 or second is _END:
-        yield fn(first)  # type: ignore[arg-type]
+        yield fn(first)
         if second is not _END:
-            yield fn(second)  # type: ignore[arg-type]
+            yield fn(second)
         for item in it:
             yield fn(item)
         return
     # spawn: workers never inherit a parent's torch/threads state (fork + OpenMP can deadlock).
     with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
-        window: deque[Future[R]] = deque(pool.submit(fn, x) for x in (first, second))  # type: ignore[arg-type]
+        window: deque[Future[R]] = deque(pool.submit(fn, x) for x in (first, second))
         limit = IN_FLIGHT_PER_WORKER * config.workers
         for item in it:
             window.append(pool.submit(fn, item))

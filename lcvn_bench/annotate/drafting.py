@@ -230,7 +230,7 @@ def _decision_columns(table: pa.Table) -> dict[tuple[str, str], tuple[str, str, 
         table.column(c).to_pylist()
         for c in ("segment_id", "style", "status", "inputs_hash", "prompt_hash", "model_id", "producer")
     ]
-    return {(r[0], r[1]): r[2:] for r in zip(*cols, strict=True)}  # type: ignore[misc]
+    return {(r[0], r[1]): r[2:] for r in zip(*cols, strict=True)}
 
 
 def annotate_segments(

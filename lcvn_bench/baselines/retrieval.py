@@ -164,7 +164,7 @@ class Retrieval(Predictor):
         path = self.config.model_path or default_model_path()
         self.encoder = SentenceEncoder(path, batch_size=self.config.batch_size)
         self.keys: list[tuple[str, str]] = []  # (trajectory id, style), sorted
-        self.key_text = np.zeros(0, dtype=np.int64)  # index into self.texts per key
+        self.key_text: np.ndarray = np.zeros(0, dtype=np.int64)  # index into self.texts per key
         self.texts: list[str] = []  # unique training texts, sorted
         self.text_index: dict[str, int] = {}
         self.embeddings = np.zeros((0, 0), dtype=np.float32)
