@@ -5,8 +5,8 @@ Generates a synthetic trajectory store of N trajectories in the real table forma
 poses per trajectory, real JPEG frames showing a colour landmark) and runs, each as its own
 ``lcvn-bench`` process: segment, landmarks, annotate (template drafter), split, export (with the
 private test manifest), baseline retrieval on val_seen (cold embedding cache), score, and
-show --index of val_seen. Peak RSS is the child's ``ru_maxrss`` from ``wait4`` (the kernel's VmHWM
-of the process at exit, which for a process pool is the largest of the process and its workers).
+show --index of val_seen. Peak RSS is the stage process's own VmHWM, polled from /proc (see
+``run_stage``), and in brackets the largest RSS of its whole process tree (it and its workers).
 
     .venv/bin/python benchmarks/bench_scale.py                      # N = 5,000
     .venv/bin/python benchmarks/bench_scale.py --sizes 1000 5000    # growth between sizes
@@ -109,16 +109,65 @@ def _commands(
     }
 
 
-def run_stage(argv: list[str], env: dict[str, str], log: Path) -> tuple[float, float, float, int]:
-    """(wall seconds, CPU seconds, peak RSS MiB, exit code) of one CLI process (CPU and RSS include
-    the worker processes it waited for)."""
+def _status_kib(pid: int, key: str) -> int:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(key + ":"):
+                return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
+def _descendants(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            for task in Path(f"/proc/{p}/task").iterdir():
+                kids = [int(k) for k in (task / "children").read_text().split()]
+                out += kids
+                todo += kids
+        except (OSError, ValueError):
+            continue
+    return out
+
+
+def run_stage(argv: list[str], env: dict[str, str], log: Path) -> tuple[float, float, float, float, int]:
+    """(wall s, CPU s, peak RSS MiB of the stage's process, peak RSS MiB of its whole process tree,
+    exit code) of one CLI process.
+
+    Peak RSS is the process's own VmHWM (/proc/PID/status, reset at exec), read every 50 ms until it
+    exits; ``ru_maxrss`` is not used because Linux carries the parent's RSS into it. The tree figure
+    is the largest sum of VmRSS of the process and its workers seen in one reading. CPU seconds
+    include the workers (``wait4`` of the process, which waited for them).
+    """
+    import threading
+
+    peak = {"hwm": 0, "tree": 0}
     with log.open("w") as out:
         t0 = time.perf_counter()
         proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env)
+        done = threading.Event()
+
+        def poll() -> None:
+            while not done.is_set():
+                peak["hwm"] = max(peak["hwm"], _status_kib(proc.pid, "VmHWM"))
+                tree = _status_kib(proc.pid, "VmRSS") + sum(
+                    _status_kib(k, "VmRSS") for k in _descendants(proc.pid)
+                )
+                peak["tree"] = max(peak["tree"], tree)
+                done.wait(0.05)
+
+        watcher = threading.Thread(target=poll, daemon=True)
+        watcher.start()
         _, status, usage = os.wait4(proc.pid, 0)
         seconds = time.perf_counter() - t0
+        done.set()
+        watcher.join()
     proc.returncode = os.waitstatus_to_exitcode(status)
-    return seconds, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024, proc.returncode
+    cpu = usage.ru_utime + usage.ru_stime
+    return seconds, cpu, peak["hwm"] / 1024, max(peak["tree"], peak["hwm"]) / 1024, proc.returncode
 
 
 def _loadavg() -> str:
@@ -146,13 +195,19 @@ def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
 
     def run(name: str, argv: list[str], env: dict[str, str]) -> bool:
         load0 = _loadavg()
-        sec, cpu, rss, rc = run_stage(argv, env, w / f"{name}.log")
+        sec, cpu, rss, tree, rc = run_stage(argv, env, w / f"{name}.log")
         out[name] = dict(
-            seconds=round(sec, 2), cpu_s=round(cpu, 2), peak_rss_mib=round(rss, 1), rc=rc, load=load0
+            seconds=round(sec, 2),
+            cpu_s=round(cpu, 2),
+            peak_rss_mib=round(rss, 1),
+            tree_rss_mib=round(tree, 1),
+            rc=rc,
+            load=load0,
         )
         flag = "" if rc == 0 else f"  FAILED (exit {rc}, see {w / f'{name}.log'})"
         print(
-            f"  {name:<20} {sec:8.1f} s wall {cpu:8.1f} s CPU {rss:7.0f} MiB  load {load0}{flag}", flush=True
+            f"  {name:<25} {sec:7.1f} s wall {cpu:7.1f} s CPU {rss:5.0f} MiB ({tree:.0f} tree) {load0}{flag}",
+            flush=True,
         )
         return rc == 0
 
@@ -259,7 +314,7 @@ def retrieval_search(sizes: list[int], old_queries: int = 100) -> None:
 
 def report(results: list[dict]) -> str:
     sizes = [r["n"] for r in results]
-    head = "| stage | " + " | ".join(f"N = {n:,}: wall s / CPU s, peak MiB" for n in sizes)
+    head = "| stage | " + " | ".join(f"N = {n:,}: wall s / CPU s, peak MiB (tree)" for n in sizes)
     head += "".join(f" | {a:,}->{b:,}: wall, CPU (x linear)" for a, b in itertools.pairwise(sizes))
     lines = [head + " |", "|" + "---|" * (1 + len(sizes) + len(sizes) - 1)]
     stages = list(dict.fromkeys(s for r in results for s in r["stages"]))
@@ -268,7 +323,11 @@ def report(results: list[dict]) -> str:
         for r in results:
             v = r["stages"].get(st)
             ok = v and v["rc"] == 0
-            cells.append(f"{v['seconds']:.1f} / {v['cpu_s']:.1f}, {v['peak_rss_mib']:.0f}" if ok else "-")
+            cells.append(
+                f"{v['seconds']:.1f} / {v['cpu_s']:.1f}, {v['peak_rss_mib']:.0f} ({v['tree_rss_mib']:.0f})"
+                if ok
+                else "-"
+            )
         for a, b in itertools.pairwise(results):
             va, vb = a["stages"].get(st), b["stages"].get(st)
             if va and vb and va["rc"] == vb["rc"] == 0 and va["seconds"] > 0 and va["cpu_s"] > 0:
