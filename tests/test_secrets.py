@@ -131,7 +131,7 @@ def test_demo_build_through_an_echoing_server_writes_no_key(
     server = EchoServer()
     work = tmp_path / "work"
     caplog.set_level(logging.DEBUG)
-    argv = ["build-dataset", "--demo", "--demo-max-seconds", "5", "--out", str(work), "-j", "1"]
+    argv = ["build-dataset", "--demo", "--max-seconds", "5", "--out", str(work), "-j", "1"]
     argv += ["--backend", "openai", "--backend-option", f"base_url={server.url}"]
     argv += ["--backend-option", f"api_key={key}", "--backend-option", "max_retries=1"]
     argv += ["--backend-option", "backoff_s=0", "--backend-option", "concurrency=2"]

@@ -93,8 +93,13 @@ def test_index_reuses_images_and_drops_stale_ones(ds, tmp_path):
     assert [(r[0], r[2]) for r in rows] == exported
     imgs = {p.name: p.stat().st_mtime_ns for p in (out / "img").iterdir()}
     assert sorted(imgs) == sorted(r[6] for r in rows)
-    withheld = [r for r in rows if r[2] == "test"]
-    assert withheld and all(r[5] is None for r in withheld)  # published without poses
+    from lcvn_bench.dataset.blind import read_tracks
+
+    # the navigation part of the blind test split is published without poses (the imagination
+    # part publishes its context: frames, poses and actions, see docs/protocol.md)
+    tracks = read_tracks(ds / "06_dataset")
+    withheld = [r for r in rows if r[2] == "test" and tracks.get(r[0], "navigation") == "navigation"]
+    assert withheld and all(r[5] is None for r in withheld)
     (out / "img" / rows[0][6]).unlink()
     stale = out / "img" / "gone.0123456789ab.jpg"
     stale.write_bytes(b"x")
