@@ -30,6 +30,7 @@ class BuildConfig:
     demo_seed: int = 0
     demo_scale: int = 1
     demo_max_duration_s: float | None = None  # cap each demo recording (quick smoke builds and tests)
+    demo_routes: int = 1  # >= 2: the training-scale demo (every regular recording on that many routes)
     split_seed: int = 0
     fixed_splits: str | None = None  # reuse splits: a manifest folder or a released LCVN root
     segment_backend: str = "heuristic"  # "heuristic" or a VLM backend name
@@ -168,6 +169,7 @@ def run_demo(ctx: Context) -> dict[str, Any]:
         scale=ctx.config.demo_scale,
         workers=ctx.config.workers,
         max_duration_s=ctx.config.demo_max_duration_s,
+        routes=ctx.config.demo_routes,
     )
     _replace_dir(stage, ctx.wd.raw)
     files = [f for f in (ctx.wd.raw / "raw").rglob("*") if f.is_file()]
@@ -417,13 +419,20 @@ def _cfg(*keys: str) -> Callable[[BuildConfig], dict[str, Any]]:
     }
 
 
+def _demo_key(c: BuildConfig) -> dict[str, Any]:
+    key = _cfg("demo_seed", "demo_scale", "demo_max_duration_s")(c)
+    if c.demo_routes != 1:  # absent by default, so builds made before the option stay up to date
+        key["demo_routes"] = c.demo_routes
+    return key
+
+
 STAGES: dict[str, Stage] = {
     s.name: s
     for s in (
         Stage(
             "demo",
             (),
-            _cfg("demo_seed", "demo_scale", "demo_max_duration_s"),
+            _demo_key,
             lambda w: [w.raw],
             run_demo,
             "demo world",

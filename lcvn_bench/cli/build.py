@@ -27,6 +27,12 @@ def register(app: typer.Typer) -> None:
             "--demo-max-seconds",
             help="Cap each demo recording to this many seconds (quick smoke build).",
         ),
+        demo_routes: int = typer.Option(
+            1,
+            "--demo-routes",
+            help="Training-scale demo: every regular demo recording on this many routes "
+            "(8 gives ~8x the trajectories; see docs/models.md).",
+        ),
         backend: str = typer.Option(
             "template", "--backend", help="Instruction drafting: template, qwen or openai."
         ),
@@ -110,6 +116,7 @@ def register(app: typer.Typer) -> None:
             demo=demo,
             demo_seed=seed,
             demo_max_duration_s=demo_max_s,
+            demo_routes=demo_routes,
             split_seed=seed,
             fixed_splits=str(fixed_splits) if fixed_splits else None,
             segment_backend=segment_backend,

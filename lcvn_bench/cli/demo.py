@@ -27,6 +27,11 @@ def register(app: typer.Typer) -> None:
             "--max-duration",
             help="Cap every recording at this many seconds of robot time (smoke runs).",
         ),
+        routes: int = typer.Option(
+            1,
+            "--routes",
+            help="Training-scale demo: every regular recording on this many different routes.",
+        ),
     ) -> int:
         """Write raw recordings of all five sources, rendered in a seeded procedural world.
 
@@ -46,6 +51,7 @@ def register(app: typer.Typer) -> None:
             scale=2 if full_res and scale == 1 else scale,
             workers=workers,
             max_duration_s=max_duration,
+            routes=routes,
         )
         typer.echo(summary(manifest, out_dir))
         return 0

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -97,6 +97,7 @@ class DemoConfig:
     workers: int = 2
     max_duration_s: float | None = None  # cap every recording (quick smoke runs and tests)
     recordings: tuple[RecordingSpec, ...] = field(default=DEFAULT_RECORDINGS)
+    routes: int = 1  # >= 2: the training-scale demo (``training_scale_plan``)
 
     def duration_s(self, spec: RecordingSpec) -> float:
         d = spec.duration_s * self.scale
@@ -105,6 +106,41 @@ class DemoConfig:
     @property
     def full_res(self) -> bool:
         return self.scale >= 2
+
+
+def _route_path(spec: RecordingSpec, r: int) -> str:
+    """The path of copy ``r`` of a recording, still in its source's layout (see ``match_layout``)."""
+    rel = Path(spec.rel_path)
+    if spec.source == "huron":  # the bag stem must stay 8 digits: vary the session folder
+        return (rel.parent.parent / f"{rel.parent.name}-route{r}" / rel.name).as_posix()
+    if spec.source == "tartan_drive":  # the folder must stay <date>_heightmaps_<n>
+        return (rel.parent.parent / f"{rel.parent.name}{r:02d}" / rel.name).as_posix()
+    return (rel.parent / f"{rel.stem}_route{r}{rel.suffix}").as_posix()
+
+
+def training_scale_plan(
+    routes: int, base: tuple[RecordingSpec, ...] = DEFAULT_RECORDINGS
+) -> list[tuple[int, RecordingSpec]]:
+    """(seed index, recording) of the demo tree with ``routes`` routes per regular recording.
+
+    The training-scale demo: same world generator, same sources and layouts, ``routes`` times the
+    trajectories. ``routes=1`` is the default tree. Copy ``r`` of recording ``i`` gets seed index
+    ``r * len(base) + i``, hence its own route, world and sensor noise. The deliberately broken
+    recordings (not HDF5, no pickle) and the ROS2 copies stay single, so the build's warnings are the
+    default demo's.
+    """
+    if routes < 1:
+        raise UsageError(f"--routes must be at least 1 (got {routes})")
+    if routes * len(base) > 1000:  # seed = seed * 1000 + index must not collide across seeds
+        raise UsageError(f"--routes {routes} is too many (at most {1000 // len(base)})")
+    out = list(enumerate(base))
+    for r in range(1, routes):
+        for i, spec in enumerate(base):
+            if {"not_hdf5", "no_pickle"} & set(spec.quirks):
+                continue
+            quirks = tuple(q for q in spec.quirks if q != "ros2_copies")
+            out.append((r * len(base) + i, replace(spec, rel_path=_route_path(spec, r), quirks=quirks)))
+    return out
 
 
 @dataclass(frozen=True)
@@ -228,11 +264,14 @@ def write_demo_tree(
     *,
     workers: int = 2,
     max_duration_s: float | None = None,
+    routes: int = 1,
 ) -> dict[str, Any]:
     """Write the demo tree under ``out_dir`` (which must be empty or absent); returns the manifest.
 
     ``scale`` >= 2 writes the datasets' full frame sizes and makes every recording ``scale`` times
     longer; ``max_duration_s`` caps each recording (smoke tests). ``workers``: processes.
+    ``routes`` >= 2 writes the training-scale demo: every regular recording ``routes`` times, each
+    copy on its own route (``training_scale_plan``); ``routes=1`` is the default tree, byte for byte.
 
     The manifest (also written to out_dir/demo.json) lists every recording with its frame and
     odometry counts, size, quirks and ground-truth file, plus the resolved config. ``seconds`` and
@@ -246,12 +285,17 @@ def write_demo_tree(
     out.mkdir(parents=True, exist_ok=True)
     if max_duration_s is not None and max_duration_s < 5.0:
         raise UsageError(f"max_duration_s must be at least 5 s (got {max_duration_s})")
-    config = DemoConfig(seed=seed, scale=scale, workers=workers, max_duration_s=max_duration_s)
+    plan = training_scale_plan(routes)
+    config = DemoConfig(
+        seed=seed,
+        scale=scale,
+        workers=workers,
+        max_duration_s=max_duration_s,
+        recordings=tuple(spec for _, spec in plan),
+        routes=routes,
+    )
     t0 = time.perf_counter()
-    jobs = [
-        _Job(spec, i, seed, scale, config.duration_s(spec), str(out))
-        for i, spec in enumerate(config.recordings)
-    ]
+    jobs = [_Job(spec, index, seed, scale, config.duration_s(spec), str(out)) for index, spec in plan]
     # Longest first so two workers finish together; results come back in input order.
     order = sorted(range(len(jobs)), key=lambda i: -_cost(jobs[i].spec))
     pending = map_ordered(_write_one, [jobs[i] for i in order], ExecutorConfig("process", workers))
@@ -269,6 +313,7 @@ def write_demo_tree(
             "scale": scale,
             "full_res": config.full_res,
             "max_duration_s": max_duration_s,
+            **({"routes": routes} if routes != 1 else {}),  # absent for the default tree (same bytes)
             "recordings": [asdict(r) for r in config.recordings],
         },
         "sources": {s: [e["path"] for e in entries if e["source"] == s] for s in SOURCES},
