@@ -18,7 +18,9 @@ from lcvn_bench.cli import (
     inspect,
     lcvn_folder,
     leaderboard,
+    predict,
     score,
+    train,
     verify,
 )
 from lcvn_bench.errors import LcvnError
@@ -64,6 +66,8 @@ for _module in (
     score,
     baseline,
     leaderboard,
+    train,
+    predict,
 ):
     _module.register(app)
 

@@ -1,0 +1,46 @@
+"""CLI: ``predict`` (run a reference model or your own Predictor on a split: predictions.jsonl)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+HELP = (
+    "Run a model on a split and write a predictions.jsonl the scorer accepts (imagined frames go to "
+    "<stem>.frames/).\n\n"
+    "--model is a registered model (lcvn-wm, ...) or package.module:Class, any subclass of "
+    "lcvn_bench.baselines.base.Predictor. --checkpoint is a training run folder, a saved model folder, "
+    "a Hub id (org/name) or demo (the checkpoint bundled in the package).\n\n"
+    "Example: lcvn-bench predict --model lcvn-wm --checkpoint runs/wm-tiny --dataset work/demo/06_dataset "
+    "--split val_seen --out preds/wm.jsonl"
+)
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to the root app."""
+
+    @app.command("predict", help=HELP)
+    def predict(
+        model: str = typer.Option(..., "--model", help="Registered model name or package.module:Class."),
+        dataset: Path = typer.Option(..., "--dataset", help="Exported dataset dir (data/<split>-*.parquet)."),
+        split: str = typer.Option(..., "--split", help="Split to predict: val_seen, val_unseen or test."),
+        out: Path = typer.Option(..., "--out", help="predictions.jsonl to write."),
+        checkpoint: str | None = typer.Option(
+            None, "--checkpoint", help="Run folder, model folder, Hub id or demo."
+        ),
+        manifest: Path | None = typer.Option(
+            None, "--manifest", help="Ground-truth manifest (default: built from --dataset)."
+        ),
+        option: list[str] = typer.Option(
+            [], "--option", "-o", help="Predictor option KEY=VALUE (repeatable), e.g. ddim_steps=10."
+        ),
+    ) -> None:
+        """Run a model on a split (see HELP)."""
+        from lcvn_bench.cli.train import _options
+        from lcvn_bench.models.predict import run_model
+
+        path = run_model(
+            model, dataset, split, out, checkpoint=checkpoint, options=_options(option), manifest=manifest
+        )
+        typer.echo(f"wrote {path}")

@@ -1,0 +1,1 @@
+"""Shared model parts: schedule, diffusion helpers, embeddings, text encoders, latent codecs."""

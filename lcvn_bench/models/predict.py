@@ -1,0 +1,53 @@
+"""Run a model (a registered name or ``package.module:Class``) over a split: predictions.jsonl.
+
+The same path as the baselines (``baselines.run.run_baseline``): the same episodes, imagination
+queries, frame files and header; only the predictor differs. ``checkpoint`` fills the predictor
+config's ``checkpoint`` field when it has one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from lcvn_bench.errors import UsageError
+
+
+def make_predictor(
+    model: str, checkpoint: str | None = None, options: Mapping[str, Any] | None = None
+) -> Any:
+    """The predictor instance for ``model`` with ``options`` (strings allowed) and ``checkpoint``."""
+    from dataclasses import fields
+
+    from lcvn_bench.baselines.base import parse_config
+    from lcvn_bench.models.registry import resolve_predictor
+
+    cls, _entry = resolve_predictor(model)
+    opts = dict(options or {})
+    names = {f.name for f in fields(cls.Config)}
+    if checkpoint is not None:
+        if "checkpoint" not in names:
+            raise UsageError(f"{model} takes no checkpoint (its Config has no 'checkpoint' field)")
+        opts["checkpoint"] = checkpoint
+    return cls(parse_config(cls.Config, opts, what=cls.name))
+
+
+def run_model(
+    model: str,
+    dataset: str | Path,
+    split: str,
+    out: str | Path,
+    *,
+    checkpoint: str | None = None,
+    options: Mapping[str, Any] | None = None,
+    manifest: str | Path | None = None,
+    train_split: str = "train",
+) -> Path:
+    """Write ``out`` (predictions.jsonl, frames in ``<stem>.frames/``) for ``model`` on ``split``."""
+    from lcvn_bench.baselines.run import run_baseline
+
+    pred = make_predictor(model, checkpoint, options)
+    return run_baseline(
+        pred.name, dataset, split, out, manifest=manifest, train_split=train_split, predictor=pred
+    )
