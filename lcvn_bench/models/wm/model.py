@@ -1,0 +1,272 @@
+"""LCVN-WM: LDiT trained with diffusion forcing (v-prediction, fused min-SNR), sampled by per-frame DDIM.
+
+``LCVNWorldModel`` holds the trainable parts (backbone, action encoder, text projection); the
+frozen text encoder and the latent codec are named in the config and built on demand (never
+saved). Every trainable parameter is saved (``checkpoint.py``).
+
+Tensor contract (models.md §4.2): ``frames`` (B, T = k + 1, C, H, W) standardised latents;
+``actions`` (B, T, 4) [dx, dy, dyaw, dt] per frame (alignment: ``data.py``); noise levels (B, T)
+int in [0, 999], -1 = clean context (fed as 0); text (B, D_txt) pooled -> (B, 1, hidden).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+import torch
+from huggingface_hub import PyTorchModelHubMixin
+from torch import nn
+
+from lcvn_bench.errors import ConfigError
+from lcvn_bench.models.common import diffusion as D
+from lcvn_bench.models.common.embeddings import make_action_encoder
+from lcvn_bench.models.common.schedule import NoiseSchedule, ddim_noise_levels
+from lcvn_bench.models.wm.ldit import LDiT
+
+
+@dataclass(frozen=True)
+class WMConfig:
+    """Everything that defines a world model; saved as the checkpoint's config.json."""
+
+    hidden: int = 96
+    depth: int = 4
+    heads: int = 4
+    mlp_ratio: float = 4.0
+    patch: int = 4
+    context: int = 2  # k context frames (the release: 4; k in {1, 2, 4})
+    language_layers: tuple[int, ...] = (1, 3)
+    use_language: bool = True
+    text_encoder: str = "minilm"  # clip | minilm | hashing (text.py)
+    text_dim: int = 384
+    text_model: str = ""  # weights of the text encoder ("" = its default)
+    codec: str = "pixels"  # pixels | sd-vae (latent.py)
+    latent_channels: int = 12
+    latent_size: int = 16
+    pixel_size: int = 32  # pixels codec: frame size before unshuffle
+    pixel_unshuffle: int = 2
+    codec_model: str = ""  # sd-vae codec: AutoencoderKL folder or Hub id
+    action_encoding: str = "released"  # released (MLPConditionEncoder) | paper (sin-cos + MLP)
+    alignment: str = "causal"  # causal | released (one-step lag)
+    context_actions: str = (
+        "zero"  # zero: only the target's action is given (what one-step queries carry) | given
+    )
+    residual: str = "released"  # released (DFoT's) | standard (DiT's)
+    noise: str = "diffusion_forcing"  # diffusion_forcing (independent level per frame) | clean_context
+    timesteps: int = 1000
+    snr_clip: float = 5.0
+    cum_snr_decay: float = 0.9
+    noise_clip: float = 20.0
+    dt: float = 0.1
+    ddim_steps: int = 10
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "language_layers", tuple(int(i) for i in self.language_layers))
+        choices = {
+            "action_encoding": ("released", "paper"),
+            "alignment": ("causal", "released"),
+            "context_actions": ("zero", "given"),
+            "residual": ("released", "standard"),
+            "noise": ("diffusion_forcing", "clean_context"),
+            "codec": ("pixels", "sd-vae"),
+            "text_encoder": ("clip", "minilm", "hashing"),
+        }
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                raise ConfigError(f"wm: {key}={getattr(self, key)!r}, expected one of {', '.join(allowed)}")
+        if not 1 <= self.context <= 4:
+            raise ConfigError(f"wm: context must be in 1..4 (got {self.context})")
+        if any(not 0 <= i < self.depth for i in self.language_layers):
+            raise ConfigError(f"wm: language_layers {self.language_layers} outside 0..{self.depth - 1}")
+
+    @property
+    def frames(self) -> int:
+        return self.context + 1
+
+
+def _full(hidden: int, depth: int, heads: int) -> WMConfig:
+    q = depth // 4
+    return WMConfig(
+        hidden=hidden,
+        depth=depth,
+        heads=heads,
+        patch=2,
+        context=4,
+        language_layers=(q, 2 * q, 3 * q),
+        text_encoder="clip",
+        text_dim=512,
+        codec="sd-vae",
+        latent_channels=4,
+        latent_size=32,
+    )
+
+
+#: The presets. tiny trains on the demo on CPU in minutes; S/B/L use DiT's standard widths and
+#: depths with CA at d/4, d/2, 3d/4; XL is the release's configuration (CA at 7/14/21).
+PRESETS: dict[str, WMConfig] = {
+    "tiny": WMConfig(),
+    "S": _full(384, 12, 6),
+    "B": _full(768, 12, 12),
+    "L": _full(1024, 24, 16),
+    "XL": _full(1152, 28, 16),
+}
+
+
+def preset_config(preset: str, options: dict[str, Any] | None = None) -> WMConfig:
+    """The preset's config with ``options`` (strings allowed, e.g. from ``-o use_language=false``)."""
+    from lcvn_bench.baselines.base import parse_config
+
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown wm preset {preset!r}", hint=f"choose one of {', '.join(PRESETS)}")
+    base = PRESETS[preset]
+    if not options:
+        return base
+    parsed = parse_config(WMConfig, {k: v for k, v in options.items() if k != "language_layers"}, what="wm")
+    given = {f.name: getattr(parsed, f.name) for f in fields(WMConfig) if f.name in options}
+    if "language_layers" in options:
+        raw = options["language_layers"]
+        given["language_layers"] = (
+            tuple(int(v) for v in str(raw).split(",") if v.strip()) if isinstance(raw, str) else raw
+        )
+    return replace(base, **given)
+
+
+class LCVNWorldModel(
+    nn.Module,
+    PyTorchModelHubMixin,
+    library_name="lcvn-bench",
+    tags=["lcvn", "world-model", "diffusion-forcing"],
+    repo_url="https://github.com/F1y1113/LCVN",
+):
+    """LDiT + action encoder + text projection; ``loss(batch)`` for training, ``sample`` for frames."""
+
+    def __init__(self, config: WMConfig) -> None:
+        super().__init__()
+        if isinstance(config, dict):  # config.json read without the dataclass annotation
+            config = WMConfig(**config)
+        self.config = config
+        c = config
+        self.ldit = LDiT(
+            channels=c.latent_channels,
+            size=c.latent_size,
+            patch=c.patch,
+            frames=c.frames,
+            hidden=c.hidden,
+            depth=c.depth,
+            heads=c.heads,
+            mlp_ratio=c.mlp_ratio,
+            language_layers=c.language_layers if c.use_language else (),
+            residual=c.residual,  # type: ignore[arg-type]
+        )
+        self.action_encoder = make_action_encoder(c.action_encoding, c.hidden)  # type: ignore[arg-type]
+        self.text_projection: nn.Module | None = None
+        if c.use_language:
+            self.text_projection = nn.Sequential(
+                nn.Linear(c.text_dim, c.hidden),
+                nn.LayerNorm(c.hidden),
+                nn.SiLU(),
+                nn.Linear(c.hidden, c.hidden),
+            )
+        self.schedule = NoiseSchedule.cosine(c.timesteps)
+        self._text_encoder: Any = None
+
+    # ---------------------------------------------------------------------------------------------
+    # conditioning
+
+    def text_encoder(self) -> Any:
+        from lcvn_bench.models.common.text import make_text_encoder
+
+        if self._text_encoder is None:
+            self._text_encoder = make_text_encoder(
+                self.config.text_encoder, self.config.text_dim, self.config.text_model
+            )
+        return self._text_encoder
+
+    def embed_text(self, instructions: list[str] | None) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """(text context (B, 1, hidden), mask (B,)) or (None, None) without language / instructions."""
+        if self.text_projection is None or not instructions or not any(instructions):
+            return None, None
+        device = next(self.parameters()).device
+        emb = self.text_encoder().encode(instructions).to(device)
+        mask = torch.tensor([bool(t) for t in instructions], device=device)
+        return self.text_projection(emb)[:, None], mask
+
+    def condition(self, actions: torch.Tensor) -> torch.Tensor:
+        """(B, T, 4) -> (B, T, hidden); context frames' actions zeroed under ``context_actions=zero``."""
+        if self.config.context_actions == "zero":
+            actions = torch.cat([torch.zeros_like(actions[:, :-1]), actions[:, -1:]], dim=1)
+        return self.action_encoder(actions)
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        k: torch.Tensor,
+        actions: torch.Tensor,
+        text: torch.Tensor | None = None,
+        text_mask: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """v-prediction for latents ``x`` at levels ``k`` (-1 is fed as 0, as the release)."""
+        return self.ldit(x, k.clamp(min=0), self.condition(actions), text, text_mask)
+
+    # ---------------------------------------------------------------------------------------------
+    # training
+
+    def loss(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """Diffusion-forcing v-loss with fused min-SNR weights over every frame of the window."""
+        x0 = batch["frames"]  # (B, T, C, H, W)
+        b, t = x0.shape[:2]
+        sched = self.schedule.to(x0.device)
+        k = torch.randint(0, self.config.timesteps, (b, t), device=x0.device)
+        if self.config.noise == "clean_context":
+            k[:, :-1] = -1
+        noise = torch.randn_like(x0).clamp(-self.config.noise_clip, self.config.noise_clip)
+        x_k = D.q_sample(sched, x0, k, noise)
+        text, mask = self.embed_text(batch.get("instruction"))
+        v_hat = self(x_k, k, batch["actions"], text, mask)
+        err = (v_hat - D.v_target(sched, x0, k, noise)).pow(2).mean(dim=(2, 3, 4))  # (B, T)
+        if self.config.noise == "clean_context":
+            w = D.fused_min_snr_weights(sched, k[:, -1:], self.config.snr_clip, self.config.cum_snr_decay)
+            loss = (err[:, -1:] * w).mean()
+        else:
+            w = D.fused_min_snr_weights(sched, k, self.config.snr_clip, self.config.cum_snr_decay)
+            loss = (err * w).mean()
+        return {"loss": loss, "mse_v": err.mean().detach(), "mse_v_target": err[:, -1].mean().detach()}
+
+    # ---------------------------------------------------------------------------------------------
+    # sampling
+
+    @torch.no_grad()
+    def sample_next(
+        self,
+        context: torch.Tensor,
+        actions: torch.Tensor,
+        instructions: list[str] | None = None,
+        *,
+        steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """The next frame's latent (B, C, H, W) from ``context`` (B, k, C, H, W) and ``actions`` (B, k+1, 4).
+
+        DDIM (eta = 0) over levels ``linspace(-1, T-1, S+1)`` for the target; context frames stay
+        clean (-1) and are never updated: DFoT's ``full_sequence`` schedule with one noisy frame.
+        """
+        sched = self.schedule.to(context.device)
+        b = context.shape[0]
+        target = torch.randn(
+            (b, *context.shape[2:]), device=context.device, dtype=context.dtype, generator=generator
+        ).clamp(-self.config.noise_clip, self.config.noise_clip)
+        x = torch.cat([context, target[:, None]], dim=1)
+        text, mask = self.embed_text(instructions)
+        levels = ddim_noise_levels(steps or self.config.ddim_steps, self.config.timesteps).to(context.device)
+        ctx = torch.full((b, context.shape[1]), -1, device=context.device, dtype=torch.long)
+        for cur, nxt in itertools.pairwise(levels):
+            k = torch.cat([ctx, cur.expand(b, 1)], dim=1)
+            k_next = torch.cat([ctx, nxt.expand(b, 1)], dim=1)
+            v = self(x, k, actions, text, mask)
+            x = D.ddim_step(sched, x, k, k_next, v)
+        return x[:, -1]
+
+    def describe(self) -> dict[str, Any]:
+        n = sum(p.numel() for p in self.parameters())
+        return {"config": asdict(self.config), "parameters": n}
