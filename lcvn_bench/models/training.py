@@ -227,7 +227,7 @@ def train(
     info_path = run / "run.json"
     if resume and (ckpt / "trainer.json").is_file():
         prev = json.loads(info_path.read_text()) if info_path.is_file() else {}
-        if prev.get("train_key") not in (None, cfg.resume_key()):
+        if prev.get("train_key") not in (None, json.loads(json.dumps(cfg.resume_key()))):
             raise UsageError(
                 f"{run} was trained with other settings ({prev.get('train_key')})",
                 hint="resume with the same settings (only --max-steps and --device may change)",

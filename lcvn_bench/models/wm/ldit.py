@@ -250,6 +250,9 @@ class LDiT(nn.Module):
         self.final_layer = FinalLayer(hidden, patch * patch * channels)
         angles = rope_3d_angles(hidden // heads, (frames, self.grid, self.grid))
         self.register_buffer("rope", angles, persistent=False)  # (frames * P, d_head), derived: not saved
+        #: True: the release's token-wise conditioning (c repeated over each frame's P tokens). Same
+        #: result, P times more AdaLN work; kept for the equivalence test and benchmarks/bench_models.py.
+        self.token_wise = False
 
     def forward(
         self,
@@ -267,6 +270,8 @@ class LDiT(nn.Module):
         c = self.noise_level_pos_embedding(k)  # (B, T, D)
         if cond is not None:
             c = c + cond
+        if self.token_wise:
+            c = c.repeat_interleave(self.grid * self.grid, dim=1)  # (B, T*P, D)
         for block in self.blocks:
             tokens = block(tokens, c, self.rope, text, text_mask)
         out = self.final_layer(tokens, c)  # (B, T*P, p*p*C)

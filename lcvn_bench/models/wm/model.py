@@ -77,7 +77,7 @@ class WMConfig:
                 raise ConfigError(f"wm: {key}={getattr(self, key)!r}, expected one of {', '.join(allowed)}")
         if not 1 <= self.context <= 4:
             raise ConfigError(f"wm: context must be in 1..4 (got {self.context})")
-        if any(not 0 <= i < self.depth for i in self.language_layers):
+        if self.use_language and any(not 0 <= i < self.depth for i in self.language_layers):
             raise ConfigError(f"wm: language_layers {self.language_layers} outside 0..{self.depth - 1}")
 
     @property

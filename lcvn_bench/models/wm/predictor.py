@@ -50,6 +50,7 @@ class WorldModelPredictor(Predictor):
             raise UsageError(f"lcvn-wm: detail={self.config.detail!r}, expected none or context")
         self._model: Any = None
         self._codec: Any = None
+        self._last: dict[tuple[str, str], Prediction] = {}
 
     def imagination_spec(self) -> ImaginationSpec:
         c = self.config
@@ -83,12 +84,13 @@ class WorldModelPredictor(Predictor):
         model = self.load()
         return {**super().header_extra(), "model": model.describe()}
 
-    def _generator(self, episode_id: str) -> Any:
+    def _generator(self, key: str) -> Any:
+        """Noise seeded by (seed, trajectory, instruction): equal inputs give equal frames."""
         import torch
 
         g = torch.Generator(device=self.config.device)
         g.manual_seed(
-            int.from_bytes(hashlib.sha256(f"{self.config.seed}/{episode_id}".encode()).digest()[:7], "little")
+            int.from_bytes(hashlib.sha256(f"{self.config.seed}/{key}".encode()).digest()[:7], "little")
         )
         return g
 
@@ -109,18 +111,25 @@ class WorldModelPredictor(Predictor):
         return list(frames)
 
     def predict(self, episode: EpisodeInput) -> Prediction:
-        import torch
-
         task = episode.imagination
         if task is None:
             raise UsageError(f"lcvn-wm: episode {episode.id} has no imagination queries")
         model = self.load()
+        text = episode.instruction if self.config.language and model.config.use_language else ""
+        key = (episode.trajectory_id, text)
+        if key not in self._last:  # a trajectory's styles are adjacent; without language they coincide
+            self._last = {key: self._imagine(task, text, f"{episode.trajectory_id}/{text}")}
+        return self._last[key]
+
+    def _imagine(self, task: Any, text: str, seed_key: str) -> Prediction:
+        import torch
+
+        model = self.load()
         cfg = model.config
         k = cfg.context
-        text = episode.instruction if self.config.language else ""
         steps = self.config.ddim_steps or cfg.ddim_steps
         dev = self.config.device
-        gen = self._generator(episode.id)
+        gen = self._generator(seed_key)
         lag = cfg.alignment == "released"  # the target then sees the previous step's action
         one_step = None
         if task.spec.one_step and task.one_step:

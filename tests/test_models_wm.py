@@ -1,0 +1,199 @@
+"""LCVN-WM: parameter counts, per-frame AdaLN, the released key map, checkpoints, prediction."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lcvn_bench.models.wm.keymap import load_released, to_released
+from lcvn_bench.models.wm.ldit import DiTBlock
+from lcvn_bench.models.wm.model import PRESETS, LCVNWorldModel, WMConfig
+
+#: docs/models.md (§1.2): trainable parameters in millions, (with language, without).
+TABLE = {"S": (36.5, 33.0), "B": (145.2, 131.9), "L": (484.6, 460.9), "XL": (708.7, 678.9)}
+
+TINY = replace(
+    PRESETS["tiny"],
+    hidden=32,
+    depth=2,
+    heads=2,
+    language_layers=(1,),
+    text_encoder="hashing",
+    text_dim=16,
+    latent_channels=3,
+    latent_size=8,
+    patch=2,
+    context=2,
+)
+
+
+def _count(cfg: WMConfig) -> float:
+    with torch.device("meta"):
+        m = LCVNWorldModel(cfg)
+    return sum(p.numel() for p in m.parameters() if p.requires_grad) / 1e6
+
+
+@pytest.mark.parametrize("size", ["S", "B", "L", "XL"])
+def test_parameter_counts_match_the_table(size: str) -> None:
+    with_lang, without = TABLE[size]
+    assert round(_count(PRESETS[size]), 1) == with_lang
+    assert round(_count(replace(PRESETS[size], use_language=False)), 1) == without
+
+
+def test_xl_is_the_released_configuration() -> None:
+    xl = PRESETS["XL"]
+    assert (xl.hidden, xl.depth, xl.heads, xl.patch, xl.context) == (1152, 28, 16, 2, 4)
+    assert xl.language_layers == (7, 14, 21)
+    assert (xl.latent_channels, xl.latent_size, xl.text_dim) == (4, 32, 512)
+    assert _count(xl) == pytest.approx(708.7, abs=0.05)
+
+
+def _randomise(m: torch.nn.Module, seed: int = 0) -> None:
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in m.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) * 0.2)
+
+
+@pytest.mark.parametrize("residual", ["released", "standard"])
+def test_per_frame_adaln_equals_token_wise(residual: str) -> None:
+    torch.manual_seed(0)
+    block = DiTBlock(32, 4, 4.0, cross_attention=True, residual=residual)  # type: ignore[arg-type]
+    _randomise(block)
+    b, t, p = 2, 3, 5
+    x = torch.randn(b, t * p, 32)
+    c = torch.randn(b, t, 32)
+    text = torch.randn(b, 1, 32)
+    per_frame = block(x, c, None, text)
+    token_wise = block(x, c.repeat_interleave(p, dim=1), None, text)  # the release's form
+    assert torch.allclose(per_frame, token_wise, atol=1e-5)
+    assert not torch.allclose(per_frame, x)
+
+
+def released_layout(cfg: WMConfig) -> dict[str, tuple[int, ...]]:
+    """Key -> shape of the release's LightningModule state dict, written from its source
+    (dit3d.py, dit_base.py, dit_blocks.py, ldit_block.py, ldit_video_social.py), not from ours."""
+    h, c, p = cfg.hidden, cfg.latent_channels, cfg.patch
+    pre = "diffusion_model.model."
+    out: dict[str, tuple[int, ...]] = {
+        pre + "patch_embedder.proj.weight": (h, c, p, p),
+        pre + "patch_embedder.proj.bias": (h,),
+        pre + "noise_level_pos_embedding.embedding.linear_1.weight": (h, 256),
+        pre + "noise_level_pos_embedding.embedding.linear_1.bias": (h,),
+        pre + "noise_level_pos_embedding.embedding.linear_2.weight": (h, h),
+        pre + "noise_level_pos_embedding.embedding.linear_2.bias": (h,),
+    }
+
+    def lin(name: str, n_out: int, n_in: int) -> None:
+        out[name + ".weight"] = (n_out, n_in)
+        out[name + ".bias"] = (n_out,)
+
+    for i in range(cfg.depth):
+        blk = f"{pre}dit_base.blocks.{i}."
+        lin(blk + "norm1.modulation.1", 3 * h, h)
+        lin(blk + "attn.qkv", 3 * h, h)
+        lin(blk + "attn.proj", h, h)
+        if cfg.use_language and i in cfg.language_layers:
+            lin(blk + "norm_ca.modulation.1", 3 * h, h)
+            lin(blk + "ca.q", h, h)
+            lin(blk + "ca.kv", 2 * h, h)
+            lin(blk + "ca.proj", h, h)
+        lin(blk + "norm2.modulation.1", 3 * h, h)
+        lin(blk + "mlp.fc1", 4 * h, h)
+        lin(blk + "mlp.fc2", h, 4 * h)
+    lin(pre + "dit_base.final_layer.norm_final.modulation.1", 2 * h, h)
+    lin(pre + "dit_base.final_layer.linear", p * p * c, h)
+    lin("mlp_encoder.linear_encoder.0", 2 * (h - 8), 2)
+    lin("mlp_encoder.linear_encoder.2", h - 8, 2 * (h - 8))
+    lin("mlp_encoder.angular_encoder.0", 2 * (h - 8), 1)
+    lin("mlp_encoder.angular_encoder.2", h - 8, 2 * (h - 8))
+    lin("mlp_encoder.dt_encoder.0", 8, 1)
+    if cfg.use_language:
+        lin("clip_projection.0", h, cfg.text_dim)
+        lin("clip_projection.1", h, 0)  # LayerNorm: weight and bias of shape (h,)
+        out["clip_projection.1.weight"] = out["clip_projection.1.bias"] = (h,)
+        lin("clip_projection.3", h, h)
+    return out
+
+
+@pytest.mark.parametrize("use_language", [True, False])
+def test_released_state_dict_loads_strictly(use_language: bool) -> None:
+    cfg = replace(TINY, hidden=48, depth=4, heads=4, language_layers=(1, 3), use_language=use_language)
+    g = torch.Generator().manual_seed(0)
+    state = {k: torch.randn(s, generator=g) for k, s in released_layout(cfg).items()}
+    model = LCVNWorldModel(cfg)
+    assert load_released(model, state, strict=True) == []
+    ours = model.state_dict()
+    released_back = to_released(ours)
+    assert set(released_back) == set(state)
+    assert all(torch.equal(released_back[k], state[k]) for k in state)
+    wrapped = {"module." + k: v for k, v in state.items()}  # DDP-wrapped keys load too
+    load_released(LCVNWorldModel(cfg), wrapped, strict=True)
+
+
+def test_released_checkpoint_without_action_encoder_is_refused() -> None:
+    # the release's save hook keeps only diffusion_model.model.*: strict loading must say so
+    state = {k: torch.zeros(s) for k, s in released_layout(TINY).items() if k.startswith("diffusion_model.")}
+    with pytest.raises(KeyError, match="action_encoder"):
+        load_released(LCVNWorldModel(TINY), state, strict=True)
+
+
+def test_checkpoint_round_trip_gives_identical_predictions(tmp_path: Path) -> None:
+    from lcvn_bench.models.checkpoint import load_model
+
+    torch.manual_seed(0)
+    model = LCVNWorldModel(TINY)
+    _randomise(model)
+    model.eval()
+    model.save_pretrained(tmp_path / "m")
+    saved = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert saved["hidden"] == TINY.hidden and saved["language_layers"] == list(TINY.language_layers)
+    from safetensors.torch import load_file
+
+    keys = set(load_file(str(tmp_path / "m" / "model.safetensors")))
+    assert keys == set(model.state_dict())  # every parameter saved, action encoder and text projection too
+    assert any(k.startswith("action_encoder.") for k in keys) and any(
+        k.startswith("text_projection.") for k in keys
+    )
+    back = load_model(LCVNWorldModel, tmp_path / "m").eval()
+    ctx = torch.randn(3, 2, 3, 8, 8)
+    acts = torch.randn(3, 3, 4)
+    texts = ["turn left", "", "go to the door"]
+    a = model.sample_next(ctx, acts, texts, steps=4, generator=torch.Generator().manual_seed(1))
+    b = back.sample_next(ctx, acts, texts, steps=4, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(a, b)
+    assert not torch.allclose(a, torch.zeros_like(a))
+
+
+def test_language_changes_the_prediction_and_empty_text_skips_it() -> None:
+    torch.manual_seed(0)
+    model = LCVNWorldModel(TINY).eval()
+    _randomise(model)
+    ctx, acts = torch.randn(1, 2, 3, 8, 8), torch.randn(1, 3, 4)
+    x = torch.randn(1, 3, 3, 8, 8)
+    k = torch.tensor([[0, 0, 500]])
+    t1, m1 = model.embed_text(["turn left at the red stall"])
+    t2, m2 = model.embed_text(["go straight past the bench"])
+    assert not torch.allclose(model(x, k, acts, t1, m1), model(x, k, acts, t2, m2))
+    none = model(x, k, acts, None, None)
+    t3, m3 = model.embed_text(["", "turn left"])
+    both = model(x.repeat(2, 1, 1, 1, 1), k.repeat(2, 1), acts.repeat(2, 1, 1), t3, m3)
+    assert torch.allclose(both[0], none[0], atol=1e-6)  # "" skips cross-attention
+
+
+def test_causal_and_released_alignments() -> None:
+    from models_world import trajectory
+
+    from lcvn_bench.models.data import WindowData
+
+    t = trajectory(0, n=6)
+    causal = WindowData([t], window=5, alignment="causal").conditions(t, 1)
+    lagged = WindowData([t], window=5, alignment="released").conditions(t, 1)
+    assert np.allclose(causal[0], 0) and np.allclose(causal[1:, :3], t.actions[1:5])
+    assert np.allclose(lagged[:2], 0) and np.allclose(lagged[2:, :3], t.actions[1:4])  # one-step lag
+    assert np.allclose(causal[1:, 3], 0.1)
