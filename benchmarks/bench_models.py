@@ -122,9 +122,7 @@ def main() -> None:
     a, b = train_steps_per_s(False, args.steps), train_steps_per_s(True, args.steps)
     print(f"| tiny training steps/s (batch 16, {args.steps} steps) | {a:.2f} | {b:.2f} | {a / b:.2f}x |")
     a, b = sample_ms(False), sample_ms(True)
-    print(
-        f"| tiny sampling ms per frame per DDIM step (batch 64, 10 steps) | {a:.3f} | {b:.3f} | {b / a:.2f}x |"
-    )
+    print(f"| tiny sampling ms / frame / DDIM step (batch 64, 10 steps) | {a:.3f} | {b:.3f} | {b / a:.2f}x |")
     if not args.no_xl:
         a = xl_forward_s(False)
         b_s = f"{xl_forward_s(True):.1f}" if args.xl_baseline else "not run"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -101,7 +102,7 @@ def test_per_frame_ddim_equals_diffusers_for_one_noisy_target() -> None:
     assert ref.timesteps.tolist() == levels[:-1].tolist()
     y = target.clone()
     ctx = torch.full((2, 3), -1)
-    for cur, nxt in zip(levels[:-1], levels[1:], strict=True):
+    for cur, nxt in itertools.pairwise(levels):
         k = torch.cat([ctx, cur.expand(2, 1)], dim=1)
         kn = torch.cat([ctx, nxt.expand(2, 1)], dim=1)
         v = torch.zeros_like(x)
@@ -128,7 +129,7 @@ def test_rope_3d_split_and_properties() -> None:
     g = torch.Generator().manual_seed(1)
     q = torch.randn(1, 1, 48, 24, generator=g)
     kk = torch.randn(1, 1, 48, 24, generator=g)
-    rq, rk = apply_rope(q, angles), apply_rope(kk, angles)
+    rq = apply_rope(q, angles)
     assert torch.allclose(rq.norm(dim=-1), q.norm(dim=-1), atol=1e-5)  # rotations keep the norm
 
     # relative: <R(p) q, R(p') k> depends only on p - p'. Shift every position by one frame.

@@ -61,7 +61,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path: Path) -> None
         a, b = load_file(str(tmp_path / "a" / part)), load_file(str(tmp_path / "b" / part))
         assert a.keys() == b.keys()
         assert all(torch.equal(a[k], b[k]) for k in a), part
-    rows = [list(csv.DictReader(open(tmp_path / r / "log.csv"))) for r in ("a", "b")]
+    rows = [list(csv.DictReader((tmp_path / r / "log.csv").read_text().splitlines())) for r in ("a", "b")]
     assert [r["step"] for r in rows[1]] == [str(s) for s in range(4, 25, 4)]  # no duplicated steps
     assert [r["loss"] for r in rows[0]] == [r["loss"] for r in rows[1]]
     assert (tmp_path / "b" / "loss.png").is_file()
@@ -91,7 +91,7 @@ def _mse(model: LCVNWorldModel, data, *, zero_actions: bool = False) -> tuple[fl
 
 @pytest.mark.models
 def test_tiny_world_model_learns_the_action(tmp_path: Path) -> None:
-    """models.md §4.3: d4, 800 steps, k = 1, 8x8 frames, patch 2; loss falls, beats copy-last, uses the action."""
+    """models.md §4.3: d4, 800 steps, k = 1, 8x8 frames, patch 2: loss falls, beats copy-last, uses actions."""
     torch.set_num_threads(1)
     cfg = replace(SMALL, hidden=64, depth=4, heads=4)
     train_data, held_out = world(0, 25), world(1000, 8)
@@ -101,7 +101,7 @@ def test_tiny_world_model_learns_the_action(tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = LCVNWorldModel(cfg)
     res = train(model, train_data, tcfg, tmp_path / "run", resume=False)
-    rows = list(csv.DictReader(open(tmp_path / "run" / "log.csv")))
+    rows = list(csv.DictReader((tmp_path / "run" / "log.csv").read_text().splitlines()))
     losses = [float(r["loss"]) for r in rows]
     assert sum(losses[-5:]) < 0.7 * sum(losses[:5]), losses  # log_every 10: first / last 50 steps
     ema = LCVNWorldModel.from_pretrained(str(res.run_dir / "model")).eval()

@@ -174,7 +174,7 @@ def test_language_changes_the_prediction_and_empty_text_skips_it() -> None:
     torch.manual_seed(0)
     model = LCVNWorldModel(TINY).eval()
     _randomise(model)
-    ctx, acts = torch.randn(1, 2, 3, 8, 8), torch.randn(1, 3, 4)
+    acts = torch.randn(1, 3, 4)
     x = torch.randn(1, 3, 3, 8, 8)
     k = torch.tensor([[0, 0, 500]])
     t1, m1 = model.embed_text(["turn left at the red stall"])
