@@ -91,7 +91,7 @@ def _mse(model: LCVNWorldModel, data, *, zero_actions: bool = False) -> tuple[fl
 
 @pytest.mark.models
 def test_tiny_world_model_learns_the_action(tmp_path: Path) -> None:
-    """models.md §4.3: d4, 800 steps, k = 1, 8x8 frames, patch 2: loss falls, beats copy-last, uses actions."""
+    """models.md §4.3 (d4, 800 steps, k = 1, 8x8 frames): loss falls, beats copy-last, uses actions."""
     torch.set_num_threads(1)
     cfg = replace(SMALL, hidden=64, depth=4, heads=4)
     train_data, held_out = world(0, 25), world(1000, 8)
