@@ -197,3 +197,14 @@ def test_causal_and_released_alignments() -> None:
     assert np.allclose(causal[0], 0) and np.allclose(causal[1:, :3], t.actions[1:5])
     assert np.allclose(lagged[:2], 0) and np.allclose(lagged[2:, :3], t.actions[1:4])  # one-step lag
     assert np.allclose(causal[1:, 3], 0.1)
+
+
+def test_bundled_demo_checkpoint_loads_strictly() -> None:
+    from lcvn_bench.models.checkpoint import load_model, resolve_checkpoint
+    from lcvn_bench.models.wm import MODEL
+
+    where = resolve_checkpoint("demo", MODEL.demo_checkpoint)
+    declared = json.loads((Path(where) / "config.json").read_text())
+    model = load_model(LCVNWorldModel, "demo", demo_name=MODEL.demo_checkpoint)  # strict: shapes must match
+    assert declared["hidden"] == model.config.hidden and declared["use_language"] is True
+    assert sum(p.numel() for p in model.parameters()) == pytest.approx(0.97e6, rel=0.01)

@@ -137,7 +137,6 @@ class LCVNWorldModel(
     PyTorchModelHubMixin,
     library_name="lcvn-bench",
     tags=["lcvn", "world-model", "diffusion-forcing"],
-    repo_url="https://github.com/F1y1113/LCVN",
 ):
     """LDiT + action encoder + text projection; ``loss(batch)`` for training, ``sample`` for frames."""
 
