@@ -70,7 +70,7 @@ def load_model(
     """``cls.from_pretrained`` on the resolved reference, strict key matching."""
     where = resolve_checkpoint(ref, demo_name)
     try:
-        return cls.from_pretrained(where, revision=revision, strict=True, **kw)  # type: ignore[attr-defined, no-any-return]
+        return cls.from_pretrained(where, revision=revision, strict=True, **kw)  # type: ignore[attr-defined]
     except (OSError, ValueError) as exc:
         raise UsageError(f"cannot load checkpoint {where}: {exc}") from exc
 

@@ -23,6 +23,7 @@ def make_predictor(
     from lcvn_bench.baselines.base import parse_config
     from lcvn_bench.models.registry import resolve_predictor
 
+    cls: Any
     cls, _entry = resolve_predictor(model)
     opts = dict(options or {})
     names = {f.name for f in fields(cls.Config)}

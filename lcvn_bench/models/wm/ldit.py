@@ -49,10 +49,11 @@ class AdaLayerNormZero(nn.Module):
 
     def __init__(self, hidden: int) -> None:
         super().__init__()
-        self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(hidden, 3 * hidden))
+        out = nn.Linear(hidden, 3 * hidden)
+        nn.init.zeros_(out.weight)
+        nn.init.zeros_(out.bias)
+        self.modulation = nn.Sequential(nn.SiLU(), out)
         self.norm = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
-        nn.init.zeros_(self.modulation[-1].weight)
-        nn.init.zeros_(self.modulation[-1].bias)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(modulated norm of x, gate), both shaped like x."""
@@ -71,10 +72,11 @@ class AdaLayerNorm(nn.Module):
 
     def __init__(self, hidden: int) -> None:
         super().__init__()
-        self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(hidden, 2 * hidden))
+        out = nn.Linear(hidden, 2 * hidden)
+        nn.init.zeros_(out.weight)
+        nn.init.zeros_(out.bias)
+        self.modulation = nn.Sequential(nn.SiLU(), out)
         self.norm = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
-        nn.init.zeros_(self.modulation[-1].weight)
-        nn.init.zeros_(self.modulation[-1].bias)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         mod = self.modulation(c)
@@ -207,7 +209,7 @@ class PatchEmbed(nn.Module):
         self.proj = nn.Conv2d(channels, hidden, patch, stride=patch)
         w = self.proj.weight.data
         nn.init.xavier_uniform_(w.view(w.shape[0], -1))
-        nn.init.zeros_(self.proj.bias)
+        nn.init.zeros_(self.proj.bias)  # type: ignore[arg-type]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.proj(x).flatten(2).transpose(1, 2)

@@ -41,8 +41,9 @@ def latent_cache_dir() -> Path:
 
 
 def make_codec(cfg: Any) -> Any:
-    from lcvn_bench.models.common.latent import AutoencoderKLCodec, PixelCodec
+    from lcvn_bench.models.common.latent import AutoencoderKLCodec, LatentCodec, PixelCodec
 
+    codec: LatentCodec
     if cfg.codec == "pixels":
         codec = PixelCodec(cfg.pixel_size, cfg.pixel_unshuffle)
     else:
