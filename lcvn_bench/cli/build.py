@@ -29,6 +29,12 @@ def register(app: typer.Typer) -> None:
             "--max-seconds",
             help="With --demo: cap each demo recording at this many seconds (quick smoke build).",
         ),
+        routes: int = typer.Option(
+            1,
+            "--routes",
+            help="With --demo: the training-scale demo, every regular demo recording on this many routes "
+            "(8 gives ~8x the trajectories; see docs/demo.md).",
+        ),
         backend: str = typer.Option(
             "template", "--backend", help="Instruction drafting: template, qwen or openai."
         ),
@@ -117,6 +123,7 @@ def register(app: typer.Typer) -> None:
             demo=demo,
             demo_seed=seed,
             demo_max_duration_s=max_seconds,
+            demo_routes=routes,
             split_seed=seed,
             fixed_splits=str(fixed_splits) if fixed_splits else None,
             segment_backend=segment_backend,

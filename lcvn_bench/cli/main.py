@@ -18,7 +18,9 @@ from lcvn_bench.cli import (
     inspect,
     lcvn_folder,
     leaderboard,
+    predict,
     score,
+    train,
     verify,
 )
 from lcvn_bench.errors import EXIT_INTERRUPTED, EXIT_USAGE, LcvnError
@@ -68,6 +70,8 @@ for _module in (
     score,
     baseline,
     leaderboard,
+    train,
+    predict,
 ):
     _module.register(app)
 
