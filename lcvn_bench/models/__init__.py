@@ -1,0 +1,1 @@
+"""The reference models of lcvn-bench (LCVN-WM, LCVN-AC, LCVN-Uni) and their shared layer."""

@@ -1,0 +1,245 @@
+"""LCVN-Uni, tiny preset: bin tokenizer + patch VQ + word vocabulary + a tiny causal LM, one module.
+
+One training sample is one step k of one trajectory (the release's ``_prepare_instruction_sample``):
+the prompt shows the start frame and frame k (and frame k-1 when ``context_frames=2``), the start pose
+and the instruction; the target is the action a_k (frame k -> k+1) as bin tokens followed by frame
+k+1's image tokens, or ``Stop`` followed by frame k again at the last frame. The loss is the released
+joint objective (``losses.uni_loss``). Actions are the benchmark's agent-frame (dx, dy, dyaw): the
+release's prompt defines them so, while its loader takes world-frame differences (docs/models.md).
+"""
+
+from __future__ import annotations
+
+import json
+import random
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from lcvn_bench.errors import ConfigError
+from lcvn_bench.models.uni.action_tokens import DIMS, ActionBinTokenizer, BinSpec
+from lcvn_bench.models.uni.decoding import StepGrammar, StepOutput, decode_step
+from lcvn_bench.models.uni.losses import IGNORE, codebook_distances, uni_loss
+from lcvn_bench.models.uni.prompt import PromptConfig, build_prompt, target_text
+from lcvn_bench.models.uni.tiny_lm import TinyCausalLM, TinyLMConfig
+from lcvn_bench.models.uni.vocab import BOS, EOS, PAD, UniVocab
+from lcvn_bench.models.uni.vq import PatchKMeansVQ
+
+
+@dataclass(frozen=True)
+class UniConfig:
+    """Every setting of the tiny preset (saved with the checkpoint)."""
+
+    # model
+    d_model: int = 128
+    n_layers: int = 4
+    n_heads: int = 4
+    d_ff: int = 512
+    dropout: float = 0.0
+    # image tokenizer
+    vq_image_size: int = 32
+    vq_patch: int = 8
+    vq_codes: int = 256
+    # action bins (the release's vocabulary by default)
+    dxy_range: tuple[float, float] = (-2.46, 2.46)
+    dyaw_range: tuple[float, float] = (-2.82, 2.82)
+    bin_step: float = 0.01
+    exact_multiples: bool = False
+    # prompt
+    template: str = "compact"
+    context_frames: int = 1
+    use_instruction: bool = True
+    # loss
+    smoothing: float = 0.1
+    imagine_weight: float = 1.0
+    imagine_squared: bool = False  # False: Euclidean, as released; True: squared, as the paper writes
+    # augmentation: 0..N VQ encode->decode round trips of the input frames (the release uses 8)
+    vq_round_trips: int = 0
+    # inference
+    max_steps: int = 26  # the release's rollout cap
+
+    def __post_init__(self) -> None:
+        PromptConfig(self.template, self.context_frames, self.use_instruction)  # validates
+        if self.vq_round_trips < 0:
+            raise ConfigError(f"vq_round_trips must be >= 0 (got {self.vq_round_trips})")
+
+    def bin_spec(self) -> BinSpec:
+        return BinSpec(self.dxy_range, self.dyaw_range, self.bin_step, self.bin_step, self.exact_multiples)
+
+    def prompt(self) -> PromptConfig:
+        return PromptConfig(self.template, self.context_frames, self.use_instruction)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> UniConfig:
+        d = dict(d)
+        for k in ("dxy_range", "dyaw_range"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return UniConfig(**d)
+
+
+@dataclass
+class UniTrajectory:
+    """One trajectory as LCVN-Uni trains on it: frame codes, agent-frame actions, instructions."""
+
+    id: str
+    codes: torch.Tensor  # (T, tokens_per_frame) int64
+    actions: np.ndarray  # (T - 1, 3)
+    instructions: dict[str, str] = field(default_factory=dict)
+    frames: np.ndarray | None = None  # (T, H, W, 3) uint8, kept only for the round-trip augmentation
+
+
+class LcvnUni(nn.Module):
+    """The tiny LCVN-Uni. Build with ``LcvnUni.create(config, train_frames, texts)``."""
+
+    def __init__(self, config: UniConfig, vocab: UniVocab) -> None:
+        super().__init__()
+        self.config = config
+        self.vocab = vocab
+        self.bins = ActionBinTokenizer(config.bin_spec())
+        self.vq = PatchKMeansVQ(config.vq_image_size, config.vq_patch, config.vq_codes)
+        lm = TinyLMConfig(
+            vocab_size=vocab.size,
+            d_model=config.d_model,
+            n_layers=config.n_layers,
+            n_heads=config.n_heads,
+            d_ff=config.d_ff,
+            max_len=self.max_len(),
+            dropout=config.dropout,
+        )
+        self.lm = TinyCausalLM(lm)
+        self.grammar = StepGrammar.for_vocab(vocab, self.bins, self.vq.tokens_per_frame)
+        self.bin_ids = [torch.tensor([vocab.id_of(t) for t in self.bins.dim_tokens(d)]) for d in DIMS]
+        self.register_buffer("distances", torch.zeros(config.vq_codes, config.vq_codes), persistent=False)
+
+    # --- construction -------------------------------------------------------------------------
+
+    @staticmethod
+    def create(
+        config: UniConfig, train_frames: np.ndarray, texts: Iterable[str], *, seed: int = 0
+    ) -> LcvnUni:
+        """Fit the VQ on ``train_frames`` (N, H, W, 3) and build the vocabulary from ``texts``."""
+        bins = ActionBinTokenizer(config.bin_spec())
+        base = [
+            build_prompt(
+                config.prompt(),
+                start_pose=(0, 0, 0),
+                dxy_range=config.dxy_range,
+                dyaw_range=config.dyaw_range,
+                instruction="x",
+            ),
+            "Move by dx: , dy: , dyaw: Stop",
+        ]
+        vocab = UniVocab.build([*base, *texts], bins.vocabulary, config.vq_codes)
+        torch.manual_seed(seed)
+        model = LcvnUni(config, vocab)
+        model.vq.fit(train_frames, seed=seed)
+        model.refresh_distances()
+        return model
+
+    def refresh_distances(self) -> None:
+        """Recompute the codebook distance matrix D (after fitting or loading the VQ)."""
+        self.distances = codebook_distances(self.vq.codebook(), squared=self.config.imagine_squared)
+
+    def max_len(self) -> int:
+        t = self.config.vq_image_size // self.config.vq_patch
+        per_image = t * t + 2
+        return 400 + 600 * (self.config.template == "release") + per_image * (self.config.context_frames + 2)
+
+    def to_json(self) -> str:
+        return json.dumps({"config": asdict(self.config), "vocab": self.vocab.to_json()})
+
+    # --- samples ------------------------------------------------------------------------------
+
+    def prompt_ids(self, instruction: str, images: Sequence[torch.Tensor]) -> list[int]:
+        c = self.config
+        text = build_prompt(
+            c.prompt(),
+            start_pose=(0.0, 0.0, 0.0),
+            dxy_range=c.dxy_range,
+            dyaw_range=c.dyaw_range,
+            instruction=instruction,
+        )
+        return [BOS, *self.vocab.encode(text, images)]
+
+    def context_images(self, codes: torch.Tensor, k: int) -> list[torch.Tensor]:
+        """The prompt's frames of step k: start, [previous,] current."""
+        imgs = [codes[0]]
+        if self.config.context_frames == 2:
+            imgs.append(codes[max(k - 1, 0)])
+        imgs.append(codes[k])
+        return imgs
+
+    def sample(
+        self, traj: UniTrajectory, k: int, instruction: str, rng: random.Random | None = None
+    ) -> tuple[list[int], list[int]]:
+        """(input ids, labels) of step k; labels are -100 on the prompt."""
+        codes = traj.codes
+        if rng is not None and self.config.vq_round_trips and traj.frames is not None:
+            n = rng.randint(0, self.config.vq_round_trips)
+            if n:
+                idx = sorted({0, max(k - 1, 0), k})
+                aug = self.vq.encode(self.vq.round_trip(traj.frames[idx], n))
+                codes = codes.clone()
+                codes[idx] = aug
+        prompt = self.prompt_ids(
+            instruction if self.config.use_instruction else "", self.context_images(codes, k)
+        )
+        last = k >= len(codes) - 1
+        action = None if last else traj.actions[k]
+        nxt = codes[k] if last else codes[k + 1]
+        target = [*self.vocab.encode(target_text(self.bins.action_text(action)), [nxt]), EOS]
+        return prompt + target, [IGNORE] * len(prompt) + target
+
+    @staticmethod
+    def collate(samples: Sequence[tuple[list[int], list[int]]]) -> dict[str, torch.Tensor]:
+        """Right-padded batch (causal attention never lets a real token see the padding after it)."""
+        n = max(len(s[0]) for s in samples)
+        ids = torch.full((len(samples), n), PAD, dtype=torch.long)
+        labels = torch.full((len(samples), n), IGNORE, dtype=torch.long)
+        for i, (x, y) in enumerate(samples):
+            ids[i, : len(x)] = torch.tensor(x)
+            labels[i, : len(y)] = torch.tensor(y)
+        return {"input_ids": ids, "labels": labels}
+
+    # --- training -----------------------------------------------------------------------------
+
+    def loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        logits, _ = self.lm(batch["input_ids"])
+        return uni_loss(
+            logits,
+            batch["labels"],
+            bin_ids=self.bin_ids,
+            image_offset=self.vocab.image_offset,
+            distances=self.distances,
+            smoothing=self.config.smoothing,
+            imagine_weight=self.config.imagine_weight,
+        )
+
+    # --- inference ----------------------------------------------------------------------------
+
+    def step(
+        self,
+        instruction: str,
+        images: Sequence[torch.Tensor],
+        *,
+        forced_action: Sequence[float] | None = None,
+        use_cache: bool = True,
+    ) -> StepOutput:
+        """Decode one step ("predict both") from the prompt's frames; ``forced_action`` teacher-forces it."""
+        forced = None
+        if forced_action is not None:
+            toks = self.bins.encode(forced_action)
+            forced = (self.vocab.id_of(toks[0]), self.vocab.id_of(toks[1]), self.vocab.id_of(toks[2]))
+        prompt = self.prompt_ids(instruction if self.config.use_instruction else "", images)
+        return decode_step(self.lm, prompt, self.grammar, use_cache=use_cache, forced_bins=forced)
+
+    def action_of(self, out: StepOutput) -> list[float] | None:
+        """The decoded step's [dx, dy, dyaw] (None for Stop)."""
+        if out.stop or out.bin_ids is None:
+            return None
+        return self.bins.decode([self.vocab.piece(i) for i in out.bin_ids])
