@@ -39,13 +39,15 @@ class StepGrammar:
 
     @staticmethod
     def for_vocab(vocab: UniVocab, bins: ActionBinTokenizer, tokens_per_frame: int) -> StepGrammar:
-        template = "Move by dx: {dx}, dy: {dy}, dyaw: {dyaw}"
-        pieces = split_words(template.replace("{", "<").replace("}", ">"))
+        # the released action text "Move by dx: <dx bin>, dy: <dy bin>, dyaw: <dyaw bin>", slot by slot
+        pieces: list[str] = []
+        for lead, dim in (("Move by dx:", "dx"), (", dy:", "dy"), (", dyaw:", "dyaw")):
+            pieces += [*split_words(lead), dim.upper()]
         slots: list[torch.Tensor] = []
         bin_slots: list[int] = []
         for p in pieces[1:]:
-            name = p.strip("<>")
-            if name in DIMS:
+            name = p.lower()
+            if p.isupper() and name in DIMS:
                 bin_slots.append(len(slots))
                 slots.append(torch.tensor([vocab.id_of(t) for t in bins.dim_tokens(name)]))
             else:
