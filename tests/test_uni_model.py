@@ -13,7 +13,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 from lcvn_bench.models.uni import losses  # noqa: E402
 from lcvn_bench.models.uni.action_tokens import ActionBinTokenizer, BinSpec  # noqa: E402
-from lcvn_bench.models.uni.decoding import StepGrammar, decode_step  # noqa: E402
+from lcvn_bench.models.uni.decoding import StepGrammar, decode_images_forced, decode_step  # noqa: E402
 from lcvn_bench.models.uni.tiny_lm import TinyCausalLM, TinyLMConfig  # noqa: E402
 from lcvn_bench.models.uni.vocab import BOI, EOI, UniVocab  # noqa: E402
 from lcvn_bench.models.uni.vq import PatchKMeansVQ  # noqa: E402
@@ -156,8 +156,16 @@ def test_kv_cached_decoding_equals_uncached_decoding() -> None:
         _, prefix_cache = lm(torch.tensor([prompt[:4]]))
         shared = decode_step(lm, prompt[4:], grammar, cache=prefix_cache, prefix_ids=prompt[:4])
         assert shared.ids == plain.ids
-        forced = decode_step(lm, prompt, grammar, forced_bins=(cached.bin_ids or plain.bin_ids or (0, 0, 0)))
-        assert not forced.stop
+        # teacher-forced image decoding: the batched path equals one decode_step per row
+        dx, dy, dyaw = (vocab.id_of(t) for t in bins.encode([0.02, -0.01, 0.0]))
+        forced_bins = [(dx, dy, dyaw), (dx + 1, dy, dyaw), (dx, dy, dyaw + 2)]
+        prompts = [prompt, [*prompt[:-1], 20], prompt]
+        rows = [decode_step(lm, p, grammar, forced_bins=f) for p, f in zip(prompts, forced_bins, strict=True)]
+        assert all(not r.stop and r.bin_ids == f for r, f in zip(rows, forced_bins, strict=True))
+        batch = decode_images_forced(
+            lm, [p[4:] for p in prompts], grammar, forced_bins, cache=prefix_cache, prefix_ids=prompt[:4]
+        )
+        assert batch.tolist() == [r.codes.tolist() for r in rows if r.codes is not None]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -286,6 +294,8 @@ def test_patch_vq_fits_decodes_and_round_trips() -> None:
     back = vq.decode(codes, size=32)
     assert np.abs(back.astype(int) - frames.astype(int)).max() <= 1
     assert vq.decode(codes).shape == (30, 256, 256, 3)
-    # encode -> decode -> encode is the identity on codes, so the release's round-trip augmentation
-    # changes nothing for a k-means patch VQ (it does for a learned VQGAN)
-    assert torch.equal(vq.encode(vq.round_trip(frames, 3)), codes)
+    # a k-means patch VQ is idempotent: after one encode -> decode, more round trips change no pixel,
+    # so the release's round-trip augmentation does nothing here (it does for a learned VQGAN)
+    once = vq.round_trip(frames, 1)
+    assert torch.allclose(vq.round_trip(frames, 3), once, atol=1e-6)
+    assert torch.allclose(vq.decode_small(vq.encode(once)), once, atol=1e-6)

@@ -127,7 +127,9 @@ def test_prompt_options() -> None:
     k2 = build_prompt(PromptConfig(context_frames=2), **kw)
     assert k2.count("<image>") == 3 and "Previous Observation: <image>" in k2
     compact = build_prompt(PromptConfig(template="compact"), **kw)
-    assert compact.startswith("Inputs:\n") and "Task:" not in compact and "turn left" in compact
+    assert (
+        compact == "- Start Observation: <image>\n- Current Observation: <image>\nInstruction: turn left.\n"
+    )
     blind = build_prompt(PromptConfig(use_instruction=False), **kw)
     assert (
         "Instruction:" not in blind and "turn left" not in blind and "Range of dyaw: [-0.50, 0.50]" in blind

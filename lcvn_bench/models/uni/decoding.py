@@ -157,3 +157,44 @@ def decode_step(
     s, e = grammar.image_slots
     codes = torch.tensor(body[s:e]) - grammar.image_offset
     return StepOutput(False, (b[0], b[1], b[2]), codes, out_ids, choice_logits)
+
+
+@torch.no_grad()
+def decode_images_forced(
+    model: Model,
+    prompts: Sequence[Sequence[int]],
+    grammar: StepGrammar,
+    forced_bins: Sequence[tuple[int, int, int]],
+    *,
+    cache: Any = None,
+    prefix_ids: Sequence[int] = (),
+) -> torch.Tensor:
+    """Greedy image codes (B, tokens_per_frame) of B teacher-forced steps, decoded as one batch.
+
+    The prompts must have one length (one episode's queries do: same instruction, same number of
+    image tokens). Row r equals ``decode_step(..., forced_bins=forced_bins[r]).codes`` (tested).
+    ``cache`` (batch 1) holds ``prefix_ids``, shared by every row.
+    """
+    n = len(prompts)
+    if n == 0:
+        return torch.zeros(0, grammar.image_slots[1] - grammar.image_slots[0], dtype=torch.long)
+    if len({len(p) for p in prompts}) != 1:
+        raise ValueError("decode_images_forced needs prompts of one length")
+    kv = None
+    if cache is not None:
+        kv = [(k.expand(n, -1, -1, -1), v.expand(n, -1, -1, -1)) for k, v in cache]
+    start, end = grammar.image_slots
+    rows = []
+    for p, fb in zip(prompts, forced_bins, strict=True):
+        forced = dict(zip(grammar.bin_slots, fb, strict=True))
+        head = [forced.get(i, int(grammar.slots[i][0])) for i in range(start)]
+        rows.append([*p, grammar.move_id, *head])
+    logits, kv = model(torch.tensor(rows), kv)
+    allowed = grammar.slots[start]
+    codes = []
+    for j in range(start, end):
+        tok = allowed[logits[:, -1][:, allowed].argmax(-1)]
+        codes.append(tok)
+        if j + 1 < end:
+            logits, kv = model(tok[:, None], kv)
+    return torch.stack(codes, dim=1) - grammar.image_offset

@@ -82,9 +82,15 @@ def uni_loss(
     distances: torch.Tensor,
     smoothing: float = 0.1,
     imagine_weight: float = 1.0,
+    shifted: bool = False,
 ) -> dict[str, torch.Tensor]:
-    """The joint loss and its parts: {"loss", "plan", "bin", "imagine"} (unshifted inputs)."""
-    lg, lb = shift(logits, labels)
+    """The joint loss and its parts: {"loss", "plan", "bin", "imagine"}.
+
+    ``logits`` (B, L, V) and ``labels`` (B, L) as the model sees them, or, with ``shifted``, already
+    shifted and flattened (N, V) / (N,) (a model may compute its head at the label positions only:
+    every term is averaged over label positions, so the result is the same).
+    """
+    lg, lb = (logits, labels) if shifted else shift(logits, labels)
     plan = label_smoothed_ce(lg, lb, smoothing)
     zero = plan.new_zeros(())
     b = bin_ce(lg, lb, bin_ids)

@@ -10,23 +10,23 @@ release's prompt defines them so, while its loader takes world-frame differences
 
 from __future__ import annotations
 
-import json
 import random
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
+from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
 
 from lcvn_bench.errors import ConfigError
 from lcvn_bench.models.uni.action_tokens import DIMS, ActionBinTokenizer, BinSpec
-from lcvn_bench.models.uni.decoding import StepGrammar, StepOutput, decode_step
+from lcvn_bench.models.uni.decoding import StepGrammar, StepOutput, decode_images_forced, decode_step
 from lcvn_bench.models.uni.losses import IGNORE, codebook_distances, uni_loss
 from lcvn_bench.models.uni.prompt import PromptConfig, build_prompt, target_text
 from lcvn_bench.models.uni.tiny_lm import TinyCausalLM, TinyLMConfig
-from lcvn_bench.models.uni.vocab import BOS, EOS, PAD, UniVocab
+from lcvn_bench.models.uni.vocab import BOS, EOI, EOS, PAD, UniVocab
 from lcvn_bench.models.uni.vq import PatchKMeansVQ
 
 
@@ -35,10 +35,10 @@ class UniConfig:
     """Every setting of the tiny preset (saved with the checkpoint)."""
 
     # model
-    d_model: int = 128
-    n_layers: int = 4
+    d_model: int = 96
+    n_layers: int = 3
     n_heads: int = 4
-    d_ff: int = 512
+    d_ff: int = 384
     dropout: float = 0.0
     # image tokenizer
     vq_image_size: int = 32
@@ -61,6 +61,9 @@ class UniConfig:
     vq_round_trips: int = 0
     # inference
     max_steps: int = 26  # the release's rollout cap
+    instruction_words: int = 48  # longer instructions are cut (the tiny model's context is short)
+    # the word vocabulary (filled by LcvnUni.create from the prompt template and training instructions)
+    words: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         PromptConfig(self.template, self.context_frames, self.use_instruction)  # validates
@@ -76,10 +79,13 @@ class UniConfig:
     @staticmethod
     def from_dict(d: dict[str, Any]) -> UniConfig:
         d = dict(d)
-        for k in ("dxy_range", "dyaw_range"):
+        for k in ("dxy_range", "dyaw_range", "words"):
             if k in d:
                 d[k] = tuple(d[k])
         return UniConfig(**d)
+
+    def vocab(self) -> UniVocab:
+        return UniVocab(self.words, tuple(ActionBinTokenizer(self.bin_spec()).vocabulary), self.vq_codes)
 
 
 @dataclass
@@ -89,16 +95,25 @@ class UniTrajectory:
     id: str
     codes: torch.Tensor  # (T, tokens_per_frame) int64
     actions: np.ndarray  # (T - 1, 3)
-    instructions: dict[str, str] = field(default_factory=dict)
-    frames: np.ndarray | None = None  # (T, H, W, 3) uint8, kept only for the round-trip augmentation
+    instructions: dict[str, str]
+    small: torch.Tensor | None = None  # (T, 3, S, S) frames at the VQ's size, for the round-trip augmentation
 
 
-class LcvnUni(nn.Module):
+class LcvnUni(
+    nn.Module,
+    PyTorchModelHubMixin,
+    library_name="lcvn-bench",
+    tags=["lcvn", "lcvn-uni", "autoregressive"],
+    repo_url="https://github.com/F1y1113/LCVN",
+):
     """The tiny LCVN-Uni. Build with ``LcvnUni.create(config, train_frames, texts)``."""
 
-    def __init__(self, config: UniConfig, vocab: UniVocab) -> None:
+    def __init__(self, config: UniConfig) -> None:
         super().__init__()
+        if isinstance(config, dict):  # config.json read without the dataclass annotation
+            config = UniConfig.from_dict(config)
         self.config = config
+        vocab = config.vocab()
         self.vocab = vocab
         self.bins = ActionBinTokenizer(config.bin_spec())
         self.vq = PatchKMeansVQ(config.vq_image_size, config.vq_patch, config.vq_codes)
@@ -113,17 +128,19 @@ class LcvnUni(nn.Module):
         )
         self.lm = TinyCausalLM(lm)
         self.grammar = StepGrammar.for_vocab(vocab, self.bins, self.vq.tokens_per_frame)
+        self._prefix_cache: tuple[tuple[int, ...], Any] | None = None  # (ids, KV cache) of the prompt prefix
         self.bin_ids = [torch.tensor([vocab.id_of(t) for t in self.bins.dim_tokens(d)]) for d in DIMS]
-        self.register_buffer("distances", torch.zeros(config.vq_codes, config.vq_codes), persistent=False)
 
     # --- construction -------------------------------------------------------------------------
 
     @staticmethod
     def create(
-        config: UniConfig, train_frames: np.ndarray, texts: Iterable[str], *, seed: int = 0
+        config: UniConfig, train_frames: np.ndarray | torch.Tensor, texts: Iterable[str], *, seed: int = 0
     ) -> LcvnUni:
-        """Fit the VQ on ``train_frames`` (N, H, W, 3) and build the vocabulary from ``texts``."""
-        bins = ActionBinTokenizer(config.bin_spec())
+        """Fit the VQ on ``train_frames`` and build the word vocabulary from ``texts`` (+ the template).
+
+        ``train_frames``: (N, H, W, 3) uint8, or (N, 3, S, S) floats in [0, 1] at the VQ's size.
+        """
         base = [
             build_prompt(
                 config.prompt(),
@@ -134,29 +151,37 @@ class LcvnUni(nn.Module):
             ),
             "Move by dx: , dy: , dyaw: Stop",
         ]
-        vocab = UniVocab.build([*base, *texts], bins.vocabulary, config.vq_codes)
+        words = UniVocab.build([*base, *texts], (), config.vq_codes).words
         torch.manual_seed(seed)
-        model = LcvnUni(config, vocab)
+        model = LcvnUni(replace(config, words=words))
         model.vq.fit(train_frames, seed=seed)
-        model.refresh_distances()
         return model
 
-    def refresh_distances(self) -> None:
-        """Recompute the codebook distance matrix D (after fitting or loading the VQ)."""
-        self.distances = codebook_distances(self.vq.codebook(), squared=self.config.imagine_squared)
+    def distances(self) -> torch.Tensor:
+        """L_imagine's (K, K) codebook distance matrix D, from the (fitted or loaded) VQ codebook."""
+        return codebook_distances(self.vq.codebook(), squared=self.config.imagine_squared)
 
     def max_len(self) -> int:
         t = self.config.vq_image_size // self.config.vq_patch
         per_image = t * t + 2
         return 400 + 600 * (self.config.template == "release") + per_image * (self.config.context_frames + 2)
 
-    def to_json(self) -> str:
-        return json.dumps({"config": asdict(self.config), "vocab": self.vocab.to_json()})
+    def describe(self) -> dict[str, Any]:
+        d = asdict(self.config)
+        d["words"] = len(self.config.words)
+        return {
+            "config": d,
+            "parameters": sum(p.numel() for p in self.lm.parameters()),
+            "vocab": self.vocab.size,
+        }
 
     # --- samples ------------------------------------------------------------------------------
 
     def prompt_ids(self, instruction: str, images: Sequence[torch.Tensor]) -> list[int]:
         c = self.config
+        if not c.use_instruction:
+            instruction = ""
+        instruction = " ".join(instruction.split()[: c.instruction_words])
         text = build_prompt(
             c.prompt(),
             start_pose=(0.0, 0.0, 0.0),
@@ -209,18 +234,39 @@ class LcvnUni(nn.Module):
     # --- training -----------------------------------------------------------------------------
 
     def loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        logits, _ = self.lm(batch["input_ids"])
+        """The released joint loss; the head is applied at the label positions only (same value, cheaper)."""
+        h, _ = self.lm.hidden(batch["input_ids"])
+        labels = batch["labels"][:, 1:]
+        active = labels != IGNORE
+        logits = self.lm.lm_head(h[:, :-1][active])
         return uni_loss(
             logits,
-            batch["labels"],
+            labels[active],
             bin_ids=self.bin_ids,
             image_offset=self.vocab.image_offset,
-            distances=self.distances,
+            distances=self.distances(),
             smoothing=self.config.smoothing,
             imagine_weight=self.config.imagine_weight,
+            shifted=True,
         )
 
     # --- inference ----------------------------------------------------------------------------
+
+    def _forced(self, action: Sequence[float]) -> tuple[int, int, int]:
+        toks = self.bins.encode(action)
+        return (self.vocab.id_of(toks[0]), self.vocab.id_of(toks[1]), self.vocab.id_of(toks[2]))
+
+    def _prefix(self, prompt: list[int]) -> tuple[int, Any]:
+        """(length, KV cache) of the prompt up to the start frame's <eoi>: the same at every step of
+        an episode, so it is computed once and reused (the cache of the last prefix is kept)."""
+        if EOI not in prompt:
+            return 0, None
+        key = tuple(prompt[: prompt.index(EOI) + 1])
+        if self._prefix_cache is None or self._prefix_cache[0] != key:
+            with torch.no_grad():
+                _, cache = self.lm(torch.tensor([list(key)]))
+            self._prefix_cache = (key, cache)
+        return len(key), self._prefix_cache[1]
 
     def step(
         self,
@@ -231,12 +277,34 @@ class LcvnUni(nn.Module):
         use_cache: bool = True,
     ) -> StepOutput:
         """Decode one step ("predict both") from the prompt's frames; ``forced_action`` teacher-forces it."""
-        forced = None
-        if forced_action is not None:
-            toks = self.bins.encode(forced_action)
-            forced = (self.vocab.id_of(toks[0]), self.vocab.id_of(toks[1]), self.vocab.id_of(toks[2]))
-        prompt = self.prompt_ids(instruction if self.config.use_instruction else "", images)
-        return decode_step(self.lm, prompt, self.grammar, use_cache=use_cache, forced_bins=forced)
+        forced = None if forced_action is None else self._forced(forced_action)
+        prompt = self.prompt_ids(instruction, images)
+        if not use_cache:
+            return decode_step(self.lm, prompt, self.grammar, use_cache=False, forced_bins=forced)
+        cut, cache = self._prefix(prompt)
+        return decode_step(
+            self.lm, prompt[cut:], self.grammar, cache=cache, prefix_ids=prompt[:cut], forced_bins=forced
+        )
+
+    def imagine(
+        self,
+        instruction: str,
+        image_sets: Sequence[Sequence[torch.Tensor]],
+        actions: Sequence[Sequence[float]],
+    ) -> torch.Tensor:
+        """Image codes (B, tokens) of B teacher-forced steps of one episode, decoded as one batch."""
+        prompts = [self.prompt_ids(instruction, imgs) for imgs in image_sets]
+        if not prompts:
+            return torch.zeros(0, self.vq.tokens_per_frame, dtype=torch.long)
+        cut, cache = self._prefix(prompts[0])
+        return decode_images_forced(
+            self.lm,
+            [p[cut:] for p in prompts],
+            self.grammar,
+            [self._forced(a) for a in actions],
+            cache=cache,
+            prefix_ids=prompts[0][:cut],
+        )
 
     def action_of(self, out: StepOutput) -> list[float] | None:
         """The decoded step's [dx, dy, dyaw] (None for Stop)."""

@@ -6,11 +6,12 @@ instruction and the output-format note (whose example ``<dx_bin_10>`` does not m
 format; kept as released). The target of one step is ``"<action text> <image>"``, where the action
 text is ``Move by dx: <..>, dy: <..>, dyaw: <..>`` or ``Stop`` (``ActionBinTokenizer.action_text``).
 
-``PromptConfig`` makes it configurable: ``template="compact"`` keeps only the inputs block (the
-header is the same for every sample, so a tiny model learns nothing from it but pays for its ~400
-tokens); ``context_frames=2`` adds a ``Previous Observation: <image>`` line before the current one
-(the release has the k = 1 form only; this is the benchmark's k = 2); ``use_instruction=False``
-drops the instruction line (the "without language" ablation).
+``PromptConfig`` makes it configurable: ``template="compact"`` keeps only the observation and
+instruction lines (the header is the same for every sample, and the benchmark's start pose is always
+0, so a tiny model learns nothing from them but pays for their ~450 tokens); ``context_frames=2``
+adds a ``Previous Observation: <image>`` line before the current one (the release has the k = 1
+form only; this is the benchmark's k = 2); ``use_instruction=False`` drops the instruction line
+(the "without language" ablation).
 """
 
 from __future__ import annotations
@@ -123,8 +124,8 @@ def build_prompt(
         observations += f"- Previous Observation: {IMAGE}\n"
     observations += f"- Current Observation: {IMAGE}\n"
     instr = f"Instruction: {instruction}.\n" if config.use_instruction else ""
-    if config.template == "compact":
-        return "Inputs:\n" + observations + pose + instr
+    if config.template == "compact":  # the inputs block without the start pose (always 0 in the start frame)
+        return observations + instr
     return _full_prompt(dxy_range, dyaw_range, observations, pose, instr)
 
 

@@ -112,7 +112,8 @@ class TinyCausalLM(nn.Module):
             if isinstance(m, nn.Linear) and m.bias is not None:
                 nn.init.zeros_(m.bias)
 
-    def forward(self, input_ids: torch.Tensor, cache: Cache | None = None) -> tuple[torch.Tensor, Cache]:
+    def hidden(self, input_ids: torch.Tensor, cache: Cache | None = None) -> tuple[torch.Tensor, Cache]:
+        """The final normed hidden states (B, T, d) and the cache; ``lm_head`` of them is the logits."""
         n_past = cache[0][0].shape[2] if cache else 0
         t = input_ids.shape[1]
         if n_past + t > self.config.max_len:
@@ -123,4 +124,8 @@ class TinyCausalLM(nn.Module):
         for i, layer in enumerate(self.layers):
             x, kv = layer(x, cache[i] if cache else None)
             new.append(kv)
-        return self.lm_head(self.norm(x)), new
+        return self.norm(x), new
+
+    def forward(self, input_ids: torch.Tensor, cache: Cache | None = None) -> tuple[torch.Tensor, Cache]:
+        h, new = self.hidden(input_ids, cache)
+        return self.lm_head(h), new

@@ -44,7 +44,7 @@ class ImageTokenizer(Protocol):
 
 def frames_to_tensor(frames: U8, size: int) -> Any:
     """(N, H, W, 3) uint8 -> (N, 3, size, size) float in [0, 1], area-resized."""
-    x = torch.as_tensor(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float() / 255.0
+    x = torch.from_numpy(np.array(frames, dtype=np.uint8)).permute(0, 3, 1, 2).float() / 255.0
     if x.shape[-1] != size or x.shape[-2] != size:
         x = torch.nn.functional.interpolate(x, size=(size, size), mode="area")
     return x
@@ -56,6 +56,29 @@ def tensor_to_frames(x: Any, size: int) -> U8:
         x = torch.nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
     out = (x.clamp(0, 1) * 255.0 + 0.5).to(torch.uint8).permute(0, 2, 3, 1)
     return np.ascontiguousarray(out.cpu().numpy())
+
+
+class SmallFrames:
+    """A ``models.data`` codec that only area-resizes frames to (3, size, size) floats in [0, 1].
+
+    The VQ is fitted on these after reading (it must see the training frames first), then each
+    trajectory's frames are quantised once.
+    """
+
+    name = "small-frames"
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+
+    @property
+    def latent_shape(self) -> tuple[int, int, int]:
+        return (3, self.size, self.size)
+
+    def encode(self, frames: U8) -> torch.Tensor:
+        return frames_to_tensor(frames, self.size)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "latent_shape": list(self.latent_shape)}
 
 
 class PatchKMeansVQ(torch.nn.Module):
@@ -75,8 +98,11 @@ class PatchKMeansVQ(torch.nn.Module):
     def codebook(self) -> Any:
         return self.centroids
 
-    def _patches(self, frames: U8) -> Any:
-        x = frames_to_tensor(frames, self.image_size)  # (N, 3, S, S)
+    def _patches(self, frames: U8 | torch.Tensor) -> Any:
+        """Patch vectors (N, tokens, 3 p p) of uint8 frames, or of (N, 3, S, S) floats in [0, 1]."""
+        x = frames if isinstance(frames, torch.Tensor) else frames_to_tensor(frames, self.image_size)
+        if x.shape[-1] != self.image_size:
+            x = torch.nn.functional.interpolate(x.float(), size=(self.image_size,) * 2, mode="area")
         n, p, g = x.shape[0], self.patch, self.grid
         x = x.reshape(n, 3, g, p, g, p).permute(0, 2, 4, 1, 3, 5)  # N, gy, gx, C, p, p
         return x.reshape(n, g * g, 3 * p * p)
@@ -86,7 +112,9 @@ class PatchKMeansVQ(torch.nn.Module):
         return d.argmin(dim=-1)
 
     @torch.no_grad()
-    def fit(self, frames: U8, *, iterations: int = 20, seed: int = 0, max_patches: int = 50_000) -> float:
+    def fit(
+        self, frames: U8 | torch.Tensor, *, iterations: int = 15, seed: int = 0, max_patches: int = 20_000
+    ) -> float:
         """k-means on the patches of ``frames``; returns the final mean squared quantisation error."""
         g = torch.Generator().manual_seed(seed)
         v = self._patches(frames).reshape(-1, 3 * self.patch * self.patch)
@@ -119,25 +147,30 @@ class PatchKMeansVQ(torch.nn.Module):
         return float(((v - c[a]) ** 2).mean())
 
     @torch.no_grad()
-    def encode(self, frames: U8) -> Any:
+    def encode(self, frames: U8 | torch.Tensor) -> Any:
         v = self._patches(frames)
         n = v.shape[0]
         return self._assign(v.reshape(-1, v.shape[-1])).reshape(n, self.tokens_per_frame)
 
     @torch.no_grad()
-    def decode(self, codes: Any, size: int = 256) -> U8:
+    def decode_small(self, codes: Any) -> torch.Tensor:
+        """Codes -> (N, 3, S, S) floats in [0, 1] at the VQ's own size."""
         codes = torch.as_tensor(codes, dtype=torch.long).reshape(-1, self.tokens_per_frame)
         n, p, g = codes.shape[0], self.patch, self.grid
         x = self.centroids[codes].reshape(n, g, g, 3, p, p).permute(0, 3, 1, 4, 2, 5)
-        return tensor_to_frames(x.reshape(n, 3, self.image_size, self.image_size), size)
+        return x.reshape(n, 3, self.image_size, self.image_size)
 
     @torch.no_grad()
-    def round_trip(self, frames: U8, times: int) -> U8:
+    def decode(self, codes: Any, size: int = 256) -> U8:
+        return tensor_to_frames(self.decode_small(codes), size)
+
+    @torch.no_grad()
+    def round_trip(self, frames: U8 | torch.Tensor, times: int) -> torch.Tensor:
         """``times`` encode -> decode passes at the VQ's own size (the release's drift augmentation)."""
-        out = frames
+        x = frames if isinstance(frames, torch.Tensor) else frames_to_tensor(frames, self.image_size)
         for _ in range(times):
-            out = self.decode(self.encode(out), size=self.image_size)
-        return out
+            x = self.decode_small(self.encode(x))
+        return x
 
 
 class ChameleonVQ:

@@ -1,0 +1,129 @@
+"""The ``lcvn-uni`` predictor: navigation and imagination from one autoregressive model.
+
+Navigation ("predict both", the release's rollout): from the start frame, each step decodes the
+action tokens and then the next frame's image tokens in one constrained pass; the imagined frame
+becomes the next step's current observation (its codes are fed back directly). The episode ends
+on ``Stop``, on an all-zero action (the release's rule; that step is not an action), or after
+``max_steps`` (the release's 26).
+
+Imagination, teacher forced (the protocol's queries): the GT action is written into the action
+slots and only the image tokens are decoded. One-step query t: prompt frames start, [t-2,] t-1.
+Rollout: the model's own codes are fed back, GT actions drive it. Frames are decoded by the VQ and
+upsampled to 256 x 256.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from lcvn_bench.baselines.base import EpisodeInput, ImaginationSpec, Prediction, Predictor, register
+from lcvn_bench.errors import UsageError
+
+
+@register
+class UniPredictor(Predictor):
+    name = "lcvn-uni"
+    description = (
+        "LCVN-Uni: one causal transformer over bin, word and VQ tokens that emits the next action "
+        "and the next frame per step (constrained decoding, KV cache)."
+    )
+    imagines = True
+
+    @dataclass(frozen=True)
+    class Config:
+        checkpoint: str = "demo"  # run folder, model folder, Hub id or demo
+        device: str = "cpu"
+        language: bool = True  # False: every instruction is fed as "" (an inference-time ablation)
+        max_steps: int = 0  # 0: the checkpoint's (the release's 26)
+        context_frames: int = 0  # k of the header; 0: the model's
+        one_step: bool = True
+        rollout_steps: int = 8
+        imagination: bool = True  # False: navigation only (faster)
+
+    def __init__(self, config: Any = None) -> None:
+        super().__init__(config)
+        self._model: Any = None
+
+    def load(self) -> Any:
+        if self._model is None:
+            import torch
+
+            from lcvn_bench.models.checkpoint import load_model
+            from lcvn_bench.models.uni import MODEL
+            from lcvn_bench.models.uni.model import LcvnUni
+
+            torch.set_num_threads(max(1, torch.get_num_threads()))
+            model = load_model(LcvnUni, self.config.checkpoint, demo_name=MODEL.demo_checkpoint)
+            self._model = model.eval().to(self.config.device)
+            k = self.config.context_frames
+            if k and k < model.config.context_frames:
+                raise UsageError(
+                    f"lcvn-uni: the model needs {model.config.context_frames} context frames, "
+                    f"the run gives {k}",
+                    hint=f"pass -o context_frames={model.config.context_frames}",
+                )
+        return self._model
+
+    def imagination_spec(self) -> ImaginationSpec | None:
+        c = self.config
+        if not c.imagination:
+            return None
+        k = c.context_frames or self.load().config.context_frames
+        return ImaginationSpec(context_frames=k, one_step=c.one_step, rollout_steps=c.rollout_steps)
+
+    def header_extra(self) -> dict[str, Any]:
+        return {**super().header_extra(), "model": self.load().describe()}
+
+    # --- one episode --------------------------------------------------------------------------
+
+    def _images(self, start: Any, history: list[Any]) -> list[Any]:
+        """The prompt's frames: start, [previous,] current, from the newest of ``history``."""
+        k = self._model.config.context_frames
+        imgs = [start]
+        if k == 2:
+            imgs.append(history[-2] if len(history) > 1 else history[-1])
+        imgs.append(history[-1])
+        return imgs
+
+    def _navigate(self, text: str, start: Any) -> tuple[np.ndarray, bool, int]:
+        model = self._model
+        max_steps = self.config.max_steps or model.config.max_steps
+        history = [start]
+        actions: list[list[float]] = []
+        stopped = False
+        for _ in range(max_steps):
+            out = model.step(text, self._images(start, history))
+            action = model.action_of(out)
+            if action is None or not any(action):
+                stopped = True
+                break
+            actions.append(action)
+            history.append(out.codes)
+        return np.asarray(actions, dtype=np.float64).reshape(-1, 3), stopped, len(history) - 1
+
+    def predict(self, episode: EpisodeInput) -> Prediction:
+        import torch
+
+        model = self.load()
+        vq = model.vq
+        text = episode.instruction if self.config.language else ""
+        start = vq.encode(episode.start_frame_rgb()[None])[0]
+        actions, stopped, _ = self._navigate(text, start)
+        one_step = rollout = None
+        task = episode.imagination
+        if task is not None and task.spec.one_step and task.one_step:
+            sets = [self._images(start, list(vq.encode(q.context))) for q in task.one_step]
+            codes = model.imagine(text, sets, [q.action for q in task.one_step])
+            one_step = dict(zip([q.t for q in task.one_step], vq.decode(codes), strict=True))
+        if task is not None and task.rollout is not None:
+            history = list(vq.encode(task.rollout.context))
+            for a in task.rollout.actions:  # sequential: each step sees the frames imagined before it
+                history.append(model.imagine(text, [self._images(start, history)], [a])[0])
+            n = len(task.rollout.actions)
+            rollout = list(vq.decode(torch.stack(history[-n:])))
+        return Prediction(
+            actions=actions, stop=stopped, one_step=one_step, rollout=rollout, extra={"steps": len(actions)}
+        )
