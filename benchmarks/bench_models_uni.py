@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import numpy as np
 import torch
@@ -21,7 +22,7 @@ import torch
 PAPER_S_PER_STEP = 20.5
 
 
-def _tiny(checkpoint: str | None) -> object:
+def _tiny(checkpoint: str | None) -> Any:
     from lcvn_bench.models.checkpoint import load_model
     from lcvn_bench.models.uni.model import LcvnUni, UniConfig
 

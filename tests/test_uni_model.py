@@ -299,3 +299,33 @@ def test_patch_vq_fits_decodes_and_round_trips() -> None:
     once = vq.round_trip(frames, 1)
     assert torch.allclose(vq.round_trip(frames, 3), once, atol=1e-6)
     assert torch.allclose(vq.decode_small(vq.encode(once)), once, atol=1e-6)
+
+
+def test_samples_follow_the_released_layout_with_and_without_round_trips() -> None:
+    from lcvn_bench.models.uni.model import LcvnUni, UniConfig, UniTrajectory
+    from lcvn_bench.models.uni.vq import frames_to_tensor
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (6, 32, 32, 3), dtype=np.uint8)
+    texts = ["go left at the door"]
+    plain = LcvnUni.create(UniConfig(vq_codes=16), frames, texts)
+    aug = LcvnUni.create(UniConfig(vq_codes=16, vq_round_trips=8), frames, texts)
+    small = frames_to_tensor(frames, 32)
+    traj = UniTrajectory("t", plain.vq.encode(small), rng.normal(0, 0.1, (5, 3)), {"concise": texts[0]}, small)
+    import random
+
+    for k in range(6):
+        x0, y0 = plain.sample(traj, k, texts[0])
+        x1, y1 = aug.sample(traj, k, texts[0], random.Random(k))
+        assert len(x0) == len(x1) and y0 == y1  # the augmentation touches the input frames only
+        target = [plain.vocab.piece(i) for i in y0 if i != -100]
+        if k == 5:  # the last frame's target is "Stop" and the same frame again
+            assert target[0] == "Stop" and target[2 : 2 + 16] == [f"<img_{c}>" for c in traj.codes[5].tolist()]
+        else:
+            assert target[:4] == ["Move", "by", "dx", ":"]
+            assert plain.bins.decode([target[4], target[8], target[12]]) == [
+                plain.bins.value(t)[1] for t in plain.bins.encode(traj.actions[k])
+            ]
+            nxt = target[target.index("<boi>") + 1 : target.index("<eoi>")]
+            assert nxt == [f"<img_{c}>" for c in traj.codes[k + 1].tolist()]
+        assert target[-1] == "<eos>"

@@ -71,10 +71,10 @@ def anole_class() -> Any:
     tf = require("transformers", extra="models", purpose="the Anole-7B preset of LCVN-Uni")
     from transformers.modeling_outputs import CausalLMOutputWithPast
 
-    class AnoleForGeneration(tf.ChameleonForConditionalGeneration):  # type: ignore[misc, name-defined]
+    class AnoleForGeneration(tf.ChameleonForConditionalGeneration):  # type: ignore[name-defined]
         """``ChameleonForConditionalGeneration`` whose image-token logits are not masked."""
 
-        def forward(  # type: ignore[override]
+        def forward(
             self,
             input_ids: Any = None,
             pixel_values: Any = None,

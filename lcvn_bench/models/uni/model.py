@@ -204,13 +204,12 @@ class LcvnUni(
     ) -> tuple[list[int], list[int]]:
         """(input ids, labels) of step k; labels are -100 on the prompt."""
         codes = traj.codes
-        if rng is not None and self.config.vq_round_trips and traj.frames is not None:
+        if rng is not None and self.config.vq_round_trips and traj.small is not None:
             n = rng.randint(0, self.config.vq_round_trips)
-            if n:
+            if n:  # the input frames only; the target stays the frame's own codes
                 idx = sorted({0, max(k - 1, 0), k})
-                aug = self.vq.encode(self.vq.round_trip(traj.frames[idx], n))
                 codes = codes.clone()
-                codes[idx] = aug
+                codes[idx] = self.vq.encode(self.vq.round_trip(traj.small[idx], n))
         prompt = self.prompt_ids(
             instruction if self.config.use_instruction else "", self.context_images(codes, k)
         )

@@ -74,6 +74,24 @@ class UniPredictor(Predictor):
         k = c.context_frames or self.load().config.context_frames
         return ImaginationSpec(context_frames=k, one_step=c.one_step, rollout_steps=c.rollout_steps)
 
+    def method(self) -> dict[str, Any]:
+        """The method block names the model's size, k and language use (entries of tiny demo models)."""
+        cfg = self.load().config
+        blind = not (cfg.use_instruction and self.config.language)
+        how = "trained without language" if not cfg.use_instruction else "instructions blanked at inference"
+        size = f"tiny ({sum(p.numel() for p in self.load().lm.parameters()) / 1e6:.2f} M)"
+        return {
+            **super().method(),
+            "name": f"lcvn-uni-tiny k={cfg.context_frames}" + (" w/o language" if blind else ""),
+            "description": (
+                f"LCVN-Uni {size} causal transformer, k={cfg.context_frames}, "
+                f"trained on the synthetic training-scale demo data (not the LCVN dataset)"
+                + (f"; {how}" if blind else "")
+                + ". "
+                + self.description
+            ),
+        }
+
     def header_extra(self) -> dict[str, Any]:
         return {**super().header_extra(), "model": self.load().describe()}
 

@@ -113,11 +113,14 @@ def load_trajectories(
 
 def build_model(config: UniConfig, trajs: list[UniTrajectory], seed: int) -> LcvnUni:
     """Fit the VQ on every training frame, build the vocabulary, quantise each trajectory."""
-    frames = torch.cat([t.small for t in trajs if t.small is not None])
+    small = [t.small for t in trajs if t.small is not None]
+    if len(small) != len(trajs):
+        raise UsageError("build_model needs every trajectory's frames (UniTrajectory.small)")
+    frames = torch.cat(small)
     texts = sorted({v for t in trajs for v in t.instructions.values()})
     model = LcvnUni.create(config, frames, texts, seed=seed)
-    for t in trajs:
-        t.codes = model.vq.encode(t.small)
+    for t, x in zip(trajs, small, strict=True):
+        t.codes = model.vq.encode(x)
         if not config.vq_round_trips:
             t.small = None
         for a in t.actions:  # counts the actions outside the bins' range (clipped) once, up front

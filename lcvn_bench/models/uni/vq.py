@@ -19,6 +19,7 @@ import torch
 from numpy.typing import NDArray
 
 from lcvn_bench.errors import ConfigError, EnvironmentProblem
+from lcvn_bench.models.common.latent import LatentCodec
 
 U8 = NDArray[np.uint8]
 
@@ -58,7 +59,7 @@ def tensor_to_frames(x: Any, size: int) -> U8:
     return np.ascontiguousarray(out.cpu().numpy())
 
 
-class SmallFrames:
+class SmallFrames(LatentCodec):
     """A ``models.data`` codec that only area-resizes frames to (3, size, size) floats in [0, 1].
 
     The VQ is fitted on these after reading (it must see the training frames first), then each
@@ -77,12 +78,14 @@ class SmallFrames:
     def encode(self, frames: U8) -> torch.Tensor:
         return frames_to_tensor(frames, self.size)
 
-    def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "latent_shape": list(self.latent_shape)}
+    def decode(self, latents: torch.Tensor) -> U8:
+        return tensor_to_frames(latents, 256)
 
 
 class PatchKMeansVQ(torch.nn.Module):
     """The tiny preset's VQ: k-means centroids of pixel patches (see the module docstring)."""
+
+    centroids: torch.Tensor
 
     def __init__(self, image_size: int = 32, patch: int = 8, n_codes: int = 256) -> None:
         super().__init__()
