@@ -7,8 +7,12 @@
    AdaLN; the token-wise baseline only with ``--xl-baseline`` (it doubles the minutes this takes);
 4. GPU: XL time per navigation step (1 predicted frame, 10 and 50 DDIM steps, bf16) when CUDA is
    available; otherwise printed as "not measured".
+5. LCVN-Uni: one navigation step (3 bin tokens + 16 image tokens) of the tiny preset on CPU, with the
+   KV cache against the same step without it; with CUDA, the Anole-7B architecture (random bf16
+   weights) generating one step's 784 image + 20 text tokens. The paper: 20.5 s per step (A100).
 
 Usage: .venv/bin/python benchmarks/bench_models.py [--steps 30] [--no-xl] [--xl-baseline]
+       [--uni-checkpoint RUN] [--no-uni]
 The tiny model uses the hashing text encoder (no weights), so text-encoder time is not included.
 """
 
@@ -19,7 +23,9 @@ import os
 import platform
 import time
 from dataclasses import replace
+from typing import Any
 
+import numpy as np
 import torch
 
 
@@ -108,11 +114,81 @@ def gpu_step_s(ddim: int) -> float:
     return time.perf_counter() - t
 
 
+# --------------------------------------------------------------------------------------------------
+# LCVN-Uni
+
+UNI_PAPER_S_PER_STEP = 20.5
+
+
+def _uni_tiny(checkpoint: str | None) -> Any:
+    from lcvn_bench.models.checkpoint import load_model
+    from lcvn_bench.models.uni.model import LcvnUni, UniConfig
+
+    if checkpoint:
+        return load_model(LcvnUni, checkpoint).eval()
+    frames = np.random.default_rng(0).integers(0, 255, (64, 32, 32, 3), dtype=np.uint8)
+    return LcvnUni.create(UniConfig(), frames, ["walk past the door and stop by the bench"]).eval()
+
+
+def uni_tiny_step(checkpoint: str | None, steps: int) -> None:
+    torch.set_num_threads(1)
+    model = _uni_tiny(checkpoint)
+    codes = model.vq.encode(np.random.default_rng(1).integers(0, 255, (3, 32, 32, 3), dtype=np.uint8))
+    images = model.context_images(codes, 2)
+    text = "walk past the glass office, turn left at the gray door and stop by the wall"
+    action = [0.25, 0.0, 0.05]  # teacher-forced, so a random or early-stopping model is timed the same
+    n_tok = 3 + 1 + model.vq.tokens_per_frame + 1 + 10  # bins, <boi>, image, <eoi>, the forced text
+    rows = []
+    for use_cache in (True, False):
+        model.step(text, images, forced_action=action, use_cache=use_cache)  # warm-up
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            model.step(text, images, forced_action=action, use_cache=use_cache)
+        dt = (time.perf_counter() - t0) / steps
+        rows.append((use_cache, dt))
+    n_par = sum(p.numel() for p in model.lm.parameters()) / 1e6
+    print(f"tiny LCVN-Uni ({n_par:.2f} M parameters), CPU, 1 thread")
+    print(f"{'decoding':<22}{'s/step':>10}{'tokens/s':>12}{'vs paper 20.5 s':>18}")
+    for use_cache, dt in rows:
+        name = "KV cache" if use_cache else "no cache (baseline)"
+        print(f"{name:<22}{dt:>10.4f}{n_tok / dt:>12.0f}{UNI_PAPER_S_PER_STEP / dt:>17.0f}x")
+    print(f"KV cache speed-up: {rows[1][1] / rows[0][1]:.2f}x")
+
+
+def uni_7b_step(prompt_tokens: int = 2200) -> None:
+    if not torch.cuda.is_available():
+        print("7B architecture: skipped (no CUDA device)")
+        return
+    import transformers
+
+    from lcvn_bench.models.uni.anole import anole_class
+
+    cfg = transformers.ChameleonConfig(vocab_size=65536 + 1554)  # Chameleon-7B sizes + the bin tokens
+    with torch.device("cuda"):
+        model = anole_class()(cfg).to(torch.bfloat16).eval()
+    ids = torch.randint(4, 8000, (1, prompt_tokens), device="cuda")
+    new = 784 + 20
+    with torch.no_grad():
+        model.generate(input_ids=ids, max_new_tokens=8, min_new_tokens=8, do_sample=False)
+        torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        model.generate(input_ids=ids, max_new_tokens=new, min_new_tokens=new, do_sample=False)
+        torch.cuda.synchronize()
+    dt = time.perf_counter() - t0
+    print(
+        f"7B (random bf16 weights, {torch.cuda.get_device_name()}): "
+        f"prompt {prompt_tokens}, {new} new tokens: "
+        f"{dt:.2f} s/step, {new / dt:.0f} tokens/s (paper: {UNI_PAPER_S_PER_STEP} s/step on A100)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=30, help="timed training steps per variant")
     ap.add_argument("--no-xl", action="store_true", help="skip the XL CPU forward (minutes, ~3 GB RAM)")
     ap.add_argument("--xl-baseline", action="store_true", help="also time XL with token-wise AdaLN")
+    ap.add_argument("--uni-checkpoint", default=None, help="a trained LCVN-Uni run (default: random init)")
+    ap.add_argument("--no-uni", action="store_true", help="skip the LCVN-Uni section")
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, torch {torch.__version__}, 1 thread")
@@ -134,6 +210,11 @@ def main() -> None:
             print(f"GPU {name}: XL per navigation step, DDIM {s}, bf16: {gpu_step_s(s):.3f} s (paper: 6.4 s)")
     else:
         print("GPU: not measured (no CUDA device on this machine)")
+    if not args.no_uni:
+        print(f"\nLCVN-Uni, load average at start: {_load()}")
+        uni_tiny_step(args.uni_checkpoint, args.steps)
+        uni_7b_step()
+        print(f"load average at end: {_load()}")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,12 @@ from hypothesis import strategies as st  # noqa: E402
 
 from lcvn_bench.models.uni import losses  # noqa: E402
 from lcvn_bench.models.uni.action_tokens import ActionBinTokenizer, BinSpec  # noqa: E402
-from lcvn_bench.models.uni.decoding import StepGrammar, decode_images_forced, decode_step  # noqa: E402
+from lcvn_bench.models.uni.decoding import (  # noqa: E402
+    StepGrammar,
+    decode_images_forced,
+    decode_step,
+    decode_steps_batched,
+)
 from lcvn_bench.models.uni.tiny_lm import TinyCausalLM, TinyLMConfig  # noqa: E402
 from lcvn_bench.models.uni.vocab import BOI, EOI, UniVocab  # noqa: E402
 from lcvn_bench.models.uni.vq import PatchKMeansVQ  # noqa: E402
@@ -166,6 +171,11 @@ def test_kv_cached_decoding_equals_uncached_decoding() -> None:
             lm, [p[4:] for p in prompts], grammar, forced_bins, cache=prefix_cache, prefix_ids=prompt[:4]
         )
         assert batch.tolist() == [r.codes.tolist() for r in rows if r.codes is not None]
+        # free decoding of prompts of several lengths in one left-padded batch equals one row at a time
+        many = [prompt, prompt[:5], [1, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 9, 14], prompt[3:]]
+        together = decode_steps_batched(lm, many, grammar)
+        alone = [decode_step(lm, p, grammar) for p in many]
+        assert [a.ids for a in together] == [b.ids for b in alone]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -311,7 +321,9 @@ def test_samples_follow_the_released_layout_with_and_without_round_trips() -> No
     plain = LcvnUni.create(UniConfig(vq_codes=16), frames, texts)
     aug = LcvnUni.create(UniConfig(vq_codes=16, vq_round_trips=8), frames, texts)
     small = frames_to_tensor(frames, 32)
-    traj = UniTrajectory("t", plain.vq.encode(small), rng.normal(0, 0.1, (5, 3)), {"concise": texts[0]}, small)
+    traj = UniTrajectory(
+        "t", plain.vq.encode(small), rng.normal(0, 0.1, (5, 3)), {"concise": texts[0]}, small
+    )
     import random
 
     for k in range(6):
@@ -320,7 +332,9 @@ def test_samples_follow_the_released_layout_with_and_without_round_trips() -> No
         assert len(x0) == len(x1) and y0 == y1  # the augmentation touches the input frames only
         target = [plain.vocab.piece(i) for i in y0 if i != -100]
         if k == 5:  # the last frame's target is "Stop" and the same frame again
-            assert target[0] == "Stop" and target[2 : 2 + 16] == [f"<img_{c}>" for c in traj.codes[5].tolist()]
+            assert target[0] == "Stop" and target[2 : 2 + 16] == [
+                f"<img_{c}>" for c in traj.codes[5].tolist()
+            ]
         else:
             assert target[:4] == ["Move", "by", "dx", ":"]
             assert plain.bins.decode([target[4], target[8], target[12]]) == [

@@ -105,3 +105,21 @@ def test_predict_writes_actions_and_imagined_frames_the_scorer_accepts(
     assert scores["navigation"]["ate_m"] >= 0 and scores["n_episodes"] == len(episodes)
     ssim = scores["imagination"]["summary"]["ssim"]
     assert ssim is not None and 0 <= ssim <= 1
+
+
+def test_the_bundled_demo_checkpoint_loads_and_decodes_a_step() -> None:
+    from lcvn_bench.models.checkpoint import bundled_checkpoint, load_model
+    from lcvn_bench.models.uni import MODEL
+    from lcvn_bench.models.uni.model import LcvnUni
+
+    folder = bundled_checkpoint(MODEL.demo_checkpoint)
+    size = (folder / "model.safetensors").stat().st_size
+    assert size < 5_000_000
+    model = load_model(LcvnUni, "demo", demo_name=MODEL.demo_checkpoint).eval()
+    # what config.json declares is what the weights hold: strict loading above, and these
+    assert model.config.context_frames == 2 and model.vocab.size == model.lm.lm_head.weight.shape[0]
+    assert sum(p.numel() * p.element_size() for p in model.state_dict().values()) <= size
+    frame = np.full((1, 64, 64, 3), 120, np.uint8)
+    codes = model.vq.encode(frame)[0]
+    out = model.step("go straight and stop by the wall", [codes, codes, codes])
+    assert out.stop or (out.codes is not None and len(out.codes) == model.vq.tokens_per_frame)

@@ -198,3 +198,54 @@ def decode_images_forced(
         if j + 1 < end:
             logits, kv = model(tok[:, None], kv)
     return torch.stack(codes, dim=1) - grammar.image_offset
+
+
+@torch.no_grad()
+def decode_steps_batched(
+    model: Any, prompts: Sequence[Sequence[int]], grammar: StepGrammar
+) -> list[StepOutput]:
+    """Greedy ``decode_step`` of B prompts of any lengths at once (left padding, one KV cache).
+
+    ``model`` is a ``TinyCausalLM`` (it takes ``pad``). Row r equals ``decode_step(model, prompts[r],
+    grammar)`` (tested); a row that chose Stop keeps being fed Move's tokens, which are discarded.
+    """
+    n = len(prompts)
+    if n == 0:
+        return []
+    width = max(len(p) for p in prompts)
+    pad = torch.tensor([width - len(p) for p in prompts])
+    ids = torch.tensor([[0] * (width - len(p)) + list(p) for p in prompts])
+    logits, kv = model(ids, None, pad)
+    last = logits[:, -1]
+    first = torch.tensor([grammar.stop_id, grammar.move_id])
+    tok = first[last[:, first].argmax(-1)]
+    stopped = tok == grammar.stop_id
+    emitted = [torch.full((n,), grammar.move_id)]
+    pending = [emitted[0]]
+    i = 0
+    slots = grammar.slots
+    while True:
+        while i < len(slots) and len(slots[i]) == 1:
+            t = torch.full((n,), int(slots[i][0]))
+            emitted.append(t)
+            pending.append(t)
+            i += 1
+        if i == len(slots):
+            break
+        logits, kv = model(torch.stack(pending, dim=1), kv, pad)
+        allowed = slots[i]
+        t = allowed[logits[:, -1][:, allowed].argmax(-1)]
+        emitted.append(t)
+        pending = [t]
+        i += 1
+    body = torch.stack(emitted[1:], dim=1)  # (B, slots)
+    s, e = grammar.image_slots
+    out = []
+    for r in range(n):
+        if bool(stopped[r]):
+            out.append(StepOutput(True, None, None, [grammar.stop_id], []))
+            continue
+        b = tuple(int(body[r, j]) for j in grammar.bin_slots)
+        ids_r = [grammar.move_id, *body[r].tolist()]
+        out.append(StepOutput(False, (b[0], b[1], b[2]), body[r, s:e] - grammar.image_offset, ids_r, []))
+    return out

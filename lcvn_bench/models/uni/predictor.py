@@ -14,6 +14,7 @@ upsampled to 256 x 256.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,10 +43,13 @@ class UniPredictor(Predictor):
         one_step: bool = True
         rollout_steps: int = 8
         imagination: bool = True  # False: navigation only (faster)
+        threads: int = 1  # torch CPU threads (0: torch's default)
+        batch: int = 256  # episodes navigated together (left-padded batched decoding)
 
     def __init__(self, config: Any = None) -> None:
         super().__init__(config)
         self._model: Any = None
+        self._nav: dict[str, tuple[np.ndarray, bool]] = {}
 
     def load(self) -> Any:
         if self._model is None:
@@ -55,7 +59,8 @@ class UniPredictor(Predictor):
             from lcvn_bench.models.uni import MODEL
             from lcvn_bench.models.uni.model import LcvnUni
 
-            torch.set_num_threads(max(1, torch.get_num_threads()))
+            if self.config.threads > 0:  # 1 was fastest for the tiny model (and on a loaded machine)
+                torch.set_num_threads(self.config.threads)
             model = load_model(LcvnUni, self.config.checkpoint, demo_name=MODEL.demo_checkpoint)
             self._model = model.eval().to(self.config.device)
             k = self.config.context_frames
@@ -106,30 +111,57 @@ class UniPredictor(Predictor):
         imgs.append(history[-1])
         return imgs
 
-    def _navigate(self, text: str, start: Any) -> tuple[np.ndarray, bool, int]:
+    def _navigate_all(self, items: list[tuple[str, str, Any]]) -> dict[str, tuple[np.ndarray, bool]]:
+        """Navigate every (id, instruction, start codes) at once: one batched step for all live episodes."""
+        from lcvn_bench.models.uni.decoding import decode_steps_batched
+
         model = self._model
         max_steps = self.config.max_steps or model.config.max_steps
-        history = [start]
-        actions: list[list[float]] = []
-        stopped = False
+        history = {i: [start] for i, _, start in items}
+        actions: dict[str, list[list[float]]] = {i: [] for i, _, _ in items}
+        stopped: dict[str, bool] = {i: False for i, _, _ in items}
+        live = list(items)
         for _ in range(max_steps):
-            out = model.step(text, self._images(start, history))
-            action = model.action_of(out)
-            if action is None or not any(action):
-                stopped = True
+            if not live:
                 break
-            actions.append(action)
-            history.append(out.codes)
-        return np.asarray(actions, dtype=np.float64).reshape(-1, 3), stopped, len(history) - 1
+            nxt = []
+            for lo in range(0, len(live), max(1, self.config.batch)):
+                chunk = live[lo : lo + max(1, self.config.batch)]
+                prompts = [
+                    model.prompt_ids(text, self._images(start, history[i])) for i, text, start in chunk
+                ]
+                for (i, text, start), out in zip(
+                    chunk, decode_steps_batched(model.lm, prompts, model.grammar), strict=True
+                ):
+                    action = model.action_of(out)
+                    if action is None or not any(action):  # Stop, or the release's all-zero stop
+                        stopped[i] = True
+                        continue
+                    actions[i].append(action)
+                    history[i].append(out.codes)
+                    nxt.append((i, text, start))
+            live = nxt
+        return {i: (np.asarray(actions[i], dtype=np.float64).reshape(-1, 3), stopped[i]) for i, _, _ in items}
+
+    def _text(self, episode: EpisodeInput) -> str:
+        return episode.instruction if self.config.language else ""
+
+    def prepare(self, episodes: Sequence[EpisodeInput]) -> None:
+        """Navigate every episode of the run in batches (the per-episode ``predict`` reuses the result)."""
+        model = self.load()
+        items = [(e.id, self._text(e), model.vq.encode(e.start_frame_rgb()[None])[0]) for e in episodes]
+        self._nav.update(self._navigate_all(items))
 
     def predict(self, episode: EpisodeInput) -> Prediction:
         import torch
 
         model = self.load()
         vq = model.vq
-        text = episode.instruction if self.config.language else ""
+        text = self._text(episode)
         start = vq.encode(episode.start_frame_rgb()[None])[0]
-        actions, stopped, _ = self._navigate(text, start)
+        if episode.id not in self._nav:
+            self._nav.update(self._navigate_all([(episode.id, text, start)]))
+        actions, stopped = self._nav.pop(episode.id)
         one_step = rollout = None
         task = episode.imagination
         if task is not None and task.spec.one_step and task.one_step:

@@ -51,7 +51,10 @@ class Attention(nn.Module):
         return x.view(b, t, self.n_heads, self.head_dim).transpose(1, 2)
 
     def forward(
-        self, x: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None
+        self,
+        x: torch.Tensor,
+        past: tuple[torch.Tensor, torch.Tensor] | None,
+        pad: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         q, k, v = self._heads(self.q_proj(x)), self._heads(self.k_proj(x)), self._heads(self.v_proj(x))
         n_past = 0
@@ -61,7 +64,13 @@ class Attention(nn.Module):
             v = torch.cat([past[1], v], dim=2)
         tq, tk = q.shape[2], k.shape[2]
         p = self.dropout if self.training else 0.0
-        if n_past == 0:
+        if pad is not None:  # left padding: row b's first pad[b] keys are padding (see TinyCausalLM)
+            qi = torch.arange(n_past, n_past + tq, device=x.device)[:, None]
+            kj = torch.arange(tk, device=x.device)[None, :]
+            ok = (kj <= qi)[None] & (kj[None] >= pad[:, None, None])
+            ok = ok | (kj == qi)[None]  # a padding query sees itself (its output is never used)
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=ok[:, None], dropout_p=p)
+        elif n_past == 0:
             y = F.scaled_dot_product_attention(q, k, v, is_causal=True, dropout_p=p)
         elif tq == 1:
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=p)
@@ -82,9 +91,12 @@ class Block(nn.Module):
         self.drop = nn.Dropout(c.dropout)
 
     def forward(
-        self, x: torch.Tensor, past: tuple[torch.Tensor, torch.Tensor] | None
+        self,
+        x: torch.Tensor,
+        past: tuple[torch.Tensor, torch.Tensor] | None,
+        pad: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        a, kv = self.self_attn(self.input_layernorm(x), past)
+        a, kv = self.self_attn(self.input_layernorm(x), past, pad)
         x = x + self.drop(a)
         x = x + self.drop(self.mlp(self.post_attention_layernorm(x)))
         return x, kv
@@ -112,20 +124,30 @@ class TinyCausalLM(nn.Module):
             if isinstance(m, nn.Linear) and m.bias is not None:
                 nn.init.zeros_(m.bias)
 
-    def hidden(self, input_ids: torch.Tensor, cache: Cache | None = None) -> tuple[torch.Tensor, Cache]:
-        """The final normed hidden states (B, T, d) and the cache; ``lm_head`` of them is the logits."""
+    def hidden(
+        self, input_ids: torch.Tensor, cache: Cache | None = None, pad: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, Cache]:
+        """The final normed hidden states (B, T, d) and the cache; ``lm_head`` of them is the logits.
+
+        ``pad`` (B,): row b is left-padded by pad[b] tokens (batched decoding of prompts of several
+        lengths): its positions count from its first real token and its padding is never attended.
+        """
         n_past = cache[0][0].shape[2] if cache else 0
         t = input_ids.shape[1]
         if n_past + t > self.config.max_len:
             raise ValueError(f"sequence of {n_past + t} tokens exceeds max_len {self.config.max_len}")
-        pos = torch.arange(n_past, n_past + t, device=input_ids.device)
-        x = self.embed_tokens(input_ids) + self.embed_positions(pos)[None]
+        pos = torch.arange(n_past, n_past + t, device=input_ids.device)[None]
+        if pad is not None:
+            pos = (pos - pad[:, None]).clamp_min(0)
+        x = self.embed_tokens(input_ids) + self.embed_positions(pos)
         new: Cache = []
         for i, layer in enumerate(self.layers):
-            x, kv = layer(x, cache[i] if cache else None)
+            x, kv = layer(x, cache[i] if cache else None, pad)
             new.append(kv)
         return self.norm(x), new
 
-    def forward(self, input_ids: torch.Tensor, cache: Cache | None = None) -> tuple[torch.Tensor, Cache]:
-        h, new = self.hidden(input_ids, cache)
+    def forward(
+        self, input_ids: torch.Tensor, cache: Cache | None = None, pad: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, Cache]:
+        h, new = self.hidden(input_ids, cache, pad)
         return self.lm_head(h), new
