@@ -1,0 +1,177 @@
+"""LCVN-AC presets: network sizes, the rollout, the loss weights and the stop rule.
+
+``full`` is the released agent (lcvn-ac ``config/behavior_model/**``, ``train_dfot.yaml``; the sizes
+are the ones ``setup_input_sizes`` forces for a 4x32x32 WM latent). ``tiny`` is the CPU preset the
+demo and the tests train in minutes. Two sizes are not fixed by a preset but by the world model and
+the text encoder the agent is trained against: ``latent_dim`` (the flattened WM latent, 4096 for the
+released VAE) and ``text_dim`` (the pooled instruction embedding, 512 for CLIP ViT-B/32). They are
+filled in when the agent is built (``ACConfig.with_sizes``) and saved with the checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from lcvn_bench.errors import ConfigError
+
+ACTOR_OBJECTIVES = ("reinforce", "advantage")
+
+
+@dataclass(frozen=True)
+class ACConfig:
+    # -- sizes fixed by the world model / text encoder (0 = not yet known)
+    latent_dim: int = 0  # flattened WM latent C*h*w (released: 4*32*32 = 4096)
+    text_dim: int = 0  # pooled instruction embedding (released: CLIP ViT-B/32, 512)
+    # -- networks (lcvn-ac behavior_model/*.yaml)
+    code_hidden: int = 1024  # CodeNetwork 4096 -> 1024 -> code_dim, LayerNorm
+    code_dim: int = 128
+    goal_hidden: int = 2048  # language goal 512 -> 2048 -> 2048 -> goal_dim, LayerNorm
+    goal_layers: int = 2
+    goal_dim: int = 32
+    plan_dim: int = 256
+    recognition_layers: int = 2  # plan recognition: nn.TransformerEncoder over the window's codes
+    recognition_heads: int = 8
+    recognition_ff: int = 2048
+    recognition_dropout: float = 0.1
+    recognition_max_len: int = 10  # learned positions
+    seq_feat_dim: int = 4096  # Linear(code_dim, seq_feat_dim), mean over time ("seq_feat")
+    proposal_hidden: int = 2048  # plan proposal [code(s0); goal] -> 4 x (Linear, ReLU) -> 2*plan_dim
+    proposal_layers: int = 4
+    actor_hidden: int = 256  # GaussianDecoder: 8 x (Linear, LayerNorm(eps 1e-3), ELU)
+    actor_layers: int = 8
+    critic_hidden: int = 1024  # critic: 8 x (Linear, LayerNorm, ELU) -> 1
+    critic_layers: int = 8
+    proj_hidden: int = 128  # CLIP-style projections seq_feat -> 128 -> 64, goal -> 128 -> 64
+    proj_dim: int = 64
+    # -- actions: [dx, dy, dyaw] (+ dt when action_dim is 4; the released agent keeps dt = 0.1)
+    action_dim: int = 4
+    action_scale: tuple[float, ...] = (0.5, 0.5, 0.5, 0.5)  # a = tanh(z) * scale
+    dt_s: float = 0.1  # the dt the released data carries; used only when action_dim == 4
+    log_std_min: float = -5.0
+    log_std_max: float = 2.0
+    # -- rollout and returns
+    horizon: int = 10  # H = seq_len
+    gamma: float = 0.995
+    lambda_: float = 0.95
+    target_update_interval: int = 100  # hard copy of the critic into the target critic (steps)
+    # -- loss weights (loss/default.yaml)
+    actor_objective: str = "reinforce"  # "reinforce" (released) | "advantage" (normalised R - V)
+    actor_alpha: float = 1.0
+    advantage_scale: float = 0.1  # weight of the normalised-advantage objective
+    bc_alpha: float = 0.2
+    kl_beta: float = 0.1
+    kl_balance: float = 0.8  # 0.8 KL(sg(post)||prior) + 0.2 KL(post||sg(prior))
+    clip_beta: float = 3.0
+    clip_logit_init: float = math.log(1 / 0.07)
+    # -- schedule: the GT phase (next states from the data, reward = action agreement) comes first
+    gt_phase_fraction: float = 0.2  # released: 20 of 100 epochs
+    wm_sampling_steps: int = 10  # DDIM steps of the frozen WM inside the rollout (released ckpt: 10)
+    # -- optimisers (actor Adam 2e-4; critic AdamW 3e-4, eps 1e-5, wd 0.01; clip 100 for both)
+    actor_lr: float = 2e-4
+    critic_lr: float = 3e-4
+    critic_weight_decay: float = 0.01
+    grad_clip: float = 100.0
+    # -- inference: stop when every |a_i| (dt excluded) is below the threshold, or at the step cap
+    stop_threshold: float = 0.01
+    max_steps: int = 64
+
+    def __post_init__(self) -> None:
+        if self.actor_objective not in ACTOR_OBJECTIVES:
+            raise ConfigError(
+                f"actor_objective must be one of {', '.join(ACTOR_OBJECTIVES)} (got {self.actor_objective!r})"
+            )
+        if self.action_dim not in (3, 4):
+            raise ConfigError(f"action_dim must be 3 ([dx, dy, dyaw]) or 4 (+ dt) (got {self.action_dim})")
+        if len(self.action_scale) != self.action_dim:
+            raise ConfigError(
+                f"action_scale has {len(self.action_scale)} entries for action_dim {self.action_dim}"
+            )
+        if self.horizon < 2 or self.horizon > self.recognition_max_len:
+            raise ConfigError(
+                f"horizon must be in 2..recognition_max_len={self.recognition_max_len} (got {self.horizon})"
+            )
+        if not 0.0 <= self.gt_phase_fraction <= 1.0:
+            raise ConfigError(f"gt_phase_fraction must be in [0, 1] (got {self.gt_phase_fraction})")
+        if self.code_dim % self.recognition_heads:
+            raise ConfigError(
+                f"code_dim {self.code_dim} is not divisible by recognition_heads {self.recognition_heads}"
+            )
+
+    def with_sizes(self, *, latent_dim: int, text_dim: int) -> ACConfig:
+        return dataclasses.replace(self, latent_dim=int(latent_dim), text_dim=int(text_dim))
+
+    def replace(self, **changes: Any) -> ACConfig:
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ConfigError(
+                f"unknown LCVN-AC option(s) {', '.join(unknown)}", hint=f"options: {sorted(known)}"
+            )
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["action_scale"] = list(self.action_scale)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ACConfig:
+        d = dict(d)
+        if "action_scale" in d:
+            d["action_scale"] = tuple(float(x) for x in d["action_scale"])
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"LCVN-AC config has unknown key(s) {', '.join(unknown)}")
+        return cls(**d)
+
+
+#: The released agent (models.md section 2.1 / 2.2).
+FULL = ACConfig()
+
+#: CPU preset (models.md section 4.3 AC-TINY): code 32, goal 16, plan 16, actor/critic 2 x 64,
+#: a 1-layer transformer of width 32, H = 6. Actions are [dx, dy, dyaw] (the benchmark has no dt).
+#: The demo's steps are ~0.1-0.7 m and ~0.3 rad, so a tanh scale of 1.0 leaves room without saturating.
+TINY = ACConfig(
+    code_hidden=64,
+    code_dim=32,
+    goal_hidden=64,
+    goal_layers=2,
+    goal_dim=16,
+    plan_dim=16,
+    recognition_layers=1,
+    recognition_heads=4,
+    recognition_ff=64,
+    recognition_dropout=0.0,
+    recognition_max_len=10,
+    seq_feat_dim=64,
+    proposal_hidden=64,
+    proposal_layers=2,
+    actor_hidden=64,
+    actor_layers=2,
+    critic_hidden=64,
+    critic_layers=2,
+    proj_hidden=32,
+    proj_dim=16,
+    action_dim=3,
+    action_scale=(1.0, 1.0, 1.0),
+    horizon=6,
+    target_update_interval=20,
+    actor_objective="advantage",
+    wm_sampling_steps=4,
+    actor_lr=1e-3,
+    critic_lr=1e-3,
+    grad_clip=10.0,
+    max_steps=64,
+)
+
+PRESETS: dict[str, ACConfig] = {"tiny": TINY, "full": FULL}
+
+
+def preset(name: str) -> ACConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown LCVN-AC preset {name!r}", hint=f"choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]

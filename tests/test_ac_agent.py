@@ -1,0 +1,159 @@
+"""LCVN-AC agent: what reaches the WM history, the navigation loop's stop rule, GT vs WM phase."""
+
+from __future__ import annotations
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from torch import Tensor  # noqa: E402
+
+from lcvn_bench.models.ac.agent import History, LCVNAgent  # noqa: E402
+from lcvn_bench.models.ac.config import TINY  # noqa: E402
+
+D, E, K = 12, 8, 3
+
+
+class RecordingDynamics:
+    """A stand-in WM that records every (history, actions) it is fed and returns fresh latents."""
+
+    context_frames = K
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[Tensor, Tensor]] = []
+        self.outputs: list[Tensor] = []
+
+    def __call__(self, history: Tensor, actions: Tensor, text: Tensor | None) -> Tensor:
+        self.calls.append((history.clone(), actions.clone()))
+        out = history[:, -1] * 0.9 + 0.05 * actions[:, -1].sum(-1, keepdim=True) + 100.0 + len(self.calls)
+        self.outputs.append(out.clone())
+        return out
+
+
+def _agent(**changes) -> LCVNAgent:
+    torch.manual_seed(0)
+    return LCVNAgent(TINY.with_sizes(latent_dim=D, text_dim=E).replace(**changes))
+
+
+def _batch(b: int = 4, h: int = 6):
+    g = torch.Generator().manual_seed(5)
+    latents = torch.randn(b, h, D, generator=g) - 50.0  # far from anything the stand-in WM returns
+    actions = torch.rand(b, h, 3, generator=g) * 0.3
+    actions[:, -1] = 0.0
+    return latents, actions, torch.randn(b, E, generator=g)
+
+
+def test_no_future_ground_truth_frame_reaches_the_wm_history() -> None:
+    agent = _agent()
+    latents, actions, text = _batch()
+    wm = RecordingDynamics()
+    agent.losses(latents, actions, text, dynamics=wm)
+    assert len(wm.calls) == latents.shape[1] - 1
+    hist0, acts0 = wm.calls[0]
+    # t = 0: the initial latent repeated k times, with zero actions before the one just chosen
+    assert hist0.shape == (4, K, D)
+    for j in range(K):
+        torch.testing.assert_close(hist0[:, j], latents[:, 0])
+    assert (acts0[:, :-1] == 0).all() and (acts0[:, -1] != 0).any()
+    allowed = [latents[:, 0]] + wm.outputs
+    for step, (hist, _) in enumerate(wm.calls):
+        for j in range(K):
+            frame = hist[:, j]
+            assert any(torch.equal(frame, a) for a in allowed), f"step {step} slot {j}: not s0 nor imagined"
+            for t in range(1, latents.shape[1]):
+                assert not torch.equal(frame, latents[:, t]), f"GT frame {t} leaked into step {step}"
+        # slot order: the newest slot is the previous imagined latent
+        if step > 0:
+            torch.testing.assert_close(hist[:, -1], wm.outputs[step - 1])
+
+
+def test_history_shift_keeps_actions_with_their_frames() -> None:
+    s0 = torch.zeros(1, 2)
+    h = History(s0, 3, 3)
+    a1, a2 = torch.full((1, 3), 1.0), torch.full((1, 3), 2.0)
+    ctx, acts = h.query(a1)
+    assert acts[0, :, 0].tolist() == [0.0, 0.0, 1.0]
+    h.push(a1, torch.ones(1, 2))
+    ctx, acts = h.query(a2)
+    assert ctx[0, :, 0].tolist() == [0.0, 0.0, 1.0]  # s0, s0, s1
+    assert acts[0, :, 0].tolist() == [0.0, 1.0, 2.0]  # a1 left s0 (the last copy), a2 leaves s1
+
+
+def test_gt_phase_never_calls_the_wm_and_has_no_actor_term() -> None:
+    agent = _agent()
+    latents, actions, text = _batch()
+    out = agent.losses(latents, actions, text, dynamics=None)
+    assert out["actor"].item() == 0.0
+    assert -1.0 <= out["reward"].item() <= 1.0
+    out["loss"].backward()
+    assert agent.critic.net[0][0].weight.grad is not None
+    assert agent.actor.mean.weight.grad is not None
+
+
+def test_critic_loss_trains_only_the_critic() -> None:
+    agent = _agent()
+    latents, actions, text = _batch()
+    out = agent.loss_terms(latents, actions, text, dynamics=RecordingDynamics())
+    out["critic_graph"].backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in agent.actor_parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.critic_parameters())
+
+
+def test_target_critic_is_a_hard_copy_every_interval() -> None:
+    agent = _agent(target_update_interval=3)
+    with torch.no_grad():
+        for p in agent.critic.parameters():
+            p.add_(1.0)
+    w = lambda m: m.net[-1].weight.clone()  # noqa: E731
+    for _ in range(2):
+        agent.after_step()
+    assert not torch.equal(w(agent.critic), w(agent.critic_target))
+    agent.after_step()
+    assert torch.equal(w(agent.critic), w(agent.critic_target))
+    assert not any(p.requires_grad for p in agent.critic_target.parameters())
+
+
+class HalvingDynamics:
+    context_frames = 2
+
+    def __call__(self, history: Tensor, actions: Tensor, text: Tensor | None) -> Tensor:
+        return history[:, -1] * 0.5
+
+
+def _policy_reads_state(agent: LCVNAgent) -> None:
+    """Make the actor's mean action equal to the first three latent entries (a scripted policy)."""
+    from torch.distributions import Normal
+
+    def forward(latent: Tensor, goal: Tensor, plan: Tensor) -> Normal:
+        return Normal(torch.atanh(latent[:, :3] / agent.actor.scale), torch.full_like(latent[:, :3], 0.1))
+
+    agent.actor.forward = forward  # type: ignore[method-assign]
+
+
+def test_navigation_stops_by_the_rule_or_at_the_cap() -> None:
+    agent = _agent(stop_threshold=0.01)
+    _policy_reads_state(agent)
+    s0 = torch.zeros(2, D)
+    s0[0, :3] = 0.1  # actions 0.1, 0.05, 0.025, 0.0125, then 0.00625 < 0.01: stop after 4 moves
+    s0[1, :3] = 0.5  # 0.5 ... 0.0078: stop after 6 moves
+    text = torch.zeros(2, E)
+    actions, steps, states = agent.navigate(s0, text, HalvingDynamics(), max_steps=20)
+    assert steps.tolist() == [4, 6]
+    assert actions.shape == (2, 6, 3) and states.shape == (2, 6, D)
+    torch.testing.assert_close(actions[0, :4, 0], torch.tensor([0.1, 0.05, 0.025, 0.0125]))
+    assert (actions[0, 4:] == 0).all()  # after its stop an episode's actions are zero
+    # the cap: a threshold nothing falls under runs to max_steps
+    agent.cfg = agent.cfg.replace(stop_threshold=0.0)
+    actions, steps, _ = agent.navigate(s0, text, HalvingDynamics(), max_steps=7)
+    assert steps.tolist() == [7, 7] and actions.shape[1] == 7
+
+
+def test_navigation_is_deterministic_by_default_and_seeded_when_sampling() -> None:
+    agent = _agent()
+    s0, text = torch.randn(3, D), torch.randn(3, E)
+    run = lambda **kw: agent.navigate(s0, text, HalvingDynamics(), max_steps=5, **kw)[0]  # noqa: E731
+    g = lambda: torch.Generator().manual_seed(7)  # noqa: E731
+    torch.testing.assert_close(run(generator=g()), run(generator=g()))
+    a, b = run(deterministic=False, generator=g()), run(deterministic=False, generator=g())
+    torch.testing.assert_close(a, b)
+    assert not torch.equal(run(deterministic=False, generator=torch.Generator().manual_seed(8)), a)
