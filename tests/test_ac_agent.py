@@ -23,7 +23,7 @@ class RecordingDynamics:
         self.calls: list[tuple[Tensor, Tensor]] = []
         self.outputs: list[Tensor] = []
 
-    def __call__(self, history: Tensor, actions: Tensor, text: Tensor | None) -> Tensor:
+    def __call__(self, history: Tensor, actions: Tensor) -> Tensor:
         self.calls.append((history.clone(), actions.clone()))
         out = history[:, -1] * 0.9 + 0.05 * actions[:, -1].sum(-1, keepdim=True) + 100.0 + len(self.calls)
         self.outputs.append(out.clone())
@@ -55,7 +55,7 @@ def test_no_future_ground_truth_frame_reaches_the_wm_history() -> None:
     for j in range(K):
         torch.testing.assert_close(hist0[:, j], latents[:, 0])
     assert (acts0[:, :-1] == 0).all() and (acts0[:, -1] != 0).any()
-    allowed = [latents[:, 0]] + wm.outputs
+    allowed = [latents[:, 0], *wm.outputs]
     for step, (hist, _) in enumerate(wm.calls):
         for j in range(K):
             frame = hist[:, j]
@@ -101,22 +101,21 @@ def test_critic_loss_trains_only_the_critic() -> None:
 
 def test_target_critic_is_a_hard_copy_every_interval() -> None:
     agent = _agent(target_update_interval=3)
-    with torch.no_grad():
-        for p in agent.critic.parameters():
-            p.add_(1.0)
     w = lambda m: m.net[-1].weight.clone()  # noqa: E731
-    for _ in range(2):
-        agent.after_step()
-    assert not torch.equal(w(agent.critic), w(agent.critic_target))
-    agent.after_step()
-    assert torch.equal(w(agent.critic), w(agent.critic_target))
+    assert agent.tick() == 0  # step 0 copies
+    for step in (1, 2, 3):
+        with torch.no_grad():
+            for p in agent.critic.parameters():
+                p.add_(1.0)
+        assert agent.tick() == step
+        assert torch.equal(w(agent.critic), w(agent.critic_target)) == (step == 3)
     assert not any(p.requires_grad for p in agent.critic_target.parameters())
 
 
 class HalvingDynamics:
     context_frames = 2
 
-    def __call__(self, history: Tensor, actions: Tensor, text: Tensor | None) -> Tensor:
+    def __call__(self, history: Tensor, actions: Tensor) -> Tensor:
         return history[:, -1] * 0.5
 
 

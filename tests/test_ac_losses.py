@@ -43,7 +43,7 @@ def test_lambda_return_limits() -> None:
 
 def _max_cos_np(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = []
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=False):
         m = max(math.sqrt(float(x @ x)), math.sqrt(float(y @ y)))
         out.append(float(x @ y) / m**2)
     return np.array(out)

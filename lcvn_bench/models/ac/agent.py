@@ -1,7 +1,8 @@
 """The LCVN-AC agent: training rollouts (GT phase, WM phase) and the open-loop navigation loop.
 
 The agent works on flattened WM latents (B, D). The world model reaches it through one callable,
-``Dynamics``: ``(history (B, k, D), actions (B, k, A), text (B, E) | None) -> next latent (B, D)``,
+``Dynamics``: ``(history (B, k, D), actions (B, k, A)) -> next latent (B, D)``, bound to the
+batch's instructions,
 where ``actions[:, j]`` is the action taken from history frame j (the last one is the action just
 chosen). ``lcvn_bench.models.ac.world`` adapts LCVN-WM to it; tests pass a recording stand-in.
 
@@ -32,7 +33,7 @@ from lcvn_bench.models.ac.nets import (
     TanhGaussianActor,
 )
 
-Dynamics = Callable[[Tensor, Tensor, "Tensor | None"], Tensor]
+Dynamics = Callable[[Tensor, Tensor], Tensor]
 
 
 def is_stop(actions: Tensor, threshold: float) -> Tensor:
@@ -117,7 +118,6 @@ class LCVNAgent(nn.Module):
         plan: Tensor,
         *,
         dynamics: Dynamics | None,
-        text: Tensor | None,
     ) -> Rollout:
         """H steps from latents[:, 0]. ``dynamics`` None is the GT phase: the next state is the data's
         and the reward is cos(a_k, a_gt,k); otherwise the frozen WM imagines the next state (no grad)
@@ -152,7 +152,7 @@ class LCVNAgent(nn.Module):
                 assert history is not None
                 with torch.no_grad():
                     ctx, acts = history.query(a.detach())
-                    nxt = dynamics(ctx, acts, text)
+                    nxt = dynamics(ctx, acts)
                 history.push(a.detach(), nxt)
                 out["r"].append(max_cos_reward(nxt, latents[:, k + 1]))
                 state = nxt
@@ -177,10 +177,9 @@ class LCVNAgent(nn.Module):
         text: Tensor,
         *,
         dynamics: Dynamics | None,
-        wm_text: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """``loss`` (minimised) and the logged terms of one batch; see ``loss_terms``."""
-        terms = self.loss_terms(latents, gt_actions, text, dynamics=dynamics, wm_text=wm_text)
+        terms = self.loss_terms(latents, gt_actions, text, dynamics=dynamics)
         del terms["policy_graph"], terms["critic_graph"]
         return terms
 
@@ -191,7 +190,6 @@ class LCVNAgent(nn.Module):
         text: Tensor,
         *,
         dynamics: Dynamics | None,
-        wm_text: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Every loss of one batch. latents (B, H, D) GT window, gt_actions (B, H, A) whose rows past
         the trajectory's end are 0, text (B, E) instruction embeddings. ``dynamics`` None = GT phase
@@ -202,7 +200,7 @@ class LCVNAgent(nn.Module):
         posterior, seq_feat = self.plan_recognition(codes)
         prior = self.plan_proposal(codes[:, 0], goal)
         plan = posterior.rsample()  # the rollout plan is the expert's during training (released)
-        ro = self.rollout(latents, gt_actions, goal, plan, dynamics=dynamics, text=wm_text)
+        ro = self.rollout(latents, gt_actions, goal, plan, dynamics=dynamics)
         returns = L.lambda_return(ro.rewards, ro.target_values, gamma=cfg.gamma, lambda_=cfg.lambda_)
         gt_t = gt_actions.transpose(0, 1)  # (H, B, A)
         scale: Tensor = self.actor.scale  # type: ignore[assignment]
@@ -233,11 +231,15 @@ class LCVNAgent(nn.Module):
             "action_mse": action_mse,
         }
 
-    def after_step(self) -> None:
-        """Count an optimiser step; hard-copy the critic into the target every target_update_interval."""
-        self.updates += 1
-        if int(self.updates) % self.cfg.target_update_interval == 0:
+    def tick(self) -> int:
+        """Called once at the start of every training step (as ``LUMOS.training_step``): hard-copies
+        the critic into the target every ``target_update_interval`` steps, step 0 included. Returns
+        the step's number (the counter is a buffer, so a resumed run continues it)."""
+        step = int(self.updates)
+        if step % self.cfg.target_update_interval == 0:
             self.update_target()
+        self.updates += 1
+        return step
 
     # ------------------------------------------------------------------ inference
 
@@ -248,7 +250,6 @@ class LCVNAgent(nn.Module):
         text: Tensor,
         dynamics: Dynamics,
         *,
-        wm_text: Tensor | None = None,
         deterministic: bool = True,
         max_steps: int | None = None,
         generator: torch.Generator | None = None,
@@ -286,7 +287,7 @@ class LCVNAgent(nn.Module):
                 break
             a = torch.where(done.unsqueeze(-1), torch.zeros_like(a), a)
             ctx, hist_acts = history.query(a)
-            nxt = dynamics(ctx, hist_acts, wm_text)
+            nxt = dynamics(ctx, hist_acts)
             history.push(a, nxt)
             acts.append(a)
             states.append(nxt)

@@ -13,6 +13,7 @@ Shapes: B batch, H window length, D = latent_dim (flattened WM latent), E = text
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -28,7 +29,7 @@ def _mlp(
 ) -> nn.Sequential:
     """Linear (+ LayerNorm) + activation for every consecutive pair of ``sizes``."""
     layers: list[nn.Module] = []
-    for n_in, n_out in zip(sizes[:-1], sizes[1:]):
+    for n_in, n_out in itertools.pairwise(sizes):
         layers.append(nn.Linear(n_in, n_out))
         if layer_norm:
             layers.append(nn.LayerNorm(n_out, eps=ln_eps))

@@ -1,0 +1,138 @@
+"""``LCVNAC``: the agent as a trainable, saveable model on top of a frozen world model.
+
+It plugs into the shared training loop (``lcvn_bench.models.training.train``) through
+``loss(batch)`` and saves through huggingface_hub's ``PyTorchModelHubMixin`` (safetensors + config
+JSON). Only the agent's parameters are saved; the frozen world model and the frozen text encoder are
+named in the config (the WM checkpoint it was trained against, the encoder's name) and attached
+again at load time (``attach``), so an AC checkpoint always travels with the WM it was trained in.
+
+Schedule (``LUMOS.training_step``): the first ``gt_phase_steps`` steps are the GT phase (next
+states from the data, reward cos(a, a_gt), no actor term); the rest the WM phase.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import torch
+from huggingface_hub import PyTorchModelHubMixin
+from torch import Tensor, nn
+
+from lcvn_bench.errors import ConfigError
+from lcvn_bench.models.ac.agent import Dynamics, LCVNAgent
+from lcvn_bench.models.ac.config import ACConfig
+
+
+class LatentWorld(Protocol):
+    """What the agent needs of a world model (``lcvn_bench.models.ac.world`` adapts LCVN-WM)."""
+
+    context_frames: int
+
+    @property
+    def latent_shape(self) -> tuple[int, int, int]: ...
+
+    def encode(self, frames: Any) -> Tensor: ...  # (N, H, W, 3) uint8 -> (N, C, h, w)
+
+    def decode(self, latents: Tensor) -> Any: ...  # (N, C, h, w) -> (N, 256, 256, 3) uint8
+
+    def dynamics(self, instructions: list[str]) -> Dynamics: ...  # bound to a batch's instructions
+
+
+class TextEmbedder(Protocol):
+    dim: int
+
+    def encode(self, texts: Any) -> Tensor: ...
+
+
+class LCVNAC(nn.Module, PyTorchModelHubMixin, library_name="lcvn-bench", tags=["lcvn-ac", "lcvn"]):
+    """``config``: ``ac`` (ACConfig dict), ``text_encoder`` ({name, dim, model}), ``wm`` ({checkpoint,
+    ...}: the world model it is trained in), ``use_language`` (False: the instruction is replaced by
+    a zero embedding, for the agent and for the WM), ``gt_phase_steps``."""
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        super().__init__()
+        for key in ("ac", "text_encoder", "wm"):
+            if key not in config:
+                raise ConfigError(f"LCVN-AC config has no {key!r} entry")
+        self.config_dict = dict(config)
+        self.ac_config = ACConfig.from_dict(config["ac"])
+        self.use_language = bool(config.get("use_language", True))
+        self.gt_phase_steps = int(config.get("gt_phase_steps", 0))
+        self.agent = LCVNAgent(self.ac_config)
+        self._world: LatentWorld | None = None
+        self._text: TextEmbedder | None = None
+
+    # ------------------------------------------------------------------ frozen parts
+
+    def attach(self, world: LatentWorld, text: TextEmbedder) -> LCVNAC:
+        """Attach the frozen WM and text encoder (they are not sub-modules: never saved, never trained)."""
+        d = int(torch.tensor(world.latent_shape).prod())
+        if d != self.ac_config.latent_dim:
+            raise ConfigError(
+                f"the world model's latent has {d} values per frame, the agent expects {self.ac_config.latent_dim}",
+                hint="train the agent against this world model (lcvn-bench train ac --wm RUN)",
+            )
+        if text.dim != self.ac_config.text_dim:
+            raise ConfigError(f"text encoder dim {text.dim} != the agent's {self.ac_config.text_dim}")
+        self._world, self._text = world, text
+        return self
+
+    @property
+    def world(self) -> LatentWorld:
+        if self._world is None:
+            raise ConfigError("LCVN-AC has no world model attached (LCVNAC.attach)")
+        return self._world
+
+    def embed(self, instructions: list[str]) -> Tensor:
+        """(B, text_dim) instruction embeddings; zeros without language."""
+        if self._text is None:
+            raise ConfigError("LCVN-AC has no text encoder attached (LCVNAC.attach)")
+        device = next(self.parameters()).device
+        if not self.use_language:
+            return torch.zeros(len(instructions), self.ac_config.text_dim, device=device)
+        return self._text.encode(instructions).to(device)
+
+    def wm_instructions(self, instructions: list[str]) -> list[str]:
+        return list(instructions) if self.use_language else [""] * len(instructions)
+
+    # ------------------------------------------------------------------ training
+
+    def loss(self, batch: dict[str, Any]) -> dict[str, Tensor]:
+        """``batch``: latents (B, H, C, h, w), actions (B, H, A), instruction (B str) (``ACWindows``)."""
+        step = self.agent.tick() if self.training else self.gt_phase_steps
+        latents = batch["latents"].flatten(2)
+        instructions = list(batch["instruction"])
+        text = self.embed(instructions)
+        wm_phase = step >= self.gt_phase_steps
+        dynamics = self.world.dynamics(self.wm_instructions(instructions)) if wm_phase else None
+        out = self.agent.losses(latents, batch["actions"], text, dynamics=dynamics)
+        out["wm_phase"] = torch.tensor(float(wm_phase))
+        return out
+
+    # ------------------------------------------------------------------ inference
+
+    @torch.no_grad()
+    def navigate(
+        self,
+        start_frames: Any,
+        instructions: list[str],
+        *,
+        deterministic: bool = True,
+        max_steps: int | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Open-loop navigation from start frames (B, H, W, 3) uint8: actions (B, L, A), steps (B,),
+        imagined latents (B, L, C, h, w) (see ``LCVNAgent.navigate``)."""
+        world = self.world
+        device = next(self.parameters()).device
+        s0 = world.encode(start_frames).to(device)
+        shape = s0.shape[1:]
+        acts, steps, states = self.agent.navigate(
+            s0.flatten(1),
+            self.embed(instructions),
+            world.dynamics(self.wm_instructions(instructions)),
+            deterministic=deterministic,
+            max_steps=max_steps,
+            generator=generator,
+        )
+        return acts, steps, states.reshape(states.shape[0], states.shape[1], *shape)

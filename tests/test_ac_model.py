@@ -1,0 +1,108 @@
+"""LCVNAC: the checkpoint round trip, the schedule of phases, the language switch."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from torch import Tensor  # noqa: E402
+
+from lcvn_bench.models.ac.config import TINY  # noqa: E402
+from lcvn_bench.models.ac.model import LCVNAC  # noqa: E402
+
+SHAPE = (3, 4, 4)
+
+
+class PixelWorld:
+    """A stand-in latent world for tests: 4x4 mean-pooled pixels; the next latent shifts the last."""
+
+    context_frames = 2
+    latent_shape = SHAPE
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.instructions: list[list[str]] = []
+
+    def encode(self, frames: np.ndarray) -> Tensor:
+        x = torch.from_numpy(np.asarray(frames)).float().permute(0, 3, 1, 2) / 127.5 - 1
+        return torch.nn.functional.adaptive_avg_pool2d(x, 4)
+
+    def decode(self, latents: Tensor) -> np.ndarray:
+        return np.zeros((len(latents), 256, 256, 3), np.uint8)
+
+    def dynamics(self, instructions: list[str]):
+        self.instructions.append(list(instructions))
+
+        def step(history: Tensor, actions: Tensor) -> Tensor:
+            self.calls += 1
+            return history[:, -1] + 0.1 * actions[:, -1, :1]
+
+        step.context_frames = self.context_frames  # type: ignore[attr-defined]
+        return step
+
+
+class HashText:
+    dim = 8
+
+    def encode(self, texts: list[str]) -> Tensor:
+        out = torch.zeros(len(texts), self.dim)
+        for i, t in enumerate(texts):
+            for w in t.split():
+                out[i, hash(w) % self.dim] += 1.0
+        return out
+
+
+def _config(**kw) -> dict:
+    ac = TINY.with_sizes(latent_dim=int(np.prod(SHAPE)), text_dim=HashText.dim)
+    return {"ac": ac.to_dict(), "text_encoder": {"name": "test"}, "wm": {"checkpoint": "none"}, **kw}
+
+
+def _batch(b: int = 4):
+    g = torch.Generator().manual_seed(0)
+    actions = torch.rand(b, TINY.horizon, 3, generator=g) * 0.3
+    actions[:, -1] = 0
+    return {
+        "latents": torch.randn(b, TINY.horizon, *SHAPE, generator=g),
+        "actions": actions,
+        "instruction": ["turn left at the door"] * b,
+    }
+
+
+def test_checkpoint_round_trip(tmp_path) -> None:
+    torch.manual_seed(0)
+    model = LCVNAC(_config(gt_phase_steps=3)).attach(PixelWorld(), HashText())
+    model.train()
+    model.loss(_batch())  # advance the step counter (a buffer: saved too)
+    model.save_pretrained(tmp_path / "ac")
+    again = LCVNAC.from_pretrained(tmp_path / "ac").attach(PixelWorld(), HashText())
+    for (k, v), (k2, v2) in zip(model.state_dict().items(), again.state_dict().items(), strict=True):
+        assert k == k2 and torch.equal(v, v2), k
+    assert again.ac_config == model.ac_config and again.gt_phase_steps == 3
+    frames = np.random.default_rng(0).integers(0, 255, (2, 32, 32, 3), dtype=np.uint8)
+    model.eval(), again.eval()
+    a1 = model.navigate(frames, ["go", "stop"], max_steps=5, generator=torch.Generator().manual_seed(1))
+    a2 = again.navigate(frames, ["go", "stop"], max_steps=5, generator=torch.Generator().manual_seed(1))
+    for x, y in zip(a1, a2, strict=True):
+        torch.testing.assert_close(x, y)
+
+
+def test_gt_phase_then_wm_phase() -> None:
+    torch.manual_seed(0)
+    world = PixelWorld()
+    model = LCVNAC(_config(gt_phase_steps=2)).attach(world, HashText())
+    model.train()
+    phases = [model.loss(_batch())["wm_phase"].item() for _ in range(4)]
+    assert phases == [0.0, 0.0, 1.0, 1.0]
+    assert world.calls == 2 * (TINY.horizon - 1)  # the WM is called only in the WM phase
+
+
+def test_without_language_the_instruction_reaches_neither_agent_nor_wm() -> None:
+    torch.manual_seed(0)
+    world = PixelWorld()
+    model = LCVNAC(_config(use_language=False)).attach(world, HashText())
+    assert model.embed(["turn left", "go"]).abs().sum() == 0
+    model.train()
+    model.loss(_batch())
+    assert world.instructions == [[""] * 4]
