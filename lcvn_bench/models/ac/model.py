@@ -35,7 +35,9 @@ class LatentWorld(Protocol):
 
     def decode(self, latents: Tensor) -> Any: ...  # (N, C, h, w) -> (N, 256, 256, 3) uint8
 
-    def dynamics(self, instructions: list[str]) -> Dynamics: ...  # bound to a batch's instructions
+    def dynamics(  # bound to a batch's instructions
+        self, instructions: list[str], generator: torch.Generator | None = None
+    ) -> Dynamics: ...
 
 
 class TextEmbedder(Protocol):
@@ -130,9 +132,53 @@ class LCVNAC(nn.Module, PyTorchModelHubMixin, library_name="lcvn-bench", tags=["
         acts, steps, states = self.agent.navigate(
             s0.flatten(1),
             self.embed(instructions),
-            world.dynamics(self.wm_instructions(instructions)),
+            world.dynamics(self.wm_instructions(instructions), generator),
             deterministic=deterministic,
             max_steps=max_steps,
             generator=generator,
         )
         return acts, steps, states.reshape(states.shape[0], states.shape[1], *shape)
+
+
+def load_agent(
+    ref: str,
+    *,
+    wm: str = "",
+    ddim_steps: int = 0,
+    stop_threshold: float = -1.0,
+    device: str = "cpu",
+) -> tuple[LCVNAC, dict[str, Any]]:
+    """An LCVN-AC checkpoint (run folder, model folder, Hub id or ``demo``) with its world model and
+    text encoder attached, ready to navigate; and a description for the predictions header.
+
+    ``wm`` overrides the world model the checkpoint names; ``ddim_steps`` > 0 the WM's sampling
+    steps; ``stop_threshold`` >= 0 the stop rule's threshold."""
+    from lcvn_bench.models.ac.predictor import DEMO_CHECKPOINT
+    from lcvn_bench.models.ac.world import load_world
+    from lcvn_bench.models.checkpoint import load_model, resolve_checkpoint
+    from lcvn_bench.models.common.text import make_text_encoder
+
+    where = resolve_checkpoint(ref, DEMO_CHECKPOINT)
+    model = load_model(LCVNAC, ref, demo_name=DEMO_CHECKPOINT).to(device).eval()
+    wm_ref = wm or str(model.config_dict["wm"]["checkpoint"])
+    if str(ref) == "demo" and not wm:
+        wm_ref = "demo"  # the bundled agent goes with the bundled WM
+    steps = ddim_steps if ddim_steps > 0 else model.ac_config.wm_sampling_steps
+    world, wm_info = load_world(wm_ref, steps=steps, device=device)
+    t = model.config_dict["text_encoder"]
+    text = make_text_encoder(str(t["name"]), int(t.get("dim") or 32), str(t.get("model") or ""))
+    model.attach(world, text)
+    if stop_threshold >= 0:
+        model.agent.cfg = model.ac_config = model.ac_config.replace(stop_threshold=float(stop_threshold))
+    info = {
+        "checkpoint": str(ref),
+        "resolved": where,
+        "wm": wm_info["checkpoint"],
+        "ddim_steps": steps,
+        "stop_threshold": model.ac_config.stop_threshold,
+        "max_steps": model.ac_config.max_steps,
+        "use_language": model.use_language,
+        "actor_objective": model.ac_config.actor_objective,
+        "text_encoder": t,
+    }
+    return model, info

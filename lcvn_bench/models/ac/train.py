@@ -1,0 +1,180 @@
+"""``lcvn-bench train ac --wm RUN``: the agent trained inside a frozen LCVN-WM, by the shared loop.
+
+The WM checkpoint fixes the latent space (its codec), the context size k and the text encoder; the
+agent is built to those sizes. Options (``--option KEY=VALUE``): ``wm`` (the WM run / model folder /
+Hub id / ``demo``; required), ``use_language`` (false: the no-instruction ablation, for the agent
+and the WM), and any ``ACConfig`` field (``actor_objective=reinforce``, ``horizon=8``, ...).
+
+The GT phase takes the first ``gt_phase_fraction`` of the steps (released: 20 of 100 epochs).
+One AdamW optimises the agent: the critic's loss reaches only the critic (its inputs are detached),
+so the sum of the two losses trains each part as the release's two optimisers do, with one lr.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+from lcvn_bench.errors import UsageError
+from lcvn_bench.models.training import TrainConfig, TrainResult, with_overrides
+
+#: Optimisation per preset. tiny: measured on the demo (docs/models.md). full: the release's actor
+#: optimiser (Adam 2e-4, no weight decay, clip 100, no EMA); 100 epochs of its data is ~60k steps of 64.
+TRAIN_PRESETS: dict[str, TrainConfig] = {
+    "tiny": TrainConfig(
+        max_steps=400,
+        batch_size=16,
+        lr=1e-3,
+        weight_decay=0.0,
+        betas=(0.9, 0.999),
+        warmup_steps=20,
+        grad_clip=10.0,
+        ema_decay=0.0,
+        checkpoint_every=100,
+    ),
+    "full": TrainConfig(
+        max_steps=60_000,
+        batch_size=64,
+        lr=2e-4,
+        weight_decay=0.0,
+        betas=(0.9, 0.999),
+        warmup_steps=1,
+        grad_clip=100.0,
+        ema_decay=0.0,
+        checkpoint_every=2000,
+        log_every=50,
+        threads=0,
+    ),
+}
+
+
+def _ac_options(options: dict[str, str]) -> dict[str, Any]:
+    """ACConfig fields from KEY=VALUE strings (``action_scale`` as comma-separated floats)."""
+    from lcvn_bench.baselines.base import parse_config
+    from lcvn_bench.models.ac.config import ACConfig
+
+    known = {f.name for f in fields(ACConfig)} - {"latent_dim", "text_dim"}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise UsageError(
+            f"unknown LCVN-AC option(s) {', '.join(unknown)}",
+            hint=f"options: wm, use_language, {', '.join(sorted(known))}",
+        )
+    out: dict[str, Any] = {}
+    rest = dict(options)
+    if "action_scale" in rest:
+        out["action_scale"] = tuple(float(v) for v in str(rest.pop("action_scale")).split(",") if v.strip())
+    parsed = parse_config(ACConfig, rest, what="ac")
+    out.update({k: getattr(parsed, k) for k in rest})
+    return out
+
+
+def build_model(
+    preset: str, options: dict[str, str], *, max_steps: int, device: str = "cpu"
+) -> tuple[Any, Any, dict[str, Any]]:
+    """(LCVNAC with its world attached, the world, run info) for ``preset`` and ``options``."""
+    from lcvn_bench.models.ac.config import preset as ac_preset
+    from lcvn_bench.models.ac.model import LCVNAC
+    from lcvn_bench.models.ac.world import load_world
+    from lcvn_bench.models.common.text import make_text_encoder
+
+    opts = dict(options)
+    wm_ref = opts.pop("wm", "")
+    if not wm_ref:
+        raise UsageError(
+            "train ac needs the world model it trains in", hint="pass --wm RUN (a run of lcvn-bench train wm)"
+        )
+    use_language = _flag("use_language", opts.pop("use_language", "true"))
+    base = ac_preset(preset)
+    cfg = base.replace(**_ac_options(opts)) if opts else base
+    world, wm_info = load_world(wm_ref, steps=cfg.wm_sampling_steps, device=device)
+    wm_cfg = world.wm.config
+    text_info = {"name": wm_cfg.text_encoder, "dim": wm_cfg.text_dim, "model": wm_cfg.text_model}
+    text = make_text_encoder(wm_cfg.text_encoder, wm_cfg.text_dim, wm_cfg.text_model)
+    d = 1
+    for v in world.latent_shape:
+        d *= int(v)
+    cfg = cfg.with_sizes(latent_dim=d, text_dim=text.dim)
+    config = {
+        "ac": cfg.to_dict(),
+        "text_encoder": text_info,
+        "wm": wm_info,
+        "use_language": use_language,
+        "gt_phase_steps": int(round(cfg.gt_phase_fraction * max_steps)),
+    }
+    model = LCVNAC(config).attach(world, text)
+    return model, world, config
+
+
+def _flag(key: str, value: str) -> bool:
+    v = str(value).strip().lower()
+    if v in ("1", "true", "yes", "on"):
+        return True
+    if v in ("0", "false", "no", "off"):
+        return False
+    raise UsageError(f"option {key}={value!r} is not a boolean", hint="use true or false")
+
+
+def train(
+    dataset: str,
+    out: str | Path,
+    *,
+    preset: str = "tiny",
+    split: str = "train",
+    options: dict[str, str] | None = None,
+    overrides: dict[str, Any] | None = None,
+    resume: bool = True,
+    push: str | None = None,
+) -> TrainResult:
+    """Train LCVN-AC ``preset`` inside the WM ``options['wm']`` on ``split`` of ``dataset`` into ``out``."""
+    import torch
+
+    from lcvn_bench.models import training
+    from lcvn_bench.models.ac.data import ACWindows
+    from lcvn_bench.models.data import load_windows
+    from lcvn_bench.models.wm.train import latent_cache_dir
+
+    if preset not in TRAIN_PRESETS:
+        raise UsageError(f"unknown ac preset {preset!r}", hint=f"choose one of {', '.join(TRAIN_PRESETS)}")
+    tcfg = with_overrides(TRAIN_PRESETS[preset], **(overrides or {}))
+    torch.manual_seed(tcfg.seed)
+    model, world, config = build_model(preset, dict(options or {}), max_steps=tcfg.max_steps, device=tcfg.device)
+    saved = Path(out) / "checkpoint" / "raw" / "config.json"
+    if resume and saved.is_file():
+        before = json.loads(saved.read_text()).get("config")
+        if before != json.loads(json.dumps(config)):
+            raise UsageError(
+                f"{out} holds a run of another agent config or world model",
+                hint="resume with the same --preset, --wm and --option values, or choose a new --out",
+            )
+    wm_cfg = world.wm.config
+    traj = load_windows(
+        dataset,
+        split,
+        world.codec,
+        window=1,
+        dt=wm_cfg.dt,
+        cache_dir=latent_cache_dir() if wm_cfg.codec != "pixels" else None,
+    )
+    ac = model.ac_config
+    data = ACWindows(traj.trajectories, horizon=ac.horizon, action_dim=ac.action_dim, dt=wm_cfg.dt)
+    info = {
+        "model": "lcvn-wm-ac",
+        "preset": preset,
+        "dataset": str(dataset),
+        "split": split,
+        "trajectories": len(traj.trajectories),
+        "windows": len(data),
+        "skipped": [f"{i}: {r}" for i, r in traj.skipped],
+        "parameters": sum(p.numel() for p in model.parameters() if p.requires_grad),
+        "wm": config["wm"]["checkpoint"],
+        "gt_phase_steps": config["gt_phase_steps"],
+    }
+    result = training.train(model, data, tcfg, out, resume=resume, run_info=info)
+    if push:
+        from lcvn_bench.models.checkpoint import push_model
+
+        push_model(model, push)
+    return result
