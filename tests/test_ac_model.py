@@ -32,7 +32,7 @@ class PixelWorld:
     def decode(self, latents: Tensor) -> np.ndarray:
         return np.zeros((len(latents), 256, 256, 3), np.uint8)
 
-    def dynamics(self, instructions: list[str]):
+    def dynamics(self, instructions: list[str], generator=None):
         self.instructions.append(list(instructions))
 
         def step(history: Tensor, actions: Tensor) -> Tensor:

@@ -32,6 +32,10 @@ def register(app: typer.Typer) -> None:
         manifest: Path | None = typer.Option(
             None, "--manifest", help="Ground-truth manifest (default: built from --dataset)."
         ),
+        num_samples: int | None = typer.Option(
+            None, "--num-samples", help="Stochastic policies: rollouts per episode (lcvn-wm-ac)."
+        ),
+        seed: int | None = typer.Option(None, "--seed", help="Seed of a stochastic predictor (lcvn-wm-ac)."),
         option: list[str] = typer.Option(
             [], "--option", "-o", help="Predictor option KEY=VALUE (repeatable), e.g. ddim_steps=10."
         ),
@@ -41,6 +45,16 @@ def register(app: typer.Typer) -> None:
         from lcvn_bench.models.predict import run_model
 
         path = run_model(
-            model, dataset, split, out, checkpoint=checkpoint, options=_options(option), manifest=manifest
+            model,
+            dataset,
+            split,
+            out,
+            checkpoint=checkpoint,
+            options={
+                **_options(option),
+                **({"num_samples": str(num_samples)} if num_samples is not None else {}),
+                **({"seed": str(seed)} if seed is not None else {}),
+            },
+            manifest=manifest,
         )
         typer.echo(f"wrote {path}")

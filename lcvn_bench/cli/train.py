@@ -51,6 +51,9 @@ def register(app: typer.Typer) -> None:
         precision: str = typer.Option("auto", "--precision", help="fp32, bf16 or auto (bf16 on CUDA)."),
         compile_: str = typer.Option("auto", "--compile", help="torch.compile: on, off, auto (on CUDA)."),
         threads: int = typer.Option(1, "--threads", help="CPU threads for torch (0: torch's default)."),
+        wm: str | None = typer.Option(
+            None, "--wm", help="ac only: the LCVN-WM run (or model folder, Hub id, demo) the agent trains in."
+        ),
         option: list[str] = typer.Option(
             [], "--option", "-o", help="Model option KEY=VALUE (repeatable), e.g. use_language=false."
         ),
@@ -81,7 +84,7 @@ def register(app: typer.Typer) -> None:
             out,
             preset=preset,
             split=split,
-            options=_options(option),
+            options={**_options(option), **({"wm": wm} if wm else {})},
             overrides=overrides,
             resume=not no_resume,
             push=push,

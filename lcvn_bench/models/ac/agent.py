@@ -235,10 +235,11 @@ class LCVNAgent(nn.Module):
         """Called once at the start of every training step (as ``LUMOS.training_step``): hard-copies
         the critic into the target every ``target_update_interval`` steps, step 0 included. Returns
         the step's number (the counter is a buffer, so a resumed run continues it)."""
-        step = int(self.updates)
+        updates: Tensor = self.updates  # type: ignore[assignment]
+        step = int(updates)
         if step % self.cfg.target_update_interval == 0:
             self.update_target()
-        self.updates += 1
+        updates.add_(1)
         return step
 
     # ------------------------------------------------------------------ inference

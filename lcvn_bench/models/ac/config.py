@@ -165,7 +165,9 @@ TINY = ACConfig(
     actor_lr=1e-3,
     critic_lr=1e-3,
     grad_clip=10.0,
-    max_steps=64,
+    # the demo's smallest mean step is GO Stanford's 0.12 m: 0.05 m is "not moving" at every source
+    stop_threshold=0.05,
+    max_steps=48,
 )
 
 PRESETS: dict[str, ACConfig] = {"tiny": TINY, "full": FULL}

@@ -71,7 +71,8 @@ class LCVNAC(nn.Module, PyTorchModelHubMixin, library_name="lcvn-bench", tags=["
         d = int(torch.tensor(world.latent_shape).prod())
         if d != self.ac_config.latent_dim:
             raise ConfigError(
-                f"the world model's latent has {d} values per frame, the agent expects {self.ac_config.latent_dim}",
+                f"the world model's latent has {d} values per frame, "
+                f"the agent expects {self.ac_config.latent_dim}",
                 hint="train the agent against this world model (lcvn-bench train ac --wm RUN)",
             )
         if text.dim != self.ac_config.text_dim:

@@ -133,7 +133,8 @@ class TanhGaussianActor(nn.Module):
         return Normal(self.mean(h), log_std.exp())
 
     def squash(self, z: Tensor) -> Tensor:
-        return torch.tanh(z) * self.scale
+        scale: Tensor = self.scale  # type: ignore[assignment]
+        return torch.tanh(z) * scale
 
     def log_prob(self, dist: Normal, z: Tensor) -> Tensor:
         """log density of a = tanh(z) * scale, summed over action dims: change of variables through

@@ -148,8 +148,20 @@ class WorldModelAgentPredictor(Predictor):
         return out
 
     def method(self) -> dict[str, Any]:
+        """The entry's method block: says which variant (no instruction) and how it was trained."""
         m = super().method()
         m["paper"] = "arXiv 2603.26741"
+        self.load()
+        trained = self.model.config_dict.get("trained") or {}
+        if not self.model.use_language:
+            m["name"] = f"{self.name}-no-instruction"
+        if trained:
+            lang = "with" if self.model.use_language else "without"
+            m["description"] = (
+                f"{m['description']} Tiny models on synthetic demo data: preset {trained.get('preset')}, "
+                f"{trained.get('max_steps')} AC steps on {trained.get('dataset')} ({lang} instructions); "
+                f"WM {self.info.get('wm')}."
+            )
         return m
 
     def header_extra(self) -> dict[str, Any]:

@@ -72,7 +72,12 @@ def _ac_options(options: dict[str, str]) -> dict[str, Any]:
 
 
 def build_model(
-    preset: str, options: dict[str, str], *, max_steps: int, device: str = "cpu"
+    preset: str,
+    options: dict[str, str],
+    *,
+    max_steps: int,
+    device: str = "cpu",
+    trained: dict[str, Any] | None = None,
 ) -> tuple[Any, Any, dict[str, Any]]:
     """(LCVNAC with its world attached, the world, run info) for ``preset`` and ``options``."""
     from lcvn_bench.models.ac.config import preset as ac_preset
@@ -102,7 +107,8 @@ def build_model(
         "text_encoder": text_info,
         "wm": wm_info,
         "use_language": use_language,
-        "gt_phase_steps": int(round(cfg.gt_phase_fraction * max_steps)),
+        "gt_phase_steps": round(cfg.gt_phase_fraction * max_steps),
+        "trained": trained or {},
     }
     model = LCVNAC(config).attach(world, text)
     return model, world, config
@@ -140,7 +146,10 @@ def train(
         raise UsageError(f"unknown ac preset {preset!r}", hint=f"choose one of {', '.join(TRAIN_PRESETS)}")
     tcfg = with_overrides(TRAIN_PRESETS[preset], **(overrides or {}))
     torch.manual_seed(tcfg.seed)
-    model, world, config = build_model(preset, dict(options or {}), max_steps=tcfg.max_steps, device=tcfg.device)
+    trained = {"preset": preset, "dataset": str(dataset), "split": split, "max_steps": tcfg.max_steps}
+    model, world, config = build_model(
+        preset, dict(options or {}), max_steps=tcfg.max_steps, device=tcfg.device, trained=trained
+    )
     saved = Path(out) / "checkpoint" / "raw" / "config.json"
     if resume and saved.is_file():
         before = json.loads(saved.read_text()).get("config")
@@ -158,6 +167,8 @@ def train(
         dt=wm_cfg.dt,
         cache_dir=latent_cache_dir() if wm_cfg.codec != "pixels" else None,
     )
+    if model.use_language:  # embed every instruction once, in batches, before the loop
+        model.embed(sorted({v for t in traj.trajectories for v in t.instructions.values()}))
     ac = model.ac_config
     data = ACWindows(traj.trajectories, horizon=ac.horizon, action_dim=ac.action_dim, dt=wm_cfg.dt)
     info = {
