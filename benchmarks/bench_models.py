@@ -135,6 +135,12 @@ def main() -> None:
     else:
         print("GPU: not measured (no CUDA device on this machine)")
 
+    # ---- LCVN-WM + LCVN-AC: per navigation step, action + imagination (bench_models_ac.py) ----
+    from bench_models_ac import report as wm_ac_report
+
+    print("\n== LCVN-WM + LCVN-AC per navigation step (paper: 6.4 s; NWM + AC 11.2 s) ==")
+    wm_ac_report(repeats=5)
+
 
 if __name__ == "__main__":
     main()

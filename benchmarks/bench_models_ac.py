@@ -75,11 +75,8 @@ def measure(
     return {"wm": _timed(wm_only, repeats, device), "wm+ac": _timed(wm_ac, repeats, device)}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=10)
-    ap.add_argument("--xl-cpu", action="store_true", help="also time one XL step on CPU")
-    args = ap.parse_args()
+def report(repeats: int = 10, xl_cpu: bool = False) -> None:
+    """Print the table (also called by bench_models.py as its WM+AC section)."""
     torch.set_num_threads(1)
     with open("/proc/loadavg") as f:
         print(f"load average: {f.read().split()[:3]}  (pid {os.getpid()})")
@@ -87,20 +84,30 @@ def main() -> None:
     rows = []
     cpu = torch.device("cpu")
     for steps in (4, 10):
-        rows.append(("tiny WM + tiny AC", "cpu", steps, measure("tiny", TINY, steps, cpu, args.repeats)))
-    if args.xl_cpu:
+        rows.append(("tiny WM + tiny AC", "cpu", steps, measure("tiny", TINY, steps, cpu, repeats)))
+    if xl_cpu:
         rows.append(("XL WM + full AC", "cpu", 10, measure("XL", FULL, 10, cpu, 1)))
     if torch.cuda.is_available():
         gpu = torch.device("cuda")
         name = torch.cuda.get_device_name(0)
         for steps in (10, 50):
             rows.append(
-                (f"XL WM + full AC ({name})", "cuda", steps, measure("XL", FULL, steps, gpu, args.repeats))
+                (f"XL WM + full AC ({name})", "cuda", steps, measure("XL", FULL, steps, gpu, repeats))
             )
     print(f"{'configuration':<44} {'dev':<5} {'DDIM':>5} {'WM alone s':>11} {'WM+AC s':>9} {'AC share':>9}")
     for label, dev, steps, r in rows:
         share = (r["wm+ac"] - r["wm"]) / r["wm+ac"]
         print(f"{label:<44} {dev:<5} {steps:>5} {r['wm']:>11.4f} {r['wm+ac']:>9.4f} {share:>8.1%}")
+    with open("/proc/loadavg") as f:
+        print(f"load average at end: {f.read().split()[:3]}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--xl-cpu", action="store_true", help="also time one XL step on CPU")
+    args = ap.parse_args()
+    report(args.repeats, args.xl_cpu)
 
 
 if __name__ == "__main__":

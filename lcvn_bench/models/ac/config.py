@@ -58,7 +58,9 @@ class ACConfig:
     lambda_: float = 0.95
     target_update_interval: int = 100  # hard copy of the critic into the target critic (steps)
     # -- loss weights (loss/default.yaml)
-    actor_objective: str = "reinforce"  # "reinforce" (released) | "advantage" (normalised R - V)
+    # "advantage" (normalised R - V) is the default: the released "reinforce" (raw returns, no
+    # baseline) diverged in the measured tiny runs (docs/models.md, LCVN-AC)
+    actor_objective: str = "advantage"
     actor_alpha: float = 1.0
     advantage_scale: float = 0.1  # weight of the normalised-advantage objective
     bc_alpha: float = 0.2
@@ -129,7 +131,8 @@ class ACConfig:
         return cls(**d)
 
 
-#: The released agent (models.md section 2.1 / 2.2).
+#: The released agent's sizes and weights (models.md section 2.1 / 2.2); the actor objective is the
+#: stable ``advantage`` (``actor_objective=reinforce`` for the release's).
 FULL = ACConfig()
 
 #: CPU preset (models.md section 4.3 AC-TINY): code 32, goal 16, plan 16, actor/critic 2 x 64,
@@ -160,7 +163,6 @@ TINY = ACConfig(
     action_scale=(1.0, 1.0, 1.0),
     horizon=6,
     target_update_interval=20,
-    actor_objective="advantage",
     wm_sampling_steps=4,
     actor_lr=1e-3,
     critic_lr=1e-3,

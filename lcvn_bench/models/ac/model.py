@@ -12,6 +12,8 @@ states from the data, reward cos(a, a_gt), no actor term); the rest the WM phase
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any, Protocol
 
 import torch
@@ -171,8 +173,11 @@ def load_agent(
     model.attach(world, text)
     if stop_threshold >= 0:
         model.agent.cfg = model.ac_config = model.ac_config.replace(stop_threshold=float(stop_threshold))
+    trainer = Path(where).parent / "checkpoint" / "trainer.json"  # a run folder: the step it is at
+    steps_done = json.loads(trainer.read_text()).get("step") if trainer.is_file() else None
     info = {
         "checkpoint": str(ref),
+        "steps_trained": steps_done,
         "resolved": where,
         "wm": wm_info["checkpoint"],
         "ddim_steps": steps,

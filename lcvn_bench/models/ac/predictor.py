@@ -159,7 +159,8 @@ class WorldModelAgentPredictor(Predictor):
             lang = "with" if self.model.use_language else "without"
             m["description"] = (
                 f"{m['description']} Tiny models on synthetic demo data: preset {trained.get('preset')}, "
-                f"{trained.get('max_steps')} AC steps on {trained.get('dataset')} ({lang} instructions); "
+                f"{self.info.get('steps_trained') or trained.get('max_steps')} AC steps (of "
+                f"{trained.get('max_steps')} planned) on {trained.get('dataset')} ({lang} instructions); "
                 f"WM {self.info.get('wm')}."
             )
         return m

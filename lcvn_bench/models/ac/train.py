@@ -165,7 +165,7 @@ def train(
         world.codec,
         window=1,
         dt=wm_cfg.dt,
-        cache_dir=latent_cache_dir() if wm_cfg.codec != "pixels" else None,
+        cache_dir=latent_cache_dir(),  # also for pixels: decoding every JPEG is most of the cost
     )
     if model.use_language:  # embed every instruction once, in batches, before the loop
         model.embed(sorted({v for t in traj.trajectories for v in t.instructions.values()}))
