@@ -64,7 +64,7 @@ def test_predict_writes_scorable_imagination(tmp_path: Path) -> None:
     out = tmp_path / "wm.jsonl"
     rc = _run(
         ["predict", "--model", "lcvn-wm", "--checkpoint", str(tmp_path / "model"), "--dataset", str(data),
-         "--split", "val_seen", "--out", str(out), "-o", "context_frames=2", "-o", "rollout_steps=3"]
+         "--split", "val_seen", "--out", str(out), "--option", "context_frames=2", "--option", "rollout_steps=3"]
     )  # fmt: skip
     assert rc == 0
     lines = out.read_text().splitlines()
@@ -89,7 +89,7 @@ def test_own_predictor_runs_through_predict(tmp_path: Path, monkeypatch: pytest.
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "t.jsonl"
     args = ["predict", "--model", "mypkg.turner:Turner", "--dataset", str(data), "--split", "val_seen"]
-    assert _run([*args, "--out", str(out), "-o", "yaw=0.2"]) == 0
+    assert _run([*args, "--out", str(out), "--option", "yaw=0.2"]) == 0
     ep = json.loads(out.read_text().splitlines()[1])
     assert ep["actions"] == [[0.0, 0.0, 0.2]] * 3
     sys.modules.pop("mypkg.turner", None)

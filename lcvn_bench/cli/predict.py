@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import WORKDIR_HELP, dataset_and_layout, path_option
+
 HELP = (
     "Run a model on a split and write a predictions.jsonl the scorer accepts (imagined frames go to "
     "<stem>.frames/).\n\n"
@@ -23,30 +25,33 @@ def register(app: typer.Typer) -> None:
     @app.command("predict", help=HELP)
     def predict(
         model: str = typer.Option(..., "--model", help="Registered model name or package.module:Class."),
-        dataset: Path = typer.Option(..., "--dataset", help="Exported dataset dir (data/<split>-*.parquet)."),
+        dataset: Path = path_option(
+            "dir", ..., "--dataset", help=f"Exported dataset dir (data/<split>-*.parquet), or {WORKDIR_HELP}."
+        ),
         split: str = typer.Option(..., "--split", help="Split to predict: val_seen, val_unseen or test."),
-        out: Path = typer.Option(..., "--out", help="predictions.jsonl to write."),
+        out: Path = path_option("out-file", ..., "--out", "-o", help="predictions.jsonl to write."),
         checkpoint: str | None = typer.Option(
             None, "--checkpoint", help="Run folder, model folder, Hub id or demo."
         ),
-        manifest: Path | None = typer.Option(
-            None, "--manifest", help="Ground-truth manifest (default: built from --dataset)."
+        manifest: Path | None = path_option(
+            "file", None, "--manifest", help="Ground-truth manifest (default: built from --dataset)."
         ),
         num_samples: int | None = typer.Option(
             None, "--num-samples", help="Stochastic policies: rollouts per episode (lcvn-wm-ac)."
         ),
         seed: int | None = typer.Option(None, "--seed", help="Seed of a stochastic predictor (lcvn-wm-ac)."),
         option: list[str] = typer.Option(
-            [], "--option", "-o", help="Predictor option KEY=VALUE (repeatable), e.g. ddim_steps=10."
+            [], "--option", help="Predictor option KEY=VALUE (repeatable), e.g. ddim_steps=10."
         ),
     ) -> None:
         """Run a model on a split (see HELP)."""
         from lcvn_bench.cli.train import _options
         from lcvn_bench.models.predict import run_model
 
+        data_dir, _ = dataset_and_layout(dataset)
         path = run_model(
             model,
-            dataset,
+            data_dir,
             split,
             out,
             checkpoint=checkpoint,

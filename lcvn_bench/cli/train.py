@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from lcvn_bench.cli.common import path_option
+
 HELP = (
     "Train a reference model on an exported dataset and write a run folder.\n\n"
     "RUN/model holds the EMA weights (config.json + model.safetensors) that predict --checkpoint RUN "
@@ -35,7 +37,9 @@ def register(app: typer.Typer) -> None:
     def train(
         family: str = typer.Argument(..., help="Model family: wm (LCVN-WM), ac, uni."),
         dataset: str = typer.Option(..., "--dataset", help="Exported dataset dir or Hub id (org/name)."),
-        out: Path = typer.Option(..., "--out", help="Run folder (new, or an earlier run to resume)."),
+        out: Path = path_option(
+            "out-dir", ..., "--out", "-o", help="Run folder (new, or an earlier run to resume)."
+        ),
         preset: str = typer.Option("tiny", "--preset", help="Model size: tiny (CPU), S, B, L, XL."),
         split: str = typer.Option("train", "--split", help="Split to train on."),
         max_steps: int | None = typer.Option(None, "--max-steps", help="Training steps (preset default)."),
@@ -55,12 +59,14 @@ def register(app: typer.Typer) -> None:
             None, "--wm", help="ac only: the LCVN-WM run (or model folder, Hub id, demo) the agent trains in."
         ),
         option: list[str] = typer.Option(
-            [], "--option", "-o", help="Model option KEY=VALUE (repeatable), e.g. use_language=false."
+            [], "--option", help="Model option KEY=VALUE (repeatable), e.g. use_language=false."
         ),
         no_resume: bool = typer.Option(
             False, "--no-resume", help="Refuse to continue an earlier run in --out."
         ),
-        push: str | None = typer.Option(None, "--push", help="Upload RUN/model to this Hub repo (org/name)."),
+        push: str | None = typer.Option(
+            None, "--repo-id", help="Upload RUN/model to this Hub repo (org/name) when training ends."
+        ),
     ) -> None:
         """Train a reference model (see HELP)."""
         from lcvn_bench.models.registry import load_object, model_by_family

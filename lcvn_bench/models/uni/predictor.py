@@ -68,7 +68,7 @@ class UniPredictor(Predictor):
                 raise UsageError(
                     f"lcvn-uni: the model needs {model.config.context_frames} context frames, "
                     f"the run gives {k}",
-                    hint=f"pass -o context_frames={model.config.context_frames}",
+                    hint=f"pass --option context_frames={model.config.context_frames}",
                 )
         return self._model
 

@@ -114,7 +114,7 @@ PRESETS: dict[str, WMConfig] = {
 
 
 def preset_config(preset: str, options: dict[str, Any] | None = None) -> WMConfig:
-    """The preset's config with ``options`` (strings allowed, e.g. from ``-o use_language=false``)."""
+    """The preset's config with ``options`` (strings allowed, e.g. from ``--option use_language=false``)."""
     from lcvn_bench.baselines.base import parse_config
 
     if preset not in PRESETS:

@@ -76,7 +76,7 @@ class WorldModelPredictor(Predictor):
                 raise UsageError(
                     f"lcvn-wm: the model needs {self._model.config.context} context frames, "
                     f"the run gives {self.config.context_frames}",
-                    hint=f"pass -o context_frames={self._model.config.context}",
+                    hint=f"pass --option context_frames={self._model.config.context}",
                 )
         return self._model
 
