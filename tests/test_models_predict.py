@@ -64,7 +64,8 @@ def test_predict_writes_scorable_imagination(tmp_path: Path) -> None:
     out = tmp_path / "wm.jsonl"
     rc = _run(
         ["predict", "--model", "lcvn-wm", "--checkpoint", str(tmp_path / "model"), "--dataset", str(data),
-         "--split", "val_seen", "--out", str(out), "--option", "context_frames=2", "--option", "rollout_steps=3"]
+         "--split", "val_seen", "--out", str(out),
+         "--option", "context_frames=2", "--option", "rollout_steps=3"]
     )  # fmt: skip
     assert rc == 0
     lines = out.read_text().splitlines()
