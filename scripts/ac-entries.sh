@@ -3,7 +3,7 @@
 # on the leaderboard, next to stand-still, straight and retrieval on the same splits:
 #
 #   scripts/ac-entries.sh DATASET WM_RUN WM_NOLANG_RUN
-#   scripts/ac-entries.sh /work/notes/demo-train/06_dataset runs/wm-tiny runs/wm-tiny-nolang
+#   scripts/ac-entries.sh work/demo-train/06_dataset runs/wm-tiny runs/wm-tiny-nolang
 #
 # WM_RUN / WM_NOLANG_RUN are runs of `lcvn-bench train wm --preset tiny` (the second with
 # --option use_language=false); a missing one is trained here first (WM_STEPS steps). The agents are
