@@ -14,3 +14,14 @@ def test_committed_board_is_current() -> None:
     load_entries(ROOT / "entries")  # every committed entry validates
     assert stale_files(ROOT / "entries", ROOT) == [], "run `lcvn-bench leaderboard build`"
     assert (ROOT / "RULES.md").is_file()
+
+
+def test_training_scale_demo_board_is_current_and_synthetic() -> None:
+    """leaderboard/demo-train: the model entries on the training-scale demo, a board of their own."""
+    board = ROOT / "demo-train"
+    entries = load_entries(board / "entries")
+    assert entries and all(e["dataset"]["synthetic"] for e in entries)
+    assert stale_files(board / "entries", board) == [], (
+        "run `lcvn-bench leaderboard build --entries leaderboard/demo-train/entries --out leaderboard/demo-train`"
+    )
+    assert "synthetic demo data" in (board / "README.md").read_text(encoding="utf-8")
