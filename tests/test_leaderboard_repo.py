@@ -21,7 +21,6 @@ def test_training_scale_demo_board_is_current_and_synthetic() -> None:
     board = ROOT / "demo-train"
     entries = load_entries(board / "entries")
     assert entries and all(e["dataset"]["synthetic"] for e in entries)
-    assert stale_files(board / "entries", board) == [], (
-        "run `lcvn-bench leaderboard build --entries leaderboard/demo-train/entries --out leaderboard/demo-train`"
-    )
+    fix = "lcvn-bench leaderboard build --entries leaderboard/demo-train/entries --out leaderboard/demo-train"
+    assert stale_files(board / "entries", board) == [], f"run `{fix}`"
     assert "synthetic demo data" in (board / "README.md").read_text(encoding="utf-8")
