@@ -251,3 +251,26 @@ def test_build_json_output(built, tmp_path: Path, capsys: pytest.CaptureFixture[
     doc = json.loads(out)
     assert rc == 4 and doc["exit_code"] == 4 and doc["command"] == "build-dataset"
     assert {s["status"] for s in doc["result"]["stages"]} == {"cached"}
+
+
+@pytest.mark.parametrize(
+    "argv,option",
+    [
+        (["baseline", "straight", "--dataset", "{d}", "--split", "val_seen", "--out", "{o}/p.jsonl",
+          "--option", "bad"], "--option"),
+        (["predict", "--model", "lcvn-wm", "--dataset", "{d}", "--split", "val_seen", "--out", "{o}",
+          "--option", "=1"], "--option"),
+        (["train", "wm", "--dataset", "{d}", "--out", "{o}", "--option", "bad"], "--option"),
+        (["build-dataset", "--demo", "--out", "{o}", "--backend-option", "bad"], "--backend-option"),
+    ],
+)  # fmt: skip
+def test_every_key_value_option_refuses_a_malformed_pair_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], option: str
+) -> None:
+    (tmp_path / "ds").mkdir()
+    argv = [a.format(d=tmp_path / "ds", o=tmp_path / "out") for a in argv]
+    code, _out, err = _run(argv, capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1, err
+    assert f"{option} " in lines[0] and "is not KEY=VALUE" in lines[0] and "Traceback" not in err
+    assert not (tmp_path / "out").exists()  # refused before any work

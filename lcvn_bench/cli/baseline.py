@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from lcvn_bench.cli.common import WORKDIR_HELP, check_path, dataset_and_layout, path_option
+from lcvn_bench.cli.common import WORKDIR_HELP, check_path, dataset_and_layout, parse_options, path_option
 from lcvn_bench.errors import UsageError
 
 BASELINE_NAMES = "stand-still, straight, retrieval, oracle, copy-last-frame"
@@ -24,16 +24,6 @@ HELP = (
     "Example: lcvn-bench baseline retrieval --dataset work/demo/06_dataset --split val_seen "
     "--out preds/retrieval.jsonl --option same_style=true"
 )
-
-
-def _options(pairs: list[str]) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for p in pairs:
-        key, sep, val = p.partition("=")
-        if not sep or not key.strip():
-            raise UsageError(f"--option {p!r} is not KEY=VALUE", hint="e.g. --option per_source=false")
-        out[key.strip().replace("-", "_")] = val.strip()
-    return out
 
 
 def register(app: typer.Typer) -> None:
@@ -85,6 +75,12 @@ def register(app: typer.Typer) -> None:
                 )
             out = check_path(wd.root / "predictions" / f"{name}.{split}.jsonl", "out-file", "--out")
         path = run_baseline(
-            name, data_dir, split, out, manifest=manifest, options=_options(option), train_split=train_split
+            name,
+            data_dir,
+            split,
+            out,
+            manifest=manifest,
+            options=parse_options(option, "per_source=false"),
+            train_split=train_split,
         )
         typer.echo(f"wrote {path}")

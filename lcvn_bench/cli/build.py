@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from lcvn_bench.cli.common import JSON_OPT_HELP, emit_json, path_option, say
+from lcvn_bench.cli.common import JSON_OPT_HELP, emit_json, parse_key_values, path_option, say
 
 
 def register(app: typer.Typer) -> None:
@@ -109,14 +109,8 @@ def register(app: typer.Typer) -> None:
         """
         from lcvn_bench.build.pipeline import run_build
         from lcvn_bench.build.stages import BuildConfig
-        from lcvn_bench.errors import UsageError
 
-        opts = []
-        for kv in backend_option:
-            if "=" not in kv:
-                raise UsageError(f"--backend-option '{kv}' is not KEY=VALUE")
-            k, v = kv.split("=", 1)
-            opts.append((k.strip(), v))
+        opts = parse_key_values(backend_option, "--backend-option", "base_url=http://127.0.0.1:8000/v1")
         config = BuildConfig(
             out=str(out),
             raw=str(raw) if raw else None,

@@ -145,6 +145,26 @@ def is_path_param(param: Any) -> bool:
 # ----------------------------------------------------------------------------------------------------
 # Build work directories: the numbered layout (01_trajectories, 02_segments, ...) gives the defaults
 
+
+def parse_key_values(pairs: list[str], option: str, example: str) -> list[tuple[str, str]]:
+    """``KEY=VALUE`` strings of a repeatable option, in order, as (key, value); one line naming the
+    option and an example for a malformed one."""
+    from lcvn_bench.errors import UsageError
+
+    out = []
+    for p in pairs:
+        key, sep, val = p.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"{option} {p!r} is not KEY=VALUE", hint=f"e.g. {option} {example}")
+        out.append((key.strip(), val))
+    return out
+
+
+def parse_options(pairs: list[str], example: str) -> dict[str, str]:
+    """``--option KEY=VALUE`` values as a dict (keys with ``-`` read as ``_``, values stripped)."""
+    return {k.replace("-", "_"): v.strip() for k, v in parse_key_values(pairs, "--option", example)}
+
+
 WORKDIR_HELP = "a build work directory (default: the current folder or the one it lies in)"
 
 

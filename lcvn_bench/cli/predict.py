@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from lcvn_bench.cli.common import WORKDIR_HELP, dataset_and_layout, path_option
+from lcvn_bench.cli.common import WORKDIR_HELP, dataset_and_layout, parse_options, path_option
 
 HELP = (
     "Run a model on a split and write a predictions.jsonl the scorer accepts (imagined frames go to "
@@ -45,7 +45,6 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Run a model on a split (see HELP)."""
-        from lcvn_bench.cli.train import _options
         from lcvn_bench.models.predict import run_model
 
         data_dir, _ = dataset_and_layout(dataset)
@@ -56,7 +55,7 @@ def register(app: typer.Typer) -> None:
             out,
             checkpoint=checkpoint,
             options={
-                **_options(option),
+                **parse_options(option, "ddim_steps=10"),
                 **({"num_samples": str(num_samples)} if num_samples is not None else {}),
                 **({"seed": str(seed)} if seed is not None else {}),
             },

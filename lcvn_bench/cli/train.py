@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from lcvn_bench.cli.common import path_option
+from lcvn_bench.cli.common import parse_options, path_option
 
 HELP = (
     "Train a reference model on an exported dataset and write a run folder.\n\n"
@@ -16,18 +16,6 @@ HELP = (
     "Example: lcvn-bench train wm --preset tiny --dataset work/demo/06_dataset --out runs/wm-tiny "
     "--max-steps 2000"
 )
-
-
-def _options(pairs: list[str]) -> dict[str, str]:
-    from lcvn_bench.errors import UsageError
-
-    out: dict[str, str] = {}
-    for p in pairs:
-        key, sep, val = p.partition("=")
-        if not sep or not key.strip():
-            raise UsageError(f"--option {p!r} is not KEY=VALUE", hint="e.g. --option use_language=false")
-        out[key.strip().replace("-", "_")] = val.strip()
-    return out
 
 
 def register(app: typer.Typer) -> None:
@@ -90,7 +78,7 @@ def register(app: typer.Typer) -> None:
             out,
             preset=preset,
             split=split,
-            options={**_options(option), **({"wm": wm} if wm else {})},
+            options={**parse_options(option, "use_language=false"), **({"wm": wm} if wm else {})},
             overrides=overrides,
             resume=not no_resume,
             push=push,

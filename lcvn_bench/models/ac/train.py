@@ -12,7 +12,6 @@ so the sum of the two losses trains each part as the release's two optimisers do
 
 from __future__ import annotations
 
-import json
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -150,14 +149,14 @@ def train(
     model, world, config = build_model(
         preset, dict(options or {}), max_steps=tcfg.max_steps, device=tcfg.device, trained=trained
     )
-    saved = Path(out) / "checkpoint" / "raw" / "config.json"
-    if resume and saved.is_file():
-        before = json.loads(saved.read_text()).get("config")
-        if before != json.loads(json.dumps(config)):
-            raise UsageError(
-                f"{out} holds a run of another agent config or world model",
-                hint="resume with the same --preset, --wm and --option values, or choose a new --out",
-            )
+    if resume:
+        training.refuse_other_config(
+            out,
+            config,
+            key="config",
+            what="agent config or world model",
+            hint="resume with the same --preset, --wm and --option values, or choose a new --out",
+        )
     wm_cfg = world.wm.config
     traj = load_windows(
         dataset,

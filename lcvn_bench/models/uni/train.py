@@ -9,7 +9,6 @@ model, so a resumed run refits the same codebook and the checkpoint loads it bac
 
 from __future__ import annotations
 
-import json
 import random
 from dataclasses import asdict
 from pathlib import Path
@@ -146,14 +145,13 @@ def train(
     tcfg = with_overrides(TRAIN_PRESETS[preset], **(overrides or {}))
     trajs, skipped = load_trajectories(dataset, split, cfg)
     model = build_model(cfg, trajs, tcfg.seed)
-    saved = Path(out) / "checkpoint" / "raw" / "config.json"
-    if resume and saved.is_file():
-        before = json.loads(saved.read_text())
-        if before != json.loads(json.dumps(asdict(model.config))):
-            raise UsageError(
-                f"{out} holds a run of another model config or vocabulary",
-                hint="resume with the same --preset, --option values and dataset, or choose a new --out",
-            )
+    if resume:
+        training.refuse_other_config(
+            out,
+            asdict(model.config),
+            what="model config or vocabulary",
+            hint="resume with the same --preset, --option values and dataset, or choose a new --out",
+        )
     data = UniSamples(model, trajs)
     info = {
         "model": "lcvn-uni",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import asdict
 from pathlib import Path
@@ -75,14 +74,13 @@ def train(
     from lcvn_bench.models.wm.model import LCVNWorldModel, preset_config
 
     cfg = preset_config(preset, options)
-    saved = Path(out) / "checkpoint" / "raw" / "config.json"
-    if resume and saved.is_file():
-        before = json.loads(saved.read_text())
-        if before != json.loads(json.dumps(asdict(cfg))):
-            raise UsageError(
-                f"{out} holds a run of another model config",
-                hint="resume with the same --preset and --option values, or choose a new --out",
-            )
+    if resume:
+        training.refuse_other_config(
+            out,
+            asdict(cfg),
+            what="model config",
+            hint="resume with the same --preset and --option values, or choose a new --out",
+        )
     tcfg = with_overrides(TRAIN_PRESETS.get(preset, TRAIN_PRESETS["S"]), **(overrides or {}))
     codec = make_codec(cfg)
     data = load_windows(
