@@ -1,85 +1,119 @@
 #!/usr/bin/env bash
-# Train the tiny LCVN-AC inside tiny LCVN-WMs and enter WM+AC (and WM+AC without the instruction)
-# on the leaderboard, next to stand-still, straight and retrieval on the same splits:
+# Train tiny LCVN-WMs and tiny LCVN-AC agents inside them on the training-scale demo, and enter
+# WM+AC on its leaderboard next to stand-still, straight and retrieval on the same splits:
 #
-#   scripts/ac-entries.sh DATASET WM_RUN WM_NOLANG_RUN
-#   scripts/ac-entries.sh work/demo-train/06_dataset runs/wm-tiny runs/wm-tiny-nolang
+#   lcvn-bench build-dataset --demo --routes 8 --out work/demo-train
+#   scripts/ac-entries.sh work/demo-train/06_dataset
 #
-# WM_RUN / WM_NOLANG_RUN are runs of `lcvn-bench train wm --preset tiny` (the second with
-# --option use_language=false); a missing one is trained here first (WM_STEPS steps). The agents are
-# trained with `lcvn-bench train ac --preset tiny` for AC_STEPS steps (the preset's default: 400).
-# Splits: val_seen, val_unseen, and test when <dataset>/../06_private/test_manifest.json exists.
+# Variants (one WM and one agent each; WM options -> agent options):
+#   k1, k2, k4     WM context k = 1, 2, 4                     val_seen, val_unseen, test
+#   k2-nolang      no language: WM and agent without the instruction   val_seen, val_unseen
+#   k2-notime      no time: the WM's dt input zeroed                   val_seen, val_unseen
+# test is predicted only when <dataset>/../06_private/test_manifest.json exists (a build's layout).
 #
-# Environment: RUNS (default work/ac-runs), ENTRIES (default leaderboard/entries), LCVN (default
-# .venv/bin/lcvn-bench), AC_STEPS, WM_STEPS (default 1500), SEED (default 0).
-# Entries name the preset, the steps and the dataset in their method description: tiny models on
-# the synthetic demo data, not results comparable with the paper's.
+# Environment: RUNS (runs, predictions and scores, default work/ac), ENTRIES (default
+# leaderboard/demo-train/entries), LCVN (default .venv/bin/lcvn-bench), PY (.venv/bin/python),
+# WM_STEPS (default 1500, the WM preset's), AC_STEPS (default: the AC preset's, 400), SEED (0),
+# VARIANTS (default "k1 k2 k4 k2-nolang k2-notime"), BASELINES (1; 0 skips the baselines, e.g. for a
+# second process running other variants beside the first). A run folder that already holds a finished
+# run (its checkpoint at the planned step) is not trained again, so the script can be re-run after an interruption.
+# The entries say they are tiny models on the synthetic demo data (their method block).
 set -euo pipefail
-if [ $# -lt 3 ]; then
-  sed -n '2,17p' "$0" >&2
+if [ $# -lt 1 ]; then
+  sed -n "2,20p" "$0" >&2
   exit 2
 fi
 DATASET=$(cd "$1" && pwd)
-WM=$2
-WM_NOLANG=$3
 cd "$(dirname "$0")/.."
 LCVN=${LCVN:-.venv/bin/lcvn-bench}
-RUNS=${RUNS:-work/ac-runs}
-ENTRIES=${ENTRIES:-leaderboard/entries}
+PY=${PY:-.venv/bin/python}
+RUNS=${RUNS:-work/ac}
+ENTRIES=${ENTRIES:-leaderboard/demo-train/entries}
 WM_STEPS=${WM_STEPS:-1500}
 SEED=${SEED:-0}
+VARIANTS=(${VARIANTS:-k1 k2 k4 k2-nolang k2-notime})
 AC_STEPS_OPT=()
 [ -n "${AC_STEPS:-}" ] && AC_STEPS_OPT=(--max-steps "$AC_STEPS")
 PRIVATE="$DATASET/../06_private"
-SPLITS=(val_seen val_unseen)
-[ -f "$PRIVATE/test_manifest.json" ] && SPLITS+=(test)
-mkdir -p "$RUNS"
+mkdir -p "$RUNS/eval"
 
-[ -f "$WM/model/config.json" ] || "$LCVN" train wm --preset tiny --dataset "$DATASET" --out "$WM" --max-steps "$WM_STEPS" --seed "$SEED"
-[ -f "$WM_NOLANG/model/config.json" ] || "$LCVN" train wm --preset tiny --dataset "$DATASET" --out "$WM_NOLANG" \
-  --max-steps "$WM_STEPS" --seed "$SEED" --option use_language=false
-
-echo "== training LCVN-AC (with instructions) in $WM"
-"$LCVN" train ac --preset tiny --wm "$WM" --dataset "$DATASET" --out "$RUNS/ac" --seed "$SEED" "${AC_STEPS_OPT[@]}"
-echo "== training LCVN-AC (without instructions) in $WM_NOLANG"
-"$LCVN" train ac --preset tiny --wm "$WM_NOLANG" --dataset "$DATASET" --out "$RUNS/ac-noins" --seed "$SEED" \
-  --option use_language=false "${AC_STEPS_OPT[@]}"
-
-for split in "${SPLITS[@]}"; do
-  dir="$RUNS/$split"
-  mkdir -p "$dir"
-  if [ -f "$PRIVATE/${split}_manifest.json" ]; then
-    manifest="$PRIVATE/${split}_manifest.json"
+wm_options() {
+  case $1 in
+    k1) echo "--option context=1" ;;
+    k2) echo "" ;;
+    k4) echo "--option context=4" ;;
+    k2-nolang) echo "--option use_language=false" ;;
+    k2-notime) echo "--option use_time=false" ;;
+    *) echo "unknown variant $1" >&2; exit 2 ;;
+  esac
+}
+ac_options() { [ "$1" = k2-nolang ] && echo "--option use_language=false" || echo ""; }
+splits() {
+  case $1 in
+    k1|k2|k4) echo "val_seen val_unseen" && [ -f "$PRIVATE/test_manifest.json" ] && echo test || true ;;
+    *) echo "val_seen val_unseen" ;;
+  esac
+}
+manifest() {  # the split's ground truth: the private one of a blind split, else built here
+  if [ -f "$PRIVATE/$1_manifest.json" ]; then
+    echo "$PRIVATE/$1_manifest.json"
   else
-    manifest="$dir/$split.manifest.json"
-    "$LCVN" manifest --dataset "$DATASET" --split "$split" --out "$manifest"
+    [ -f "$RUNS/eval/$1.manifest.json" ] || "$LCVN" manifest --dataset "$DATASET" --split "$1" \
+      --out "$RUNS/eval/$1.manifest.json" >&2
+    echo "$RUNS/eval/$1.manifest.json"
   fi
-  for run in ac ac-noins; do
-    echo "== $split: lcvn-wm-ac ($run)"
-    "$LCVN" predict --model lcvn-wm-ac --checkpoint "$RUNS/$run" --dataset "$DATASET" --split "$split" \
-      --manifest "$manifest" --seed "$SEED" --out "$dir/$run.jsonl"
-    "$LCVN" score "$dir/$run.jsonl" --manifest "$manifest" --split "$split" --out "$dir/$run.scores.json"
-    "$LCVN" leaderboard add "$dir/$run.scores.json" --predictions "$dir/$run.jsonl" --entries "$ENTRIES" --exist-ok
-  done
-  for b in stand-still straight retrieval; do
-    echo "== $split: $b"
-    "$LCVN" baseline "$b" --dataset "$DATASET" --split "$split" --manifest "$manifest" --out "$dir/$b.jsonl"
-    "$LCVN" score "$dir/$b.jsonl" --manifest "$manifest" --split "$split" --out "$dir/$b.scores.json"
-    "$LCVN" leaderboard add "$dir/$b.scores.json" --predictions "$dir/$b.jsonl" --entries "$ENTRIES" --exist-ok
-  done
-done
-# the comparison table of this run (SR / ATE / RPE per split and method)
-.venv/bin/python - "$RUNS" "${SPLITS[@]}" <<'PYEOF'
+}
+finished() {  # a run folder whose checkpoint reached the step count its run.json planned
+  "$PY" - "$1" <<'PYEOF'
 import json, sys
 from pathlib import Path
-runs, splits = Path(sys.argv[1]), sys.argv[2:]
-print(f"{'split':<11} {'method':<34} {'SR':>6} {'ATE m':>8} {'RPE m':>8}")
-for split in splits:
-    for name in ("ac", "ac-noins", "stand-still", "straight", "retrieval"):
-        f = runs / split / f"{name}.scores.json"
-        if f.is_file():
-            s = json.loads(f.read_text())
-            nav = s["navigation"]
-            label = {"ac": "WM+AC", "ac-noins": "WM+AC (no instruction)"}.get(name, name)
-            print(f"{split:<11} {label:<34} {nav['sr']:>6.3f} {nav['ate_m']:>8.3f} {nav['rpe_m']:>8.3f}")
+run = Path(sys.argv[1])
+try:
+    done = json.loads((run / "checkpoint" / "trainer.json").read_text())["step"]
+    planned = json.loads((run / "run.json").read_text())["train"]["max_steps"]
+except (OSError, KeyError, ValueError):
+    sys.exit(1)
+sys.exit(0 if done >= planned else 1)
+PYEOF
+}
+enter() {  # predictions file, split, manifest: score and add to the board
+  "$LCVN" score "$1" --manifest "$3" --split "$2" --out "${1%.jsonl}.scores.json"
+  "$LCVN" leaderboard add "${1%.jsonl}.scores.json" --predictions "$1" --entries "$ENTRIES" --exist-ok
+}
+
+for v in "${VARIANTS[@]}"; do
+  # shellcheck disable=SC2046
+  finished "$RUNS/wm-$v" || "$LCVN" train wm --preset tiny --dataset "$DATASET" \
+    --out "$RUNS/wm-$v" --max-steps "$WM_STEPS" --seed "$SEED" $(wm_options "$v")
+  # shellcheck disable=SC2046
+  finished "$RUNS/ac-$v" || "$LCVN" train ac --preset tiny --wm "$RUNS/wm-$v" \
+    --dataset "$DATASET" --out "$RUNS/ac-$v" --seed "$SEED" $(ac_options "$v") "${AC_STEPS_OPT[@]}"
+  for split in $(splits "$v"); do
+    echo "== $split: WM+AC $v"
+    out="$RUNS/eval/$split--ac-$v.jsonl"
+    "$LCVN" predict --model lcvn-wm-ac --checkpoint "$RUNS/ac-$v" --dataset "$DATASET" --split "$split" \
+      --manifest "$(manifest "$split")" --seed "$SEED" --out "$out"
+    enter "$out" "$split" "$(manifest "$split")"
+  done
+done
+for split in val_seen val_unseen $([ -f "$PRIVATE/test_manifest.json" ] && echo test); do
+  [ "${BASELINES:-1}" = 1 ] || break
+  for b in stand-still straight retrieval; do
+    echo "== $split: $b"
+    out="$RUNS/eval/$split--$b.jsonl"
+    "$LCVN" baseline "$b" --dataset "$DATASET" --split "$split" --manifest "$(manifest "$split")" --out "$out"
+    enter "$out" "$split" "$(manifest "$split")"
+  done
+done
+# the comparison table of this run: SR / ATE / RPE per split and method
+"$PY" - "$RUNS/eval" <<'PYEOF'
+import json, sys
+from pathlib import Path
+print(f"{'split':<11} {'method':<36} {'SR':>6} {'ATE m':>8} {'RPE m':>8} {'stop':>5} {'steps':>6}")
+for f in sorted(Path(sys.argv[1]).glob("*.scores.json")):
+    s = json.loads(f.read_text())
+    nav, split = s["navigation"], f.name.split("--")[0]
+    name = f.name.split("--")[1].removesuffix(".scores.json")
+    print(f"{split:<11} {name:<36} {nav['sr']:>6.3f} {nav['ate_m']:>8.3f} {nav['rpe_m']:>8.3f} "
+          f"{nav.get('stop_rate', float('nan')):>5.2f} {nav.get('mean_pred_steps', float('nan')):>6.1f}")
 PYEOF

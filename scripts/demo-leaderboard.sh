@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Run every baseline on a dataset's split(s), score each run, enter the scores on the leaderboard and
-# render the board. One command for the board the repository ships:
+# Run every baseline and the bundled WM+AC on a dataset's split(s), score each run, enter the scores
+# on the leaderboard and render the board. One command for the board the repository ships:
 #
 #   scripts/demo-leaderboard.sh work/demo/06_dataset            # val_seen, val_unseen (+ test, see below)
 #   scripts/demo-leaderboard.sh work/demo/06_dataset val_seen   # chosen splits
@@ -68,6 +68,13 @@ PYEOF
     "$LCVN" score "$dir/$b.jsonl" --manifest "$manifest" --split "$split" --out "$dir/$b.scores.json"
     "$LCVN" leaderboard add "$dir/$b.scores.json" --predictions "$dir/$b.jsonl" --entries "$ENTRIES" --exist-ok
   done
+  # the bundled reference model: tiny LCVN-AC inside the tiny LCVN-WM (lcvn_bench/models/checkpoints)
+  echo "== $split: lcvn-wm-ac (bundled demo checkpoints)"
+  "$LCVN" predict --model lcvn-wm-ac --checkpoint demo --dataset "$DATASET" --split "$split" --manifest "$manifest" \
+    --out "$dir/lcvn-wm-ac.jsonl"
+  "$LCVN" score "$dir/lcvn-wm-ac.jsonl" --manifest "$manifest" --split "$split" --out "$dir/lcvn-wm-ac.scores.json"
+  "$LCVN" leaderboard add "$dir/lcvn-wm-ac.scores.json" --predictions "$dir/lcvn-wm-ac.jsonl" --entries "$ENTRIES" \
+    --exist-ok
 done
 "$LCVN" leaderboard build --entries "$ENTRIES" --out "$BOARD"
 "$LCVN" leaderboard check --entries "$ENTRIES" --out "$BOARD"

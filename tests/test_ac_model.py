@@ -106,3 +106,25 @@ def test_without_language_the_instruction_reaches_neither_agent_nor_wm() -> None
     model.train()
     model.loss(_batch())
     assert world.instructions == [[""] * 4]
+
+
+def test_the_step_cap_is_the_recorded_training_median_and_travels_with_the_weights(tmp_path) -> None:
+    """TINY has max_steps 0: the cap is ``step_cap`` (set by the trainer), saved in the safetensors."""
+    from lcvn_bench.errors import ConfigError
+
+    assert TINY.max_steps == 0
+    model = LCVNAC(_config()).attach(PixelWorld(), HashText()).eval()
+    with pytest.raises(ConfigError, match="no recorded training length"):
+        model.max_steps()
+    model.step_cap.fill_(3)
+    model.save_pretrained(tmp_path / "ac")
+    again = LCVNAC.from_pretrained(tmp_path / "ac").attach(PixelWorld(), HashText()).eval()
+    assert again.max_steps() == 3
+    frames = np.random.default_rng(0).integers(0, 255, (2, 32, 32, 3), dtype=np.uint8)
+    model.agent.cfg = model.ac_config = model.ac_config.replace(stop_threshold=0.0)  # never stops
+    again.agent.cfg = again.ac_config = again.ac_config.replace(stop_threshold=0.0)
+    acts, steps, _ = again.navigate(frames, ["go", "stop"], generator=torch.Generator().manual_seed(1))
+    assert acts.shape[1] == 3 and steps.tolist() == [3, 3]
+    # a preset cap wins over the recorded one
+    again.ac_config = again.ac_config.replace(max_steps=2)
+    assert again.max_steps() == 2

@@ -262,6 +262,8 @@ class LCVNAgent(nn.Module):
         the cap was reached), and the imagined latents (B, L, D) (entry j follows actions[:, j])."""
         cfg = self.cfg
         cap = int(max_steps or cfg.max_steps)
+        if cap <= 0:
+            raise ValueError("navigate needs a step cap (max_steps > 0; LCVNAC.max_steps gives the agent's)")
         goal = self.language_goal(text)
         prior = self.plan_proposal(self.code(s0), goal)
         eps = torch.randn(prior.loc.shape, generator=generator, device=s0.device)

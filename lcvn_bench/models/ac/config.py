@@ -76,7 +76,10 @@ class ACConfig:
     critic_lr: float = 3e-4
     critic_weight_decay: float = 0.01
     grad_clip: float = 100.0
-    # -- inference: stop when every |a_i| (dt excluded) is below the threshold, or at the step cap
+    # -- inference: stop when every |a_i| (dt excluded) is below the threshold, or at the step cap.
+    # max_steps 0: the cap is the median step count of the trajectories the agent was trained on
+    # (``LCVNAC.step_cap``, recorded by the trainer), a training statistic like the straight
+    # baseline's length
     stop_threshold: float = 0.01
     max_steps: int = 64
 
@@ -164,12 +167,19 @@ TINY = ACConfig(
     horizon=6,
     target_update_interval=20,
     wm_sampling_steps=4,
+    # a GT-phase step costs ~0.03 s on CPU, a WM-phase step ~0.5 s (4 DDIM steps per imagined
+    # latent): with 2,000 steps, 80 % GT phase buys 1,600 behaviour-cloning steps for the price of
+    # ~50 WM-phase steps and keeps 400 steps inside the WM (docs/models.md, LCVN-AC)
+    gt_phase_fraction=0.8,
     actor_lr=1e-3,
     critic_lr=1e-3,
     grad_clip=10.0,
     # the demo's smallest mean step is GO Stanford's 0.12 m: 0.05 m is "not moving" at every source
     stop_threshold=0.05,
-    max_steps=48,
+    # the tiny agent does not learn to stop on the demo (its mean action at the trajectories' last
+    # frames stays ~0.25 m; docs/models.md, LCVN-AC results), so the fixed cap of 48 steps, about twice
+    # the demo's 25, decided its ATE: the cap is the training trajectories' median length instead
+    max_steps=0,
 )
 
 PRESETS: dict[str, ACConfig] = {"tiny": TINY, "full": FULL}

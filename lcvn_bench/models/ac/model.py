@@ -63,6 +63,9 @@ class LCVNAC(nn.Module, PyTorchModelHubMixin, library_name="lcvn-bench", tags=["
         self.use_language = bool(config.get("use_language", True))
         self.gt_phase_steps = int(config.get("gt_phase_steps", 0))
         self.agent = LCVNAgent(self.ac_config)
+        # median step count of the training trajectories (set by the trainer, saved with the weights):
+        # the navigation cap when the config's max_steps is 0
+        self.register_buffer("step_cap", torch.zeros((), dtype=torch.long))
         self._world: LatentWorld | None = None
         self._text: TextEmbedder | None = None
 
@@ -116,6 +119,18 @@ class LCVNAC(nn.Module, PyTorchModelHubMixin, library_name="lcvn-bench", tags=["
 
     # ------------------------------------------------------------------ inference
 
+    def max_steps(self) -> int:
+        """The navigation cap: the config's ``max_steps``, or (0) the recorded training median."""
+        if self.ac_config.max_steps > 0:
+            return self.ac_config.max_steps
+        cap = int(self.step_cap)  # type: ignore[arg-type]
+        if cap <= 0:
+            raise ConfigError(
+                "this LCVN-AC checkpoint has max_steps 0 but no recorded training length",
+                hint="pass --option max_steps=N to predict",
+            )
+        return cap
+
     @torch.no_grad()
     def navigate(
         self,
@@ -137,7 +152,7 @@ class LCVNAC(nn.Module, PyTorchModelHubMixin, library_name="lcvn-bench", tags=["
             self.embed(instructions),
             world.dynamics(self.wm_instructions(instructions), generator),
             deterministic=deterministic,
-            max_steps=max_steps,
+            max_steps=max_steps or self.max_steps(),
             generator=generator,
         )
         return acts, steps, states.reshape(states.shape[0], states.shape[1], *shape)
@@ -182,7 +197,7 @@ def load_agent(
         "wm": wm_info["checkpoint"],
         "ddim_steps": steps,
         "stop_threshold": model.ac_config.stop_threshold,
-        "max_steps": model.ac_config.max_steps,
+        "max_steps": model.max_steps(),
         "use_language": model.use_language,
         "actor_objective": model.ac_config.actor_objective,
         "text_encoder": t,

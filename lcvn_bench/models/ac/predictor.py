@@ -58,7 +58,7 @@ class WorldModelAgentPredictor(Predictor):
         checkpoint: str = "demo"  # AC run / model folder, Hub id, or demo
         wm_checkpoint: str = ""  # override the WM the agent was trained in ("" = the one it names)
         ddim_steps: int = 0  # DDIM steps per imagined latent (0 = the agent's training value)
-        max_steps: int = 0  # step cap (0 = the preset's)
+        max_steps: int = 0  # step cap (0 = the agent's: its preset's, or its training median)
         stop_threshold: float = -1.0  # the stop rule's threshold (< 0 = the preset's)
         deterministic: bool = True  # mean actions (the plan is still sampled once, seeded)
         num_samples: int = 1
@@ -101,7 +101,7 @@ class WorldModelAgentPredictor(Predictor):
         model = self.load()
         frames = np.stack([_start_frame(e) for e in batch])
         instructions = [e.instruction for e in batch]
-        cap = self.config.max_steps or model.ac_config.max_steps
+        cap = self.config.max_steps or model.max_steps()
         runs = []
         for sample in range(self.config.num_samples):
             # the batch's noise (plan, actions, WM) is seeded by (seed, its first episode, sample)
@@ -148,20 +148,25 @@ class WorldModelAgentPredictor(Predictor):
         return out
 
     def method(self) -> dict[str, Any]:
-        """The entry's method block: says which variant (no instruction) and how it was trained."""
+        """The entry's method block: the preset, k, the ablation (no instruction / no time) and the
+        training budget, so the variants of one board never share a name."""
         m = super().method()
         m["paper"] = "arXiv 2603.26741"
-        self.load()
-        trained = self.model.config_dict.get("trained") or {}
-        if not self.model.use_language:
-            m["name"] = f"{self.name}-no-instruction"
+        model = self.load()
+        wm_cfg = model.world.wm.config
+        trained = model.config_dict.get("trained") or {}
+        ablated = (("language", not model.use_language), ("time", not wm_cfg.use_time))
+        without = [w for w, off in ablated if off]
+        preset = trained.get("preset") or "custom"
+        m["name"] = f"{self.name}-{preset} k={wm_cfg.context}" + "".join(f" w/o {w}" for w in without)
         if trained:
-            lang = "with" if self.model.use_language else "without"
+            data = "/".join(Path(str(trained.get("dataset"))).parts[-2:])
             m["description"] = (
-                f"{m['description']} Tiny models on synthetic demo data: preset {trained.get('preset')}, "
-                f"{self.info.get('steps_trained') or trained.get('max_steps')} AC steps (of "
-                f"{trained.get('max_steps')} planned) on {trained.get('dataset')} ({lang} instructions); "
-                f"WM {self.info.get('wm')}."
+                f"{m['description']} Tiny models on synthetic demo data, not the LCVN dataset: "
+                f"LCVN-AC preset {preset}, {self.info.get('steps_trained') or trained.get('max_steps')} "
+                f"steps (of {trained.get('max_steps')} planned) on {data} "
+                f"{trained.get('split')}, step cap {self.info.get('max_steps')}; inside LCVN-WM "
+                f"k={wm_cfg.context}" + "".join(f", without {w}" for w in without) + "."
             )
         return m
 

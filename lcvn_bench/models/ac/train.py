@@ -19,11 +19,14 @@ from typing import Any
 from lcvn_bench.errors import UsageError
 from lcvn_bench.models.training import TrainConfig, TrainResult, with_overrides
 
-#: Optimisation per preset. tiny: measured on the demo (docs/models.md). full: the release's actor
-#: optimiser (Adam 2e-4, no weight decay, clip 100, no EMA); 100 epochs of its data is ~60k steps of 64.
+#: Optimisation per preset. tiny: measured on the training-scale demo (docs/models.md, LCVN-AC):
+#: 2,000 steps of which the first 80 % are the GT phase (ACConfig TINY), about 2.3 epochs of its
+#: windows; 400 steps with 20 % GT phase gave val_seen ATE 1.94 m against 1.57 m. full: the
+#: release's actor optimiser (Adam 2e-4, no weight decay, clip 100, no EMA); 100 epochs of its data
+#: is ~60k steps of 64.
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     "tiny": TrainConfig(
-        max_steps=400,
+        max_steps=2000,
         batch_size=16,
         lr=1e-3,
         weight_decay=0.0,
@@ -31,7 +34,7 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         warmup_steps=20,
         grad_clip=10.0,
         ema_decay=0.0,
-        checkpoint_every=100,
+        checkpoint_every=250,
     ),
     "full": TrainConfig(
         max_steps=60_000,
@@ -134,6 +137,7 @@ def train(
     push: str | None = None,
 ) -> TrainResult:
     """Train LCVN-AC ``preset`` inside the WM ``options['wm']`` on ``split`` of ``dataset`` into ``out``."""
+    import numpy as np
     import torch
 
     from lcvn_bench.models import training
@@ -168,6 +172,8 @@ def train(
     )
     if model.use_language:  # embed every instruction once, in batches, before the loop
         model.embed(sorted({v for t in traj.trajectories for v in t.instructions.values()}))
+    # the navigation cap of max_steps 0 (ACConfig): the median training trajectory, in steps
+    model.step_cap.fill_(int(np.median([len(t.actions) for t in traj.trajectories])))
     ac = model.ac_config
     data = ACWindows(traj.trajectories, horizon=ac.horizon, action_dim=ac.action_dim, dt=wm_cfg.dt)
     info = {
@@ -181,6 +187,7 @@ def train(
         "parameters": sum(p.numel() for p in model.parameters() if p.requires_grad),
         "wm": config["wm"]["checkpoint"],
         "gt_phase_steps": config["gt_phase_steps"],
+        "step_cap": int(model.step_cap),
     }
     result = training.train(model, data, tcfg, out, resume=resume, run_info=info)
     if push:

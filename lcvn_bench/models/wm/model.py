@@ -38,14 +38,22 @@ class WMConfig:
     context: int = 2  # k context frames (the release: 4; k in {1, 2, 4})
     language_layers: tuple[int, ...] = (1, 3)
     use_language: bool = True
+    # false: the time input (the dt channel of every frame's condition) is zeroed, the paper's
+    # "without time" ablation. The target is always the next frame at a constant dt here, so on the
+    # demo this removes a constant input, not information (docs/models.md, LCVN-AC results).
+    use_time: bool = True
     text_encoder: str = "minilm"  # clip | minilm | hashing (text.py)
     text_dim: int = 384
     text_model: str = ""  # weights of the text encoder ("" = its default)
     codec: str = "pixels"  # pixels | sd-vae (latent.py)
-    latent_channels: int = 12
+    # tiny: 16 px RGB frames, no unshuffle, so a patch-4 token holds 4*4*3 = 48 values, under the
+    # width of 96. 32 px frames unshuffled to 12 channels gave 192-value tokens, which the 96-wide
+    # embedding could not carry through: the v-prediction lost the noise at mid levels and DDIM-4
+    # one-step MSE was 0.33 against copy-last's 0.017 (0.0151 vs 0.0112 with 16 px; docs/models.md)
+    latent_channels: int = 3
     latent_size: int = 16
-    pixel_size: int = 32  # pixels codec: frame size before unshuffle
-    pixel_unshuffle: int = 2
+    pixel_size: int = 16  # pixels codec: frame size before unshuffle
+    pixel_unshuffle: int = 1
     codec_model: str = ""  # sd-vae codec: AutoencoderKL folder or Hub id
     action_encoding: str = "released"  # released (MLPConditionEncoder) | paper (sin-cos + MLP)
     alignment: str = "causal"  # causal | released (one-step lag)
@@ -111,6 +119,23 @@ PRESETS: dict[str, WMConfig] = {
     "L": _full(1024, 24, 16),
     "XL": _full(1152, 28, 16),
 }
+
+
+def preset_name(config: WMConfig) -> str:
+    """The preset ``config`` was built from, up to the options that name a variant (k, the
+    ablations, sampling steps); "custom" when it matches none."""
+    for name, base in PRESETS.items():
+        variant = replace(
+            base,
+            context=config.context,
+            use_language=config.use_language,
+            use_time=config.use_time,
+            ddim_steps=config.ddim_steps,
+            language_layers=config.language_layers if not config.use_language else base.language_layers,
+        )
+        if variant == config:
+            return name
+    return "custom"
 
 
 def preset_config(preset: str, options: dict[str, Any] | None = None) -> WMConfig:
@@ -192,9 +217,12 @@ class LCVNWorldModel(
         return self.text_projection(emb)[:, None], mask
 
     def condition(self, actions: torch.Tensor) -> torch.Tensor:
-        """(B, T, 4) -> (B, T, hidden); context frames' actions zeroed under ``context_actions=zero``."""
+        """(B, T, 4) -> (B, T, hidden); context frames' actions zeroed under ``context_actions=zero``,
+        the dt channel under ``use_time=false``."""
         if self.config.context_actions == "zero":
             actions = torch.cat([torch.zeros_like(actions[:, :-1]), actions[:, -1:]], dim=1)
+        if not self.config.use_time:
+            actions = torch.cat([actions[..., :3], torch.zeros_like(actions[..., 3:])], dim=-1)
         return self.action_encoder(actions)
 
     def forward(

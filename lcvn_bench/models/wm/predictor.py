@@ -6,7 +6,7 @@ GT actions a_{k-1}, ... drive it. The WM does not navigate: actions are empty an
 once (its navigation numbers equal stand-still's), like copy-last-frame.
 
 ``detail=context`` adds the newest GT context frame's high frequencies (the frame minus its own
-codec round trip) to every decoded frame: the tiny presets' 32 px latents cannot carry 256 px
+codec round trip) to every decoded frame: the tiny preset's 16 px latents cannot carry 256 px
 detail. ``detail=none`` is the plain codec decode. The choice is recorded in the header.
 """
 
@@ -79,6 +79,24 @@ class WorldModelPredictor(Predictor):
                     hint=f"pass --option context_frames={self._model.config.context}",
                 )
         return self._model
+
+    def method(self) -> dict[str, Any]:
+        """The method block names the preset, k and the ablations, so variants never share a name."""
+        from lcvn_bench.models.wm.model import preset_name
+
+        cfg = self.load().config
+        without = [
+            w
+            for w, off in (
+                ("language", not (cfg.use_language and self.config.language)),
+                ("time", not cfg.use_time),
+            )
+            if off
+        ]
+        return {
+            **super().method(),
+            "name": f"{self.name}-{preset_name(cfg)} k={cfg.context}" + "".join(f" w/o {w}" for w in without),
+        }
 
     def header_extra(self) -> dict[str, Any]:
         model = self.load()
