@@ -5,18 +5,18 @@
 #   lcvn-bench build-dataset --demo --routes 8 --out work/demo-train
 #   scripts/ac-entries.sh work/demo-train/06_dataset
 #
-# Variants (one WM and one agent each; WM options -> agent options):
-#   k1, k2, k4     WM context k = 1, 2, 4                     val_seen, val_unseen, test
-#   k2-nolang      no language: WM and agent without the instruction   val_seen, val_unseen
-#   k2-notime      no time: the WM's dt input zeroed                   val_seen, val_unseen
+# Variants (one WM and one agent each):
+#   k1, k2, k4     WM context k = 1, 2, 4                            val_seen, val_unseen, test
+#   k2-nolang      WM and agent trained without the instruction      val_seen, val_unseen
+#   k2-notime      the WM's dt input zeroed                          val_seen, val_unseen
 # test is predicted only when <dataset>/../06_private/test_manifest.json exists (a build's layout).
 #
 # Environment: RUNS (runs, predictions and scores, default work/ac), ENTRIES (default
 # leaderboard/demo-train/entries), LCVN (default .venv/bin/lcvn-bench), PY (.venv/bin/python),
-# WM_STEPS (default 1500, the WM preset's), AC_STEPS (default: the AC preset's, 400), SEED (0),
-# VARIANTS (default "k1 k2 k4 k2-nolang k2-notime"), BASELINES (1; 0 skips the baselines, e.g. for a
-# second process running other variants beside the first). A run folder that already holds a finished
-# run (its checkpoint at the planned step) is not trained again, so the script can be re-run after an interruption.
+# WM_STEPS (default 1500, the WM preset's), AC_STEPS (default: the AC preset's, 2000), SEED (0),
+# VARIANTS (default "k1 k2 k4 k2-nolang k2-notime"), BASELINES (1; 0 skips the baselines, for a
+# second process running other variants beside the first). A run whose checkpoint reached its
+# planned step is not trained again, so the script can be re-run after an interruption.
 # The entries say they are tiny models on the synthetic demo data (their method block).
 set -euo pipefail
 if [ $# -lt 1 ]; then

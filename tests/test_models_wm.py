@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -207,4 +208,10 @@ def test_bundled_demo_checkpoint_loads_strictly() -> None:
     declared = json.loads((Path(where) / "config.json").read_text())
     model = load_model(LCVNWorldModel, "demo", demo_name=MODEL.demo_checkpoint)  # strict: shapes must match
     assert declared["hidden"] == model.config.hidden and declared["use_language"] is True
-    assert sum(p.numel() for p in model.parameters()) == pytest.approx(0.97e6, rel=0.01)
+    # what the checkpoint's card declares: its preset and its size
+    from lcvn_bench.models.wm.model import preset_name
+
+    assert preset_name(model.config) == "tiny"
+    card = (Path(where) / "README.md").read_text(encoding="utf-8")
+    declared_m = float(re.search(r"\(([\d.]+) M parameters", card).group(1))  # type: ignore[union-attr]
+    assert sum(p.numel() for p in model.parameters()) == pytest.approx(declared_m * 1e6, rel=0.01)
