@@ -215,3 +215,26 @@ def test_bundled_demo_checkpoint_loads_strictly() -> None:
     card = (Path(where) / "README.md").read_text(encoding="utf-8")
     declared_m = float(re.search(r"\(([\d.]+) M parameters", card).group(1))  # type: ignore[union-attr]
     assert sum(p.numel() for p in model.parameters()) == pytest.approx(declared_m * 1e6, rel=0.01)
+
+
+@pytest.mark.parametrize("use_time", [True, False])
+def test_use_time_false_removes_the_dt_input(use_time: bool) -> None:
+    """The w/o-time ablation: with use_time=false the dt channel cannot change the prediction."""
+    torch.manual_seed(0)
+    model = LCVNWorldModel(replace(TINY, use_time=use_time)).eval()
+    _randomise(model)
+    x, k = torch.randn(1, 3, 3, 8, 8), torch.tensor([[0, 0, 500]])
+    acts = torch.randn(1, 3, 4)
+    other = acts.clone()
+    other[..., 3] += 0.5
+    same = torch.allclose(model(x, k, acts), model(x, k, other))
+    assert same is (not use_time)
+
+
+def test_preset_name_sees_through_the_variant_options() -> None:
+    from lcvn_bench.models.wm.model import preset_config, preset_name
+
+    assert preset_name(preset_config("tiny", {"context": "4", "use_language": "false"})) == "tiny"
+    assert preset_name(preset_config("tiny", {"use_time": "false", "ddim_steps": "4"})) == "tiny"
+    assert preset_name(PRESETS["XL"]) == "XL"
+    assert preset_name(preset_config("tiny", {"hidden": "64"})) == "custom"
