@@ -94,3 +94,17 @@ def test_a_short_ac_run_on_the_demo_beats_standing_still_on_held_out_episodes(
     ate, ate_still = _score(agent)["navigation"]["ate_m"], _score(still)["navigation"]["ate_m"]
     print(f"val_seen ATE: agent {ate:.3f} m, standing still {ate_still:.3f} m")
     assert ate < 0.8 * ate_still, (ate, ate_still)
+
+
+def test_a_checkpoint_without_a_step_cap_is_refused_naming_it_unless_a_cap_is_given(tmp_path: Path) -> None:
+    from lcvn_bench.errors import ConfigError
+    from lcvn_bench.models.ac.model import LCVNAC, load_agent
+
+    model = LCVNAC.from_pretrained(bundled_checkpoint("lcvn-wm-ac-tiny"))
+    model.step_cap.fill_(0)  # as a checkpoint written before the trainer recorded it
+    model.save_pretrained(tmp_path / "ac")
+    with pytest.raises(ConfigError) as err:
+        load_agent(str(tmp_path / "ac"))
+    assert str(tmp_path / "ac") in err.value.message and "max_steps" in str(err.value.hint)
+    _, info = load_agent(str(tmp_path / "ac"), max_steps=5)
+    assert info["max_steps"] == 5

@@ -238,3 +238,13 @@ def test_preset_name_sees_through_the_variant_options() -> None:
     assert preset_name(preset_config("tiny", {"use_time": "false", "ddim_steps": "4"})) == "tiny"
     assert preset_name(PRESETS["XL"]) == "XL"
     assert preset_name(preset_config("tiny", {"hidden": "64"})) == "custom"
+
+
+def test_a_token_wider_than_the_model_is_refused() -> None:
+    """The first tiny preset's defect as a class: 4 x 4 x 12 = 192 values per token into 96 widths."""
+    from lcvn_bench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="192 values, more than hidden=96"):
+        replace(PRESETS["tiny"], latent_channels=12, pixel_size=32, pixel_unshuffle=2)
+    for name, cfg in PRESETS.items():  # every preset passes
+        assert cfg.patch**2 * cfg.latent_channels <= cfg.hidden, name

@@ -251,6 +251,18 @@ _BOOL = {
 }
 
 
+def parse_bool(key: str, raw: Any, *, what: str) -> bool:
+    """A boolean option from its string form (true/false, yes/no, on/off, 1/0) or a bool."""
+    if isinstance(raw, bool):
+        return raw
+    try:
+        return _BOOL[str(raw).strip().lower()]
+    except KeyError:
+        raise ConfigError(
+            f"{what}: option {key}={raw!r} is not a valid bool", hint="use true or false"
+        ) from None
+
+
 def parse_config(config_cls: Callable[..., Any], options: Mapping[str, Any], *, what: str) -> Any:
     """Build a frozen config dataclass from ``options``; string values are converted to the field types."""
     hints = get_type_hints(config_cls)
@@ -266,7 +278,7 @@ def parse_config(config_cls: Callable[..., Any], options: Mapping[str, Any], *, 
             if not isinstance(raw, str):
                 values[key] = raw
             elif kind is bool:
-                values[key] = _BOOL[raw.strip().lower()]
+                values[key] = parse_bool(key, raw, what=what)
             elif kind is int:
                 values[key] = int(raw)
             elif kind is float:

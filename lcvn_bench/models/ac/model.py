@@ -164,13 +164,14 @@ def load_agent(
     wm: str = "",
     ddim_steps: int = 0,
     stop_threshold: float = -1.0,
+    max_steps: int = 0,
     device: str = "cpu",
 ) -> tuple[LCVNAC, dict[str, Any]]:
     """An LCVN-AC checkpoint (run folder, model folder, Hub id or ``demo``) with its world model and
     text encoder attached, ready to navigate; and a description for the predictions header.
 
     ``wm`` overrides the world model the checkpoint names; ``ddim_steps`` > 0 the WM's sampling
-    steps; ``stop_threshold`` >= 0 the stop rule's threshold."""
+    steps; ``stop_threshold`` >= 0 the stop rule's threshold; ``max_steps`` > 0 the step cap."""
     from lcvn_bench.models.ac.predictor import DEMO_CHECKPOINT
     from lcvn_bench.models.ac.world import load_world
     from lcvn_bench.models.checkpoint import load_model, resolve_checkpoint
@@ -186,8 +187,17 @@ def load_agent(
     t = model.config_dict["text_encoder"]
     text = make_text_encoder(str(t["name"]), int(t.get("dim") or 32), str(t.get("model") or ""))
     model.attach(world, text)
+    changes: dict[str, Any] = {}
     if stop_threshold >= 0:
-        model.agent.cfg = model.ac_config = model.ac_config.replace(stop_threshold=float(stop_threshold))
+        changes["stop_threshold"] = float(stop_threshold)
+    if max_steps > 0:
+        changes["max_steps"] = int(max_steps)
+    if changes:
+        model.agent.cfg = model.ac_config = model.ac_config.replace(**changes)
+    try:
+        cap = model.max_steps()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc.message}", hint=exc.hint) from None
     trainer = Path(where).parent / "checkpoint" / "trainer.json"  # a run folder: the step it is at
     steps_done = json.loads(trainer.read_text()).get("step") if trainer.is_file() else None
     info = {
@@ -197,7 +207,7 @@ def load_agent(
         "wm": wm_info["checkpoint"],
         "ddim_steps": steps,
         "stop_threshold": model.ac_config.stop_threshold,
-        "max_steps": model.max_steps(),
+        "max_steps": cap,
         "use_language": model.use_language,
         "actor_objective": model.ac_config.actor_objective,
         "text_encoder": t,

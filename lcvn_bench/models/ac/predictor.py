@@ -84,6 +84,7 @@ class WorldModelAgentPredictor(Predictor):
                 wm=self.config.wm_checkpoint,
                 ddim_steps=self.config.ddim_steps,
                 stop_threshold=self.config.stop_threshold,
+                max_steps=self.config.max_steps,
                 device=self.config.device,
             )
         return self.model
@@ -101,7 +102,7 @@ class WorldModelAgentPredictor(Predictor):
         model = self.load()
         frames = np.stack([_start_frame(e) for e in batch])
         instructions = [e.instruction for e in batch]
-        cap = self.config.max_steps or model.max_steps()
+        cap = model.max_steps()
         runs = []
         for sample in range(self.config.num_samples):
             # the batch's noise (plan, actions, WM) is seeded by (seed, its first episode, sample)

@@ -82,6 +82,7 @@ def build_model(
     trained: dict[str, Any] | None = None,
 ) -> tuple[Any, Any, dict[str, Any]]:
     """(LCVNAC with its world attached, the world, run info) for ``preset`` and ``options``."""
+    from lcvn_bench.baselines.base import parse_bool
     from lcvn_bench.models.ac.config import preset as ac_preset
     from lcvn_bench.models.ac.model import LCVNAC
     from lcvn_bench.models.ac.world import load_world
@@ -93,7 +94,7 @@ def build_model(
         raise UsageError(
             "train ac needs the world model it trains in", hint="pass --wm RUN (a run of lcvn-bench train wm)"
         )
-    use_language = _flag("use_language", opts.pop("use_language", "true"))
+    use_language = parse_bool("use_language", opts.pop("use_language", "true"), what="ac")
     base = ac_preset(preset)
     cfg = base.replace(**_ac_options(opts)) if opts else base
     world, wm_info = load_world(wm_ref, steps=cfg.wm_sampling_steps, device=device)
@@ -114,15 +115,6 @@ def build_model(
     }
     model = LCVNAC(config).attach(world, text)
     return model, world, config
-
-
-def _flag(key: str, value: str) -> bool:
-    v = str(value).strip().lower()
-    if v in ("1", "true", "yes", "on"):
-        return True
-    if v in ("0", "false", "no", "off"):
-        return False
-    raise UsageError(f"option {key}={value!r} is not a boolean", hint="use true or false")
 
 
 def train(

@@ -83,6 +83,15 @@ class WMConfig:
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"wm: {key}={getattr(self, key)!r}, expected one of {', '.join(allowed)}")
+        token = self.patch * self.patch * self.latent_channels
+        if token > self.hidden:
+            # measured on the demo: a v-prediction cannot carry its input's noise through a
+            # narrower embedding, and every DDIM step then makes the sample worse (docs/models.md)
+            raise ConfigError(
+                f"wm: a token holds patch^2 x latent_channels = {token} values, "
+                f"more than hidden={self.hidden}",
+                hint="use a smaller patch, fewer latent channels or a wider model",
+            )
         if not 1 <= self.context <= 4:
             raise ConfigError(f"wm: context must be in 1..4 (got {self.context})")
         if self.use_language and any(not 0 <= i < self.depth for i in self.language_layers):
