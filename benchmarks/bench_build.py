@@ -17,8 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from lcvn_bench.build.pipeline import run_build
-from lcvn_bench.build.stages import BuildConfig
+from lcvn_bench.builder.pipeline import run_build
+from lcvn_bench.builder.stages import BuildConfig
 
 UNITS = {
     "demo": "recordings written",

@@ -8,9 +8,9 @@ from collections import defaultdict
 
 import pytest
 
-from lcvn_bench.build.compare import output_digests
-from lcvn_bench.build.pipeline import run_build
-from lcvn_bench.build.stages import BuildConfig
+from lcvn_bench.builder.compare import output_digests
+from lcvn_bench.builder.pipeline import run_build
+from lcvn_bench.builder.stages import BuildConfig
 from lcvn_bench.dataset.rows import read_split
 from lcvn_bench.errors import UsageError
 from lcvn_bench.records import SPLITS

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from lcvn_bench.build.compare import output_digests
-from lcvn_bench.build.pipeline import run_build
-from lcvn_bench.build.stages import BuildConfig
+from lcvn_bench.builder.compare import output_digests
+from lcvn_bench.builder.pipeline import run_build
+from lcvn_bench.builder.stages import BuildConfig
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow]
 

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from lcvn_bench.build.compare import output_digests
-from lcvn_bench.build.pipeline import run_build
-from lcvn_bench.build.stages import BuildConfig
+from lcvn_bench.builder.compare import output_digests
+from lcvn_bench.builder.pipeline import run_build
+from lcvn_bench.builder.stages import BuildConfig
 
 pytestmark = pytest.mark.slow
 

@@ -14,9 +14,9 @@ import pytest
 from lcvn_bench.annotate import landmarks as lm_mod
 from lcvn_bench.annotate.landmarks import landmarks_store
 from lcvn_bench.annotate.synthetic import BoxLandmark, scripted_trajectory
-from lcvn_bench.build.pipeline import run_build
-from lcvn_bench.build.stages import STAGES, BuildConfig
-from lcvn_bench.build.workdir import WorkDir, find_workdir
+from lcvn_bench.builder.pipeline import run_build
+from lcvn_bench.builder.stages import STAGES, BuildConfig
+from lcvn_bench.builder.workdir import WorkDir, find_workdir
 from lcvn_bench.cli.main import main
 from lcvn_bench.errors import ConfigError, Interrupted, UsageError
 from lcvn_bench.tables import read_table, trajectories_to_table, write_table

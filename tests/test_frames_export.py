@@ -13,8 +13,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    from lcvn_bench.build.pipeline import run_build
-    from lcvn_bench.build.stages import BuildConfig
+    from lcvn_bench.builder.pipeline import run_build
+    from lcvn_bench.builder.stages import BuildConfig
     from lcvn_bench.demo.tree import write_demo_tree
 
     out = tmp_path_factory.mktemp("demo")

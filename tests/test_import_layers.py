@@ -8,7 +8,7 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "lcvn_bench"
 # packages whose modules must form no circle (a shared piece lives below both of its users)
-ACYCLIC = ("lcvn_bench.annotate", "lcvn_bench.leaderboard", "lcvn_bench.build", "lcvn_bench.cli")
+ACYCLIC = ("lcvn_bench.annotate", "lcvn_bench.leaderboard", "lcvn_bench.builder", "lcvn_bench.cli")
 
 
 def _module(path: Path) -> str:
@@ -50,7 +50,7 @@ def _cycles(graph: dict[str, set[str]], within: str) -> list[list[str]]:
 
 def test_the_graph_sees_function_level_imports() -> None:
     g = _graph()
-    assert "lcvn_bench.annotate.drafting" in g["lcvn_bench.build.stages"]  # imported inside run_annotate
+    assert "lcvn_bench.annotate.drafting" in g["lcvn_bench.builder.stages"]  # imported inside run_annotate
 
 
 def test_no_import_circles() -> None:
@@ -64,3 +64,14 @@ def test_nothing_below_the_cli_imports_it() -> None:
     for mod, deps in g.items():
         if not mod.startswith("lcvn_bench.cli"):
             assert not {d for d in deps if d.startswith("lcvn_bench.cli")}, mod
+
+
+# Folder names that global gitignores and packaging tools commonly treat as build output: a
+# package under one of them can be left out of a commit or a wheel without any warning.
+OUTPUT_LIKE_NAMES = {"build", "dist", "out", "output", "target", "bin", "obj", "tmp", "cache"}
+
+
+def test_no_package_is_named_like_build_output() -> None:
+    packages = {p.parent.relative_to(PKG) for p in PKG.rglob("__init__.py")}
+    bad = sorted(str(p) for p in packages if any(part in OUTPUT_LIKE_NAMES for part in p.parts))
+    assert not bad, f"rename these packages: {bad}"

@@ -242,8 +242,8 @@ def test_personal_access_token_works_and_stays_hidden(ls_env, tmp_path) -> None:
 def test_build_dataset_with_label_studio_review(ls_env, tmp_path, monkeypatch) -> None:
     """build-dataset --verify labelstudio: the build pushes its drafts; a reviewer accepts one task;
     re-running from the verify stage pulls it, and --require-verified exports just that sub-scene."""
-    from lcvn_bench.build.pipeline import run_build
-    from lcvn_bench.build.stages import BuildConfig
+    from lcvn_bench.builder.pipeline import run_build
+    from lcvn_bench.builder.stages import BuildConfig
     from lcvn_bench.dataset.rows import iter_export_rows
 
     title = f"lcvn-build-{uuid.uuid4().hex[:8]}"

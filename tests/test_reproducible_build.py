@@ -10,8 +10,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from lcvn_bench.build.pipeline import run_build
-from lcvn_bench.build.stages import BuildConfig
+from lcvn_bench.builder.pipeline import run_build
+from lcvn_bench.builder.stages import BuildConfig
 from lcvn_bench.dataset.card import SYNTHETIC_MARK
 from lcvn_bench.leaderboard.entries import entry_from_scores
 from lcvn_bench.scoring.manifest import manifest_from_dataset

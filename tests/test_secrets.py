@@ -21,7 +21,7 @@ import pytest
 from lcvn_bench.annotate import prompts
 from lcvn_bench.annotate.backends.base import BackendRequest, make_backend
 from lcvn_bench.annotate.synthetic import scripted_trajectory
-from lcvn_bench.build.stages import BuildConfig
+from lcvn_bench.builder.stages import BuildConfig
 from lcvn_bench.cli.main import main
 from lcvn_bench.redact import SECRET_WORDS, is_secret_name, mask_options, redact
 

@@ -107,8 +107,8 @@ def register(app: typer.Typer) -> None:
         Example: lcvn-bench build-dataset --demo --out work/demo
         Example: lcvn-bench build-dataset --raw /data/lcvn_raw --out work/lcvn --backend qwen -j 8
         """
-        from lcvn_bench.build.pipeline import run_build
-        from lcvn_bench.build.stages import BuildConfig
+        from lcvn_bench.builder.pipeline import run_build
+        from lcvn_bench.builder.stages import BuildConfig
 
         opts = parse_key_values(backend_option, "--backend-option", "base_url=http://127.0.0.1:8000/v1")
         config = BuildConfig(

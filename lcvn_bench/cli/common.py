@@ -24,7 +24,7 @@ import typer
 from lcvn_bench.errors import EXIT_PARTIAL, UsageError
 
 if TYPE_CHECKING:
-    from lcvn_bench.build.workdir import WorkDir
+    from lcvn_bench.builder.workdir import WorkDir
 
 # ----------------------------------------------------------------------------------------------------
 # Path options
@@ -170,7 +170,7 @@ WORKDIR_HELP = "a build work directory (default: the current folder or the one i
 
 def workdir_of(target: Path | None) -> WorkDir | None:
     """The work directory ``target`` (default: the current folder) is or lies in, or None."""
-    from lcvn_bench.build.workdir import find_workdir
+    from lcvn_bench.builder.workdir import find_workdir
 
     return find_workdir(target if target is not None else Path.cwd())
 
@@ -197,7 +197,7 @@ def store_and_layout(target: Path | None) -> tuple[Path, WorkDir | None]:
 def dataset_and_layout(dataset: Path | None) -> tuple[Path, WorkDir | None]:
     """The exported dataset folder a command reads and the work directory around it: ``dataset`` a
     work directory (or None inside one) -> its 06_dataset; a dataset folder -> itself."""
-    from lcvn_bench.build.workdir import is_workdir
+    from lcvn_bench.builder.workdir import is_workdir
 
     wd = workdir_of(dataset)
     if dataset is None or is_workdir(dataset):

@@ -244,7 +244,7 @@ def export_dataset(
             hint="re-run annotate; rejected and failed texts are never published",
         )
 
-    from lcvn_bench.build.workdir import kill_hook
+    from lcvn_bench.builder.workdir import kill_hook
 
     kill_hook("export", "mid")  # test hook: shards staged, nothing swapped in yet
     report.instruction_status = {s: dict(sorted(c.items())) for s, c in status_counts.items()}

@@ -129,7 +129,7 @@ def digest_outputs(paths: list[Path], mode: str = "sha256") -> str:
                 entries.append([rel, st.st_size, st.st_mtime_ns])
             elif f.suffix == ".parquet":
                 # the table's contents, not its metadata (which names the paths it was made from)
-                from lcvn_bench.build.compare import table_digest
+                from lcvn_bench.builder.compare import table_digest
 
                 entries.append([rel, table_digest(f)])
             else:

@@ -19,8 +19,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from lcvn_bench.build.stages import STAGES, BuildConfig, Context, check_config, stage_names
-from lcvn_bench.build.workdir import (
+from lcvn_bench.builder.stages import STAGES, BuildConfig, Context, check_config, stage_names
+from lcvn_bench.builder.workdir import (
     WorkDir,
     digest_outputs,
     kill_hook,

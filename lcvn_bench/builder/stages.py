@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lcvn_bench.build.workdir import WorkDir
+from lcvn_bench.builder.workdir import WorkDir
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.executor import EXECUTORS, ExecutorConfig
 from lcvn_bench.redact import mask_options
