@@ -17,12 +17,15 @@ def test_one_route_is_the_default_tree() -> None:
 
 def test_copies_get_new_seeds_and_unique_paths_in_their_layout(tmp_path: Path) -> None:
     plan = training_scale_plan(3)
-    regular = [s for s in DEFAULT_RECORDINGS if not {"not_hdf5", "no_pickle"} & set(s.quirks)]
-    assert len(plan) == len(DEFAULT_RECORDINGS) + 2 * len(regular)
+    broken = [s for s in DEFAULT_RECORDINGS if {"not_hdf5", "no_pickle"} & set(s.quirks)]
+    regular = [s for s in DEFAULT_RECORDINGS if s not in broken]
+    assert len(plan) == len(broken) + 3 * len(regular)
     assert len({i for i, _ in plan}) == len(plan)  # every recording its own seed index
     assert len({(s.source, s.rel_path) for _, s in plan}) == len(plan)
-    for _, spec in plan[len(DEFAULT_RECORDINGS) :]:
-        assert "ros2_copies" not in spec.quirks
+    assert sum("ros2_copies" in s.quirks for _, s in plan) == 1  # one set of ROS2 copies, as by default
+    for _, spec in plan:
+        if spec in broken:  # kept under its default path: the build's warnings stay the default's
+            continue
         # place an empty file / folder where the copy goes: the layout rules must name its source
         target = tmp_path / spec.source / spec.rel_path
         target.parent.mkdir(parents=True, exist_ok=True)

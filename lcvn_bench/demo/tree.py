@@ -124,21 +124,31 @@ def training_scale_plan(
     """(seed index, recording) of the demo tree with ``routes`` routes per regular recording.
 
     The training-scale demo: same world generator, same sources and layouts, ``routes`` times the
-    trajectories. ``routes=1`` is the default tree. Copy ``r`` of recording ``i`` gets seed index
-    ``r * len(base) + i``, hence its own route, world and sensor noise. The deliberately broken
-    recordings (not HDF5, no pickle) and the ROS2 copies stay single, so the build's warnings are the
-    default demo's.
+    trajectories. ``routes=1`` is the default tree. For ``routes >= 2`` copy ``r`` (1..routes) of
+    recording ``i`` gets seed index ``r * len(base) + i`` and the path ``_route_path(spec, r)``, hence
+    its own route, world, sensor noise and trajectory id. No copy uses an index of the default tree
+    (``0..len(base) - 1``): the models trained on this tree's train split have never seen a
+    trajectory of the default demo, whose splits are the default board's evaluation data.
+
+    The deliberately broken recordings (not HDF5, no pickle) stay single under their default paths,
+    so the build's warnings are the default demo's, but they too get a fresh index (``len(base) + i``,
+    free since they have no copy 1). The ROS2 copies are made of copy 1 of their recording.
     """
     if routes < 1:
         raise UsageError(f"--routes must be at least 1 (got {routes})")
-    if routes * len(base) > 1000:  # seed = seed * 1000 + index must not collide across seeds
-        raise UsageError(f"--routes {routes} is too many (at most {1000 // len(base)})")
-    out = list(enumerate(base))
-    for r in range(1, routes):
+    if routes == 1:
+        return list(enumerate(base))
+    if (routes + 1) * len(base) > 1000:  # seed = seed * 1000 + index must not collide across seeds
+        raise UsageError(f"--routes {routes} is too many (at most {1000 // len(base) - 1})")
+    out: list[tuple[int, RecordingSpec]] = []
+    for r in range(1, routes + 1):
         for i, spec in enumerate(base):
-            if {"not_hdf5", "no_pickle"} & set(spec.quirks):
+            broken = bool({"not_hdf5", "no_pickle"} & set(spec.quirks))
+            if broken:
+                if r == 1:
+                    out.append((len(base) + i, spec))
                 continue
-            quirks = tuple(q for q in spec.quirks if q != "ros2_copies")
+            quirks = spec.quirks if r == 1 else tuple(q for q in spec.quirks if q != "ros2_copies")
             out.append((r * len(base) + i, replace(spec, rel_path=_route_path(spec, r), quirks=quirks)))
     return out
 
