@@ -2,7 +2,8 @@
 
 Conventions (REP-103): x forward, y left, yaw counter-clockwise in radians. Positions in the units
 of the input (metres unless a name says otherwise). All functions are vectorised over the leading
-axis and return float64 arrays.
+axis and return float64 arrays. The trigonometry is ``portable_math``'s, so stored poses and
+actions (and the digests over them) are the same bits on every CPU.
 
 Two kinds of per-step differences exist in this field and both are here:
 - ``world_deltas``: the LCVN release's ``delta`` (world-frame dx, dy and wrapped dyaw), which is what
@@ -16,27 +17,30 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from lcvn_bench import portable_math as pm
+
 F64 = NDArray[np.float64]
 
 
 def wrap(angle_rad: ArrayLike) -> F64:
     """Wrap angles to (-pi, pi] via atan2(sin a, cos a)."""
     a = np.asarray(angle_rad, dtype=np.float64)
-    return np.arctan2(np.sin(a), np.cos(a))
+    s, c = pm.sin_cos(a)
+    return pm.arctan2(s, c)
 
 
 def rotate(xy: ArrayLike, angle_rad: ArrayLike) -> F64:
     """Rotate 2-D vectors ``xy`` (..., 2) counter-clockwise by ``angle_rad`` (broadcast over ...)."""
     v = np.asarray(xy, dtype=np.float64)
     a = np.asarray(angle_rad, dtype=np.float64)
-    c, s = np.cos(a), np.sin(a)
+    s, c = pm.sin_cos(a)
     return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
 def yaw_from_quaternion(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> F64:
     """Heading of a quaternion: atan2(2(wz + xy), 1 - 2(y^2 + z^2)), in (-pi, pi]."""
     x, y, z, w = (np.asarray(v, dtype=np.float64) for v in (x, y, z, w))
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return pm.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def to_start_frame(xy: ArrayLike, yaw_rad: ArrayLike) -> tuple[F64, F64]:

@@ -8,11 +8,15 @@ Each column keeps two hits: the nearest segment, and the nearest one *taller* th
 front of a wall shows the wall above it). The floor is a world-fixed checkerboard whose contrast fades
 with distance, the sky a static vertical gradient; walls carry 1 m panels, so motion is
 visible in every frame.
+
+Every pixel is the same on every machine: the per-camera tables and the per-frame ray directions use
+``portable_math`` (IEEE basic operations only, never numpy's or libm's CPU-dispatched sin/cos/atan),
+the ray casting is plain float arithmetic and comparisons, and the fisheye resampling is integer
+fixed-point bilinear interpolation (a SIMD or IPP build of ``cv2.remap`` may round differently).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -20,6 +24,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from lcvn_bench import portable_math as pm
 from lcvn_bench.demo.world import FLOOR_RGB, SKY_HORIZON_RGB, SKY_TOP_RGB, World
 
 
@@ -33,6 +38,11 @@ class CameraConfig:
     cam_height_m: float = 0.6
     fisheye: bool = False
     fisheye_fov_deg: float = 120.0  # full field of view across the fisheye circle
+
+
+#: Sub-pixel steps of the fisheye resampling: bilinear weights in 1/16 pixel per axis, so the
+#: 4 weights of an output value sum to 256 and the weighted sum of uint8 values fits uint16.
+_SUBPIXEL = 16
 
 
 def _pack(rgb: NDArray[np.uint8]) -> NDArray[np.uint32]:
@@ -59,7 +69,7 @@ class Renderer:
         seg = world.segments
         self._a = seg[:, :2].astype(np.float64)
         self._e = (seg[:, 2:] - seg[:, :2]).astype(np.float64)
-        self._len = np.hypot(self._e[:, 0], self._e[:, 1])
+        self._len = pm.hypot(self._e[:, 0], self._e[:, 1])
         # Shade by facing: faces along x are lit fully, faces along y a little darker (keeps hue).
         along_x = np.abs(self._e[:, 0]) > np.abs(self._e[:, 1])
         self._face_shade = np.where(along_x, 1.0, 0.84)
@@ -73,16 +83,16 @@ class Renderer:
     # ---- per-camera tables -------------------------------------------------------------------
     @cached_property
     def _focal(self) -> float:
-        return (self.camera.width / 2) / math.tan(math.radians(self.camera.hfov_deg) / 2)
+        return (self.camera.width / 2) / float(pm.tan(pm.radians(self.camera.hfov_deg) / 2))
 
     @cached_property
     def _col_angle(self) -> NDArray[np.float64]:
         c = np.arange(self.camera.width) + 0.5
-        return np.arctan((self.camera.width / 2 - c) / self._focal)
+        return pm.arctan((self.camera.width / 2 - c) / self._focal)
 
     @cached_property
     def _cos_a(self) -> NDArray[np.float64]:
-        return np.cos(self._col_angle)
+        return pm.cos(self._col_angle)
 
     @cached_property
     def _rows(self) -> NDArray[np.float64]:
@@ -114,10 +124,10 @@ class Renderer:
         h = self.camera.height
         r = np.arange(h // 2, h) + 0.5 - h / 2  # pixels below the horizon
         z = self.camera.cam_height_m * self._focal / r  # perpendicular distance of that floor row
-        dist = (z[:, None] / np.cos(self._col_angle)[None, :]).astype(np.float32)
+        dist = (z[:, None] / self._cos_a[None, :]).astype(np.float32)
         levels = 8
         # Far tiles fade towards their mean (less aliasing), keeping the floor's hue and darkness.
-        fade = np.clip(np.log1p(dist / 4.0) / np.log1p(60.0 / 4.0), 0, 1)
+        fade = np.clip(pm.log1p(dist / 4.0) / pm.log1p(60.0 / 4.0), 0, 1)
         level = np.minimum((fade * levels).astype(np.intp), levels - 1)
         base = np.asarray(FLOOR_RGB, float)
         tiles = np.stack([base, base * 1.25])
@@ -126,29 +136,63 @@ class Renderer:
         return dist, (level * 2).astype(np.int32), _pack(np.round(lut.reshape(-1, 3)).astype(np.uint8))
 
     @cached_property
-    def _fisheye_maps(self) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+    def _fisheye_tables(
+        self,
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.uint16], NDArray[np.float32]]:
+        """Bilinear resampling of the inner pinhole frame in integers, for the output bytes inside the
+        fisheye circle (the rest stays black): their flat indices; per byte the flat indices of its 4
+        source neighbours' same channel and their weights in 1/256 (1/16 pixel steps; a neighbour
+        outside the source weighs 0, as cv2.remap's constant border); the vignette."""
         cam = self.camera
         side = self._inner.camera.width
-        f_src = (side / 2) / math.tan(math.radians(cam.fisheye_fov_deg) / 2)
+        f_src = (side / 2) / float(pm.tan(pm.radians(cam.fisheye_fov_deg) / 2))
         yy, xx = np.mgrid[0 : cam.height, 0 : cam.width].astype(np.float64)
-        dx, dy = xx + 0.5 - cam.width / 2, yy + 0.5 - cam.height / 2
+        dx, dy = (xx + 0.5 - cam.width / 2).ravel(), (yy + 0.5 - cam.height / 2).ravel()
         radius = min(cam.width, cam.height) / 2
-        rho = np.hypot(dx, dy) / radius
-        theta = np.minimum(rho, 1.0) * math.radians(cam.fisheye_fov_deg) / 2
-        scale = np.where(rho > 1e-9, f_src * np.tan(theta) / np.maximum(rho * radius, 1e-9), 0.0)
-        map_x = (side / 2 + dx * scale - 0.5).astype(np.float32)
-        map_y = (side / 2 + dy * scale - 0.5).astype(np.float32)
-        vignette = np.where(rho <= 1.0, 1.0 - 0.4 * rho**2, 0.0).astype(np.float32)[..., None]
-        return map_x, map_y, vignette
+        rho = pm.hypot(dx, dy) / radius
+        theta = np.minimum(rho, 1.0) * pm.radians(cam.fisheye_fov_deg) / 2
+        scale = np.where(rho > 1e-9, f_src * pm.tan(theta) / np.maximum(rho * radius, 1e-9), 0.0)
+        inside = np.flatnonzero(rho <= 1.0)
+        # Source coordinates in 1/16 pixel, split into the integer pixel and the fraction.
+        sx = np.rint((side / 2 + dx[inside] * scale[inside] - 0.5) * _SUBPIXEL).astype(np.int64)
+        sy = np.rint((side / 2 + dy[inside] * scale[inside] - 0.5) * _SUBPIXEL).astype(np.int64)
+        ix, fx = sx // _SUBPIXEL, sx % _SUBPIXEL
+        iy, fy = sy // _SUBPIXEL, sy % _SUBPIXEL
+        channel = np.arange(3)
+        src_idx, weights = [], []
+        for oy, wy in ((0, _SUBPIXEL - fy), (1, fy)):
+            for ox, wx in ((0, _SUBPIXEL - fx), (1, fx)):
+                row, col = iy + oy, ix + ox
+                ok = (row >= 0) & (row < side) & (col >= 0) & (col < side)
+                pix = np.where(ok, row * side + col, 0)
+                src_idx.append((pix[:, None] * 3 + channel).ravel())
+                weights.append(np.repeat(np.where(ok, wy * wx, 0), 3).astype(np.uint16))
+        out_idx = (inside[:, None] * 3 + channel).ravel()
+        vignette = np.repeat(1.0 - 0.4 * (rho[inside] * rho[inside]), 3).astype(np.float32)
+        return out_idx, np.stack(src_idx).astype(np.intp), np.stack(weights), vignette
+
+    def _fisheye(self, src: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        cam = self.camera
+        out_idx, src_idx, weights, vignette = self._fisheye_tables
+        flat = src.reshape(-1)
+        # uint16 is exact: 4 weights summing to 256 times values <= 255, plus 128, stay below 2**16.
+        acc = np.take(flat, src_idx[0]) * weights[0]
+        for k in range(1, 4):
+            acc += np.take(flat, src_idx[k]) * weights[k]
+        warped = (acc + _SUBPIXEL * _SUBPIXEL // 2) >> 8
+        out = np.zeros(cam.height * cam.width * 3, np.uint8)
+        # A float32 product truncated to uint8: one IEEE multiply per value, the same everywhere.
+        out[out_idx] = (warped * vignette).astype(np.uint8)
+        return out.reshape(cam.height, cam.width, 3)
 
     # ---- rendering ---------------------------------------------------------------------------
     @cached_property
     def _half_fov_tan(self) -> float:
-        return math.tan(math.radians(self.camera.hfov_deg) / 2) * 1.02
+        return float(pm.tan(pm.radians(self.camera.hfov_deg) / 2)) * 1.02
 
     def _visible(self, x: float, y: float, yaw: float) -> NDArray[np.intp]:
         """Segments that may cross the view cone: both ends outside one cone side means invisible."""
-        c, s = math.cos(yaw), math.sin(yaw)
+        s, c = (float(v) for v in pm.sin_cos(yaw))
         px = self._ends[:, :, 0] - x
         py = self._ends[:, :, 1] - y
         fwd = px * c + py * s
@@ -161,16 +205,13 @@ class Renderer:
     def render(self, x: float, y: float, yaw: float) -> NDArray[np.uint8]:
         """One RGB uint8 frame (height, width, 3) seen from pose (x, y, yaw)."""
         if self.camera.fisheye:
-            src = self._inner.render(x, y, yaw)
-            map_x, map_y, vignette = self._fisheye_maps
-            warped = cv2.remap(src, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-            return (warped * vignette).astype(np.uint8)
+            return self._fisheye(self._inner.render(x, y, yaw))
         cam = self.camera
         h, w = cam.height, cam.width
         # Compose in packed 0x00BBGGRR uint32 pixels: one pass per layer instead of three.
         img = self._background32.copy()
         theta = yaw + self._col_angle
-        dx, dy = np.cos(theta), np.sin(theta)
+        dy, dx = pm.sin_cos(theta)
         # Floor: world-fixed checkerboard of 1 m tiles (offset keeps coordinates positive, so
         # truncation is floor).
         dist, level, lut = self._floor_tables
@@ -182,7 +223,8 @@ class Renderer:
         vis = self._visible(x, y, yaw)
         if len(vis):
             self._draw_walls(img, vis, x, y, dx, dy)
-        # cvtColor unpacks 4 -> 3 channels ~50x faster than a strided numpy copy.
+        # cvtColor unpacks 4 -> 3 channels ~50x faster than a strided numpy copy (bytes moved, no
+        # arithmetic: the same on every CPU).
         return np.asarray(cv2.cvtColor(img.view(np.uint8).reshape(h, w, 4), cv2.COLOR_RGBA2RGB), np.uint8)
 
     def _draw_walls(

@@ -17,6 +17,7 @@ from typing import overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from lcvn_bench import portable_math as pm
 from lcvn_bench.demo.render import CameraConfig, Renderer
 from lcvn_bench.demo.world import World, build_world
 from lcvn_bench.geometry import wrap
@@ -136,10 +137,12 @@ def _advance(
     th = th0 + w * tau
     small = np.abs(w) < 1e-9
     w_safe = np.where(small, 1.0, w)
-    x_arc = x0 + v / w_safe * (np.sin(th) - np.sin(th0))
-    y_arc = y0 - v / w_safe * (np.cos(th) - np.cos(th0))
-    x = np.where(small, x0 + v * tau * np.cos(th0), x_arc)
-    y = np.where(small, y0 + v * tau * np.sin(th0), y_arc)
+    sin_th, cos_th = pm.sin_cos(th)
+    sin_th0, cos_th0 = pm.sin_cos(th0)
+    x_arc = x0 + v / w_safe * (sin_th - sin_th0)
+    y_arc = y0 - v / w_safe * (cos_th - cos_th0)
+    x = np.where(small, x0 + v * tau * cos_th0, x_arc)
+    y = np.where(small, y0 + v * tau * sin_th0, y_arc)
     return np.stack([x, y, wrap(th)], axis=1)
 
 
@@ -206,8 +209,8 @@ def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
         pose0[i] = pose
         if kind in ("left", "right", "turn"):
             if kind == "turn":
-                home = math.atan2(-pose[1], -pose[0])
-                if math.hypot(pose[0], pose[1]) > reach:
+                home = float(pm.arctan2(-pose[1], -pose[0]))
+                if float(pm.hypot(pose[0], pose[1])) > reach:
                     sign = 1.0 if wrap(np.array(home - pose[2])) > 0 else -1.0
                 else:
                     sign = 1.0 if rng.random() < 0.5 else -1.0
@@ -287,7 +290,7 @@ class DemoRecording:
                 lm = self.world.landmark(lm_id)
                 entry["landmark_name"] = lm.kind
                 entry["distance_m"] = round(
-                    float(np.hypot(*(np.asarray(lm.center_xy_m) - self.route.pose_at(s0)[:2]))), 4
+                    float(pm.hypot(*(np.asarray(lm.center_xy_m) - self.route.pose_at(s0)[:2]))), 4
                 )
             stops.append(entry)
         return {

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from lcvn_bench import portable_math as pm
+
 #: Landmark kinds and their RGB colours. Hues are far apart and saturated (or, for the gray door
 #: and white cabinet, far from every background colour) so a simple colour-threshold pass finds
 #: them in frames. The background colours below are kept clearly distinct from all of these.
@@ -143,7 +145,7 @@ def _cut_wall(
 ) -> list[tuple[float, float, float, float]]:
     """Split a wall into ``piece_m`` pieces, drop those within the clearance of any keep-out point
     set (points (P, 2), clearance m), and merge the surviving runs back together."""
-    length = float(np.hypot(x1 - x0, y1 - y0))
+    length = float(pm.hypot(x1 - x0, y1 - y0))
     n = max(1, round(length / piece_m))
     ts = np.linspace(0.0, 1.0, n + 1)
     pts = np.stack([x0 + (x1 - x0) * ts, y0 + (y1 - y0) * ts], axis=1)
@@ -246,7 +248,7 @@ def build_world(
         if not sight:
             return False
         pts = np.concatenate(sight)
-        return float(np.hypot(*(pts - center).T).min()) < float(np.hypot(*size)) / 2 + 0.4
+        return float(pm.hypot(*(pts - center).T).min()) < float(pm.hypot(*size)) / 2 + 0.4
 
     kinds = list(LANDMARK_PALETTE)
     order = [kinds[i] for i in rng.permutation(len(kinds))]
@@ -256,13 +258,14 @@ def build_world(
         kind = order[k % len(order)]
         size = LANDMARK_SIZE_M[kind]
         placed = None
+        sin_yaw, cos_yaw = (float(v) for v in pm.sin_cos(syaw))
         # In view: a few metres ahead, a little to one side; try both sides and a few distances.
         for ahead in (2.6, 3.2, 3.8, 4.6, 2.2):
             for side in (1.4, -1.4, 1.9, -1.9, 2.5, -2.5):
                 c = (
                     np.array([sx, sy])
-                    + ahead * np.array([np.cos(syaw), np.sin(syaw)])
-                    + side * np.array([-np.sin(syaw), np.cos(syaw)])
+                    + ahead * np.array([cos_yaw, sin_yaw])
+                    + side * np.array([-sin_yaw, cos_yaw])
                 )
                 if _box_clear(c, size, route_xy, 0.45) and not overlaps(c, size) and not near_sight(c, size):
                     placed = add(kind, c)
@@ -284,10 +287,10 @@ def build_world(
 
     def blocked(center: NDArray[np.float64], size: tuple[float, float]) -> bool:
         """Too close to a wall, or in a stop's line of sight."""
-        radius = float(np.hypot(*size)) / 2
+        radius = float(pm.hypot(*size)) / 2
         if _point_segment_distance(center[None], kept_arr).min() < radius + 0.2:
             return True
-        return bool(len(sight_xy)) and float(np.hypot(*(sight_xy - center).T).min()) < radius + 0.4
+        return bool(len(sight_xy)) and float(pm.hypot(*(sight_xy - center).T).min()) < radius + 0.4
 
     # Scatter more: every kind at least once, trees and crates on the open ground.
     extra = [*kinds, "green tree", "green tree", "green tree", "brown crate", "yellow sign"]

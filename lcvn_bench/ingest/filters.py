@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from lcvn_bench import portable_math as pm
 from lcvn_bench.geometry import wrap
 
 OK = ""
@@ -27,7 +28,8 @@ def forward_components(xy_m: NDArray[np.float64], yaw_rad: NDArray[np.float64]) 
     xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
     yaw = np.asarray(yaw_rad, dtype=np.float64).reshape(-1)
     d = np.diff(xy, axis=0)
-    return d[:, 0] * np.cos(yaw[:-1]) + d[:, 1] * np.sin(yaw[:-1])
+    s, c = pm.sin_cos(yaw[:-1])
+    return d[:, 0] * c + d[:, 1] * s
 
 
 def motion_step_reasons(
@@ -40,7 +42,7 @@ def motion_step_reasons(
     reported as "stationary" so a stop is not confused with reversing.
     """
     fwd = forward_components(xy_m, yaw_rad)
-    dist = np.hypot(*np.diff(np.asarray(xy_m).reshape(-1, 2), axis=0).T) if len(fwd) else np.zeros(0)
+    dist = pm.hypot(*np.diff(np.asarray(xy_m).reshape(-1, 2), axis=0).T) if len(fwd) else np.zeros(0)
     out = []
     for f, d in zip(fwd, dist, strict=True):
         if f >= min_forward_m:

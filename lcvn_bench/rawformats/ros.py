@@ -16,7 +16,6 @@ writer's private typestore copy only, so a reader with a standard typestore does
 from __future__ import annotations
 
 import heapq
-import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from lcvn_bench import portable_math as pm
 from lcvn_bench.errors import UsageError
 from lcvn_bench.rawformats.log import SensorLog
 
@@ -173,7 +173,8 @@ def header(ts: Any, stamp_ns: int, frame_id: str, seq: int) -> object:
 
 def quaternion_from_yaw(yaw_rad: float) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation by yaw about +z."""
-    return 0.0, 0.0, math.sin(yaw_rad / 2), math.cos(yaw_rad / 2)
+    s, c = pm.sin_cos(yaw_rad / 2)
+    return 0.0, 0.0, float(s), float(c)
 
 
 def _quat(ts: Any, yaw: float) -> object:
@@ -248,7 +249,8 @@ def _velocities(log: SensorLog) -> tuple[NDArray[np.float64], NDArray[np.float64
     vy_w = np.gradient(log.odom_xy_m[:, 1]) / dt
     yaw = log.odom_yaw_rad
     dyaw = np.gradient(np.unwrap(yaw)) / dt
-    return vx_w * np.cos(yaw) + vy_w * np.sin(yaw), dyaw
+    s, c = pm.sin_cos(yaw)
+    return vx_w * c + vy_w * s, dyaw
 
 
 def odometry_stream(

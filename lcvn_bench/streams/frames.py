@@ -3,6 +3,11 @@
 Everything stays in OpenCV's BGR order between decode and encode: ``cv2.imdecode`` returns BGR and
 ``cv2.imencode`` expects BGR, so the stored JPEG shows the scene's true colours (RGB once decoded by
 any JPEG reader). Raw ``sensor_msgs/Image`` buffers are converted to BGR by their ``encoding``.
+
+The stored bytes are the same on every CPU: resizing is integer arithmetic (``area_resize``), the
+channel conversions only move bytes, and libjpeg-turbo's default integer DCT, colour conversion and
+chroma resampling give the same output with or without its SIMD code (``scripts/check-same-bytes.sh``
+builds the demo both ways and compares).
 """
 
 from __future__ import annotations
@@ -10,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import cv2
@@ -127,7 +133,44 @@ def geometry(bgr: Frame, spec: FrameSpec) -> Frame:
         bgr = bgr[y0 : y0 + ch, x0 : x0 + cw]
     if bgr.shape[1] == spec.width and bgr.shape[0] == spec.height:
         return np.ascontiguousarray(bgr)
-    return cv2.resize(bgr, (spec.width, spec.height), interpolation=cv2.INTER_AREA)
+    return area_resize(bgr, spec.width, spec.height)
+
+
+@lru_cache(maxsize=64)
+def _area_weights(n_src: int, n_dst: int) -> tuple[NDArray[np.intp], NDArray[np.int64]]:
+    """Per output pixel along one axis: the source pixels it overlaps and the overlaps, in units of
+    1/n_dst source pixel (integers; each output's overlaps sum to n_src)."""
+    k = -(-n_src // n_dst) + 1  # at most this many source pixels meet one output pixel
+    i = np.arange(n_dst)[:, None]
+    j = (i * n_src) // n_dst + np.arange(k)[None, :]  # first overlapped source pixel, then the next k-1
+    lo = np.maximum(i * n_src, j * n_dst)
+    hi = np.minimum((i + 1) * n_src, (j + 1) * n_dst)
+    overlap = np.maximum(hi - lo, 0).astype(np.int64)
+    return np.minimum(j, n_src - 1).astype(np.intp), overlap
+
+
+def area_resize(img: Frame, width: int, height: int) -> Frame:
+    """Resize (H, W, C) uint8 by pixel-area averaging in exact integer arithmetic.
+
+    Each output pixel is the mean of the source area it covers, weighted by overlap and rounded half
+    up: what ``cv2.resize(..., INTER_AREA)`` computes, but without its float weights and SIMD or
+    IPP code paths, whose last-bit rounding differs between CPUs and OpenCV builds (and with it the
+    stored JPEG bytes). Upscaling repeats or blends the nearest pixels the same way.
+    """
+    h, w = img.shape[:2]
+    jx, wx = _area_weights(w, width)
+    jy, wy = _area_weights(h, height)
+    # Sums reach 255 * w * h (overlaps are in 1/width and 1/height pixel units).
+    acc_t = np.int32 if 255 * w * h < 2**31 else np.int64
+    src = img.astype(acc_t)
+    rows = src[:, jx[:, 0]] * wx[:, 0, None].astype(acc_t)  # (h, width, C)
+    for k in range(1, jx.shape[1]):
+        rows += src[:, jx[:, k]] * wx[:, k, None].astype(acc_t)
+    acc = rows[jy[:, 0]] * wy[:, 0, None, None].astype(acc_t)  # (height, width, C)
+    for k in range(1, jy.shape[1]):
+        acc += rows[jy[:, k]] * wy[:, k, None, None].astype(acc_t)
+    den = w * h
+    return ((acc + den // 2) // den).astype(np.uint8)
 
 
 def encode(bgr: Frame, spec: FrameSpec) -> bytes:
