@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections import defaultdict
 
@@ -196,7 +197,9 @@ def test_verify_import_and_require_verified(built, tmp_path):
     )
     st = _statuses(rep)
     assert st["verify"] == "ran" and st["annotate"] == "cached"
-    kept = {t.id: t for s in SPLITS for t in read_split(copy / "06_dataset", s)}
+    # the test split is published under opaque ids: the private folder names their segments
+    names = json.loads((copy / "06_private" / "test_ids.json").read_text())["ids"]
+    kept = {names.get(t.id, t.id): t for s in SPLITS for t in read_split(copy / "06_dataset", s)}
     assert set(kept) == {t["data"]["segment_id"] for t in reviewed}
     assert kept[edited_sid].instructions["landmark"] == "Walk to the gray door and stop there."
     assert kept[edited_sid].instruction_status == {

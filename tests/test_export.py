@@ -102,7 +102,10 @@ def test_load_dataset_offline(tmp_path, monkeypatch):
 
 def test_test_split_withheld_with_private_ground_truth(tmp_path):
     _build(tmp_path)
-    test_ids = _split_ids(tmp_path, "test")
+    # published under opaque ids, in their order; the private folder maps them to the segments
+    names = json.loads((tmp_path / "06_private" / "test_ids.json").read_text())["ids"]
+    assert sorted(names.values()) == _split_ids(tmp_path, "test")
+    test_ids = sorted(names)
     pub = list(read_split(tmp_path / "06_dataset", "test"))
     assert [t.id for t in pub] == test_ids
     # lcvn-v2 blind test split: both parts present, disjoint by recording, each in its public form
@@ -148,8 +151,10 @@ def test_require_verified(tmp_path):
             t.instruction_status[s] in ("accepted", "edited") for s in t.instructions
         )
     assert all("no verified instruction" in d["reason"] for d in rep.dropped)
-    assert len(kept) + len(rep.dropped) == 60
-    with pytest.raises(UsageError, match="none of the 60 trajectories has a human-verified"):
+    gaps = (tmp_path / "05" / "test_gaps.txt").read_text().split()
+    assert gaps and len(kept) + len(rep.dropped) + len(gaps) == 60
+    # 60 segments less the test split's gap segments
+    with pytest.raises(UsageError, match=f"none of the {60 - len(gaps)} trajectories has a human-verified"):
         _build(tmp_path / "again", statuses=("draft",), require_verified=True)
 
 

@@ -31,7 +31,10 @@ def ds(tmp_path_factory):
 
 
 def _first(ds, split):
-    return (ds / "05_splits" / f"{split}.txt").read_text().split()[0]
+    """The first published id of ``split`` (the test split is published under opaque ids)."""
+    from lcvn_bench.dataset.rows import iter_export_rows
+
+    return next(iter_export_rows(ds / "06_dataset", split, columns=["id"]))["id"]
 
 
 def test_png_card(ds, tmp_path):

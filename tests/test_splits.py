@@ -135,12 +135,15 @@ def test_split_stage_writes_report_with_status_counts(tmp_path):
     p = write_synthetic_build(tmp_path, statuses=("draft", "accepted"))
     rep = split_stage(p["segments"], tmp_path / "05", instructions_path=p["instructions"])
     assert (tmp_path / "05" / "report.md").read_text().startswith("# Splits (seed 0)")
-    assert sum(rep["per_split"].values()) == rep["trajectories"] == 60
+    gaps = rep["test_gaps"]["segments"]  # test segments between published ones: in no split
+    assert gaps and sum(rep["per_split"].values()) == rep["trajectories"] == 60 - gaps
+    assert len((tmp_path / "05" / "test_gaps.txt").read_text().split()) == gaps
+    assert f"{gaps} gap segment(s)" in (tmp_path / "05" / "report.md").read_text()
     statuses = Counter()
     for styles in rep["instruction_status"].values():
         for c in styles.values():
             statuses.update(c)
-    assert statuses == {"draft": 90, "accepted": 90}
+    assert set(statuses) == {"draft", "accepted"} and sum(statuses.values()) == 3 * (60 - gaps)
     assert rep["per_source"]["tartan_drive"]["train"] == 0
 
 

@@ -11,7 +11,11 @@ answers) and T. So the test recordings are divided, a whole recording at a time,
   needs GT frames as context, which would publish its own targets), never for navigation: its
   actions are public.
 
-No recording is in both parts, so what one part publishes answers nothing of the other. The split
+No recording is in both parts, so what one part publishes answers nothing of the other. Nothing
+published orders or places a test trajectory in its recording: its id is an opaque ``public_ids``
+name (the segment ids ``<parent>_s<k>`` number the segments), rows are in that id's order, and
+``segment_start`` is null; the split stage leaves gap segments between published ones
+(``splits.blind_gaps``), so no public frame is a neighbour of a private one. The split
 stage decides the parts (``assign_tracks``) and writes ``05_splits/test_tracks.json``; the export
 publishes each part in its form (``public_row`` / ``public_trajectory``), writes the public
 ``test_tracks.json`` next to the data, and builds the private manifest with the tracks.
@@ -29,12 +33,15 @@ from typing import Any
 import numpy as np
 
 from lcvn_bench.errors import StoreError
-from lcvn_bench.hashing import seeded_unit
+from lcvn_bench.hashing import seeded_unit, sha256_bytes
 from lcvn_bench.tables import atomic_write_bytes
 
 TRACKS_FILE = "test_tracks.json"
 TRACKS_FORMAT = "lcvn-bench/test-tracks"
 BLIND_SPLIT = "test"
+#: The private record of which segment each public test id names (in the private folder only).
+IDS_FILE = "test_ids.json"
+IDS_FORMAT = "lcvn-bench/test-ids"
 
 
 def _blind_config() -> tuple[float, int]:
@@ -139,8 +146,42 @@ def manifest_tracks(tracks: Mapping[str, str], kept_by_split: Mapping[str, Itera
     return {i: track_of(tracks, BLIND_SPLIT, i) for i in kept_by_split.get(BLIND_SPLIT, ())}
 
 
+def public_ids(segments: Iterable[tuple[str, str, Any, Any]]) -> dict[str, str]:
+    """Segment id -> public id of the blind test split's trajectories.
+
+    ``segments``: (segment id, source, positions, headings) of every test trajectory, with its
+    private poses. A public id is ``<source>_test_<16 hex>``, the hex a SHA-256 keyed by a digest of
+    all the split's private poses: the same data gives the same ids (reproducible builds), and
+    without the private poses no one can tell which segment (and so which place in its recording) an
+    id names, as one could from ``<parent>_s<k>`` or from an unkeyed hash of it.
+    """
+    segs = sorted(segments, key=lambda x: x[0])
+    key = sha256_bytes(
+        b"".join(
+            sid.encode()
+            + b"\0"
+            + np.ascontiguousarray(xy, dtype="<f8").tobytes()
+            + np.ascontiguousarray(yaw, dtype="<f8").tobytes()
+            for sid, _, xy, yaw in segs
+        )
+    )
+    out = {sid: f"{src}_test_{sha256_bytes((key + sid).encode())[:16]}" for sid, src, _, _ in segs}
+    if len(set(out.values())) != len(out):  # 64-bit names: practically never
+        raise StoreError("two test trajectories got the same public id; re-run the split stage")
+    return out
+
+
+def write_public_ids(ids: Mapping[str, str], private_dir: str | Path) -> Path:
+    """``<private>/test_ids.json``: public id -> segment id (what the organisers trace entries by)."""
+    p = Path(private_dir) / IDS_FILE
+    body = {"format": IDS_FORMAT, "ids": {pub: sid for sid, pub in sorted(ids.items(), key=lambda x: x[1])}}
+    atomic_write_bytes(p, (json.dumps(body, indent=1, sort_keys=True) + "\n").encode())
+    return p
+
+
 def public_row(row: Any, split: str, with_answers: bool, tracks: Mapping[str, str]) -> dict[str, Any]:
-    """The published dataset row of ``row``: its imagination-part form when it is in that part."""
+    """The published dataset row of ``row``: its imagination-part form when it is in that part.
+    A withheld split's row never says where it starts in its parent (``segment_start`` null)."""
     from lcvn_bench.dataset.rows import to_dataset_row
 
     if with_answers or track_of(tracks, split, row.traj.id) != "imagination":
@@ -148,6 +189,7 @@ def public_row(row: Any, split: str, with_answers: bool, tracks: Mapping[str, st
     _, k_max = _blind_config()
     out = to_dataset_row(row, with_answers=True)
     out["frames"] = out["frames"][:k_max]  # the context; frames k_max.. are the private targets
+    out["segment_start"] = None
     return out
 
 
@@ -214,14 +256,17 @@ def imagination_inputs(dataset_dir: str | Path) -> list[ImaginationInput]:
 
 
 __all__ = [
+    "IDS_FILE",
     "TRACKS_FILE",
     "ImaginationInput",
     "assign_tracks",
     "imagination_inputs",
     "manifest_tracks",
+    "public_ids",
     "public_row",
     "public_trajectory",
     "read_tracks",
+    "write_public_ids",
     "write_public_tracks",
     "write_tracks",
 ]

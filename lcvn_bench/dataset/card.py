@@ -54,12 +54,14 @@ SOURCE_INFO: dict[str, dict[str, str]] = {
 }
 
 FEATURE_DOCS: dict[str, str] = {
-    "id": "benchmark trajectory id, `<parent_traj_id>_s<k>` (keeps the reference source prefix)",
+    "id": "benchmark trajectory id, `<parent_traj_id>_s<k>` (keeps the reference source prefix); in a "
+    "test split published without answers an opaque `<source>_test_<16 hex>`",
     "source": "source dataset (go_stanford, recon, scand, huron, tartan_drive)",
     "recording_id": "raw recording the trajectory was cut from, relative to the raw root; the split unit",
     "split": "train, val_seen, val_unseen or test",
     "parent_traj_id": "processed trajectory (reference naming) this sub-scene was cut from",
-    "segment_start": "index of the first frame in the parent trajectory",
+    "segment_start": "index of the first frame in the parent trajectory; null in a test split published "
+    "without answers",
     "frames": "T RGB JPEG frames at 4 Hz (`Image` structs: bytes + `<id>/<i>.jpg`); start frame only in a "
     "test split published without answers",
     "position_m": "(T, 2) positions x, y in the recording's odometry (world) frame, metres; x forward, "

@@ -21,8 +21,9 @@ from lcvn_bench import __version__
 from lcvn_bench.dataset import blind
 from lcvn_bench.dataset.card import display_name, render_card, synthetic_folder_note
 from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
+from lcvn_bench.dataset.leakcheck import PrivateFacts, check_release, refuse_leaks
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
-from lcvn_bench.dataset.splits import read_manifests
+from lcvn_bench.dataset.splits import GAPS_FILE, read_gaps, read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES
@@ -159,10 +160,11 @@ def export_dataset(
     the card's provenance."""
     assignment = read_manifests(splits_dir)
     tracks = blind.read_tracks(splits_dir)  # the two parts of the blind test split
+    gaps = read_gaps(splits_dir)  # test segments left out between published ones
     segments = load_segments(segments_path)
     instructions = load_instructions(instructions_path)
     parents = ParentStore(store_dir)
-    missing = sorted(set(segments) - set(assignment))
+    missing = sorted(set(segments) - set(assignment) - gaps)
     if missing:
         raise UsageError(
             f"{splits_dir}: {len(missing)} segment(s) have no split (e.g. '{missing[0]}')",
@@ -180,11 +182,17 @@ def export_dataset(
         str(dataset_dir), str(lcvn_dir) if lcvn_dir else None, str(private_dir) if private_dir else None
     )
     status_counts: dict[str, Counter[str]] = {s: Counter() for s in STYLES}
-    kept_by_split: dict[str, list[str]] = {}
+    kept_by_split: dict[str, list[str]] = {}  # segment ids
     sources: set[str] = set()
+    # A withheld test split is published under opaque ids, in their order, and leak-checked.
+    withheld = not config.publish_test_answers
+    pub_ids = _public_test_ids(assignment, segments, parents) if withheld else {}
+    _, k_max = blind._blind_config()
+    facts = PrivateFacts(k_max)
+    pub_tracks = {pub_ids.get(i, i): t for i, t in tracks.items()}
 
     for split in SPLITS:
-        ids = sorted(i for i, s in assignment.items() if s == split)
+        ids = sorted((i for i, s in assignment.items() if s == split), key=lambda i: (pub_ids.get(i, i), i))
         with_answers = split != "test" or config.publish_test_answers
         writer = _ShardWriter(ds_stage / "data", split, config.shard_max_bytes, meta)
         private = (
@@ -197,6 +205,8 @@ def export_dataset(
         rows = iter_rows(ids, split, segments, parents, instructions)
         for row in track(rows, total=len(ids), label=f"export {split}"):
             row = _filter_instructions(row, allowed)
+            segment_id = row.traj.id
+            row.traj.id = pub_ids.get(segment_id, segment_id)
             parent = parents.get(row.traj.parent_traj_id)  # frames at their declared size, or refuse
             check_frames(row.traj.frames_jpeg, parent.width, parent.height, where=f"export: {row.traj.id}")
             if not row.traj.instructions:
@@ -207,11 +217,13 @@ def export_dataset(
             for s, st in row.traj.instruction_status.items():
                 if s in row.traj.instructions:
                     status_counts[s][st] += 1
-            public = blind.public_row(row, split, with_answers, tracks)
+            public = blind.public_row(row, split, with_answers, pub_tracks)
             writer.add(public)
+            if not with_answers:
+                facts.add(row.traj, segment_id, blind.track_of(pub_tracks, split, row.traj.id))
             if private is not None:
                 private.add(to_dataset_row(row, with_answers=True))
-            kept.append(row.traj.id)
+            kept.append(segment_id)
             sources.add(row.traj.source)
             n_frames += len(public["frames"])  # published frames: a withheld split's T stays private
         shards = writer.finish()
@@ -248,6 +260,11 @@ def export_dataset(
 
     kill_hook("export", "mid")  # test hook: shards staged, nothing swapped in yet
     report.instruction_status = {s: dict(sorted(c.items())) for s, c in status_counts.items()}
+    if gaps:
+        report.notes.append(
+            f"test: {len(gaps)} gap segment(s) between published test segments left unpublished "
+            f"(05_splits/{GAPS_FILE})"
+        )
     card_info = {
         **report.to_dict(),
         # the folders by name only: this file ships with the dataset, and the same data built in two
@@ -268,22 +285,48 @@ def export_dataset(
         (json.dumps(card_info, indent=2, sort_keys=True, default=str) + "\n").encode(),
     )
 
+    kept_public = {s: [pub_ids.get(i, i) for i in ids] for s, ids in kept_by_split.items()}
     if not report.splits["test"]["with_answers"] and tracks:
-        blind.write_public_tracks(ds_stage, tracks, kept_by_split["test"])
+        blind.write_public_tracks(ds_stage, pub_tracks, kept_public["test"])
     if priv_stage is not None:
         report.notes += _write_private_manifests(
-            priv_stage, report, config, blind.manifest_tracks(tracks, kept_by_split)
+            priv_stage, report, config, blind.manifest_tracks(pub_tracks, kept_public)
         )
+        if pub_ids:
+            blind.write_public_ids({i: pub_ids[i] for i in kept_by_split["test"]}, priv_stage)
+    lcvn_stage = None
     if lcvn_dir is not None and config.lcvn_folders:
         answers = {s: v["with_answers"] for s, v in report.splits.items()}
-        report.notes += _write_lcvn(
-            Path(lcvn_dir), kept_by_split, answers, config, segments, parents, instructions, allowed
+        notes, lcvn_stage = _write_lcvn(
+            Path(lcvn_dir), kept_by_split, answers, config, segments, parents, instructions, allowed, pub_ids
         )
+        report.notes += notes
 
+    leaks = check_release(ds_stage, lcvn_stage, facts)
+    if leaks:
+        for stage in (ds_stage, priv_stage, lcvn_stage):
+            if stage is not None:
+                shutil.rmtree(stage, ignore_errors=True)
+        refuse_leaks(leaks)
     _swap_in(ds_stage, dataset_dir)
+    if lcvn_stage is not None and lcvn_dir is not None:
+        _swap_in(lcvn_stage, Path(lcvn_dir))
     if priv_stage is not None and private_dir is not None:
         _swap_in(priv_stage, Path(private_dir))
     return report
+
+
+def _public_test_ids(
+    assignment: Mapping[str, str], segments: Mapping[str, Any], parents: ParentStore
+) -> dict[str, str]:
+    """Segment id -> public id of the test split (``blind.public_ids``, keyed by its private poses)."""
+    out = []
+    for sid in sorted(i for i, s in assignment.items() if s == "test"):
+        seg = segments[sid]
+        parent = parents.get(seg["traj_id"])
+        a, b = int(seg["start"]), int(seg["stop"])
+        out.append((sid, parent.source, parent.xy_m[a:b], parent.yaw_rad[a:b]))
+    return blind.public_ids(out)
 
 
 def _rows_of(parquet_files: list[Path]) -> Iterator[ExportRow]:
@@ -348,17 +391,19 @@ def _write_lcvn(
     parents: ParentStore,
     instructions: Mapping[str, Any],
     allowed: frozenset[str],
-) -> list[str]:
+    pub_ids: Mapping[str, str],
+) -> tuple[list[str], Path | None]:
+    """The LCVN folders, staged (the caller swaps them in); ``pub_ids`` renames the test split's."""
     writer = _lcvn_writer()
     if writer is None:
-        return ["06_lcvn: LCVN folder writer not available; folders not written"]
+        return ["06_lcvn: LCVN folder writer not available; folders not written"], None
     stage = _fresh(root)
     notes = []
     for split, ids in kept_by_split.items():
         if not ids:
             continue
         rows = iter_rows(ids, split, segments, parents, instructions)
-        trajs = (_filter_instructions(r, allowed).traj for r in rows)
+        trajs = (_renamed(_filter_instructions(r, allowed).traj, pub_ids) for r in rows)
         if not with_answers[split]:
             trajs = (blind.public_trajectory(t) for t in trajs)
         rep = writer.write_split(stage, split, trajs, primary_style=config.primary_style)
@@ -369,5 +414,9 @@ def _write_lcvn(
     if config.synthetic:
         # the folder tree says what it is too (the manifest of an LCVN tree reads this front matter)
         atomic_write_bytes(stage / "README.md", synthetic_folder_note(config.dataset_name).encode())
-    _swap_in(stage, root)
-    return notes
+    return notes, stage
+
+
+def _renamed(t: Any, pub_ids: Mapping[str, str]) -> Any:
+    t.id = pub_ids.get(t.id, t.id)
+    return t

@@ -23,7 +23,8 @@ def _per_style(values: dict[str, Any]) -> dict[str, Any]:
 
 
 def to_dataset_row(row: ExportRow, *, with_answers: bool = True) -> dict[str, Any]:
-    """One DATASET row. Without answers: only the start frame, and null poses/deltas."""
+    """One DATASET row. Without answers: only the start frame, and null poses, deltas and
+    ``segment_start`` (where a segment starts in its parent would place it among its neighbours)."""
     t = row.traj
     frames = t.frames_jpeg if with_answers else t.frames_jpeg[:1]
     xy, yaw = (t.xy_m, t.yaw_rad) if with_answers else (None, None)
@@ -33,7 +34,7 @@ def to_dataset_row(row: ExportRow, *, with_answers: bool = True) -> dict[str, An
         "recording_id": t.recording_id,
         "split": t.split,
         "parent_traj_id": t.parent_traj_id,
-        "segment_start": t.segment_start,
+        "segment_start": t.segment_start if with_answers else None,
         "frames": [{"bytes": b, "path": f"{t.id}/{i}.jpg"} for i, b in enumerate(frames)],
         "position_m": xy.tolist() if xy is not None else None,
         "yaw_rad": yaw.tolist() if yaw is not None else None,
@@ -51,7 +52,8 @@ def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
 
 
 def from_dataset_row(r: dict[str, Any]) -> ExportRow:
-    """Inverse of ``to_dataset_row`` (poses stay None where the split was published without answers)."""
+    """Inverse of ``to_dataset_row`` (poses stay None where the split was published without answers;
+    a null ``segment_start`` reads as 0)."""
     pos = r["position_m"]
     yaw = r["yaw_rad"]
     traj = BenchmarkTrajectory(
@@ -66,7 +68,7 @@ def from_dataset_row(r: dict[str, Any]) -> ExportRow:
         instructions={s: v for s, v in (r["instructions"] or {}).items() if v is not None},
         instruction_status={s: v for s, v in (r["instruction_status"] or {}).items() if v is not None},
         parent_traj_id=r["parent_traj_id"],
-        segment_start=r["segment_start"],
+        segment_start=r["segment_start"] or 0,
     )
     return ExportRow(
         traj,

@@ -10,6 +10,13 @@ within one recording's worth of the targets (reported as achieved vs target).
 Seen sources (``records.SEEN_SOURCES``) fill train / val_seen / test 80/10/10; TartanDrive
 (``UNSEEN_SOURCES``) fills val_unseen / test 50/50, which reproduces the paper's 28,813 / 3,602 /
 1,500 / 5,101 from its 36,016 seen and 3,000 unseen trajectories.
+
+The blind test split publishes segments **with gaps** (``blind_gaps``): the segments of a trajectory
+are contiguous, so the private goal frame of one segment would be the public start frame of the
+next. Of the test segments of one trajectory, in frame order, a segment is published only when at
+least ``MIN_GAP_FRAMES`` unpublished frames separate it from the previous published one; the others
+are gap segments, listed in ``05_splits/test_gaps.txt``, in no split and never exported. The report
+counts the published test split and the gaps apart.
 """
 
 from __future__ import annotations
@@ -253,6 +260,65 @@ def check_splits(items: Iterable[SplitItem], assignment: Mapping[str, str], conf
 
 
 # ----------------------------------------------------------------------------------------------------
+# Gaps in the blind test split
+
+#: Unpublished frames between two published test segments of one trajectory (2 s at 4 Hz): more than
+#: the frames a pause or a slow camera repeats, so no public start frame equals or nearly equals the
+#: private goal frame of the segment before it (the export's leak check verifies the frames).
+MIN_GAP_FRAMES = 8
+GAPS_FILE = "test_gaps.txt"
+BLIND_SPLIT = "test"
+
+
+@dataclass(frozen=True)
+class SegmentSpan:
+    """Where a segment lies in its parent trajectory (frames [start, stop))."""
+
+    id: str
+    traj_id: str
+    start: int
+    stop: int
+
+
+def blind_gaps(
+    spans: Iterable[SegmentSpan], assignment: Mapping[str, str], min_gap: int = MIN_GAP_FRAMES
+) -> set[str]:
+    """The test segments left unpublished so that published ones are ``min_gap`` frames apart.
+
+    Per parent trajectory, in frame order, greedily: the first segment is published, and each next
+    one when it starts at least ``min_gap`` frames after the last published one stops. Segments of
+    one parent usually have similar lengths, so about every other one is published.
+    """
+    by_parent: dict[str, list[SegmentSpan]] = defaultdict(list)
+    for sp in spans:
+        if assignment.get(sp.id) == BLIND_SPLIT:
+            by_parent[sp.traj_id].append(sp)
+    gaps: set[str] = set()
+    for segs in by_parent.values():
+        last_stop: int | None = None
+        for sp in sorted(segs, key=lambda x: (x.start, x.stop, x.id)):
+            if last_stop is None or sp.start >= last_stop + min_gap:
+                last_stop = sp.stop
+            else:
+                gaps.add(sp.id)
+    return gaps
+
+
+def write_gaps(gaps: Iterable[str], out_dir: str | Path) -> Path:
+    p = Path(out_dir) / GAPS_FILE
+    atomic_write_bytes(p, "".join(f"{i}\n" for i in sorted(gaps)).encode())
+    return p
+
+
+def read_gaps(splits_dir: str | Path) -> set[str]:
+    """The gap segments of a split folder (empty for splits made before gaps existed)."""
+    p = Path(splits_dir) / GAPS_FILE
+    if not p.is_file():
+        return set()
+    return {ln.strip() for ln in p.read_text(encoding="utf-8").splitlines() if ln.strip()}
+
+
+# ----------------------------------------------------------------------------------------------------
 # Manifests on disk
 
 
@@ -307,10 +373,13 @@ def split_report(
     config: SplitConfig,
     instruction_rows: Iterable[Mapping[str, Any]] = (),
     tracks: Mapping[str, str] | None = None,
+    gaps: Iterable[SplitItem] = (),
 ) -> dict[str, Any]:
     """Counts per split, per (source, split) and per (split, style, status); achieved vs target;
-    the blind test split's parts per source (``tracks``); warnings for missing sources."""
+    the blind test split's parts per source (``tracks``) and its gap segments per source (``gaps``,
+    not in ``items``); warnings for missing sources."""
     items = list(items)
+    gap_items = list(gaps)
     per_split: Counter[str] = Counter()
     per_source: dict[str, Counter[str]] = defaultdict(Counter)
     recs: dict[str, set[str]] = defaultdict(set)
@@ -363,6 +432,11 @@ def split_report(
             if s in status
         },
         "test_tracks": {t: dict(sorted(c.items())) for t, c in sorted(test_tracks.items())},
+        "test_gaps": {
+            "segments": len(gap_items),
+            "min_gap_frames": MIN_GAP_FRAMES,
+            "per_source": dict(sorted(Counter(i.source for i in gap_items).items())),
+        },
     }
     report["warnings"] = source_warnings(report, config)
     return report
@@ -409,6 +483,14 @@ def render_report(report: Mapping[str, Any]) -> str:
         ]
         for part, c in report["test_tracks"].items():
             lines.append(f"| {part} | " + " | ".join(str(c.get(s, 0)) for s in report["per_source"]) + " |")
+    gaps = report.get("test_gaps") or {}
+    if gaps.get("segments"):
+        lines += [
+            "",
+            f"Blind test split: {gaps['segments']} gap segment(s) left unpublished (in no split), so that "
+            f"published test segments of one trajectory are at least {gaps['min_gap_frames']} frames apart: "
+            + ", ".join(f"{s} {n}" for s, n in gaps["per_source"].items()),
+        ]
     if report.get("warnings"):
         lines += ["", "**Warnings**", ""] + [f"- {w}" for w in report["warnings"]]
     if report["instruction_status"]:
@@ -441,10 +523,21 @@ def write_report(report: Mapping[str, Any], out_dir: str | Path) -> None:
 
 def items_from_segments(segments_path: str | Path) -> list[SplitItem]:
     """Split items from a SEGMENTS table (one benchmark trajectory per segment)."""
+    return [it for it, _ in _segments(segments_path)]
+
+
+def _segments(segments_path: str | Path) -> list[tuple[SplitItem, SegmentSpan]]:
     from lcvn_bench.tables import read_table
 
-    t = read_table(segments_path, "segments", columns=["segment_id", "source", "recording_id"])
-    return [SplitItem(r["segment_id"], r["source"], r["recording_id"]) for r in t.to_pylist()]
+    cols = ["segment_id", "traj_id", "source", "recording_id", "start", "stop"]
+    t = read_table(segments_path, "segments", columns=cols)
+    return [
+        (
+            SplitItem(r["segment_id"], r["source"], r["recording_id"]),
+            SegmentSpan(r["segment_id"], r["traj_id"], int(r["start"]), int(r["stop"])),
+        )
+        for r in t.to_pylist()
+    ]
 
 
 def split_stage(
@@ -455,13 +548,21 @@ def split_stage(
     instructions_path: str | Path | None = None,
     fixed_dir: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Assign the segments of a build to splits and write manifests + report into ``out_dir``."""
+    """Assign the segments of a build to splits and write manifests + report into ``out_dir``.
+
+    The blind test split loses its gap segments (``blind_gaps``): they are written to
+    ``test_gaps.txt`` and are in no split manifest."""
     from lcvn_bench.tables import read_table
 
-    items = items_from_segments(segments_path)
+    segs = _segments(segments_path)
+    items = [it for it, _ in segs]
     fixed = read_manifests(fixed_dir) if fixed_dir else None
     result = assign_splits(items, config, fixed)
     check_splits(items, result.assignment, config)
+    gaps = blind_gaps((sp for _, sp in segs), result.assignment)
+    for g in gaps:
+        del result.assignment[g]
+    published = [it for it in items if it.id not in gaps]
     rows: list[dict[str, Any]] = []
     if instructions_path is not None:
         rows = read_table(
@@ -469,9 +570,10 @@ def split_stage(
         ).to_pylist()
     from lcvn_bench.dataset.blind import assign_tracks, write_tracks
 
-    tracks = assign_tracks(items, result.assignment, config.seed)
-    report = split_report(items, result, config, rows, tracks)
+    tracks = assign_tracks(published, result.assignment, config.seed)
+    report = split_report(published, result, config, rows, tracks, gaps=[it for it in items if it.id in gaps])
     write_manifests(result, out_dir)
+    write_gaps(gaps, out_dir)
     write_tracks(tracks, out_dir)
     write_report(report, out_dir)
     return report

@@ -13,15 +13,24 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from lcvn_bench.hashing import sha256_bytes
 from lcvn_bench.records import MEAN_STEP_M, SOURCES, STYLES, Trajectory
 from lcvn_bench.tables import INSTRUCTIONS, SEGMENTS, trajectories_to_table, write_table
 
 
-def _jpeg(rgb: tuple[int, int, int], w: int = 32, h: int = 24) -> bytes:
+def _jpeg(rgb: tuple[int, int, int], w: int = 32, h: int = 24, code: int | None = None) -> bytes:
+    """A flat-colour frame; ``code`` (0..65535) is drawn as two rows of 8 black/white 4x4 blocks,
+    so frames of two trajectories never share their bytes (close colours can encode alike)."""
     from PIL import Image
 
+    img = Image.new("RGB", (w, h), rgb)
+    if code is not None:
+        for bit in range(16):
+            on = (code >> bit) & 1
+            x, y = 4 * (bit % 8), 4 * (bit // 8)
+            img.paste((255, 255, 255) if on else (0, 0, 0), (x, y, x + 4, y + 4))
     buf = io.BytesIO()
-    Image.new("RGB", (w, h), rgb).save(buf, format="JPEG", quality=90)
+    img.save(buf, format="JPEG", quality=90)
     return buf.getvalue()
 
 
@@ -33,7 +42,9 @@ def make_trajectory(traj_id: str, source: str, recording_id: str, n: int, seed: 
     speed = np.full(n, step)
     speed[n // 3 : n // 3 + 2] = 0.0  # a stop
     xy = np.cumsum(np.stack([np.cos(yaw) * speed, np.sin(yaw) * speed], axis=1), axis=0) + rng.normal(0, 5, 2)
-    frames = [_jpeg((int(20 + 7 * i) % 256, (seed * 37) % 256, 120)) for i in range(n)]
+    # the seed drawn in every frame: no two trajectories share a frame (the export's leak check
+    # would take a shared one for a published private frame)
+    frames = [_jpeg((int(20 + 7 * i) % 256, (seed * 37) % 256, 120), code=seed) for i in range(n)]
     return Trajectory(
         traj_id=traj_id,
         source=source,
@@ -102,7 +113,8 @@ def write_synthetic_build(
                         dict(
                             segment_id=sid,
                             style=style,
-                            text=f"{style} instruction for {sid}",
+                            # no segment id in the text: ids number the segments of a trajectory
+                            text=f"{style} instruction for path {sha256_bytes(sid.encode())[:8]}",
                             status=st,
                             producer="human" if st == "edited" else "template",
                             model_id="",

@@ -96,7 +96,8 @@ def traj_pickle(t: BenchmarkTrajectory, primary_style: str = "concise") -> tuple
     data["recording_id"] = t.recording_id
     data["step_scale_m"] = float(t.step_scale_m)
     data["parent_traj_id"] = t.parent_traj_id or t.id
-    data["segment_start"] = int(t.segment_start)
+    if t.has_answers:  # withheld: where it starts in its parent would place it among its neighbours
+        data["segment_start"] = int(t.segment_start)
     data["lcvn_bench_format"] = FORMAT_VERSION
     return data, style
 

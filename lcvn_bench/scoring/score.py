@@ -23,6 +23,8 @@ from lcvn_bench.scoring.validate import Predictions, read_predictions
 if TYPE_CHECKING:  # perceptual imports torch lazily
     from lcvn_bench.scoring.perceptual import FrameMetric, PerceptualWeights
 
+#: The split scored for the board from private ground truth (``dataset.blind.BLIND_SPLIT``).
+BLIND_SPLIT = "test"
 NAV_KEYS = ("ate_m", "rpe_m", "rpe_rot_deg", "fde_m", "sr", "ate_steps", "fde_steps")
 
 
@@ -30,8 +32,10 @@ def _mean(x: np.ndarray) -> float:
     return float(np.mean(x)) if len(x) else float("nan")
 
 
-def _nav_summary(nav: NavigationBatch, sel: np.ndarray, stop: np.ndarray) -> dict[str, Any]:
-    return {
+def _nav_summary(nav: NavigationBatch, sel: np.ndarray, stop: np.ndarray, blind: bool) -> dict[str, Any]:
+    """The navigation block of a selection of episodes. For the blind split (``blind``) it holds no
+    aggregate of the private ground truth beyond the scores themselves: no ``mean_gt_steps``."""
+    out = {
         "n_episodes": int(sel.sum()),
         "ate_m": _mean(nav.ate_m[sel]),
         "rpe_m": _mean(nav.rpe_m[sel]),
@@ -42,8 +46,10 @@ def _nav_summary(nav: NavigationBatch, sel: np.ndarray, stop: np.ndarray) -> dic
         "fde_steps": _mean(nav.fde_steps[sel]),
         "stop_rate": _mean(stop[sel].astype(np.float64)),
         "mean_pred_steps": _mean(nav.pred_steps[sel].astype(np.float64)),
-        "mean_gt_steps": _mean(nav.gt_steps[sel].astype(np.float64)),
     }
+    if not blind:
+        out["mean_gt_steps"] = _mean(nav.gt_steps[sel].astype(np.float64))
+    return out
 
 
 @dataclass
@@ -129,14 +135,15 @@ def score_with_details(
 
     # the imagination part of a blind split publishes its actions: it is never scored for navigation
     all_sel = track != "imagination"
-    navigation = _nav_summary(nav, all_sel, stop)
+    blind = manifest["split"] == BLIND_SPLIT  # its scores go back to submitters
+    navigation = _nav_summary(nav, all_sel, stop, blind)
     navigation["by_style"] = {
-        s: _nav_summary(nav, all_sel & (style == s), stop)
+        s: _nav_summary(nav, all_sel & (style == s), stop, blind)
         for s in proto.styles
         if (all_sel & (style == s)).any()
     }
     navigation["by_source"] = {
-        s: _nav_summary(nav, all_sel & (src == s), stop) for s in sorted(set(src[all_sel].tolist()))
+        s: _nav_summary(nav, all_sel & (src == s), stop, blind) for s in sorted(set(src[all_sel].tolist()))
     }
 
     rows = []
