@@ -2,9 +2,13 @@
 # Create (or reuse) the project's virtual environment, and this clone's ./.venv on top of it.
 #
 # The environment is slow to build (torch, transformers, Ray: several GB), so it lives in a cache
-# directory keyed by a hash of its inputs (pyproject.toml, this script, the Python version) and is
-# reused by every clone on the machine until an input changes. Each clone's ./.venv is a thin
-# environment on top of it with the editable install of that clone (seconds to make).
+# directory keyed by a hash of its inputs (pyproject.toml, the lock, this script, the Python
+# version) and is reused by every clone on the machine until an input changes. Each clone's ./.venv
+# is a thin environment on top of it with the editable install of that clone (seconds to make).
+#
+# Every package version comes from requirements.lock (requirements-label-studio.lock for the Label
+# Studio server), used as pip constraints, so two machines install the same set; the locks change
+# only on purpose: scripts/update-lock.sh re-resolves them (docs/install.md).
 #
 #   scripts/bootstrap.sh                 # project venv -> .venv
 #   scripts/bootstrap.sh --label-studio  # also the Label Studio server venv (its own, ~1 GB)
@@ -13,11 +17,20 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 CACHE=${LCVN_BENCH_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/lcvn-bench}
 mkdir -p "$CACHE"
+# LCVN_BENCH_LOCK=none resolves afresh (scripts/update-lock.sh does, to write new locks).
+LOCK=${LCVN_BENCH_LOCK:-requirements.lock}
+LS_LOCK=${LCVN_BENCH_LOCK:-requirements-label-studio.lock}
+constraints() { [ "$1" = none ] || printf -- '-c\n%s\n' "$PWD/$1"; }
+for f in "$LOCK" "$LS_LOCK"; do
+  [ "$f" = none ] || [ -f "$f" ] || { echo "bootstrap: $f is missing (restore it from git, or run scripts/update-lock.sh)" >&2; exit 2; }
+done
+mapfile -t pin < <(constraints "$LOCK")
+mapfile -t ls_pin < <(constraints "$LS_LOCK")
 
 # The key covers what decides the installed set: the dependency tables of pyproject.toml (not the
-# tool settings beside them), the install steps below and the interpreter.
+# tool settings beside them), the lock, the install steps below and the interpreter.
 deps=$("$PY" -c 'import json, sys, tomllib; p = tomllib.load(open("pyproject.toml", "rb"))["project"]; print(json.dumps([p["dependencies"], p["optional-dependencies"], sys.version], sort_keys=True))')
-key=$( { echo "$deps"; sed -n '/^if \[ ! -f "$venv\/.complete" \]/,/^fi/p' scripts/bootstrap.sh; } | sha256sum | cut -c1-16)
+key=$( { echo "$deps"; cat "$LOCK" 2>/dev/null || echo "$LOCK"; sed -n '/^if \[ ! -f "$venv\/.complete" \]/,/^fi/p' scripts/bootstrap.sh; } | sha256sum | cut -c1-16)
 venv="$CACHE/venv-$key"
 if [ ! -f "$venv/.complete" ]; then
   echo "bootstrap: building the environment in $venv (first time only: several minutes)" >&2
@@ -25,9 +38,9 @@ if [ ! -f "$venv/.complete" ]; then
   "$PY" -m venv "$venv.partial"
   # torch/torchvision: the pair that installs and imports together on these machines
   # (see docs/install.md); pip takes them from the local wheel cache where it has one.
-  "$venv.partial/bin/pip" install -q --upgrade "setuptools>=69" wheel
-  "$venv.partial/bin/pip" install -q "torch==2.14.1" "torchvision==0.29.1"
-  "$venv.partial/bin/pip" install -q ".[all,test]"
+  "$venv.partial/bin/pip" install -q "${pin[@]}" --upgrade "setuptools>=69" wheel
+  "$venv.partial/bin/pip" install -q "${pin[@]}" "torch==2.14.1" "torchvision==0.29.1"
+  "$venv.partial/bin/pip" install -q "${pin[@]}" ".[all,test]"
   "$venv.partial/bin/pip" uninstall -q -y lcvn-bench
   rm -rf "$venv"
   mv "$venv.partial" "$venv"
@@ -61,13 +74,19 @@ fi
 "$venv/bin/pip" --python .venv/bin/python install -q --no-deps --no-build-isolation -e . >/dev/null
 
 if [ "${1:-}" = "--label-studio" ]; then
+  # One path (scripts/labelstudio-server.sh finds it there); .complete holds the key of the lock it
+  # was installed from, so a new lock rebuilds it (beside, then moved into place).
   lsv="$CACHE/label-studio-1.23.2"
-  if [ ! -f "$lsv/.complete" ]; then
+  ls_key=$( { cat "$LS_LOCK" 2>/dev/null || echo "$LS_LOCK"; "$PY" -c 'import sys; print(sys.version)'; } | sha256sum | cut -c1-16)
+  if [ "$(cat "$lsv/.complete" 2>/dev/null)" != "$ls_key" ]; then
     echo "bootstrap: installing the Label Studio server into $lsv (first time only: ~9 minutes)" >&2
+    rm -rf "$lsv.partial"
+    "$PY" -m venv "$lsv.partial"
+    "$lsv.partial/bin/pip" install -q "${ls_pin[@]}" "label-studio==1.23.2"
     rm -rf "$lsv"
-    "$PY" -m venv "$lsv"
-    "$lsv/bin/pip" install -q "label-studio==1.23.2"
-    touch "$lsv/.complete"
+    mv "$lsv.partial" "$lsv"
+    grep -rlI "$lsv.partial" "$lsv/bin" | xargs -r sed -i "s#$lsv.partial#$lsv#g"
+    echo "$ls_key" >"$lsv/.complete"
   fi
   echo "$lsv"
 fi
