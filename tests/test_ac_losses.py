@@ -24,6 +24,7 @@ def test_lambda_return_hand_computed() -> None:
     v = torch.tensor([[0.5], [1.0], [2.0]])
     out = L.lambda_return(r, v, gamma=0.9, lambda_=0.5)
     assert out.shape == (3, 1)
+    # float32 against decimal values: 6 roundings of values ~3 at most; rtol 1e-6 is 8 eps
     np.testing.assert_allclose(out[:, 0].numpy(), [3.16, 3.8, 2.0], rtol=1e-6)
 
 
@@ -127,6 +128,8 @@ def test_tanh_gaussian_log_prob_matches_numerical_density() -> None:
         h = 1e-6 * scale
         cdf = lambda x: Normal(mu, sigma).cdf(torch.atanh(torch.tensor(x / scale)))  # noqa: E731
         dens = ((cdf(a + h) - cdf(a - h)) / torch.tensor(2 * h)).numpy()
+        # float64 central difference with h = 1e-6 of the scale: truncation ~h^2 and rounding
+        # ~eps64 / h = 2e-10 in each density; 1e-4 leaves the log of the product far inside
         assert got == pytest.approx(float(np.log(dens).sum()), abs=1e-4)
     # stays finite far in the tails, where 1 - tanh(z)^2 underflows in the naive form
     assert torch.isfinite(actor.log_prob(dist, torch.full((1, 3), 30.0, dtype=torch.float64))).all()

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from tolerance import f32
 
 from lcvn_bench.models.common import diffusion as D
 from lcvn_bench.models.common.embeddings import (
@@ -48,13 +49,16 @@ def test_q_sample_and_v_target_by_hand() -> None:
     a = sched.alphas_cumprod[100].item()
     xk = D.q_sample(sched, x0, k, eps).flatten()
     v = D.v_target(sched, x0, k, eps).flatten()
+    # float32 against the float64 formula: 2 square roots, 2 products and a sum, each rounded once;
+    # rel 1e-6 is 8 float32 eps
     assert xk[0].item() == pytest.approx(math.sqrt(a) * 0.5 + math.sqrt(1 - a) * 0.25, rel=1e-6)
     assert v[0].item() == pytest.approx(math.sqrt(a) * 0.25 - math.sqrt(1 - a) * 0.5, rel=1e-6)
     assert xk[1].item() == pytest.approx(2.0)  # abar = 0: pure noise
     assert v[1].item() == pytest.approx(1.0)  # v = -x0 at zero SNR
     x0_hat, eps_hat = D.x0_eps_from_v(sched, D.q_sample(sched, x0, k, eps), k, D.v_target(sched, x0, k, eps))
-    assert torch.allclose(x0_hat[:, 0], x0[:, 0], atol=1e-6)
-    assert torch.allclose(eps_hat, eps, atol=1e-6)
+    # there and back: ~6 float32 roundings of values <= 2 (8 eps of 2 allowed)
+    assert torch.allclose(x0_hat[:, 0], x0[:, 0], rtol=0, atol=f32(2.0, 8))
+    assert torch.allclose(eps_hat, eps, rtol=0, atol=f32(2.0, 8))
 
 
 def test_fused_min_snr_by_hand_for_two_frames() -> None:
@@ -110,14 +114,18 @@ def test_per_frame_ddim_equals_diffusers_for_one_noisy_target() -> None:
         x = D.ddim_step(sched, x, k, kn, v)
         y = ref.step(fake_v(y, int(cur)), int(cur), y).prev_sample
     assert torch.equal(x[:, :3], context)  # context frames are never updated
-    assert (x[:, -1] - y).abs().max().item() < 1e-5
+    # 10 DDIM steps, each ~6 float32 roundings in ours and in diffusers' order, of values ~4
+    # (randn): 10 * 6 * 2 roundings of 4 at most, 2.3e-5 (measured well below 1e-5)
+    assert (x[:, -1] - y).abs().max().item() < f32(4.0, 10 * 6 * 2)
 
 
 def test_timestep_embedding_equals_diffusers() -> None:
     emb = pytest.importorskip("diffusers.models.embeddings")
     t = torch.tensor([0, 1, 17, 999])
     ref = emb.get_timestep_embedding(t, 256, flip_sin_to_cos=True, downscale_freq_shift=0)
-    assert torch.allclose(timestep_embedding(t, 256), ref, atol=1e-6)
+    # the same float32 operations (frequencies, products, sin/cos) as diffusers, so equal up to a
+    # rounding of the frequency table (8 eps of values <= 1)
+    assert torch.allclose(timestep_embedding(t, 256), ref, rtol=0, atol=f32(1.0, 8))
 
 
 def test_rope_3d_split_and_properties() -> None:
@@ -130,7 +138,10 @@ def test_rope_3d_split_and_properties() -> None:
     q = torch.randn(1, 1, 48, 24, generator=g)
     kk = torch.randn(1, 1, 48, 24, generator=g)
     rq = apply_rope(q, angles)
-    assert torch.allclose(rq.norm(dim=-1), q.norm(dim=-1), atol=1e-5)  # rotations keep the norm
+    # rotations keep the norm: 24 terms, each rotated (4 roundings) and squared, summed: 32 eps of the
+    # largest norm
+    norm = q.norm(dim=-1)
+    assert torch.allclose(rq.norm(dim=-1), norm, rtol=0, atol=f32(float(norm.max()), 32))
 
     # relative: <R(p) q, R(p') k> depends only on p - p'. Shift every position by one frame.
     def tok(t: int, h: int, w: int) -> int:
@@ -143,7 +154,8 @@ def test_rope_3d_split_and_properties() -> None:
     one = torch.stack([qa, qa])[None, None]
     two = torch.stack([kb, kb])[None, None]
     d1 = (apply_rope(one, angles[[a, a2]]) * apply_rope(two, angles[[b, b2]])).sum(-1)
-    assert d1[0, 0, 0].item() == pytest.approx(d1[0, 0, 1].item(), abs=1e-5)
+    # two 24-term dot products of rotated vectors (|q||k| ~ 24): 32 eps of that scale
+    assert d1[0, 0, 0].item() == pytest.approx(d1[0, 0, 1].item(), abs=f32(float(qa.norm() * kb.norm()), 32))
     # and it does depend on the offset
     d_other = (apply_rope(one, angles[[a, a]]) * apply_rope(two, angles[[b, a]])).sum(-1)
     assert abs(d_other[0, 0, 0].item() - d_other[0, 0, 1].item()) > 1e-4
@@ -158,7 +170,7 @@ def test_hashing_text_encoder_is_deterministic_and_word_based() -> None:
     assert e.shape == (3, 32)
     assert torch.allclose(e[0], e[1])
     assert not torch.allclose(e[0], e[2])
-    assert torch.allclose(e.norm(dim=1), torch.ones(3), atol=1e-6)
+    assert torch.allclose(e.norm(dim=1), torch.ones(3), rtol=0, atol=f32(1.0, 8))  # 32 squares, one sqrt
 
 
 def test_pixel_codec_round_trip() -> None:

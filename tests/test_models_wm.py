@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tolerance import f32
 
 from lcvn_bench.models.wm.keymap import load_released, to_released
 from lcvn_bench.models.wm.ldit import DiTBlock
@@ -72,7 +73,11 @@ def test_per_frame_adaln_equals_token_wise(residual: str) -> None:
     text = torch.randn(b, 1, 32)
     per_frame = block(x, c, None, text)
     token_wise = block(x, c.repeat_interleave(p, dim=1), None, text)  # the release's form
-    assert torch.allclose(per_frame, token_wise, atol=1e-5)
+    # The forms differ only in the rows the modulation layer's GEMM sees (t vs t * p), so its kernel
+    # may sum each 32-term dot product in another order: a few float32 roundings (eps = 1.2e-7) of
+    # the output scale, carried through the block's 4 linear layers. 16 eps of max|out| bounds that
+    # (measured: up to 2.5 eps with AVX2 kernels, 0 with ATEN_CPU_CAPABILITY=default).
+    assert torch.allclose(per_frame, token_wise, rtol=0, atol=f32(float(per_frame.abs().max()), 16))
     assert not torch.allclose(per_frame, x)
 
 
@@ -181,10 +186,15 @@ def test_language_changes_the_prediction_and_empty_text_skips_it() -> None:
     t1, m1 = model.embed_text(["turn left at the red stall"])
     t2, m2 = model.embed_text(["go straight past the bench"])
     assert not torch.allclose(model(x, k, acts, t1, m1), model(x, k, acts, t2, m2))
-    none = model(x, k, acts, None, None)
+    # Same batch shape with and without text, so the same kernels run and each row's arithmetic is
+    # the same: "" must skip cross-attention exactly, on any CPU. (Against a batch of one, a GEMM
+    # blocked for 1 row instead of 2 rounds differently: 4e-6 to 6e-6 here, more elsewhere.)
+    batch = (x.repeat(2, 1, 1, 1, 1), k.repeat(2, 1), acts.repeat(2, 1, 1))
+    none = model(*batch, None, None)
     t3, m3 = model.embed_text(["", "turn left"])
-    both = model(x.repeat(2, 1, 1, 1, 1), k.repeat(2, 1), acts.repeat(2, 1, 1), t3, m3)
-    assert torch.allclose(both[0], none[0], atol=1e-6)  # "" skips cross-attention
+    both = model(*batch, t3, m3)
+    assert torch.equal(both[0], none[0])  # "" skips cross-attention
+    assert not torch.equal(both[1], none[1])  # a text does not
 
 
 def test_causal_and_released_alignments() -> None:

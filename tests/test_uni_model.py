@@ -10,6 +10,7 @@ import pytest
 torch = pytest.importorskip("torch")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+from tolerance import f32  # noqa: E402
 
 from lcvn_bench.models.uni import losses  # noqa: E402
 from lcvn_bench.models.uni.action_tokens import ActionBinTokenizer, BinSpec  # noqa: E402
@@ -58,7 +59,10 @@ def test_label_smoothed_ce_matches_transformers_label_smoother() -> None:
     labels[:, :4] = -100
     want = LabelSmoother(epsilon=0.1)({"logits": logits}, labels, shift_labels=True)
     lg, lb = losses.shift(logits, labels)
-    assert torch.allclose(losses.label_smoothed_ce(lg, lb, 0.1), want, atol=1e-6)
+    # a mean of 15 log-softmax sums of 20 terms in float32, ours and transformers' in another
+    # order: 20 + 15 roundings of the loss's scale at most
+    got = losses.label_smoothed_ce(lg, lb, 0.1)
+    assert torch.allclose(got, want, rtol=0, atol=f32(float(want.abs()), 35))
 
 
 def test_joint_loss_is_plan_plus_bin_plus_imagine() -> None:
@@ -143,7 +147,10 @@ def test_kv_cached_forward_equals_the_full_forward() -> None:
     a, cache = lm(ids[:, :17])
     b, cache = lm(ids[:, 17:18], cache)
     c, _ = lm(ids[:, 18:], cache)  # a chunk after a cached prefix
-    assert torch.allclose(torch.cat([a, b, c], dim=1), full, atol=1e-5)
+    # Attention over a cached prefix sums the same terms in chunks: a few float32 roundings of the
+    # logits' scale through 2 layers (measured 1.6 eps of max|logit|; 32 eps allowed).
+    tol = f32(float(full.abs().max()), 32)
+    assert torch.allclose(torch.cat([a, b, c], dim=1), full, rtol=0, atol=tol)
 
 
 def test_kv_cached_decoding_equals_uncached_decoding() -> None:
@@ -156,7 +163,8 @@ def test_kv_cached_decoding_equals_uncached_decoding() -> None:
         plain = decode_step(lm, prompt, grammar, use_cache=False)
         assert cached.ids == plain.ids
         for x, y in zip(cached.choice_logits, plain.choice_logits, strict=True):
-            assert torch.allclose(x, y, atol=1e-5)
+            # as the full forward above: the cache reorders the attention sums (32 eps of the scale)
+            assert torch.allclose(x, y, rtol=0, atol=f32(float(y.abs().max()), 32))
         # a shared prefix computed once and reused
         _, prefix_cache = lm(torch.tensor([prompt[:4]]))
         shared = decode_step(lm, prompt[4:], grammar, cache=prefix_cache, prefix_ids=prompt[:4])
@@ -307,8 +315,10 @@ def test_patch_vq_fits_decodes_and_round_trips() -> None:
     # a k-means patch VQ is idempotent: after one encode -> decode, more round trips change no pixel,
     # so the release's round-trip augmentation does nothing here (it does for a learned VQGAN)
     once = vq.round_trip(frames, 1)
-    assert torch.allclose(vq.round_trip(frames, 3), once, atol=1e-6)
-    assert torch.allclose(vq.decode_small(vq.encode(once)), once, atol=1e-6)
+    # pixels in [0, 1] re-encoded to the same codes decode to the same centroids: the same float32
+    # operations, so at most a rounding of a value <= 1 apart (8 eps allowed)
+    assert torch.allclose(vq.round_trip(frames, 3), once, rtol=0, atol=f32(1.0, 8))
+    assert torch.allclose(vq.decode_small(vq.encode(once)), once, rtol=0, atol=f32(1.0, 8))
 
 
 def test_samples_follow_the_released_layout_with_and_without_round_trips() -> None:

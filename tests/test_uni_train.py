@@ -11,6 +11,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 from test_baselines_data import make_dataset  # noqa: E402
+from tolerance import f32  # noqa: E402
 
 from lcvn_bench.errors import UsageError  # noqa: E402
 
@@ -66,8 +67,10 @@ def test_the_saved_model_loads_and_keeps_its_vq_and_vocabulary(run: Path) -> Non
     assert model.config.vq_codes == 32 and len(model.config.words) > 10
     assert float(model.vq.centroids.abs().sum()) > 0  # the fitted codebook, not zeros
     raw = load_model(LcvnUni, run / "checkpoint" / "raw")
-    # the shared loop's EMA also averages float buffers: a constant stays equal up to rounding
-    assert torch.allclose(raw.vq.centroids, model.vq.centroids, atol=1e-6)
+    # the shared loop's EMA also averages float buffers: a constant stays equal up to rounding, at
+    # most one float32 rounding of the centroid scale per update (60 steps)
+    scale = float(raw.vq.centroids.abs().max())
+    assert torch.allclose(raw.vq.centroids, model.vq.centroids, rtol=0, atol=f32(scale, 60))
 
 
 def test_resume_refuses_another_config(run: Path, dataset: Path) -> None:
