@@ -9,6 +9,10 @@ pickle globals to. None of them is the real numpy or builtin callable.
   is never called, so the array's bytes can never become object pointers.
 * ``scalar``, ``_codecs.encode`` (latin1 only), ``set`` / ``frozenset`` / ``bytearray`` (never from a
   number), ``complex``, empty ``bytes``, ``OrderedDict``.
+* ``check_key`` / ``KeyHashes``: what may be hashed as a dict key or set item (bounded scalars,
+  shallow tuples of them) and how many keys of one container may share a hash; applied to every
+  key before it is hashed, by these constructors and by the unpickler's SETITEM(S) / DICT /
+  ADDITEMS / FROZENSET.
 """
 
 from __future__ import annotations
@@ -24,9 +28,80 @@ import numpy as np
 NUMERIC_KINDS = frozenset("biufc")
 MAX_NDIM = 32
 
+# What may be a dict key or set item. Keys are hashed (and compared on a hash match) in C while the
+# pickle loads, so each must be cheap to hash before it is ever hashed: a scalar of bounded size,
+# or a shallow, short tuple of those. A 400k-deep tuple (SIGSEGV in tuple hash) or a huge int never
+# reaches ``hash``.
+MAX_KEY_CHARS = 1024  # str / bytes keys
+MAX_KEY_INT_BITS = 64
+MAX_KEY_TUPLE_ITEMS = 16
+MAX_KEY_TUPLE_DEPTH = 2  # (1, (2, 3)) is fine, ((1,),) inside a tuple no deeper
+#: Keys of one dict or set sharing one full hash value. Integers, floats and tuples of them hash
+#: deterministically, so a file can make every key collide (k * (2**61 - 1) all hash to 0) and turn
+#: each insertion into a scan of all earlier ones; real data has at most a few equal hashes.
+MAX_SAME_HASH = 16
+
 
 class Refused(Exception):
     """Why a pickle is refused (turned into the one ``SourceError`` by ``safe_load``)."""
+
+
+def check_key(key: object, depth: int = 0) -> None:
+    """Refuse a dict key / set item that is not a bounded scalar or a shallow tuple of them.
+
+    Looks at no more than ``MAX_KEY_TUPLE_ITEMS ** MAX_KEY_TUPLE_DEPTH`` objects whatever the key.
+    """
+    kind = type(key)
+    if key is None or kind in (bool, float, complex):
+        return
+    if kind is int:
+        if key.bit_length() > MAX_KEY_INT_BITS:  # type: ignore[attr-defined]
+            raise Refused(f"an integer of more than {MAX_KEY_INT_BITS} bits as a dict key or set item")
+        return
+    if kind in (str, bytes):
+        if len(key) > MAX_KEY_CHARS:  # type: ignore[arg-type]
+            raise Refused(f"a {kind.__name__} of more than {MAX_KEY_CHARS} characters as a dict key or set item")
+        return
+    if kind is tuple:
+        if depth >= MAX_KEY_TUPLE_DEPTH or len(key) > MAX_KEY_TUPLE_ITEMS:  # type: ignore[arg-type]
+            raise Refused(
+                f"a tuple key nested deeper than {MAX_KEY_TUPLE_DEPTH} or longer than "
+                f"{MAX_KEY_TUPLE_ITEMS} items (keys must be cheap to hash)"
+            )
+        for item in key:  # type: ignore[attr-defined]
+            check_key(item, depth + 1)
+        return
+    if isinstance(key, np.generic) and key.dtype.kind in NUMERIC_KINDS:
+        return
+    raise Refused(f"a {kind.__name__} as a dict key or set item")
+
+
+class KeyHashes:
+    """The keys of one dict or set as they arrive: each checked, then its hash counted."""
+
+    __slots__ = ("counts",)
+
+    def __init__(self) -> None:
+        self.counts: dict[int, int] = {}
+
+    def admit(self, key: object) -> None:
+        check_key(key)
+        h = hash(key)  # bounded: check_key passed
+        n = self.counts.get(h, 0) + 1
+        if n > MAX_SAME_HASH:
+            raise Refused(
+                f"more than {MAX_SAME_HASH} keys of one dict or set share a hash value "
+                "(a hash-collision flood)"
+            )
+        self.counts[h] = n
+
+
+def admitted(items: list[Any] | tuple[Any, ...]) -> list[Any] | tuple[Any, ...]:
+    """``items`` after each passed ``KeyHashes.admit`` (for a set / frozenset built at once)."""
+    keys = KeyHashes()
+    for item in items:
+        keys.admit(item)
+    return items
 
 
 class PendingDtype:
@@ -194,11 +269,11 @@ def _items(arg: object, what: str) -> list[Any] | tuple[Any, ...]:
 
 
 def _set(items: object = ()) -> set[Any]:
-    return set(_items(items, "set"))
+    return set(admitted(_items(items, "set")))
 
 
 def _frozenset(items: object = ()) -> frozenset[Any]:
-    return frozenset(_items(items, "frozenset"))
+    return frozenset(admitted(_items(items, "frozenset")))
 
 
 def _bytearray(data: object = b"", encoding: object = None) -> bytearray:
@@ -225,9 +300,11 @@ def _complex(real: object = 0.0, imag: object = 0.0) -> complex:
 
 def _ordered_dict(pairs: object = ()) -> OrderedDict[Any, Any]:
     out: OrderedDict[Any, Any] = OrderedDict()
+    keys = KeyHashes()
     for pair in _items(pairs, "OrderedDict"):
         if not isinstance(pair, (list, tuple)) or len(pair) != 2:
             raise Refused("OrderedDict() of something other than (key, value) pairs")
+        keys.admit(pair[0])
         out[pair[0]] = pair[1]
     return out
 

@@ -15,9 +15,19 @@ Released LCVN and GO Stanford pickles are downloaded data. ``safe_load`` is safe
 * BUILD applies only to the arrays and dtypes being reconstructed, REDUCE calls only these
   constructors, APPEND/SETITEM/ADDITEMS only touch real lists, dicts and sets.
 * Allocation is tied to the file: a read past the end of the data is an error before anything is
-  allocated, the opcode count is capped, the file size is capped (``MAX_PICKLE_BYTES``), and the
-  finished object is walked with a budget proportional to the file size (shared references cannot
-  expand into a billion-laughs structure downstream), a depth cap, and no cycles.
+  allocated, the file size is capped (``MAX_PICKLE_BYTES``).
+* Every limit holds *while* loading, before anything is hashed, compared or recursed over: the
+  opcode count, the container elements created (``MAX_ITEMS``), the nesting depth of each
+  container as it is built (``MAX_DEPTH``), what may be a dict key or set item and how many keys of
+  one container may share a hash (``pickle_constructors.check_key`` / ``KeyHashes``: bounded
+  scalars and shallow tuples only, so no key's hash or comparison can recurse in C or go
+  quadratic), memo indices (``MAX_MEMO_INDEX``), and a per-file time budget (``TIME_BUDGET_S``).
+  Nothing in this module recurses in C over file data: dict and set keys are the only objects
+  hashed, and they are bounded before they are hashed.
+* The finished object is walked once per distinct object (shared references are visited once, so
+  the walk costs what the file holds, not what it expands to), with its size *over every reference*
+  capped in proportion to the file size (shared references cannot expand into a billion-laughs
+  structure downstream), the depth cap, and no cycles.
 * Any failure at all becomes one ``SourceError`` naming the file and the reason (the reader reports
   the recording as failed, the rest of the tree goes on).
 
@@ -31,8 +41,11 @@ from __future__ import annotations
 
 import importlib
 import io
+import mmap
+import os
 import pickle
 import struct
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
@@ -46,9 +59,11 @@ from lcvn_bench.pickle_constructors import (
     CONSTRUCTOR_IDS,
     GLOBALS,
     NUMERIC_KINDS,
+    KeyHashes,
     PendingArray,
     PendingDtype,
     Refused,
+    check_key,
 )
 
 __all__ = ["ALLOWED_GLOBALS", "MAX_PICKLE_BYTES", "safe_dumps", "safe_load"]
@@ -56,13 +71,24 @@ __all__ = ["ALLOWED_GLOBALS", "MAX_PICKLE_BYTES", "safe_dumps", "safe_load"]
 #: Largest pickle ``safe_load`` reads. Released ``traj_data.pkl`` files are kilobytes to a few MB.
 MAX_PICKLE_BYTES = 64 * 1024 * 1024
 #: Most opcodes one pickle may run: each creates at most one object, so this bounds the memory of
-#: the Python objects a file can create (arrays are bytes read from the file, not counted here).
-MAX_OPCODES = 4_000_000
+#: the Python objects a file can create (arrays are bytes read from the file, not counted here). A
+#: released ``traj_data.pkl`` runs a few dozen (a dict of two arrays).
+MAX_OPCODES = 1_000_000
+#: Most container elements (list / tuple / dict / set entries) one pickle may create.
+MAX_ITEMS = 2_000_000
 #: The finished object may expand to at most this many bytes per byte of file (plus a floor), counted
 #: over every reference (a list holding one big list 1000 times counts it 1000 times).
 EXPANSION_PER_BYTE = 16
 EXPANSION_FLOOR = 1 << 20
 MAX_DEPTH = 64
+#: Largest memo index a text PUT / GET may name (the binary forms cannot name more): the memo is a
+#: dict keyed by these integers, so unbounded ones could be made to collide.
+MAX_MEMO_INDEX = 1 << 32
+#: Wall-clock seconds one file may take to load (checked every ``_CLOCK_EVERY`` opcodes). The
+#: limits above already bound the work; this is the backstop for a slow or overloaded machine.
+TIME_BUDGET_S = 2.0
+_CLOCK_EVERY = 1024
+_CONTAINERS = (list, tuple, dict, OrderedDict, set, frozenset)
 
 # -- the unpickler ----------------------------------------------------------------------------------
 
@@ -85,10 +111,14 @@ _DATA_OPCODES = frozenset({
 
 
 class _BoundedReader:
-    """The pickle's bytes; a read past the end fails before anything of that size is allocated."""
+    """The pickle's bytes; a read past the end fails before anything of that size is allocated.
 
-    def __init__(self, data: bytes) -> None:
-        self._buf = io.BytesIO(data)
+    Over bytes or a read-only ``mmap`` of the file: a file is mapped, not read, so refusing a 64 MB
+    file after its first megabytes costs those megabytes, not 64.
+    """
+
+    def __init__(self, data: bytes | mmap.mmap) -> None:
+        self._buf: Any = io.BytesIO(data) if isinstance(data, bytes) else data
         self._size = len(data)
 
     def left(self) -> int:
@@ -97,15 +127,15 @@ class _BoundedReader:
     def read(self, n: int = -1) -> bytes:
         if n > self.left():
             raise Refused(f"truncated: an opcode wants {n} bytes, {self.left()} are left")
-        return self._buf.read(n)
+        return bytes(self._buf.read(n))
 
     def readinto(self, b: bytearray) -> int:
-        if len(b) > self.left():
-            raise Refused(f"truncated: an opcode wants {len(b)} bytes, {self.left()} are left")
-        return self._buf.readinto(b)
+        data = self.read(len(b))
+        b[:] = data
+        return len(data)
 
     def readline(self) -> bytes:
-        return self._buf.readline()
+        return bytes(self._buf.readline())
 
 
 class _OpcodeTable(dict[int, Callable[[Any], None]]):
@@ -122,10 +152,53 @@ _PyUnpickler: Any = pickle._Unpickler
 
 
 class _SafeUnpickler(_PyUnpickler):
-    def __init__(self, reader: _BoundedReader, name: str) -> None:
+    def __init__(self, reader: _BoundedReader, name: str, time_budget_s: float) -> None:
         super().__init__(reader, fix_imports=False, encoding="latin1")
         self._name = name
         self._ops = 0
+        self._items = 0
+        self._budget_s = time_budget_s
+        self._deadline = time.monotonic() + time_budget_s
+        # depth of each container built so far (by id; ``_alive`` keeps them alive so no id is
+        # reused), and the key hashes of each dict / set filled key by key
+        self._depth: dict[int, int] = {}
+        self._alive: list[Any] = []
+        self._keys: dict[int, KeyHashes] = {}
+
+    # -- the limits, applied as each object is built ----------------------------------------------
+
+    def _clock(self) -> None:
+        self._ops += 1
+        if self._ops > MAX_OPCODES:
+            raise Refused(f"more than {MAX_OPCODES} opcodes")
+        if self._ops % _CLOCK_EVERY == 0 and time.monotonic() > self._deadline:
+            raise Refused(f"loading took longer than the {self._budget_s:g} s budget of one file")
+
+    def _nest(self, container: Any, children: Any) -> Any:
+        """Record ``container``'s depth from its new ``children``; refuse too deep or too many."""
+        self._items += len(children)
+        if self._items > MAX_ITEMS:
+            raise Refused(f"more than {MAX_ITEMS} container elements")
+        depth = self._depth
+        d = 1 + max((depth.get(id(c), 0) for c in children), default=0)
+        if d > MAX_DEPTH:
+            raise Refused(f"nested deeper than {MAX_DEPTH} levels")
+        key = id(container)
+        old = depth.get(key)
+        if old is None:
+            self._alive.append(container)
+        if old is None or d > old:
+            depth[key] = d
+        return container
+
+    def _key_hashes(self, target: Any) -> KeyHashes:
+        keys = self._keys.get(id(target))
+        if keys is None:
+            keys = self._keys[id(target)] = KeyHashes()
+            self._alive.append(target)
+        return keys
+
+    # -- handlers -----------------------------------------------------------------------------------
 
     def find_class(self, module: str, name: str) -> Any:
         try:
@@ -145,7 +218,10 @@ class _SafeUnpickler(_PyUnpickler):
         func = self.stack[-1]
         if id(func) not in CONSTRUCTOR_IDS or type(args) is not tuple:
             raise Refused(f"REDUCE calls a {type(func).__name__}, not one of the allowed constructors")
-        self.stack[-1] = func(*args)
+        out = func(*args)
+        if type(out) in _CONTAINERS:  # set / frozenset / OrderedDict of items already counted
+            self._nest(out, args)
+        self.stack[-1] = out
 
     def op_build(self) -> None:
         state = self.stack.pop()
@@ -160,30 +236,97 @@ class _SafeUnpickler(_PyUnpickler):
             raise Refused(f"{what} on a {type(target).__name__}")
         return target
 
+    def op_tuple(self) -> None:
+        items = self.pop_mark()
+        self.append(self._nest(tuple(items), items))
+
+    def _tuple_of_top(self, n: int) -> None:
+        items = tuple(self.stack[-n:])
+        del self.stack[-n:]
+        self.append(self._nest(items, items))
+
+    def op_tuple1(self) -> None:
+        self._tuple_of_top(1)
+
+    def op_tuple2(self) -> None:
+        self._tuple_of_top(2)
+
+    def op_tuple3(self) -> None:
+        self._tuple_of_top(3)
+
+    def op_list(self) -> None:
+        items = self.pop_mark()
+        self.append(self._nest(items, items))
+
+    def op_dict(self) -> None:
+        items = self.pop_mark()
+        if len(items) % 2:
+            raise Refused("DICT with an odd number of items")
+        out: dict[Any, Any] = {}
+        keys = self._key_hashes(out)
+        for i in range(0, len(items), 2):
+            keys.admit(items[i])
+            out[items[i]] = items[i + 1]
+        self.append(self._nest(out, items))
+
+    def op_frozenset(self) -> None:
+        items = self.pop_mark()
+        keys = KeyHashes()
+        for item in items:
+            keys.admit(item)
+        self.append(self._nest(frozenset(items), items))
+
     def op_append(self) -> None:
         value = self.stack.pop()
-        self._target((list,), "APPEND").append(value)
+        self._nest(self._target((list,), "APPEND"), (value,)).append(value)
 
     def op_appends(self) -> None:
         items = self.pop_mark()
-        self._target((list,), "APPENDS").extend(items)
+        self._nest(self._target((list,), "APPENDS"), items).extend(items)
 
     def op_setitem(self) -> None:
         value = self.stack.pop()
         key = self.stack.pop()
-        self._target((dict, OrderedDict), "SETITEM")[key] = value
+        target = self._target((dict, OrderedDict), "SETITEM")
+        self._key_hashes(target).admit(key)
+        self._nest(target, (key, value))[key] = value
 
     def op_setitems(self) -> None:
         items = self.pop_mark()
         target = self._target((dict, OrderedDict), "SETITEMS")
         if len(items) % 2:
             raise Refused("SETITEMS with an odd number of items")
+        keys = self._key_hashes(target)
+        self._nest(target, items)
         for i in range(0, len(items), 2):
+            keys.admit(items[i])
             target[items[i]] = items[i + 1]
 
     def op_additems(self) -> None:
         items = self.pop_mark()
-        self._target((set,), "ADDITEMS").update(items)
+        target = self._target((set,), "ADDITEMS")
+        keys = self._key_hashes(target)
+        for item in items:
+            keys.admit(item)
+        self._nest(target, items).update(items)
+
+    def _memo_index(self) -> int:
+        line = self.readline()[:-1]
+        if len(line) > 10:
+            raise Refused(f"memo index {_short_bytes(line)} is out of range")
+        i = int(line)
+        if not 0 <= i < MAX_MEMO_INDEX:
+            raise Refused(f"memo index {i} is out of range")
+        return i
+
+    def op_put(self) -> None:
+        self.memo[self._memo_index()] = self.stack[-1]
+
+    def op_get(self) -> None:
+        i = self._memo_index()
+        if i not in self.memo:
+            raise Refused(f"memo index {i} was never stored")
+        self.append(self.memo[i])
 
     def op_bytearray8(self) -> None:
         # the stock handler allocates bytearray(n) before reading; here the read comes first and
@@ -195,11 +338,13 @@ class _SafeUnpickler(_PyUnpickler):
         self.append(bytearray(data))
 
 
+def _short_bytes(b: bytes) -> str:
+    return repr(b[:20]) + ("..." if len(b) > 20 else "")
+
+
 def _counted(handler: Callable[[Any], None]) -> Callable[[Any], None]:
     def run(self: Any) -> None:
-        self._ops += 1
-        if self._ops > MAX_OPCODES:
-            raise Refused(f"more than {MAX_OPCODES} opcodes")
+        self._clock()
         handler(self)
 
     return run
@@ -209,11 +354,20 @@ def _opcode_table() -> _OpcodeTable:
     own = {
         "REDUCE": _SafeUnpickler.op_reduce,
         "BUILD": _SafeUnpickler.op_build,
+        "TUPLE": _SafeUnpickler.op_tuple,
+        "TUPLE1": _SafeUnpickler.op_tuple1,
+        "TUPLE2": _SafeUnpickler.op_tuple2,
+        "TUPLE3": _SafeUnpickler.op_tuple3,
+        "LIST": _SafeUnpickler.op_list,
+        "DICT": _SafeUnpickler.op_dict,
+        "FROZENSET": _SafeUnpickler.op_frozenset,
         "APPEND": _SafeUnpickler.op_append,
         "APPENDS": _SafeUnpickler.op_appends,
         "SETITEM": _SafeUnpickler.op_setitem,
         "SETITEMS": _SafeUnpickler.op_setitems,
         "ADDITEMS": _SafeUnpickler.op_additems,
+        "PUT": _SafeUnpickler.op_put,
+        "GET": _SafeUnpickler.op_get,
         "BYTEARRAY8": _SafeUnpickler.op_bytearray8,
     }
     table = _OpcodeTable()
@@ -228,82 +382,84 @@ _SafeUnpickler.dispatch = _opcode_table()
 
 class _Finish:
     """Replace the pending arrays/dtypes by what they built; refuse anything else, cycles, and
-    structures that expand (over every reference) past the budget."""
+    structures that expand (over every reference) past the budget.
+
+    Each distinct object is visited once (its result and expanded size are remembered by id), so a
+    file of shared references costs what it holds, not what it expands to.
+    """
 
     def __init__(self, budget: int) -> None:
-        self.left = budget
         self.budget = budget
         self.open: set[int] = set()
+        self.done: dict[int, tuple[Any, int]] = {}
+        self.alive: list[Any] = []  # the originals of ``done``: their ids stay unique
 
-    def spend(self, n: int) -> None:
-        self.left -= n
-        if self.left < 0:
-            raise Refused(
-                f"the data expands to more than {self.budget} bytes over its references "
-                f"({EXPANSION_PER_BYTE}x the file size), e.g. one list shared many times"
-            )
+    def refuse_size(self) -> Refused:
+        return Refused(
+            f"the data expands to more than {self.budget} bytes over its references "
+            f"({EXPANSION_PER_BYTE}x the file size), e.g. one list shared many times"
+        )
 
-    def key(self, k: object, depth: int) -> None:
-        self.spend(8)
-        if depth > MAX_DEPTH:
-            raise Refused(f"nested deeper than {MAX_DEPTH} levels")
-        if type(k) is tuple:
-            for v in k:
-                self.key(v, depth + 1)
-        elif k is not None and type(k) not in (bool, int, float, complex, str, bytes):
-            if not isinstance(k, np.generic):
-                raise Refused(f"a {type(k).__name__} as a dict key or set item")
-        elif isinstance(k, (str, bytes)):
-            self.spend(len(k))
+    def root(self, obj: Any) -> Any:
+        out, size = self.value(obj, 0)
+        if size > self.budget:
+            raise self.refuse_size()
+        return out
 
-    def value(self, obj: Any, depth: int) -> Any:
-        self.spend(8)
+    def value(self, obj: Any, depth: int) -> tuple[Any, int]:
+        """(the finished object, its size in bytes over every reference, capped at budget + 1)."""
         if depth > MAX_DEPTH:
             raise Refused(f"nested deeper than {MAX_DEPTH} levels")
         kind = type(obj)
         if obj is None or kind in (bool, float, complex):
-            return obj
+            return obj, 8
         if kind is int:
-            self.spend(obj.bit_length() // 8)
-            return obj
+            return obj, 8 + obj.bit_length() // 8
         if kind in (str, bytes, bytearray):
-            self.spend(len(obj))
-            return obj
+            return obj, 8 + len(obj)
         if kind is PendingArray:
             if obj.array is None:
                 raise Refused("an array never received its state (BUILD)")
-            self.spend(obj.array.nbytes)
-            return obj.array
+            return obj.array, 8 + obj.array.nbytes
         if kind is PendingDtype:
-            return obj.dtype
+            return obj.dtype, 8
         if kind is np.ndarray:  # from _frombuffer: a fresh numeric array
-            self.spend(obj.nbytes)
-            return obj
+            return obj, 8 + obj.nbytes
         if isinstance(obj, np.generic) and obj.dtype.kind in NUMERIC_KINDS:
-            return obj
-        if kind not in (list, tuple, dict, OrderedDict, set, frozenset):
+            return obj, 8
+        if kind not in _CONTAINERS:
             raise Refused(f"a {kind.__name__} where data was expected (a pickle global used as a value?)")
-        if id(obj) in self.open:
+        key = id(obj)
+        if key in self.done:
+            return self.done[key]
+        if key in self.open:
             raise Refused("a container holds itself (recursive structure)")
-        self.open.add(id(obj))
+        self.open.add(key)
+        size = 8
         try:
             if kind is list:
                 for i, v in enumerate(obj):
-                    obj[i] = self.value(v, depth + 1)
+                    obj[i], n = self.value(v, depth + 1)
+                    size += n
             elif kind is tuple:
-                items = tuple(self.value(v, depth + 1) for v in obj)
-                if any(a is not b for a, b in zip(items, obj, strict=True)):
-                    obj = items
+                parts = [self.value(v, depth + 1) for v in obj]
+                size += sum(n for _, n in parts)
+                if any(a is not b for (a, _), b in zip(parts, obj, strict=True)):
+                    obj = tuple(a for a, _ in parts)
             elif kind in (dict, OrderedDict):
                 for k in list(obj):
-                    self.key(k, depth + 1)
-                    obj[k] = self.value(obj[k], depth + 1)
+                    check_key(k)
+                    obj[k], n = self.value(obj[k], depth + 1)
+                    size += n + self.value(k, depth + 1)[1]
             else:
                 for k in obj:
-                    self.key(k, depth + 1)
+                    check_key(k)
+                    size += self.value(k, depth + 1)[1]
         finally:
-            self.open.discard(id(obj))
-        return obj
+            self.open.discard(key)
+        result = (obj, min(size, self.budget + 1))
+        self.done[key] = result
+        return result
 
 
 def _one_line(text: str, limit: int = 240) -> str:
@@ -311,37 +467,46 @@ def _one_line(text: str, limit: int = 240) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def safe_load(source: str | Path | bytes, *, name: str | None = None) -> Any:
+def safe_load(
+    source: str | Path | bytes, *, name: str | None = None, time_budget_s: float = TIME_BUDGET_S
+) -> Any:
     """Unpickle a file path or bytes, allowing only numeric numpy arrays/scalars and builtin containers.
 
     Raises ``SourceError`` (one line, naming the file or ``name``) for anything else: a forbidden
     global or opcode, a dtype or array state numpy would not write, a truncated or corrupt file, a
-    file over ``MAX_PICKLE_BYTES``, data that expands past its budget. Nothing is imported, and no
+    file over ``MAX_PICKLE_BYTES``, data past a structural limit (depth, items, keys, hash
+    collisions, expansion) or past ``time_budget_s`` seconds of loading. Nothing is imported, and no
     callable other than this module's own constructors runs.
     """
     if isinstance(source, (bytes, bytearray, memoryview)):
-        data = bytes(source)
         label = name or "<pickle bytes>"
-    else:
-        path = Path(source)
-        label = name or str(path)
-        try:
-            size = path.stat().st_size
+        return _load(bytes(source), label, time_budget_s)
+    path = Path(source)
+    label = name or str(path)
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
             if size > MAX_PICKLE_BYTES:
                 raise SourceError(
                     f"{label}: {size} bytes, larger than the {MAX_PICKLE_BYTES} a trajectory pickle may be",
                     hint="this is not a traj_data.pkl; check the file",
                 )
-            data = path.read_bytes()
-        except OSError as exc:
-            raise SourceError(f"{label}: cannot read ({exc.strerror or exc})") from exc
-    if not data:
+            if size == 0:
+                raise SourceError(f"{label}: empty file, not a pickle")
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
+                return _load(mapped, label, time_budget_s)
+    except OSError as exc:
+        raise SourceError(f"{label}: cannot read ({exc.strerror or exc})") from exc
+
+
+def _load(data: bytes | mmap.mmap, label: str, time_budget_s: float) -> Any:
+    if not len(data):
         raise SourceError(f"{label}: empty file, not a pickle")
     if len(data) > MAX_PICKLE_BYTES:
         raise SourceError(f"{label}: {len(data)} bytes, larger than the {MAX_PICKLE_BYTES} a pickle may be")
     try:
-        raw = _SafeUnpickler(_BoundedReader(data), label).load()
-        return _Finish(EXPANSION_PER_BYTE * len(data) + EXPANSION_FLOOR).value(raw, 0)
+        raw = _SafeUnpickler(_BoundedReader(data), label, time_budget_s).load()
+        return _Finish(EXPANSION_PER_BYTE * len(data) + EXPANSION_FLOOR).root(raw)
     except SourceError:
         raise
     except Refused as exc:

@@ -1,7 +1,8 @@
 """Crafted ``traj_data.pkl`` files, each attacking one class of hole in a restricted unpickler.
 
 Run ``python tests/data/pickles/make_corpus.py`` to (re)write the ``*.pkl`` files and
-``MANIFEST.json`` next to this script; ``tests/test_safepickle.py`` checks the committed files are
+``MANIFEST.json`` next to this script (``large_corpus()`` is built in memory by the tests instead:
+hundreds of KB to 64 MB each, too big to commit); ``tests/test_safepickle.py`` checks the committed files are
 exactly what this script writes, then feeds every one through ``safe_load``, ``ingest``, ``inspect``
 and ``import-lcvn``. Every file is built opcode by opcode (nothing here unpickles anything), so the
 corpus does not depend on what the running Python or numpy would pickle.
@@ -274,6 +275,38 @@ CORPUS: dict[str, tuple[str, bytes, str]] = {
         "nested deeper than",
     ),
     "recursive_list": ("a list that holds itself", P2 + b"]q\x00h\x00a.", "holds itself"),
+    # -- keys hashed while loading (before any walk of the finished object) ------------------------
+    "nested_tuple_key": (
+        "a 200-deep tuple as a dict key (hashing a deep tuple recurses in C)",
+        P2 + b"}" + b"N" + b"\x85" * 200 + b"Ns.",
+        "nested deeper than",
+    ),
+    "nested_set_item": (
+        "a 200-deep tuple added to a set (ADDITEMS)",
+        P4 + b"\x8f(" + b"N" + b"\x85" * 200 + b"\x90.",
+        "nested deeper than",
+    ),
+    "nested_frozenset_item": (
+        "a 200-deep tuple in set() (the set constructor hashes it)",
+        P2 + glob("builtins", "set") + b"(]N" + b"\x85" * 200 + b"atR.",
+        "nested deeper than",
+    ),
+    "tuple_key_too_deep": (
+        "a 3-deep tuple as a dict key (keys must be cheap to hash)",
+        P2 + b"}" + b"N" + b"\x85" * 3 + b"Ns.",
+        "tuple key nested deeper than",
+    ),
+    "list_as_key": ("a list as a dict key", P2 + b"}]Ns.", "a list as a dict key"),
+    "big_int_key": (
+        "a 2^200 integer key (unbounded hashing / comparison cost)",
+        P2 + b"}" + b"\x8a\x1a" + b"\x00" * 25 + b"\x01" + b"Ns.",
+        "integer of more than 64 bits",
+    ),
+    "memo_index_flood": (
+        "a text PUT naming memo index k * (2^61 - 1) (colliding memo keys)",
+        b"N" + b"p" + str(3 * (2**61 - 1)).encode() + b"\n.",
+        "memo index",
+    ),
     "setitem_on_array": (
         "SETITEM into a reconstructed array (mutates an array from the pickle)",
         traj(GOOD_POS + integer(0) + integer(7) + b"s"),
@@ -363,6 +396,79 @@ CORPUS: dict[str, tuple[str, bytes, str]] = {
     "unknown_opcode": ("a byte that is no opcode", P2 + b"\xff.", "is not a pickle opcode"),
     "no_stop": ("no STOP opcode", P2 + b"N", "truncated"),
 }
+
+
+# -- large files, generated where a test needs them (the repository keeps only this script) ------
+
+_M64 = (1 << 64) - 1
+_P61 = (1 << 61) - 1
+
+
+def _long1(n: int) -> bytes:
+    raw = n.to_bytes((n.bit_length() + 8) // 8 or 1, "little", signed=True)
+    return b"\x8a" + bytes([len(raw)]) + raw
+
+
+def _colliding_int_pairs(n: int, target: int = 12345) -> list[tuple[int, int]]:
+    """``n`` tuples (a, b) of ints under 2^61 whose ``hash`` is ``target`` (CPython 3.8+'s tuple
+    hash, xxHash-style, inverted for b: any a gives the b it needs, 1 in 4 of them a valid int)."""
+    p1, p2, p5 = 11400714785074694791, 14029467366897019727, 2870177450012600261
+
+    def rotl(x: int, r: int) -> int:
+        return ((x << r) | (x >> (64 - r))) & _M64
+
+    want = ((target - (2 ^ (p5 ^ 3527539))) & _M64) * pow(p1, -1, 1 << 64) & _M64
+    want = rotl(want, 33)  # rotr 31
+    pairs: list[tuple[int, int]] = []
+    a = 1
+    while len(pairs) < n:
+        acc = rotl((p5 + a * p2) & _M64, 31) * p1 & _M64
+        hb = (want - acc) * pow(p2, -1, 1 << 64) & _M64
+        b = hb - (1 << 64) if hb >> 63 else hb
+        if -_P61 < b < _P61 and b not in (-1, -2):
+            pairs.append((a, b))
+        a += 1
+    return pairs
+
+
+def large_corpus() -> dict[str, tuple[str, bytes, str]]:
+    """The attacks that need size (hundreds of KB to 64 MB): built in memory, never committed."""
+    int_flood = b"".join(_long1(k * _P61) + b"N" for k in range(1, 20_001))
+    tuple_flood = b"".join(
+        _long1(a) + _long1(b) + b"\x86N" for a, b in _colliding_int_pairs(20_000)
+    )
+    # one list of 1000 items, then 32 M references to it: 64 MB of BINGET / APPENDS
+    shared = (
+        P2 + b"]q\x00(" + b"K\x00" * 1000 + b"e]q\x01("
+        + b"h\x00" * ((64 * 1024 * 1024 - 2100) // 2) + b"e."
+    )
+    return {
+        "large_deep_tuple_key": (
+            "NONE + 400k TUPLE1 as a dict key (SIGSEGV in tuple hash before)",
+            P2 + b"}N" + b"\x85" * 400_000 + b"Ns.",
+            "nested deeper than",
+        ),
+        "large_deep_set_item": (
+            "NONE + 400k TUPLE1 added to a set",
+            P4 + b"\x8f(N" + b"\x85" * 400_000 + b"\x90.",
+            "nested deeper than",
+        ),
+        "large_int_hash_flood": (
+            "20,000 integer keys k * (2^61 - 1), all hashing to 0 (60 s of dict inserts before)",
+            P2 + b"}(" + int_flood + b"u.",
+            "integer of more than 64 bits",
+        ),
+        "large_tuple_hash_flood": (
+            "20,000 (int, int) keys under 2^61 sharing one tuple hash",
+            P2 + b"}(" + tuple_flood + b"u.",
+            "share a hash value",
+        ),
+        "large_shared_references": (
+            "64 MB: 32 M references to one list (87 s of loading before)",
+            shared,
+            "more than 1000000 opcodes",
+        ),
+    }
 
 
 def main() -> None:
