@@ -26,7 +26,9 @@ def canonical_json(obj: Any) -> str:
 
 
 def sha256_json(obj: Any) -> str:
-    return sha256_bytes(canonical_json(obj).encode("utf-8"))
+    # surrogatepass: a file name Python could not decode (a lone surrogate) still hashes, stably;
+    # valid text encodes exactly as plain UTF-8
+    return sha256_bytes(canonical_json(obj).encode("utf-8", "surrogatepass"))
 
 
 def seeded_unit(key: str, seed: int) -> float:

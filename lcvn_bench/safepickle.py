@@ -73,7 +73,7 @@ MAX_PICKLE_BYTES = 64 * 1024 * 1024
 #: Most opcodes one pickle may run: each creates at most one object, so this bounds the memory of
 #: the Python objects a file can create (arrays are bytes read from the file, not counted here). A
 #: released ``traj_data.pkl`` runs a few dozen (a dict of two arrays).
-MAX_OPCODES = 1_000_000
+MAX_OPCODES = 200_000
 #: Most container elements (list / tuple / dict / set entries) one pickle may create.
 MAX_ITEMS = 2_000_000
 #: The finished object may expand to at most this many bytes per byte of file (plus a floor), counted
@@ -119,15 +119,13 @@ class _BoundedReader:
 
     def __init__(self, data: bytes | mmap.mmap) -> None:
         self._buf: Any = io.BytesIO(data) if isinstance(data, bytes) else data
-        self._size = len(data)
-
-    def left(self) -> int:
-        return self._size - self._buf.tell()
 
     def read(self, n: int = -1) -> bytes:
-        if n > self.left():
-            raise Refused(f"truncated: an opcode wants {n} bytes, {self.left()} are left")
-        return bytes(self._buf.read(n))
+        # a read returns at most the bytes the file holds, so a declared size allocates nothing more
+        data: bytes = self._buf.read(n)
+        if 0 <= n != len(data):
+            raise Refused(f"truncated: an opcode wants {n} bytes, {len(data)} are left")
+        return data
 
     def readinto(self, b: bytearray) -> int:
         data = self.read(len(b))
@@ -135,7 +133,8 @@ class _BoundedReader:
         return len(data)
 
     def readline(self) -> bytes:
-        return bytes(self._buf.readline())
+        line: bytes = self._buf.readline()
+        return line
 
 
 class _OpcodeTable(dict[int, Callable[[Any], None]]):
@@ -484,7 +483,7 @@ def safe_load(
     path = Path(source)
     label = name or str(path)
     try:
-        with open(path, "rb") as f:
+        with path.open("rb") as f:
             size = os.fstat(f.fileno()).st_size
             if size > MAX_PICKLE_BYTES:
                 raise SourceError(

@@ -6,6 +6,7 @@ import io
 import os
 import pickle
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -449,14 +450,14 @@ def test_unreadable_pickle_is_reported(tmp_path: Path, monkeypatch: pytest.Monke
     pkl = tmp_path / "train" / "random_mdps_p_0" / "traj_data.pkl"
     pkl.chmod(0)
     if os.geteuid() == 0:  # root reads anything: make the read fail the way it fails for a user
-        real = Path.read_bytes
+        real = Path.open
 
-        def denied(self: Path) -> bytes:
+        def denied(self: Path, *args: Any, **kwargs: Any) -> Any:
             if self == pkl:
                 raise PermissionError(13, "Permission denied", str(self))
-            return real(self)
+            return real(self, *args, **kwargs)
 
-        monkeypatch.setattr(Path, "read_bytes", denied)
+        monkeypatch.setattr(Path, "open", denied)
     with pytest.raises(ValidationFailed, match="E_PICKLE_UNREADABLE"):
         read_split(tmp_path, "train")
 

@@ -48,6 +48,15 @@ def register(app: typer.Typer) -> None:
         report: Path | None = path_option(
             "out-file", None, "--report", help="Where to write the JSON report (default STORE/_report.json)."
         ),
+        decode_cpu_s: int = typer.Option(
+            1800,
+            "--decode-cpu-s",
+            help="CPU seconds one recording may take to decode (its child process is stopped "
+            "after that and the recording reported as failed); 0 = no limit.",
+        ),
+        decode_memory_mb: int = typer.Option(
+            8192, "--decode-memory-mb", help="Address space of one recording's decoder, MiB; 0 = no limit."
+        ),
         as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Ingest raw recordings (bags, ReCon HDF5, GO Stanford folders) into normalised trajectories.
@@ -61,6 +70,7 @@ def register(app: typer.Typer) -> None:
         from dataclasses import replace
 
         from lcvn_bench.executor import ExecutorConfig
+        from lcvn_bench.ingest.isolate import DecodeLimits
         from lcvn_bench.ingest.pipeline import ingest_tree
         from lcvn_bench.sources.bag_config import load_custom_config
         from lcvn_bench.streams.config import IngestConfig, parse_size
@@ -82,6 +92,7 @@ def register(app: typer.Typer) -> None:
             executor=ExecutorConfig(workers=workers),
             custom=custom,
             report_path=report,
+            limits=DecodeLimits(cpu_s=decode_cpu_s, memory_mb=decode_memory_mb),
         )
         if as_json:
             emit_json("ingest", result.to_dict(), result.exit_code)

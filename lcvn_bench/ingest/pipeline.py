@@ -24,7 +24,9 @@ from lcvn_bench.executor import ExecutorConfig, map_ordered
 from lcvn_bench.geometry import path_length
 from lcvn_bench.hashing import sha256_file, sha256_json
 from lcvn_bench.ingest.filters import apply_yaw_offset, motion_step_reasons, segment
+from lcvn_bench.ingest.isolate import Crashed, DecodeLimits, run_isolated
 from lcvn_bench.ingest.report import IngestReport, RecordingReport
+from lcvn_bench.pathnames import hashable_text, id_problem, shown
 from lcvn_bench.progress import track
 from lcvn_bench.records import SOURCES, Trajectory
 from lcvn_bench.sources.base import Samples, SourceReader
@@ -44,7 +46,7 @@ def fingerprint(path: Path, method: str = "stat") -> str:
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
     parts = []
     for f in files:
-        rel = f.relative_to(path).as_posix() if path.is_dir() else f.name
+        rel = hashable_text(f.relative_to(path).as_posix() if path.is_dir() else f.name)
         if method == "sha256":
             parts.append(f"{rel}:{sha256_file(f)}")
         else:
@@ -210,6 +212,7 @@ class _Item:
     config: IngestConfig
     custom: BagPreset | None
     fingerprint: str
+    limits: DecodeLimits | None = None  # None: in this process (no isolation)
 
 
 def _meta(item: _Item, rep: RecordingReport) -> dict[str, Any]:
@@ -241,8 +244,25 @@ def _cached(item: _Item) -> RecordingReport | None:
     return rep
 
 
+def _run_guarded(item: _Item) -> RecordingReport:
+    """One work item, in a limited child process unless ``item.limits`` is None (module level:
+    runs in a worker process). A child that crashes or runs out of budget fails its recording."""
+    if item.limits is None:
+        return _run_item(item)
+    out = run_isolated(_run_item_dict, item, item.limits)
+    if isinstance(out, Crashed):
+        return RecordingReport(
+            item.source, item.recording_id, item.key, "failed", error=f"{shown(item.path)}: {out.reason}"
+        )
+    return RecordingReport.from_dict(out)
+
+
+def _run_item_dict(item: _Item) -> dict[str, Any]:
+    return _run_item(item).to_dict()
+
+
 def _run_item(item: _Item) -> RecordingReport:
-    """One work item (module level: runs in a worker process)."""
+    """One work item: read, build and write one recording."""
     cached = _cached(item)
     if cached is not None:
         return cached
@@ -260,7 +280,7 @@ def _run_item(item: _Item) -> RecordingReport:
             item.recording_id,
             item.key,
             "failed",
-            error=f"{item.path}: {type(exc).__name__}: {exc} ({where})",
+            error=f"{shown(item.path)}: {type(exc).__name__}: {exc} ({where})",
         )
     for t in trajs:
         t.recording_id = item.recording_id
@@ -279,8 +299,14 @@ def ingest_tree(
     executor: ExecutorConfig = ExecutorConfig(),
     custom: BagPreset | None = None,
     report_path: Path | None = None,
+    limits: DecodeLimits | None = DecodeLimits(),
 ) -> IngestReport:
-    """Ingest every recording found under ``raw_root`` into ``store_dir`` (resumable, parallel)."""
+    """Ingest every recording found under ``raw_root`` into ``store_dir`` (resumable, parallel).
+
+    Each recording is decoded in a child process under ``limits`` (None: in the worker itself);
+    a recording whose name cannot become an id (not UTF-8, a control character, too long) is
+    reported as failed by name and not read.
+    """
     raw_root, store_dir = _abs(raw_root), Path(store_dir)
     scan = scan_tree(raw_root, custom)
     found = scan.found
@@ -311,6 +337,12 @@ def ingest_tree(
         for path in found[source]:
             rid = _recording_id(path, raw_root)
             key = reader.id_base(path)
+            bad_name = id_problem(rid, key=key)
+            if bad_name is not None:
+                reports.append(
+                    RecordingReport(source, shown(rid), "", "failed", error=f"{shown(path)}: {bad_name}")
+                )
+                continue
             if (source, key) in seen:
                 reports.append(
                     RecordingReport(
@@ -329,16 +361,21 @@ def ingest_tree(
                     config=config,
                     custom=custom,
                     fingerprint=fingerprint(path, config.fingerprint),
+                    limits=limits,
                 )
             )
             reports.append(None)
-    done = iter(track(map_ordered(_run_item, items, executor), total=len(items), label="ingest"))
+    done = iter(track(map_ordered(_run_guarded, items, executor), total=len(items), label="ingest"))
     recs = [r if r is not None else next(done) for r in reports]
     for path, why in failures:
         error = why if why.startswith(str(path)) else f"{path}: {why}"
-        recs.append(RecordingReport("", _recording_id(path, raw_root), "", "failed", error=error))
+        recs.append(
+            RecordingReport("", shown(_recording_id(path, raw_root)), "", "failed", error=shown(error))
+        )
     for path, why in scan.unmatched if not single else []:
-        recs.append(RecordingReport("", _recording_id(path, raw_root), "", "unmatched", error=why))
+        recs.append(
+            RecordingReport("", shown(_recording_id(path, raw_root)), "", "unmatched", error=shown(why))
+        )
     report = IngestReport(recordings=recs, config=config.to_dict(), store=str(store_dir))
     report.write(report_path or store_dir / REPORT_NAME)
     return report

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lcvn_bench.pathnames import shown
 from lcvn_bench.tables import atomic_write_bytes
 
 #: Exit code of ``lcvn-bench ingest`` when some recordings failed but the others were written.
@@ -109,9 +110,10 @@ class IngestReport:
             tail = r.error or "; ".join(
                 [", ".join(f"{k} {v}" for k, v in sorted(r.dropped_frames.items())), *r.notes]
             ).strip("; ")
+            # shown(): a name or message holding undecodable bytes or a newline stays one printable line
             lines.append(
-                f"{r.source:<13} {rid:<46} {r.status:<8} {r.trajectories:>4} {r.frames:>6} {r.metres:>8.1f} "
-                f"{r.duplicates:>4}  {tail}"
+                f"{r.source:<13} {shown(rid):<46} {r.status:<8} {r.trajectories:>4} {r.frames:>6} "
+                f"{r.metres:>8.1f} {r.duplicates:>4}  {shown(tail)}"
             )
         t = self.totals()
         lines.append("-" * len(head))

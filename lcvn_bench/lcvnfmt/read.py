@@ -20,8 +20,9 @@ import numpy as np
 
 from lcvn_bench.errors import LcvnError, Problem, SourceError, UsageError, ValidationFailed
 from lcvn_bench.geometry import world_deltas
-from lcvn_bench.hashing import sha256_bytes
+from lcvn_bench.hashing import sha256_file
 from lcvn_bench.lcvnfmt.common import PICKLE_NAME, frame_index, infer_recording_id, infer_source
+from lcvn_bench.pathnames import id_problem, shown
 from lcvn_bench.records import MEAN_STEP_M, STATUSES, STYLES, BenchmarkTrajectory
 from lcvn_bench.safepickle import safe_load
 
@@ -218,12 +219,12 @@ def _parse(folder: Path, data: Any, default_style: str) -> tuple[BenchmarkTrajec
 
 def _frames(folder: Path, n: int | None) -> list[Path]:
     jpgs = [p for p in folder.iterdir() if p.suffix.lower() == ".jpg" and not p.name.startswith(".")]
-    odd = sorted(p.name for p in jpgs if frame_index(p.name) is None)
+    odd = sorted(shown(p.name) for p in jpgs if frame_index(p.name) is None)
     if odd:
-        shown = ", ".join(odd[:3]) + (" ..." if len(odd) > 3 else "")
+        names = ", ".join(odd[:3]) + (" ..." if len(odd) > 3 else "")
         raise _Bad(
             "E_FRAME_NAME",
-            f"{len(odd)} frame file(s) not named <int>.jpg ({shown}); the official loaders sort frames by "
+            f"{len(odd)} frame file(s) not named <int>.jpg ({names}); the official loaders sort frames by "
             "int(stem) and crash on these; rename them 0.jpg .. {T-1}.jpg",
         )
     by_index = {frame_index(p.name): p for p in jpgs}
@@ -250,16 +251,20 @@ def scan_split(
     entries: list[_Entry] = []
     for folder in sorted(p for p in d.iterdir() if p.is_dir() and not p.name.startswith(".")):
         report.folders += 1
-        record = f"{split}/{folder.name}"
+        record = f"{split}/{shown(folder.name)}"
         try:
+            bad_name = id_problem(folder.name)
+            if bad_name is not None:
+                raise _Bad("E_FOLDER_NAME", f"{shown(folder.name)}: {bad_name}")
             pkl = folder / PICKLE_NAME
             if not pkl.is_file():
                 raise _Bad(
                     "E_PICKLE_MISSING", f"no {PICKLE_NAME}; every trajectory folder needs one (or remove it)"
                 )
             try:
-                raw = pkl.read_bytes()
-                data = safe_load(raw, name=str(pkl))
+                # mapped, not read: a 64 MB hostile pickle is refused after the part it runs
+                data = safe_load(pkl, name=str(pkl))
+                digest = sha256_file(pkl)
             except OSError as exc:
                 raise _Bad("E_PICKLE_UNREADABLE", f"cannot read {PICKLE_NAME}: {exc.strerror}") from exc
             except LcvnError as exc:
@@ -273,7 +278,7 @@ def scan_split(
             report.problems.append(Problem(code="E_UNREADABLE", message=str(exc), record=record))
             continue
         report.warnings += [Problem(code="W_DELTA", message=w, record=record) for w in warns]
-        report.inputs_sha256[folder.name] = sha256_bytes(raw)
+        report.inputs_sha256[folder.name] = digest
         report.ok += 1
         report.withheld += int(not traj.has_answers)
         report.per_source[traj.source] += 1

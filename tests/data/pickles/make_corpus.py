@@ -434,13 +434,10 @@ def _colliding_int_pairs(n: int, target: int = 12345) -> list[tuple[int, int]]:
 def large_corpus() -> dict[str, tuple[str, bytes, str]]:
     """The attacks that need size (hundreds of KB to 64 MB): built in memory, never committed."""
     int_flood = b"".join(_long1(k * _P61) + b"N" for k in range(1, 20_001))
-    tuple_flood = b"".join(
-        _long1(a) + _long1(b) + b"\x86N" for a, b in _colliding_int_pairs(20_000)
-    )
-    # one list of 1000 items, then 32 M references to it: 64 MB of BINGET / APPENDS
+    tuple_flood = b"".join(_long1(a) + _long1(b) + b"\x86N" for a, b in _colliding_int_pairs(20_000))
+    # one list of 1000 items, then 32 M references to it (64 MB of BINGET / APPENDS)
     shared = (
-        P2 + b"]q\x00(" + b"K\x00" * 1000 + b"e]q\x01("
-        + b"h\x00" * ((64 * 1024 * 1024 - 2100) // 2) + b"e."
+        P2 + b"]q\x00(" + b"K\x00" * 1000 + b"e]q\x01(" + b"h\x00" * ((64 * 1024 * 1024 - 2100) // 2) + b"e."
     )
     return {
         "large_deep_tuple_key": (
@@ -466,7 +463,7 @@ def large_corpus() -> dict[str, tuple[str, bytes, str]]:
         "large_shared_references": (
             "64 MB: 32 M references to one list (87 s of loading before)",
             shared,
-            "more than 1000000 opcodes",
+            "more than 200000 opcodes",
         ),
     }
 
