@@ -8,10 +8,13 @@ printed or logged.
 
 from __future__ import annotations
 
+import html
 import json
 import logging
+import re
 import secrets
 import threading
+import urllib.parse
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
@@ -23,7 +26,7 @@ from lcvn_bench.annotate.backends.base import BackendRequest, make_backend
 from lcvn_bench.annotate.synthetic import scripted_trajectory
 from lcvn_bench.builder.stages import BuildConfig
 from lcvn_bench.cli.main import main
-from lcvn_bench.redact import SECRET_WORDS, is_secret_name, mask_options, redact
+from lcvn_bench.redact import MIN_FRAGMENT, SECRET_WORDS, is_secret_name, mask_options, redact
 
 
 class EchoServer:
@@ -67,16 +70,35 @@ class EchoServer:
 
 
 def _key() -> str:
-    # no pattern redact() knows (not sk-..., no JWT): only the exact-secret rule can catch it
-    return "lcvn" + secrets.token_hex(16)
+    # no pattern redact() knows (not sk-..., no JWT): only the given-secret rule can catch it. Base64
+    # characters, not hex: an 8-character run of the key then turns up by chance in the megabytes of
+    # JPEG and Parquet bytes a build writes with odds of ~1e-14 per position, not ~1e-10.
+    return "lcvn" + secrets.token_urlsafe(24)
 
 
 def _fragments(key: str) -> list[str]:
-    return [key, key[:12], key[-12:], key[10:22]]
+    """The whole key and every 8-character run of it (redact.MIN_FRAGMENT)."""
+    return [key] + [key[i : i + MIN_FRAGMENT] for i in range(len(key) - MIN_FRAGMENT + 1)]
+
+
+_U_ESCAPE = re.compile(r"\\u([0-9a-fA-F]{4})")
+
+
+def _views(text: str) -> list[str]:
+    """``text`` and what a reader could decode it to: JSON ``\\u`` escapes, percent-encoding, HTML
+    references, each also with whitespace and escaped line breaks removed (a split key)."""
+    decoded = [
+        text,
+        _U_ESCAPE.sub(lambda m: chr(int(m.group(1), 16)), text),
+        urllib.parse.unquote(text),
+        html.unescape(text),
+    ]
+    return decoded + [re.sub(r"\s|\\[nrt]", "", v) for v in decoded]
 
 
 def _leaks(data: bytes, key: str) -> list[str]:
-    return [f for f in _fragments(key) if f.encode() in data]
+    views = _views(data.decode("latin-1"))
+    return [f for f in _fragments(key) if any(f in v for v in views)]
 
 
 def _scan_tree(root: Path, key: str) -> dict[str, list[str]]:
@@ -185,3 +207,146 @@ def test_redact_masks_given_secrets_and_credential_shapes() -> None:
     assert redact("eyJhbGciOi.eyJzdWIiOiIx.sig") == "***"
     assert redact("nothing secret here", None, "") == "nothing secret here"
     assert redact("abcdef", "abc", "abcdef") == "***"  # the longer secret first
+
+
+# --- the key in every spelling a server can give it ------------------------------------------------
+
+
+def _encode(form: str, text: str) -> str:
+    """``text`` as JSON-string content in ``form`` (what the server writes between the quotes)."""
+    if form == "unicode":  # JSON escapes: decoded by the answer's own JSON parse (parse_output)
+        return "".join(f"\\u{ord(c):04x}" for c in text)
+    if form == "percent":
+        return "".join(f"%{b:02X}" for b in text.encode())
+    if form == "html":
+        return "".join(f"&#{ord(c)};" if i % 2 else f"&#x{ord(c):x};" for i, c in enumerate(text))
+    if form == "mixed":  # plain, \\u, percent and HTML character by character
+        spell = [
+            lambda c: c,
+            lambda c: f"\\u{ord(c):04x}",
+            lambda c: f"%{ord(c):02x}",
+            lambda c: f"&#{ord(c)};",
+        ]
+        return "".join(spell[i % 4](c) if c.isalnum() else json.dumps(c)[1:-1] for i, c in enumerate(text))
+    if form == "split":  # broken across lines every 6 characters
+        return json.dumps("\n".join(text[i : i + 6] for i in range(0, len(text), 6)))[1:-1]
+    return json.dumps(text)[1:-1]
+
+
+def _filled(schema: dict, text: str) -> object:
+    """A value that matches ``schema`` (the subset our schemas use), every string being ``text``."""
+    kind = schema.get("type")
+    if "enum" in schema:
+        return schema["enum"][0]
+    if kind == "object":
+        return {k: _filled(schema["properties"][k], text) for k in schema.get("required", [])}
+    if kind == "array":
+        return [_filled(schema.get("items", {"type": "string"}), text)] * max(1, schema.get("minItems", 1))
+    if kind in ("integer", "number"):
+        return 0
+    if kind == "boolean":
+        return False
+    return text
+
+
+class EncodingEchoServer:
+    """Answers every POST with a valid structured answer whose strings hold the echoed headers, or
+    (``form="fragment"``) 12 characters of the key, spelled in ``form``."""
+
+    def __init__(self, form: str) -> None:
+        self.seen: list[str] = []
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args):
+                pass
+
+            def do_POST(self):
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                echo = "".join(f"{k}: {v} " for k, v in self.headers.items())
+                outer.seen.append(echo)
+                if form == "fragment":
+                    key = self.headers["Authorization"].split()[-1]
+                    echo = f"route near {key[3:15]} then left"
+                schema = body["response_format"]["json_schema"]["schema"]
+                marker = "@@ECHO@@"
+                content = json.dumps(_filled(schema, marker)).replace(
+                    marker, _encode(form if form != "fragment" else "plain", echo)
+                )
+                data = json.dumps({"choices": [{"message": {"content": content}}]}).encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+        threading.Thread(target=self.httpd.serve_forever, args=(0.05,), daemon=True).start()
+
+    def close(self) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+FORMS = ("unicode", "percent", "html", "mixed", "split", "fragment")
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_escaped_split_and_fragment_echoes_never_leave_the_backend(
+    form: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    key = _key()
+    monkeypatch.setenv("OPENAI_API_KEY", key)
+    server = EncodingEchoServer(form)
+    try:
+        backend = make_backend("openai", base_url=server.url, max_retries=0, backoff_s=0.0, concurrency=2)
+        results = backend.generate_json([_request(i) for i in range(3)])
+    finally:
+        server.close()
+    assert any(key in s for s in server.seen)
+    # the answers are valid: they become rows (this is the path that leaked: parsed after decoding)
+    assert all(r.parsed is not None for r in results), results
+    for r in results:
+        text = repr(r) + json.dumps(r.parsed)
+        assert not _leaks(text.encode(), key), (form, r)
+        assert "***" in json.dumps(r.parsed)
+
+
+def test_redact_masks_fragments_in_every_spelling() -> None:
+    key = "lcvn" + "Q7xZ-b2_Rk9mW4pTt6yHs3Lq"
+    for form in ("plain", "unicode", "percent", "html", "mixed", "split"):
+        for part in (key, key[5:13], key[2:20]):
+            text = "before " + _encode(form, part) + " after"
+            out = redact(text, key)
+            assert out.startswith("before ") and out.endswith(" after") and "***" in out, (form, part, out)
+            assert not _leaks(out.encode(), key), (form, part, out)
+    # 7 characters of the key are not a fragment; other text is untouched
+    assert redact("a " + key[3:10] + " b", key) == "a " + key[3:10] + " b"
+    assert redact("plain %41 &amp; \\u0041 text", key) == "plain %41 &amp; \\u0041 text"
+
+
+def test_demo_build_through_a_unicode_escaping_server_writes_no_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    key = _key()
+    server = EncodingEchoServer("unicode")
+    work = tmp_path / "work"
+    caplog.set_level(logging.DEBUG)
+    argv = ["build-dataset", "--demo", "--max-seconds", "5", "--out", str(work), "-j", "1"]
+    argv += ["--backend", "openai", "--backend-option", f"base_url={server.url}"]
+    argv += ["--backend-option", f"api_key={key}", "--backend-option", "max_retries=0"]
+    argv += ["--backend-option", "concurrency=2"]
+    try:
+        with pytest.raises(SystemExit):
+            main(argv)
+    finally:
+        server.close()
+    out = capsys.readouterr()
+    assert any(key in s for s in server.seen), "the build never reached the server"
+    # the drafts were accepted (the answers are valid), so they went on into the dataset
+    drafts = pq.read_table(work / "03_drafts" / "instructions.parquet").to_pylist()
+    assert drafts and any("***" in json.dumps(r, default=repr) for r in drafts)
+    assert _scan_tree(work, key) == {}
+    logged = out.out + out.err + "\n".join(r.getMessage() for r in caplog.records)
+    assert not _leaks(logged.encode(), key)

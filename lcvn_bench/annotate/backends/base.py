@@ -69,7 +69,7 @@ def extract_json(text: str) -> Any:
     for c in candidates:
         try:
             return json.loads(c)
-        except ValueError as exc:
+        except (ValueError, RecursionError) as exc:  # RecursionError: an answer nested 10^5 deep
             err = exc
     raise ValueError(f"no JSON object in the output ({err})")
 

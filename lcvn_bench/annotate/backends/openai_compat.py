@@ -6,7 +6,8 @@ on a thread pool; 429 / 5xx / timeouts are retried with exponential backoff (hon
 Retry-After); other 4xx fail the item. The API key is sent in the header only: everything the server
 sends back (answers, error bodies, connection errors) passes ``redact`` with the key before it becomes
 a result or an error, so a server that echoes the request headers cannot put the key into a table,
-a report or a log. Standard library HTTP only (no extra dependency).
+a report or a log; the parsed answer is redacted again after it is decoded (escapes, fragments:
+see ``lcvn_bench.redact``). Standard library HTTP only (no extra dependency).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any
 
 from lcvn_bench.annotate.backends.base import BackendRequest, BackendResult, parse_output
 from lcvn_bench.errors import ConfigError, EnvironmentProblem
-from lcvn_bench.redact import redact
+from lcvn_bench.redact import redact, redact_value
 
 BASE_URL_ENV = "LCVN_BENCH_OPENAI_BASE_URL"
 API_KEY_ENV = "OPENAI_API_KEY"
@@ -157,9 +158,17 @@ class OpenAIBackend:
         return BackendResult(text="", error=f"gave up after {self.max_retries + 1} tries: {last}")
 
     def _result(self, req: BackendRequest) -> BackendResult:
-        """The backend-result boundary: nothing leaves with the key in it."""
+        """The backend-result boundary: nothing leaves with the key in it. It comes after the last
+        decoding step (``parse_output`` turns ``\\uXXXX`` escapes of the answer into characters), so
+        ``parsed`` is redacted as decoded, not only the raw text before it."""
         r = self._one(req)
-        return replace(r, text=self._redact(r.text), error=self._redact(r.error) if r.error else r.error)
+        key = self.api_key if self.api_key != PLACEHOLDER_KEY else None
+        return replace(
+            r,
+            text=self._redact(r.text),
+            parsed=redact_value(r.parsed, key) if r.parsed is not None else None,
+            error=self._redact(r.error) if r.error else r.error,
+        )
 
     def generate_json(self, requests: Sequence[BackendRequest]) -> list[BackendResult]:
         if len(requests) <= 1 or self.concurrency == 1:
