@@ -23,12 +23,14 @@ MAX_KEY_BYTES = 200
 def shown(path: str | bytes | PurePath) -> str:
     """``path`` as one printable line: undecodable bytes as ``\\xff``, control characters escaped."""
     name = os.fspath(path)
-    if isinstance(name, str):
+    if isinstance(name, bytes):
+        raw = name
+    else:
         try:
-            name = name.encode("utf-8", "surrogateescape")  # the bytes the name was decoded from
+            raw = name.encode("utf-8", "surrogateescape")  # the bytes the name was decoded from
         except UnicodeEncodeError:  # a surrogate no file name produces (e.g. from JSON)
-            name = name.encode("utf-8", "backslashreplace")
-    text = name.decode("utf-8", "backslashreplace")
+            raw = name.encode("utf-8", "backslashreplace")
+    text = raw.decode("utf-8", "backslashreplace")
     if text.isprintable():
         return text
     return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)

@@ -4,6 +4,7 @@ crashes or runs past its budget in its child process; file names that are not te
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import importlib.util
 import json
@@ -247,3 +248,192 @@ def test_undecodable_newline_and_long_names_fail_alone(
         assert label in out  # named on the summary too, on one line
     # the report holds only text a JSON reader and a UTF-8 terminal accept
     json.dumps(report, ensure_ascii=False).encode("utf-8")
+
+
+# --- a clock that runs back -------------------------------------------------------------------------
+
+
+def _bag_with_early_odometry(
+    path: Path, early_s: float = 5.0, block_s: tuple[float, float] = (10.0, 12.0)
+) -> Path:
+    """A SCAND bag whose odometry messages of true time ``block_s`` were recorded ``early_s`` early
+    (header stamps true, record times wrong): sampled on record time they are poses from the future."""
+    from test_sources_logs import T0_NS, make_log
+
+    from lcvn_bench.rawformats.ros import Stream, compressed_image_stream, odometry_stream, targets, write_bag
+
+    log = make_log(duration_s=20)
+    odom = odometry_stream("/odom", log)
+    true_ns = odom.t_ns.copy()
+    rec = true_ns.copy()
+    block = (true_ns >= T0_NS + block_s[0] * 1e9) & (true_ns < T0_NS + block_s[1] * 1e9)
+    rec[block] -= round(early_s * 1e9)
+    order = np.argsort(rec, kind="stable")
+    build = odom.build
+    early = Stream(
+        odom.topic,
+        odom.msgtype,
+        rec[order],
+        lambda j: int(order[j]),
+        lambda ts, i, stamp, seq: build(ts, i, int(true_ns[i]), seq),  # header = the true time
+    )
+    write_bag(targets(path, None), [compressed_image_stream("/image_raw/compressed", log, "camera"), early])
+    return path
+
+
+def _true_xy(t_ns: np.ndarray) -> np.ndarray:
+    from test_sources_logs import T0_NS, route_pose
+
+    return np.array([route_pose((t - T0_NS) / 1e9)[:2] for t in t_ns])
+
+
+def _stored_speeds(trajs) -> np.ndarray:
+    return np.concatenate(
+        [np.hypot(*np.diff(t.xy_m, axis=0).T) / (np.diff(t.t_ns) / 1e9) for t in trajs if len(t) > 1]
+    )
+
+
+def test_a_block_recorded_early_is_dropped_and_reported(tmp_path: Path) -> None:
+    from lcvn_bench.ingest.pipeline import ingest_recording
+    from lcvn_bench.sources.specs import SPECS
+
+    bag = _bag_with_early_odometry(tmp_path / "random_mdps" / "early.bag")
+    trajs, rep = ingest_recording(bag, "scand")
+    assert trajs
+    assert rep.dropped_frames.get("clock_skew", 0) >= 8  # the 2 s block at 4 Hz, sampled 5 s early
+    (note,) = [n for n in rep.notes if "clock_skew" in n]
+    assert "pose topic /odom" in note and "5.00 s" in note
+    # every stored pose is the route's at its time: odometry at 50 Hz lags a sample by < 20 ms, at
+    # under 2 m/s that is < 0.04 m; a pose from 5 s later is metres away
+    for t in trajs:
+        assert np.max(np.hypot(*(t.xy_m - _true_xy(t.t_ns)).T)) < 0.1
+    assert _stored_speeds(trajs).max() <= SPECS["scand"].max_speed_mps
+
+
+def test_without_the_clock_check_the_speed_limit_cuts_the_jump(tmp_path: Path) -> None:
+    from lcvn_bench.ingest.pipeline import ingest_recording
+    from lcvn_bench.sources.specs import SPECS
+    from lcvn_bench.streams.config import IngestConfig
+
+    bag = _bag_with_early_odometry(tmp_path / "random_mdps" / "early.bag")
+    trajs, rep = ingest_recording(bag, "scand", IngestConfig(max_clock_skew_s=0))
+    assert rep.cut_steps.get("speed_jump", 0) >= 1
+    (note,) = [n for n in rep.notes if "speed_jump" in n]
+    assert f"faster than {SPECS['scand'].max_speed_mps:g} m/s" in note
+    assert _stored_speeds(trajs).max() <= SPECS["scand"].max_speed_mps  # no stored step is the jump
+    # the cut is at the jump: a trajectory ends where the early block starts being sampled (t = 5 s)
+    from test_sources_logs import T0_NS
+
+    ends = sorted(round((t.t_ns[-1] - T0_NS) / 1e9, 2) for t in trajs)
+    assert any(4.5 <= e <= 5.0 for e in ends), ends
+    # and the same bag with a clean clock has no cut, no note
+    clean = _scand_bag(tmp_path / "random_mdps" / "clean.bag")
+    trajs_c, rep_c = ingest_recording(clean, "scand")
+    assert trajs_c
+    assert "speed_jump" not in rep_c.cut_steps and "clock_skew" not in rep_c.dropped_frames
+    assert not [n for n in rep_c.notes if "speed_jump" in n or "clock_skew" in n]
+
+
+# --- nothing dropped unseen --------------------------------------------------------------------------
+
+
+def test_length_mismatches_are_on_the_summary_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import h5py
+    from test_sources_logs import route_pose
+
+    from lcvn_bench.rawformats.recon import write_recon_hdf5
+    from lcvn_bench.safepickle import safe_dumps
+
+    raw = tmp_path / "raw"
+    n = 50
+    route = np.array([route_pose(k * 0.25) for k in range(n)])
+    h5 = write_recon_hdf5(
+        raw / "recon_release" / "jackal_2019-01-01_0_r00.hdf5",
+        FlatFrames(n, 32, 24),
+        np.c_[route[:, :2], np.zeros(n)],
+        route[:, 2],
+    )
+    with h5py.File(h5, "r+") as f:  # 50 images, 40 positions, 45 yaws
+        pos = f["jackal/position"][:40]
+        del f["jackal/position"]
+        f["jackal/position"] = pos
+        yaw = f["jackal/yaw"][:45]
+        del f["jackal/yaw"]
+        f["jackal/yaw"] = yaw
+    gs = write_go_stanford_folder(
+        raw / "go_stanford" / "no1_len", FlatFrames(n, 16, 12), route[:, :2], route[:, 2]
+    )
+    (gs / "traj_data.pkl").write_bytes(safe_dumps({"position": route[:40, :2], "yaw": route[:45, 2]}))
+    code, out, err = _run(["ingest", str(raw), "-o", str(tmp_path / "st")], capsys)
+    assert code == 0, out + err
+    rep = {r["source"]: r for r in json.loads((tmp_path / "st" / "_report.json").read_text())["recordings"]}
+    # 50 - 40 rows of the longer arrays were left out, each source
+    assert rep["recon"]["dropped_frames"]["length_mismatch"] == 10
+    assert rep["go_stanford"]["dropped_frames"]["length_mismatch"] == 10
+    lines = {src: [ln for ln in out.splitlines() if ln.startswith(src)] for src in ("recon", "go_stanford")}
+    for src, (line,) in lines.items():
+        assert "length_mismatch 10" in line and "array lengths disagree" in line, (src, line)
+
+
+def test_nan_poses_print_no_numpy_warning(tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    xy = np.c_[np.arange(12) * 0.2, np.zeros(12)]
+    xy[4:6] = np.nan
+    write_go_stanford_folder(
+        tmp_path / "raw" / "go_stanford" / "no1_nan", FlatFrames(12, 16, 12), xy, np.zeros(12)
+    )
+    with pytest.raises(SystemExit) as exc:
+        main(["ingest", str(tmp_path / "raw"), "-o", str(tmp_path / "st"), "-j", "1"])
+    out = capfd.readouterr()  # file descriptors: the decoding child's stderr too
+    assert exc.value.code == 0
+    assert "RuntimeWarning" not in out.err and "invalid value" not in out.err, out.err
+    (rec,) = json.loads((tmp_path / "st" / "_report.json").read_text())["recordings"]
+    assert rec["dropped_frames"]["nan_pose"] == 2  # on record instead
+
+
+def test_a_pickle_checkpoint_gets_one_line_naming_it_and_the_formats(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import torch
+
+    from lcvn_bench.models.checkpoint import ACCEPTED
+
+    legacy = tmp_path / "legacy"
+    legacy.mkdir()
+    (legacy / "config.json").write_text("{}")
+    # a legacy training checkpoint: weights and a pickled object torch's weights-only loader refuses
+    torch.save({"w": torch.zeros(2), "args": argparse.Namespace(lr=0.1)}, legacy / "pytorch_model.bin")
+    single = tmp_path / "model.pt"
+    torch.save({"w": torch.zeros(2)}, single)
+    from test_baselines_data import make_dataset
+
+    data = make_dataset(tmp_path / "ds")
+    for ckpt in (legacy, single):
+        args = ["predict", "--model", "lcvn-wm", "--checkpoint", str(ckpt), "--dataset", str(data)]
+        code, out, err = _run([*args, "--split", "val_seen", "--out", str(tmp_path / "p.jsonl")], capsys)
+        text = out + err
+        assert code == 2, text
+        assert "Traceback" not in text and "weights_only" not in text
+        assert str(ckpt) in text and ACCEPTED in text and "never loaded" in text
+        assert len([ln for ln in err.splitlines() if ln.strip()]) <= 2, err  # the line and its hint
+
+
+def test_import_lcvn_refuses_an_undecodable_folder_name_alone(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    from test_lcvn_folder import _traj
+
+    from lcvn_bench.lcvn_folder import write_split
+
+    root = tmp_path / "release"
+    write_split(root, "val_seen", [_traj("no1_good_0", "go_stanford", 4)])
+    split = os.fsencode(root / "val_seen")
+    shutil.copytree(os.path.join(split, b"no1_good_0"), os.path.join(split, b"no1_\xff\xfe_0"))
+    code, out, err = _run(["import-lcvn", str(root), "--out", str(tmp_path / "work")], capsys)
+    assert code == 4 and "imported 1 trajectories" in out and "Traceback" not in out + err
+    (line,) = [ln for ln in err.splitlines() if "E_FOLDER_NAME" in ln]
+    assert "no1_\\xff\\xfe_0" in line and "not valid UTF-8" in line
+    json.loads((tmp_path / "work" / "reports" / "import-lcvn.json").read_text())

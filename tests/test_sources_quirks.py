@@ -88,7 +88,8 @@ def test_frozen_and_nonmonotonic_header_stamps_cut(tmp_path):
     odom = _restamp(odometry_stream("/odom", log), stamps)
     trajs, rep = ingest_recording(_spot(tmp_path / "random_mdps" / "s.bag", log, odom=odom), "scand")
     assert rep.cut_steps.get("frozen_stamp", 0) >= 2
-    assert rep.cut_steps.get("nonmonotonic_stamp", 0) >= 1
+    # a 5 s jump of the header clock against record time: its samples dropped (clock_skew) or cut
+    assert rep.cut_steps.get("nonmonotonic_stamp", 0) + rep.dropped_frames.get("clock_skew", 0) >= 1
     # sampling stays on record time: positions are still those of the latest-before message
     for t in trajs:
         idx = np.searchsorted(log.odom_t_ns, t.t_ns, side="right") - 1

@@ -39,8 +39,10 @@ def motion_step_reasons(
     stationary step is not forward and cuts). Non-forward steps shorter than stationary_m are
     reported as "stationary" so a stop is not confused with reversing.
     """
-    fwd = forward_components(xy_m, yaw_rad)
-    dist = np.hypot(*np.diff(np.asarray(xy_m).reshape(-1, 2), axis=0).T) if len(fwd) else np.zeros(0)
+    # NaN poses (counted as nan_pose frames, in the report) compare False here: no numpy warning
+    with np.errstate(invalid="ignore"):
+        fwd = forward_components(xy_m, yaw_rad)
+        dist = np.hypot(*np.diff(np.asarray(xy_m).reshape(-1, 2), axis=0).T) if len(fwd) else np.zeros(0)
     out = []
     for f, d in zip(fwd, dist, strict=True):
         if f >= min_forward_m:

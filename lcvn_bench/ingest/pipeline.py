@@ -78,6 +78,7 @@ def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
         height=s.height,
         info=dict(s.info),
         findings=list(s.findings),
+        trimmed_rows=s.trimmed_rows,
     )
     return out, removed
 
@@ -105,6 +106,10 @@ def build_trajectories(
     rep.info = dict(samples.info)
     rep.notes.extend(samples.findings)
     dropped: Counter[str] = Counter()
+    if samples.trimmed_rows:  # on the summary line, not only in the report's info
+        rep.samples += samples.trimmed_rows  # rows read: kept + dropped still add up to them
+        dropped["length_mismatch"] += samples.trimmed_rows
+        rep.notes.append(f"array lengths disagree ({samples.info.get('length_mismatch', '')})")
     if config.duplicates == "drop":
         samples, removed = _drop_duplicates(samples)
         if removed:
@@ -117,6 +122,14 @@ def build_trajectories(
     else:
         motion = [""] * max(len(yaw) - 1, 0)
     steps = [a or b for a, b in zip(samples.step_reasons, motion, strict=True)]
+    limit = max_speed_mps(reader, config)
+    fast, fastest = speed_jumps(samples.t_ns, samples.xy_m, samples.frame_reasons, limit)
+    if fast:
+        steps = ["speed_jump" if k in fast else r for k, r in enumerate(steps)]
+        rep.notes.append(
+            f"{len(fast)} step(s) faster than {limit:g} m/s ({reader.name}'s max_speed_mps), up to "
+            f"{fastest:.1f} m/s: a pose jump, cut there (speed_jump)"
+        )
     seg = segment(
         samples.frame_reasons, steps, min_steps=config.min_steps, keep_last_frame=config.keep_last_frame
     )
@@ -164,6 +177,40 @@ def build_trajectories(
             top = max(dropped.items(), key=lambda kv: kv[1])[0] if dropped else "none"
             rep.notes.append(f"no trajectory survived filtering (mostly {top})")
     return trajs, rep
+
+
+#: A custom bag source without its own max_speed_mps: this many times its mean speed at 4 Hz.
+SPEED_MARGIN = 10.0
+
+
+def max_speed_mps(reader: SourceReader, config: IngestConfig) -> float:
+    """The fastest step a source may store: the config's override, the preset's, the spec's, or
+    ``SPEED_MARGIN`` times the mean speed."""
+    if config.max_speed_mps:
+        return config.max_speed_mps
+    preset = getattr(reader, "preset", None)
+    own = float(getattr(preset, "max_speed_mps", 0.0) or 0.0) if preset is not None else 0.0
+    if own:
+        return own
+    spec = SPECS.get(reader.name)
+    if spec is not None and spec.max_speed_mps:
+        return spec.max_speed_mps
+    return SPEED_MARGIN * reader.mean_step_m * 4.0
+
+
+def speed_jumps(
+    t_ns: np.ndarray, xy_m: np.ndarray, frame_reasons: list[str], limit_mps: float
+) -> tuple[set[int], float]:
+    """(steps k -> k+1 between two valid samples implying more than ``limit_mps``, the top speed)."""
+    if len(t_ns) < 2 or limit_mps <= 0:
+        return set(), 0.0
+    valid = np.array([not r for r in frame_reasons], dtype=bool)
+    both = valid[:-1] & valid[1:]
+    dist = np.hypot(*np.diff(np.where(valid[:, None], xy_m, 0.0), axis=0).T)
+    dt = np.diff(t_ns).astype(np.float64) / 1e9
+    speed = np.where(dt > 0, dist / np.where(dt > 0, dt, 1.0), np.where(dist > 0, np.inf, 0.0))
+    fast = both & (speed > limit_mps)
+    return {int(k) for k in np.flatnonzero(fast)}, float(speed[fast].max()) if fast.any() else 0.0
 
 
 def _abs(path: Path) -> Path:

@@ -24,11 +24,14 @@ REASONS: dict[str, str] = {
     "missing_frame": "pose row without its <i>.jpg frame",
     "frozen_stamp": "a new message repeated the previous header stamp",
     "nonmonotonic_stamp": "a new message's header stamp went backwards",
+    "clock_skew": "image or pose message recorded more than max_clock_skew_s off its header stamp",
+    "speed_jump": "step faster than the source's max_speed_mps (a pose jump)",
     "backwards": "step with forward component below min_forward_m",
     "stationary": "step shorter than stationary_m (robot stopped)",
     "short_segment": "segment shorter than min_steps steps",
     "segment_end": "last frame of a segment (reference behaviour, keep_last_frame=False)",
     "duplicate": "repeated camera frame removed (duplicates='drop')",
+    "length_mismatch": "row beyond the shortest of a recording's image / position / yaw arrays",
 }
 
 

@@ -27,9 +27,20 @@ _CUSTOM_KEYS = {
     "yaw_offset_rad",
     "yaw_offset_deg",
     "mean_step_m",
+    "max_speed_mps",
     "id_prefix",
     "geometry",
 }
+
+
+def _non_negative(value: Any, key: str, where: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        out = -1.0
+    if not out >= 0:
+        raise ConfigError(f"{where}: [source] {key} must be a number >= 0 (got {value!r})")
+    return out
 
 
 def preset_from_dict(data: dict[str, Any], where: str = "config") -> BagPreset:
@@ -80,6 +91,7 @@ def preset_from_dict(data: dict[str, Any], where: str = "config") -> BagPreset:
         pose_topics=pose_topics,
         yaw_offset_rad=offset,
         mean_step_m=step,
+        max_speed_mps=_non_negative(data.get("max_speed_mps", 0.0), "max_speed_mps", where),
         id_prefix=str(data.get("id_prefix", name)),
         parent_frame=str(data.get("parent_frame", "")),
         child_frame=str(data.get("child_frame", "")),

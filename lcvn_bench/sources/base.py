@@ -34,6 +34,9 @@ class Samples:
     height: int
     info: dict[str, str] = field(default_factory=dict)  # topics used, native rate, ...
     findings: list[str] = field(default_factory=list)  # e.g. a topic's frozen header stamps
+    # rows of the recording's arrays left out before sampling (their lengths disagree: the longer
+    # ones are cut to the shortest); counted in the report as dropped "length_mismatch"
+    trimmed_rows: int = 0
 
     def __post_init__(self) -> None:
         self.t_ns = np.asarray(self.t_ns, dtype=np.int64).reshape(-1)

@@ -23,7 +23,7 @@ from lcvn_bench.sources.base import Samples
 from lcvn_bench.streams.config import IngestConfig
 from lcvn_bench.streams.frames import FrameError, FrameSpec, process_compressed, process_raw
 from lcvn_bench.streams.sampling import reference_samples, stream_latest_before
-from lcvn_bench.streams.stamps import checked_step_reasons
+from lcvn_bench.streams.stamps import checked_step_reasons, skewed_samples
 
 IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 POSE_TYPES = {
@@ -44,6 +44,7 @@ class BagPreset:
     pose_topics: tuple[str, ...]
     yaw_offset_rad: float = 0.0
     mean_step_m: float = 1.0
+    max_speed_mps: float = 0.0  # 0: the built-in source's own (specs.py), else 10x the mean speed
     # trajectory id prefix; None = the bag's parent folder name (reference: "<parent>_<stem>_<i>")
     id_prefix: str | None = None
     parent_frame: str = ""  # for /tf poses: the fixed frame (e.g. "odom")
@@ -263,6 +264,28 @@ def read_bag_samples(
         np.asarray(pose_rec, np.int64),
     )
     step_reasons = [a or b for a, b in zip(steps_pose, steps_img, strict=True)]
+    # the two clocks of each message must agree: a block recorded seconds early is sampled too soon
+    tolerance = round(config.max_clock_skew_s * 1e9)
+    skew_notes = []
+    for role, topic, ords, stamp, rec in (
+        ("pose", pose_topic, po, pose_stamp, pose_rec),
+        ("image", img_topic, io, img_stamp, img_rec),
+    ):
+        skewed, note = skewed_samples(
+            config.stamps,
+            role,
+            topic,
+            ords,
+            np.asarray(stamp, np.int64),
+            np.asarray(rec, np.int64),
+            tolerance,
+        )
+        for k in np.flatnonzero(skewed):
+            if not reasons[k]:
+                reasons[k] = "clock_skew"
+                frames[k] = None
+        if note:
+            skew_notes.append(note)
     return Samples(
         t_ns=np.asarray(t_list, dtype=np.int64),
         xy_m=np.asarray(xy, dtype=np.float64).reshape(-1, 2),
@@ -279,7 +302,7 @@ def read_bag_samples(
             "image_type": img_type,
             "pose_type": pose_type,
         },
-        findings=[n for n in (note_pose, note_img) if n],
+        findings=[n for n in (note_pose, note_img, *skew_notes) if n],
     )
 
 

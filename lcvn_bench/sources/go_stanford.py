@@ -94,6 +94,7 @@ class GoStanfordReader:
             width=spec.width,
             height=spec.height,
             info=info,
+            trimmed_rows=max(len(files), len(pos), len(yaw)) - n,
         )
 
 

@@ -97,6 +97,7 @@ class ReconReader:
             width=spec.width,
             height=spec.height,
             info=info,
+            trimmed_rows=max(len(images), len(pos), len(yaw)) - n,
         )
 
 

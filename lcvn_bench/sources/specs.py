@@ -31,6 +31,10 @@ class SourceSpec:
     pose_type: str = ODOMETRY
     yaw_offset_rad: float = 0.0  # added to the odometry yaw to get the driving direction
     mean_step_m: float = 0.0  # metres per step at 4 Hz (visualnav-transformer metric_waypoint_spacing)
+    # Fastest the robot can move (m/s), with margin: a step implying more is a pose jump (a clock
+    # that ran back, a relocalisation) and cuts the trajectory as speed_jump. About 2-4x the
+    # platform's mean speed (mean_step_m * 4 Hz); IngestConfig.max_speed_mps overrides it.
+    max_speed_mps: float = 0.0
     native_rate_hz: float | None = None  # rows per second where the format has no timestamps
     split_role: str = "seen"  # "seen" (train/val_seen/test) or "unseen" (val_unseen/test)
     # How a recording of this source is recognised by name (regexes, fullmatch), for bag and HDF5
@@ -48,6 +52,7 @@ SPECS: dict[str, SourceSpec] = {
         container="folders",
         layout="<traj>/<i>.jpg + <traj>/traj_data.pkl (already processed, ~4 Hz, no timestamps)",
         mean_step_m=0.12,
+        max_speed_mps=2.0,  # mean 0.48 m/s (mean_step_m at 4 Hz)
         native_rate_hz=4.0,
     ),
     "recon": SourceSpec(
@@ -56,6 +61,7 @@ SPECS: dict[str, SourceSpec] = {
         container="hdf5",
         layout="recon_release/jackal_<date>_<s>_r<k>.hdf5 (one trajectory per file, ~4 Hz rows)",
         mean_step_m=0.25,
+        max_speed_mps=4.0,  # mean 1.0 m/s; a Jackal tops out at 2 m/s
         native_rate_hz=4.0,
         parent_pattern="recon_release",
         parent_hint="in recon_release/",
@@ -71,6 +77,7 @@ SPECS: dict[str, SourceSpec] = {
         image_type=IMAGE_COMPRESSED,
         pose_topics=("/odom", "/jackal_velocity_controller/odom"),
         mean_step_m=0.38,
+        max_speed_mps=4.0,  # mean 1.5 m/s; Jackal and Spot top out near 2 m/s
         parent_pattern="random_mdps",
         parent_hint="in random_mdps/",
     ),
@@ -83,6 +90,7 @@ SPECS: dict[str, SourceSpec] = {
         image_type=IMAGE_COMPRESSED,
         pose_topics=("/odometry",),
         mean_step_m=0.255,
+        max_speed_mps=3.0,  # mean 1.0 m/s
         stem_pattern=r"\d{8}",
         stem_hint="named with 8 digits, in a session folder",
     ),
@@ -96,6 +104,7 @@ SPECS: dict[str, SourceSpec] = {
         pose_topics=("/odometry/filtered_odom",),
         yaw_offset_rad=math.pi / 2,
         mean_step_m=0.72,
+        max_speed_mps=25.0,  # mean 2.9 m/s; an ATV driven off-road
         split_role="unseen",
         parent_pattern=r"\d{8}_heightmaps_\d+",
         parent_hint="in a <date>_heightmaps_<n>/ folder",

@@ -31,6 +31,12 @@ class IngestConfig:
     stamps: str = "auto"
     # A sample whose image or pose message is older than this is a time gap (the trajectory is cut).
     max_stale_s: float = 0.5
+    # A message whose header stamp and record time disagree by more than this beyond its topic's
+    # median offset is dropped as clock_skew (stamps "header" / "auto"; 0 = no check).
+    max_clock_skew_s: float = 1.0
+    # A step faster than this (m/s) is cut as speed_jump; 0 = each source's own maximum
+    # (sources/specs.py max_speed_mps; a custom bag's [source] max_speed_mps).
+    max_speed_mps: float = 0.0
     # "keep": a frame repeated because the camera is slower than rate_hz stays (reference; counted in
     # Trajectory.duplicate_frames). "drop": such samples are removed before filtering.
     duplicates: str = "keep"
@@ -78,6 +84,10 @@ class IngestConfig:
             raise ConfigError(f"fingerprint must be one of {FINGERPRINTS} (got {self.fingerprint!r})")
         if self.min_steps < 0 or self.max_stale_s <= 0:
             raise ConfigError("min_steps must be >= 0 and max_stale_s > 0")
+        if not (self.max_clock_skew_s >= 0 and self.max_speed_mps >= 0):
+            raise ConfigError(
+                "max_clock_skew_s and max_speed_mps must be >= 0 (0 = no check / the source's own)"
+            )
 
     @property
     def period_ns(self) -> int:

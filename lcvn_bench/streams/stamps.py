@@ -11,6 +11,13 @@ message, or mostly repeats) or one *far* from record time (a robot clock hundred
 - ``"auto"`` (default): as ``"header"`` for topics whose stamps look like a clock; a topic whose
   stamps are frozen or far off is reported and left on record time (not checked), so a recording
   with frozen odometry stamps still yields its trajectories.
+
+The two clocks must also agree with each other (``skewed_samples``, modes ``"header"`` and
+``"auto"``): a message whose header-minus-record offset is more than ``max_clock_skew_s`` from its
+topic's median offset was recorded at the wrong time (a block of odometry recorded 5 s early is
+sampled 5 s too soon: poses from the future, a jump of metres in one step). Its samples are dropped
+as ``clock_skew`` and the report says how many and by how much. A frozen topic is not checked (its
+offset grows with time by construction); a far-off one is (a constant offset is still a clock).
 """
 
 from __future__ import annotations
@@ -124,3 +131,41 @@ def checked_step_reasons(
         return [OK] * n_steps, finding.line(used_record_time=True)
     note = finding.line(used_record_time=False) if finding is not None else None
     return stamp_step_reasons(ordinals, stamps_ns), note
+
+
+def skewed_samples(
+    mode: str,
+    role: str,
+    topic: str,
+    ordinals: NDArray[np.int64],
+    stamps_ns: NDArray[np.int64],
+    record_ns: NDArray[np.int64],
+    tolerance_ns: int,
+) -> tuple[NDArray[np.bool_], str | None]:
+    """(per sample: its message's header and record clocks disagree by more than ``tolerance_ns``
+    beyond the topic's median offset, the report line when any does). ``tolerance_ns`` 0: no check."""
+    o = np.asarray(ordinals, dtype=np.int64)
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    record = np.asarray(record_ns, dtype=np.int64)
+    none = np.zeros(len(o), dtype=bool)
+    if mode == "record" or tolerance_ns <= 0 or len(o) < 2:
+        return none, None
+    finding = diagnose(role, topic, o, stamps, record)
+    if finding is not None and finding.problem == "frozen":
+        return none, None
+    s_d, r_d = _distinct_messages(o, stamps, record)
+    set_ = s_d != 0
+    if int(np.sum(set_)) < 2:
+        return none, None
+    median = int(np.median(s_d[set_] - r_d[set_]))
+    deviation = np.abs((stamps - record) - median)
+    skewed = (o >= 0) & (stamps != 0) & (deviation > tolerance_ns)
+    if not skewed.any():
+        return none, None
+    worst = float(deviation[skewed].max()) / 1e9
+    messages = len(np.unique(o[skewed]))
+    return skewed, (
+        f"{role} topic {topic}: {messages} message(s) recorded up to {worst:.2f} s off their header "
+        f"stamps (beyond max_clock_skew_s {tolerance_ns / 1e9:g} s of the median offset "
+        f"{median / 1e9:.2f} s); {int(skewed.sum())} sample(s) dropped as clock_skew"
+    )
