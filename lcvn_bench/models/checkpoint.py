@@ -22,6 +22,13 @@ from lcvn_bench.errors import UsageError
 M = TypeVar("M")
 
 BUNDLED = Path(__file__).parent / "checkpoints"
+WEIGHTS = "model.safetensors"
+#: What ``--checkpoint`` takes, for every message that refuses one.
+ACCEPTED = (
+    "a saved model folder (config.json + model.safetensors), a training run folder (its model/), "
+    "'demo', or a Hub id org/name"
+)
+_PICKLE_NOTE = "pickle checkpoints (.pt, .pth, .bin, .ckpt) are never loaded: unpickling can run code"
 
 
 def bundled_checkpoint(name: str) -> Path:
@@ -50,6 +57,11 @@ def resolve_checkpoint(ref: str | Path, demo_name: str = "") -> str:
             )
         return str(bundled_checkpoint(demo_name))
     path = Path(ref_s)
+    if path.is_file():
+        raise UsageError(
+            f"checkpoint {path}: a file, not a checkpoint folder",
+            hint=f"accepted: {ACCEPTED}; {_PICKLE_NOTE}",
+        )
     if path.exists():
         if (path / "config.json").is_file():
             return str(path)
@@ -57,7 +69,7 @@ def resolve_checkpoint(ref: str | Path, demo_name: str = "") -> str:
             return str(path / "model")
         raise UsageError(
             f"{path} holds no model (no config.json, no model/config.json)",
-            hint="pass a training run folder (lcvn-bench train --out) or a saved model folder",
+            hint=f"accepted: {ACCEPTED} (lcvn-bench train --out writes a run folder)",
         )
     if ref_s.count("/") == 1 and not ref_s.startswith((".", "/")):
         return ref_s  # a Hub id
@@ -69,10 +81,30 @@ def load_model(
 ) -> M:
     """``cls.from_pretrained`` on the resolved reference, strict key matching."""
     where = resolve_checkpoint(ref, demo_name)
+    folder = Path(where)
+    if folder.is_dir() and not (folder / WEIGHTS).is_file():
+        others = sorted(
+            p.name for p in folder.iterdir() if p.suffix in (".pt", ".pth", ".bin", ".ckpt", ".pkl")
+        )
+        found = f" (it holds {', '.join(others[:3])}: a pickle checkpoint)" if others else ""
+        raise UsageError(
+            f"checkpoint {where}: no {WEIGHTS}{found}", hint=f"accepted: {ACCEPTED}; {_PICKLE_NOTE}"
+        )
     try:
         return cls.from_pretrained(where, revision=revision, strict=True, **kw)  # type: ignore[attr-defined]
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"cannot load checkpoint {where}: {exc}") from exc
+    except Exception as exc:  # any failure to load is the checkpoint's: one line, never a traceback
+        raise UsageError(
+            f"cannot load checkpoint {where}: {_reason(exc)}", hint=f"accepted: {ACCEPTED}"
+        ) from None
+
+
+def _reason(exc: BaseException) -> str:
+    """One line of why a checkpoint did not load; a loader's advice to unpickle is never passed on."""
+    text = " ".join(str(exc).split())
+    if "weights_only" in text or "pickle" in type(exc).__name__.lower() or "unpickl" in text.lower():
+        return f"it holds a pickle checkpoint; {_PICKLE_NOTE}"
+    text = text if len(text) <= 240 else text[:237] + "..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def push_model(model: Any, repo_id: str, *, private: bool = True, commit_message: str = "") -> str:
