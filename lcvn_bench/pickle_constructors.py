@@ -60,7 +60,9 @@ def check_key(key: object, depth: int = 0) -> None:
         return
     if kind in (str, bytes):
         if len(key) > MAX_KEY_CHARS:  # type: ignore[arg-type]
-            raise Refused(f"a {kind.__name__} of more than {MAX_KEY_CHARS} characters as a dict key or set item")
+            raise Refused(
+                f"a {kind.__name__} of more than {MAX_KEY_CHARS} characters as a dict key or set item"
+            )
         return
     if kind is tuple:
         if depth >= MAX_KEY_TUPLE_DEPTH or len(key) > MAX_KEY_TUPLE_ITEMS:  # type: ignore[arg-type]
