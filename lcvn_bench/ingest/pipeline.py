@@ -24,7 +24,9 @@ from lcvn_bench.executor import ExecutorConfig, map_ordered
 from lcvn_bench.geometry import path_length
 from lcvn_bench.hashing import sha256_file, sha256_json
 from lcvn_bench.ingest.filters import apply_yaw_offset, motion_step_reasons, segment
+from lcvn_bench.ingest.isolate import Crashed, DecodeLimits, run_isolated
 from lcvn_bench.ingest.report import IngestReport, RecordingReport
+from lcvn_bench.pathnames import hashable_text, id_problem, shown
 from lcvn_bench.progress import track
 from lcvn_bench.records import SOURCES, Trajectory
 from lcvn_bench.sources.base import Samples, SourceReader
@@ -44,7 +46,7 @@ def fingerprint(path: Path, method: str = "stat") -> str:
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
     parts = []
     for f in files:
-        rel = f.relative_to(path).as_posix() if path.is_dir() else f.name
+        rel = hashable_text(f.relative_to(path).as_posix() if path.is_dir() else f.name)
         if method == "sha256":
             parts.append(f"{rel}:{sha256_file(f)}")
         else:
@@ -76,6 +78,7 @@ def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
         height=s.height,
         info=dict(s.info),
         findings=list(s.findings),
+        trimmed_rows=s.trimmed_rows,
     )
     return out, removed
 
@@ -103,6 +106,10 @@ def build_trajectories(
     rep.info = dict(samples.info)
     rep.notes.extend(samples.findings)
     dropped: Counter[str] = Counter()
+    if samples.trimmed_rows:  # on the summary line, not only in the report's info
+        rep.samples += samples.trimmed_rows  # rows read: kept + dropped still add up to them
+        dropped["length_mismatch"] += samples.trimmed_rows
+        rep.notes.append(f"array lengths disagree ({samples.info.get('length_mismatch', '')})")
     if config.duplicates == "drop":
         samples, removed = _drop_duplicates(samples)
         if removed:
@@ -115,6 +122,14 @@ def build_trajectories(
     else:
         motion = [""] * max(len(yaw) - 1, 0)
     steps = [a or b for a, b in zip(samples.step_reasons, motion, strict=True)]
+    limit = max_speed_mps(reader, config)
+    fast, fastest = speed_jumps(samples.t_ns, samples.xy_m, samples.frame_reasons, limit)
+    if fast:
+        steps = ["speed_jump" if k in fast else r for k, r in enumerate(steps)]
+        rep.notes.append(
+            f"{len(fast)} step(s) faster than {limit:g} m/s ({reader.name}'s max_speed_mps), up to "
+            f"{fastest:.1f} m/s: a pose jump, cut there (speed_jump)"
+        )
     seg = segment(
         samples.frame_reasons, steps, min_steps=config.min_steps, keep_last_frame=config.keep_last_frame
     )
@@ -164,6 +179,40 @@ def build_trajectories(
     return trajs, rep
 
 
+#: A custom bag source without its own max_speed_mps: this many times its mean speed at 4 Hz.
+SPEED_MARGIN = 10.0
+
+
+def max_speed_mps(reader: SourceReader, config: IngestConfig) -> float:
+    """The fastest step a source may store: the config's override, the preset's, the spec's, or
+    ``SPEED_MARGIN`` times the mean speed."""
+    if config.max_speed_mps:
+        return config.max_speed_mps
+    preset = getattr(reader, "preset", None)
+    own = float(getattr(preset, "max_speed_mps", 0.0) or 0.0) if preset is not None else 0.0
+    if own:
+        return own
+    spec = SPECS.get(reader.name)
+    if spec is not None and spec.max_speed_mps:
+        return spec.max_speed_mps
+    return SPEED_MARGIN * reader.mean_step_m * 4.0
+
+
+def speed_jumps(
+    t_ns: np.ndarray, xy_m: np.ndarray, frame_reasons: list[str], limit_mps: float
+) -> tuple[set[int], float]:
+    """(steps k -> k+1 between two valid samples implying more than ``limit_mps``, the top speed)."""
+    if len(t_ns) < 2 or limit_mps <= 0:
+        return set(), 0.0
+    valid = np.array([not r for r in frame_reasons], dtype=bool)
+    both = valid[:-1] & valid[1:]
+    dist = np.hypot(*np.diff(np.where(valid[:, None], xy_m, 0.0), axis=0).T)
+    dt = np.diff(t_ns).astype(np.float64) / 1e9
+    speed = np.where(dt > 0, dist / np.where(dt > 0, dt, 1.0), np.where(dist > 0, np.inf, 0.0))
+    fast = both & (speed > limit_mps)
+    return {int(k) for k in np.flatnonzero(fast)}, float(speed[fast].max()) if fast.any() else 0.0
+
+
 def _abs(path: Path) -> Path:
     """Absolute path *as given*: symlinks are not followed, so ids come from the names the user sees."""
     return Path(os.path.abspath(path))
@@ -210,6 +259,7 @@ class _Item:
     config: IngestConfig
     custom: BagPreset | None
     fingerprint: str
+    limits: DecodeLimits | None = None  # None: in this process (no isolation)
 
 
 def _meta(item: _Item, rep: RecordingReport) -> dict[str, Any]:
@@ -241,8 +291,25 @@ def _cached(item: _Item) -> RecordingReport | None:
     return rep
 
 
+def _run_guarded(item: _Item) -> RecordingReport:
+    """One work item, in a limited child process unless ``item.limits`` is None (module level:
+    runs in a worker process). A child that crashes or runs out of budget fails its recording."""
+    if item.limits is None:
+        return _run_item(item)
+    out = run_isolated(_run_item_dict, item, item.limits)
+    if isinstance(out, Crashed):
+        return RecordingReport(
+            item.source, item.recording_id, item.key, "failed", error=f"{shown(item.path)}: {out.reason}"
+        )
+    return RecordingReport.from_dict(out)
+
+
+def _run_item_dict(item: _Item) -> dict[str, Any]:
+    return _run_item(item).to_dict()
+
+
 def _run_item(item: _Item) -> RecordingReport:
-    """One work item (module level: runs in a worker process)."""
+    """One work item: read, build and write one recording."""
     cached = _cached(item)
     if cached is not None:
         return cached
@@ -260,7 +327,7 @@ def _run_item(item: _Item) -> RecordingReport:
             item.recording_id,
             item.key,
             "failed",
-            error=f"{item.path}: {type(exc).__name__}: {exc} ({where})",
+            error=f"{shown(item.path)}: {type(exc).__name__}: {exc} ({where})",
         )
     for t in trajs:
         t.recording_id = item.recording_id
@@ -279,8 +346,14 @@ def ingest_tree(
     executor: ExecutorConfig = ExecutorConfig(),
     custom: BagPreset | None = None,
     report_path: Path | None = None,
+    limits: DecodeLimits | None = DecodeLimits(),
 ) -> IngestReport:
-    """Ingest every recording found under ``raw_root`` into ``store_dir`` (resumable, parallel)."""
+    """Ingest every recording found under ``raw_root`` into ``store_dir`` (resumable, parallel).
+
+    Each recording is decoded in a child process under ``limits`` (None: in the worker itself);
+    a recording whose name cannot become an id (not UTF-8, a control character, too long) is
+    reported as failed by name and not read.
+    """
     raw_root, store_dir = _abs(raw_root), Path(store_dir)
     scan = scan_tree(raw_root, custom)
     found = scan.found
@@ -311,6 +384,12 @@ def ingest_tree(
         for path in found[source]:
             rid = _recording_id(path, raw_root)
             key = reader.id_base(path)
+            bad_name = id_problem(rid, key=key)
+            if bad_name is not None:
+                reports.append(
+                    RecordingReport(source, shown(rid), "", "failed", error=f"{shown(path)}: {bad_name}")
+                )
+                continue
             if (source, key) in seen:
                 reports.append(
                     RecordingReport(
@@ -329,16 +408,21 @@ def ingest_tree(
                     config=config,
                     custom=custom,
                     fingerprint=fingerprint(path, config.fingerprint),
+                    limits=limits,
                 )
             )
             reports.append(None)
-    done = iter(track(map_ordered(_run_item, items, executor), total=len(items), label="ingest"))
+    done = iter(track(map_ordered(_run_guarded, items, executor), total=len(items), label="ingest"))
     recs = [r if r is not None else next(done) for r in reports]
     for path, why in failures:
         error = why if why.startswith(str(path)) else f"{path}: {why}"
-        recs.append(RecordingReport("", _recording_id(path, raw_root), "", "failed", error=error))
+        recs.append(
+            RecordingReport("", shown(_recording_id(path, raw_root)), "", "failed", error=shown(error))
+        )
     for path, why in scan.unmatched if not single else []:
-        recs.append(RecordingReport("", _recording_id(path, raw_root), "", "unmatched", error=why))
+        recs.append(
+            RecordingReport("", shown(_recording_id(path, raw_root)), "", "unmatched", error=shown(why))
+        )
     report = IngestReport(recordings=recs, config=config.to_dict(), store=str(store_dir))
     report.write(report_path or store_dir / REPORT_NAME)
     return report

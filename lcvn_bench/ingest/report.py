@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lcvn_bench.pathnames import shown
 from lcvn_bench.tables import atomic_write_bytes
 
 #: Exit code of ``lcvn-bench ingest`` when some recordings failed but the others were written.
@@ -23,11 +24,14 @@ REASONS: dict[str, str] = {
     "missing_frame": "pose row without its <i>.jpg frame",
     "frozen_stamp": "a new message repeated the previous header stamp",
     "nonmonotonic_stamp": "a new message's header stamp went backwards",
+    "clock_skew": "image or pose message recorded more than max_clock_skew_s off its header stamp",
+    "speed_jump": "step faster than the source's max_speed_mps (a pose jump)",
     "backwards": "step with forward component below min_forward_m",
     "stationary": "step shorter than stationary_m (robot stopped)",
     "short_segment": "segment shorter than min_steps steps",
     "segment_end": "last frame of a segment (reference behaviour, keep_last_frame=False)",
     "duplicate": "repeated camera frame removed (duplicates='drop')",
+    "length_mismatch": "row beyond the shortest of a recording's image / position / yaw arrays",
 }
 
 
@@ -109,9 +113,10 @@ class IngestReport:
             tail = r.error or "; ".join(
                 [", ".join(f"{k} {v}" for k, v in sorted(r.dropped_frames.items())), *r.notes]
             ).strip("; ")
+            # shown(): a name or message holding undecodable bytes or a newline stays one printable line
             lines.append(
-                f"{r.source:<13} {rid:<46} {r.status:<8} {r.trajectories:>4} {r.frames:>6} {r.metres:>8.1f} "
-                f"{r.duplicates:>4}  {tail}"
+                f"{r.source:<13} {shown(rid):<46} {r.status:<8} {r.trajectories:>4} {r.frames:>6} "
+                f"{r.metres:>8.1f} {r.duplicates:>4}  {shown(tail)}"
             )
         t = self.totals()
         lines.append("-" * len(head))
