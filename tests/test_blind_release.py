@@ -78,7 +78,7 @@ def _private(build: Path) -> dict[str, Any]:
     for r in pq.read_table(next((build / "06_private").glob("test-full-*.parquet"))).to_pylist():
         track = m["trajectories"][r["id"]]["track"] if r["id"] in m["trajectories"] else "navigation"
         first_private = K_MAX if track == "imagination" else 1
-        for i, f in enumerate(r["frames"][first_private:], start=first_private):
+        for f in r["frames"][first_private:]:
             out["frames"][_sha(f["bytes"])] = (r["recording_id"], r["id"], f["bytes"])
         if track == "navigation":
             out["T"][r["id"]] = len(r["frames"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import itertools
 import json
 import re
 from pathlib import Path
@@ -150,7 +151,8 @@ def test_duplicates_and_bad_scores_are_rejected(tmp_path: Path, scored: dict[str
 
 def _nav_order(md: str, title: str) -> list[str]:
     block = md.split(f"## Navigation: {title}\n", 1)[1].split("\n## ", 1)[0].split("\n### ", 1)[0]
-    return [line.split(" | ")[1] for line in block.splitlines() if re.match(r"^\| \d+ \|", line)]
+    rows = [line.split(" | ")[1] for line in block.splitlines() if re.match(r"^\| \d+ \|", line)]
+    return [re.match(r"^`+ ?(.*?) ?`+", cell).group(1) for cell in rows]  # names are code spans
 
 
 def test_sorted_by_sr_then_ate_and_manifests_never_mixed(tmp_path: Path, scored: dict[str, Path]) -> None:
@@ -199,8 +201,10 @@ def test_html_is_self_contained_and_sortable(tmp_path: Path, scored: dict[str, P
     html = (out / "index.html").read_text(encoding="utf-8")
     assert not re.search(r"https?://", html)
     assert not re.search(r"\bsrc\s*=|<link\b|@import|url\(", html, flags=re.I)
-    assert html.count("<svg") == 1 and html.count("<circle") == 3
-    assert html.count('<table class="sortable') == 4  # navigation, imagination, paper tables 1 and 2
+    # copy-last-frame competes in imagination only: not a point of the navigation scatter
+    assert html.count("<svg") == 1 and html.count("<circle") == 2
+    # navigation, not ranked in navigation, imagination, paper tables 1 and 2
+    assert html.count('<table class="sortable') == 5
     assert "<script>" in html and "addEventListener('click'" in html
 
 
@@ -229,14 +233,15 @@ def test_an_empty_board_still_shows_the_paper(tmp_path: Path) -> None:
 def test_scatter_labels_of_tied_methods_do_not_overlap() -> None:
     from lcvn_bench.leaderboard.html import LABEL_H, place_labels
 
-    # two methods tie exactly, a third sits a few pixels below them
-    labels = place_labels([(100, 50, "oracle"), (100, 50, "oracle-copy"), (102, 56, "straight")], width=560)
-    assert len(labels) == 2
-    assert labels[0][3] == "oracle, oracle-copy"
-    assert abs(labels[1][1] - labels[0][1]) >= LABEL_H
-    # a label at the right edge turns to the left of its point instead of running off the picture
-    ((x, _, anchor, _),) = place_labels([(550, 80, "a-long-method-name")], width=560)
-    assert anchor == "end" and x < 550
+    # two methods tie exactly, a third sits a few pixels below them, a fourth far below
+    pts = [(100, 50, "oracle"), (100, 50, "oracle-copy"), (102, 56, "straight"), (300, 200, "retrieval")]
+    labels = place_labels(pts, legend_x=430, top=14)
+    assert [t for *_, t in labels] == ["oracle", "oracle-copy", "straight", "retrieval"]
+    assert labels[0][:2] == labels[1][:2] == (100, 50)  # the tie: both lines joined to its point
+    baselines = [ly for _, _, _, ly, _ in labels]
+    assert all(b - a >= LABEL_H for a, b in itertools.pairwise(baselines))  # one line each, in order
+    assert all(lx == 430 for _, _, lx, _, _ in labels)  # one column right of the plot: off the ticks
+    assert labels[3][3] == 200 + 4  # a label with room stays level with its point
 
 
 def test_board_tables_scroll_instead_of_overflowing() -> None:

@@ -166,6 +166,12 @@ class Predictor(ABC):
     imagines: ClassVar[bool] = False
     #: Trajectories or frames beyond the LCVN training split (pretrained encoders are named instead).
     uses_external_data: ClassVar[bool] = False
+    #: True when it learns from no trajectory at all (its training record is then empty). Otherwise
+    #: the record comes from the split ``fit`` reads or the checkpoint; without one it is unknown.
+    learns_nothing: ClassVar[bool] = False
+    #: The board tracks it competes in (``navigation``, ``imagination``); None: navigation, plus
+    #: imagination when it imagines. An imagination-only method's poses are not ranked.
+    tracks: ClassVar[tuple[str, ...] | None] = None
 
     @dataclass(frozen=True)
     class Config:
@@ -188,8 +194,14 @@ class Predictor(ABC):
     def predict(self, episode: EpisodeInput) -> Prediction:
         """Actions (and frames, when imagination is declared) for one episode."""
 
+    def competes_in(self) -> list[str]:
+        """The header's ``method.tracks``."""
+        if self.tracks is not None:
+            return list(self.tracks)
+        return ["navigation"] + (["imagination"] if self.imagination_spec() is not None else [])
+
     def method(self) -> dict[str, Any]:
-        """The header's ``method`` block."""
+        """The header's ``method`` block (the run adds ``tracks`` and ``trained_on``)."""
         return {
             "name": self.name,
             "team": "lcvn-bench",

@@ -23,6 +23,8 @@ class CopyLastFrame(Predictor):
         "navigation: no motion, like stand-still."
     )
     imagines = True
+    learns_nothing = True
+    tracks = ("imagination",)  # its navigation is stand-still's: not a navigation method
 
     @dataclass(frozen=True)
     class Config:

@@ -17,6 +17,7 @@ class Oracle(Predictor):
         "Ground-truth actions replayed from the manifest (upper bound and scorer check, not a method)."
     )
     uses_ground_truth = True
+    learns_nothing = True  # it reads the answer instead
 
     def predict(self, episode: EpisodeInput) -> Prediction:
         if episode.gt_actions is None:

@@ -270,11 +270,15 @@ def run_baseline(
     options: Mapping[str, Any] | None = None,
     train_split: str = "train",
     predictor: Predictor | None = None,
+    trained_on: Mapping[str, Any] | None = None,
 ) -> Path:
     """Run baseline ``name`` (or the given ``predictor``) on ``split`` and write ``out_path``.
 
     ``manifest`` is a manifest object or path (required for the oracle and imagination on a split
     published without answers); by default it is built from ``dataset_dir``. Returns ``out_path``.
+    ``trained_on``: the training record of a trained model (its checkpoint's); the header's
+    ``method.trained_on`` is that, the record of the split ``fit`` reads, an empty record for a
+    predictor that learns nothing, or null (unknown).
     """
     if split not in SPLITS:
         raise UsageError(f"unknown split {split!r}", hint=f"use one of {', '.join(SPLITS)}")
@@ -285,10 +289,14 @@ def run_baseline(
     if out.suffix != ".jsonl":
         raise UsageError(f"{out}: the predictions file must end in .jsonl")
     model = predictor or create_predictor(name, options)
+    from lcvn_bench.scoring import heldout
+
     train_info: dict[str, Any] | None = None
+    record = heldout.empty_record() if model.learns_nothing else trained_on
     if model.needs_training:
         train = load_training(dataset, train_split)
         model.fit(train)
+        record = heldout.record_from_dataset(dataset, train_split, [t.id for t in train.trajectories])
         train_info = {
             "split": train_split,
             "n_trajectories": len(train.trajectories),
@@ -339,7 +347,7 @@ def run_baseline(
         "format": PREDICTIONS_FORMAT,
         "format_version": PREDICTIONS_VERSION,
         "split": split,
-        "method": model.method(),
+        "method": {**model.method(), "tracks": model.competes_in(), "trained_on": record},
         "imagination": spec.header() if spec is not None else None,
         "extra": {
             "lcvn_bench_version": __version__,

@@ -15,6 +15,7 @@ from lcvn_bench.baselines.base import EpisodeInput, Prediction, Predictor, regis
 class StandStill(Predictor):
     name = "stand-still"
     description = "Predicts no motion: zero actions, stop at the start pose."
+    learns_nothing = True
 
     def predict(self, episode: EpisodeInput) -> Prediction:
         return Prediction(actions=np.zeros((0, 3)), stop=True)

@@ -32,15 +32,24 @@ def add(
     exist_ok: bool = typer.Option(
         False, "--exist-ok", help="Succeed without change when this exact submission is already entered."
     ),
+    allow_overlap: bool = typer.Option(
+        False,
+        "--allow-overlap",
+        help="Enter a submission whose evaluation trajectories are in its training data, marked on the "
+        "board as not held out (refused without this).",
+    ),
     as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
 ) -> None:
-    """Validate a scores.json and add it as an entry (known protocol hash, no duplicate submission).
+    """Validate a scores.json and add it as an entry (known protocol hash, no duplicate submission,
+    evaluation data held out from the method's training data).
 
     Example: lcvn-bench leaderboard add preds/straight.scores.json --entries leaderboard/entries
     """
     from lcvn_bench.leaderboard.entries import add_entry
 
-    path = add_entry(scores, entries, predictions_path=predictions, exist_ok=exist_ok)
+    path = add_entry(
+        scores, entries, predictions_path=predictions, exist_ok=exist_ok, allow_overlap=allow_overlap
+    )
     if as_json:
         emit_json("leaderboard add", {"entry": str(path)})
     else:

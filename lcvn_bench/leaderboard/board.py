@@ -9,6 +9,12 @@ hash; the imagination table (entries that declared imagination) by one-step SSIM
 Scorer checks (the oracle, which replays the ground truth) are never ranked: each group lists them in
 a table of their own after the ranked ones (RULES.md 4). Entries scored on data built from the
 procedural demo world say so: the group title, and the board title when every entry is synthetic.
+
+A navigation table ranks only entries that compete in navigation (``method.tracks``) and are held
+out; imagination-only methods (copy-last-frame, a world model alone) and entries whose evaluation
+data is in their training data are listed apart, unranked. Entries whose training data is not
+declared are ranked and marked. Two entries of one method in a group are told apart by what
+differs (the context k, else the predictions hash).
 """
 
 from __future__ import annotations
@@ -17,7 +23,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from lcvn_bench.leaderboard.entries import BOARD_SPLITS, is_check, is_synthetic
+from lcvn_bench.leaderboard.entries import (
+    BOARD_SPLITS,
+    held_out_status,
+    is_check,
+    is_synthetic,
+    normal_name,
+    tracks_of,
+)
 
 PAPER_JSON = "paper/lcvn_paper.json"
 PAPER_HEADING = "Reported in the paper, not reproduced here"
@@ -26,6 +39,17 @@ CHECKS_HEADING = "Scorer checks, not ranked"
 CHECKS_NOTE = (
     "The oracle replays the ground-truth actions: it is not a method (it reads the answer) and is never "
     "ranked. Its SR 1 and zero errors show the scorer reads this ground truth correctly."
+)
+APART_HEADING = "Not ranked in navigation"
+APART_NOTE = (
+    "Listed for reference, not ranked: methods that do not compete in navigation (imagination only: "
+    "their poses are a placeholder, e.g. copy-last-frame stands still) and entries whose evaluation "
+    "trajectories are in their training data (not held out)."
+)
+UNKNOWN_MARK = "†"
+UNKNOWN_NOTE = (
+    f"{UNKNOWN_MARK} training data not declared (no training record): whether the evaluation data was "
+    "held out from it is unknown."
 )
 SYNTHETIC_NOTE = (
     "These numbers come from data built from lcvn-bench's procedural demo world (synthetic frames, poses "
@@ -73,10 +97,49 @@ class Group:
     title: str
     checks: tuple[dict[str, Any], ...] = ()  # scorer checks (the oracle): shown apart, never ranked
     synthetic: bool = False  # every entry of the group was scored on the demo world's data
+    apart: tuple[dict[str, Any], ...] = ()  # not navigating, or not held out: listed, never ranked
+    labels: tuple[tuple[str, str], ...] = ()  # (predictions hash, name shown) where names repeat
 
     @property
     def n_episodes(self) -> int:
-        return int((self.entries or self.checks)[0]["metrics"]["navigation"]["n_episodes"])
+        first = (self.entries or self.apart or self.checks)[0]
+        return int(first["metrics"]["navigation"]["n_episodes"])
+
+    def label(self, e: Mapping[str, Any]) -> str:
+        """The method name as shown: with its variant where another entry of the group shares it."""
+        return dict(self.labels).get(e["predictions_sha256"], str(e["method"]["name"]))
+
+
+def ranks_in_navigation(e: Mapping[str, Any]) -> bool:
+    return "navigation" in tracks_of(e) and held_out_status(e) != "overlap"
+
+
+def note_of(e: Mapping[str, Any]) -> str:
+    """Why an entry is marked: not held out, or training data unknown ("" when neither)."""
+    status = held_out_status(e)
+    if status == "overlap":
+        ho = e.get("held_out") or {}
+        n, of = ho.get("n_overlap"), ho.get("n_evaluated")
+        return f"not held out: {n} of {of} trajectories in its training data"
+    if "navigation" not in tracks_of(e):
+        return "imagination only"
+    return ""
+
+
+def _labels(entries: Sequence[Mapping[str, Any]]) -> tuple[tuple[str, str], ...]:
+    by: dict[str, list[Mapping[str, Any]]] = {}
+    for e in entries:
+        by.setdefault(normal_name(str(e["method"]["name"])), []).append(e)
+    out = []
+    for same in by.values():
+        if len(same) < 2:
+            continue
+        ks = [(e["metrics"].get("imagination") or {}).get("context_frames") for e in same]
+        distinct = len(set(ks)) == len(ks) and None not in ks
+        for e, k in zip(same, ks, strict=True):
+            variant = f"k={k}" if distinct else f"#{e['predictions_sha256'][:6]}"
+            out.append((e["predictions_sha256"], f"{e['method']['name']} ({variant})"))
+    return tuple(sorted(out))
 
 
 def board_title(entries: Sequence[Mapping[str, Any]]) -> str:
@@ -133,7 +196,8 @@ def groups(entries: Sequence[Mapping[str, Any]]) -> list[Group]:
         keys = sorted(k for k in by if k[:2] == (proto, split))
         for _, split_, man in keys:
             everything = by[(proto, split_, man)]
-            es = [e for e in everything if not is_check(e)]
+            methods = [e for e in everything if not is_check(e)]
+            es = [e for e in methods if ranks_in_navigation(e)]
             synthetic = all(is_synthetic(e) for e in everything)
             title = split if len(keys) == 1 else f"{split} (manifest {man[:12]})"
             if synthetic:
@@ -146,11 +210,22 @@ def groups(entries: Sequence[Mapping[str, Any]]) -> list[Group]:
                     manifest_sha256=man,
                     entries=tuple(sorted(es, key=_nav_key)),
                     imagination=tuple(
-                        sorted((e for e in es if e["metrics"].get("imagination")), key=_img_key)
+                        sorted(
+                            (
+                                e
+                                for e in methods
+                                if e["metrics"].get("imagination")
+                                and "imagination" in tracks_of(e)
+                                and held_out_status(e) != "overlap"
+                            ),
+                            key=_img_key,
+                        )
                     ),
                     title=title,
                     checks=tuple(sorted((e for e in everything if is_check(e)), key=_nav_key)),
                     synthetic=synthetic,
+                    apart=tuple(sorted((e for e in methods if not ranks_in_navigation(e)), key=_nav_key)),
+                    labels=_labels(everything),
                 )
             )
     return out

@@ -4,8 +4,13 @@ An entry is the scorer's ``leaderboard_entry(scores)`` (method block of the pred
 navigation and imagination summaries, protocol name + file hash, manifest and predictions hashes,
 split, date) wrapped with its own format name and version and the lcvn-bench version that scored it.
 ``add_entry`` refuses what the board must not show: an unknown protocol or a protocol file whose
-hash differs from the shipped one, a compat length policy, the train split, a malformed score, and
-a second entry with the same (method, split, predictions hash).
+hash differs from the shipped one, a compat length policy, the train split, a malformed score, a
+second entry with the same (method, split, predictions hash), and an entry whose evaluation
+trajectories are in its training data (``held_out.status`` "overlap", ``scoring.heldout``) unless
+asked to enter it marked as not held out.
+
+Method names are compared in a normal form (``normal_name``: NFKC, format characters such as
+zero-width spaces removed, case-folded), so ``Oracle`` or ``oracle`` + U+200B is the oracle.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import unicodedata
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -31,17 +37,41 @@ ENTRY_KEYS = {
     "entry_format", "entry_version", "method", "split", "protocol", "scorer", "lcvn_bench_version",
     "manifest_sha256", "predictions_sha256", "length_policy", "metrics", "skipped_metrics", "date",
 }  # fmt: skip
-#: Keys an entry may have besides ENTRY_KEYS: ``dataset`` {name, synthetic} (entries scored before
-#: it existed lack it).
-OPTIONAL_KEYS = {"dataset"}
+#: Keys an entry may have besides ENTRY_KEYS: ``dataset`` {name, synthetic} and ``held_out``
+#: {status, counts} (entries scored before they existed lack them: held-out status unknown).
+OPTIONAL_KEYS = {"dataset", "held_out"}
+HELD_OUT_STATUSES = ("held_out", "overlap", "unknown")
+TRACKS = ("navigation", "imagination")
 #: Methods that read the ground truth: scorer checks, shown apart from the ranked entries (RULES.md 4).
 CHECK_METHODS = frozenset({"oracle"})
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 
 
+def normal_name(name: str) -> str:
+    """A method name as compared: NFKC, Unicode format characters (zero-width spaces and joiners,
+    bidi marks) removed, whitespace collapsed, case-folded."""
+    s = unicodedata.normalize("NFKC", name)
+    s = "".join(ch for ch in s if unicodedata.category(ch) != "Cf")
+    return " ".join(s.split()).casefold()
+
+
 def is_check(entry: Mapping[str, Any]) -> bool:
     """Whether an entry is a scorer self-check (the oracle), never a ranked method."""
-    return str(entry["method"]["name"]).strip().lower() in CHECK_METHODS
+    return normal_name(str(entry["method"]["name"])) in CHECK_METHODS
+
+
+def held_out_status(entry: Mapping[str, Any]) -> str:
+    """held_out, overlap or unknown (an entry scored before the check existed)."""
+    return str((entry.get("held_out") or {}).get("status") or "unknown")
+
+
+def tracks_of(entry: Mapping[str, Any]) -> tuple[str, ...]:
+    """The tracks an entry competes in: its method's declaration, or (entries made before methods
+    declared them) navigation, plus imagination when it has imagination metrics."""
+    declared = entry["method"].get("tracks")
+    if declared:
+        return tuple(t for t in TRACKS if t in declared)
+    return ("navigation",) + (("imagination",) if entry["metrics"].get("imagination") else ())
 
 
 def is_synthetic(entry: Mapping[str, Any]) -> bool:
@@ -60,8 +90,8 @@ def entry_filename(entry: Mapping[str, Any]) -> str:
 
 
 def entry_key(entry: Mapping[str, Any]) -> tuple[str, str, str]:
-    """What makes an entry unique: (method name, split, predictions hash)."""
-    return (entry["method"]["name"], entry["split"], entry["predictions_sha256"])
+    """What makes an entry unique: (normal method name, split, predictions hash)."""
+    return (normal_name(entry["method"]["name"]), entry["split"], entry["predictions_sha256"])
 
 
 def _known_protocol(protocol: Any, where: str) -> None:
@@ -98,6 +128,14 @@ def validate_entry(entry: Any, where: str) -> dict[str, Any]:
     method = entry["method"]
     if not isinstance(method, dict) or not isinstance(method.get("name"), str) or not method["name"].strip():
         raise StoreError(f"{where}: method.name must be a non-empty string")
+    tracks = method.get("tracks")
+    if tracks is not None and (
+        not isinstance(tracks, list) or not tracks or not all(t in TRACKS for t in tracks)
+    ):
+        raise StoreError(f"{where}: method.tracks must be a non-empty list of {', '.join(TRACKS)}")
+    ho = entry.get("held_out")
+    if ho is not None and (not isinstance(ho, dict) or ho.get("status") not in HELD_OUT_STATUSES):
+        raise StoreError(f"{where}: held_out.status must be one of {', '.join(HELD_OUT_STATUSES)}")
     ds = entry.get("dataset")
     if ds is not None and (
         not isinstance(ds, dict)
@@ -203,8 +241,13 @@ def add_entry(
     *,
     predictions_path: str | Path | None = None,
     exist_ok: bool = False,
+    allow_overlap: bool = False,
 ) -> Path:
     """Validate a scores.json and store it as a new entry; returns the entry file.
+
+    An entry whose evaluation trajectories are in its method's training data (``held_out.status``
+    "overlap") is refused; ``allow_overlap`` enters it, marked on the board as not held out. An
+    entry without a training record is entered with status "unknown", marked as such.
 
     ``predictions_path``, when given, must hash to the scores' predictions SHA-256 (a check that the
     scores belong to the file being submitted). ``exist_ok`` returns the existing entry file instead
@@ -224,6 +267,14 @@ def add_entry(
         entry = entry_from_scores(scores)
     except StoreError as exc:
         raise UsageError(f"{p}: {exc.message}", hint=exc.hint) from exc
+    ho = entry.get("held_out") or {}
+    if ho.get("status") == "overlap" and not allow_overlap:
+        raise UsageError(
+            f"{p}: {ho.get('n_overlap')} of the {ho.get('n_evaluated')} {entry['split']} trajectories "
+            f"{entry['method']['name']!r} is scored on are in its training data: not held out",
+            hint="train on data disjoint from the evaluation splits, or pass --allow-overlap to enter it "
+            "marked as not held out",
+        )
     if predictions_path is not None:
         digest = sha256_file(predictions_path)
         if digest != entry["predictions_sha256"]:

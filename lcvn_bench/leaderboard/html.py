@@ -14,6 +14,8 @@ from html import escape
 from typing import Any
 
 from lcvn_bench.leaderboard.board import (
+    APART_HEADING,
+    APART_NOTE,
     CHECKS_HEADING,
     CHECKS_NOTE,
     IMG_COLUMNS,
@@ -22,13 +24,17 @@ from lcvn_bench.leaderboard.board import (
     PAPER_JSON,
     SYNTHETIC,
     SYNTHETIC_NOTE,
+    UNKNOWN_MARK,
+    UNKNOWN_NOTE,
     Group,
     board_title,
     fmt,
     groups,
+    note_of,
     protocol_line,
     value,
 )
+from lcvn_bench.leaderboard.entries import held_out_status, is_check
 from lcvn_bench.leaderboard.paper import (
     TABLE1,
     TABLE1_HEADLINE,
@@ -41,7 +47,7 @@ from lcvn_bench.leaderboard.paper import (
 )
 
 CSS = """
-body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2rem auto;max-width:72rem}
+body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2rem auto;max-width:84rem}
 body{padding:0 1rem;color:#1b1f24;line-height:1.45}
 h1{font-size:1.7rem;margin-bottom:.2rem}
 h2{margin-top:2.2rem;border-bottom:1px solid #d0d7de;padding-bottom:.2rem}
@@ -51,6 +57,8 @@ th{background:#f3f5f7;cursor:pointer;user-select:none}
 th.sorted-asc::after{content:" \\25B2"}
 th.sorted-desc::after{content:" \\25BC"}
 td.text,th.text{text-align:left}
+th{white-space:normal;vertical-align:bottom}
+td.method{white-space:normal;min-width:9rem;max-width:20rem}
 code{font-size:.85em}
 .note{color:#57606a;font-size:.9rem}
 section.paper{background:#fbf7ec;border:2px dashed #b08900;padding:.4rem 1.2rem 1rem;margin-top:2.5rem}
@@ -62,6 +70,7 @@ svg{max-width:100%;height:auto}
 svg text{font-size:11px;fill:#1b1f24}
 svg .axis{stroke:#57606a}
 svg .grid{stroke:#e5e8eb}
+svg .leader{stroke:#8c959f;stroke-width:.6}
 svg circle{fill:#0969da;fill-opacity:.8}
 """
 
@@ -105,17 +114,22 @@ def _th(label: str, numeric: bool) -> str:
     return f'<th data-type="{"num" if numeric else "text"}"{cls}>{escape(label)}</th>'
 
 
-def _method_html(e: Mapping[str, Any]) -> str:
+def _method_html(e: Mapping[str, Any], g: Group) -> str:
     m = e["method"]
-    name = escape(m["name"])
+    name = escape(g.label(e))
     url = m.get("url")
-    if isinstance(url, str) and url.startswith("https://"):
-        name = f'<a href="{escape(url, quote=True)}" rel="nofollow">{name}</a>'
+    if isinstance(url, str) and url.startswith("https://"):  # never javascript: or data: links
+        name = f'<a href="{escape(url, quote=True)}" rel="nofollow noopener">{name}</a>'
     if m.get("uses_external_data"):
         name += " <small>(external data)</small>"
+    if held_out_status(e) == "unknown" and not is_check(e):  # a check reads the answer anyway
+        name += f' <span title="{escape(UNKNOWN_NOTE, quote=True)}">{UNKNOWN_MARK}</span>'
+    note = note_of(e)
+    if note:
+        name += f" <small>({escape(note)})</small>"
     desc = m.get("description")
     title = f' title="{escape(desc, quote=True)}"' if isinstance(desc, str) and desc else ""
-    return f'<td class="text" data-v="{escape(m["name"], quote=True)}"{title}>{name}</td>'
+    return f'<td class="text method" data-v="{escape(g.label(e), quote=True)}"{title}>{name}</td>'
 
 
 def _ranked_table(
@@ -132,7 +146,7 @@ def _ranked_table(
     body = []
     for rank, e in enumerate(entries, start=1):
         shown = str(rank) if ranked else "—"
-        tds = [f'<td data-v="{rank}">{shown}</td>', _method_html(e)]
+        tds = [f'<td data-v="{rank}">{shown}</td>', _method_html(e, g)]
         for c in columns:
             v = value(e, c.key)
             tds.append(f'<td data-v="{_num_attr(v)}">{escape(fmt(v, c.digits))}</td>')
@@ -165,11 +179,29 @@ def _g(x: float) -> str:
 
 
 def scatter_svg(g: Group) -> str:
-    """SR (y, 0..1) against ATE in metres (x, 0..nice max) for one group's entries."""
-    w, h, left, right, top, bottom = 560, 300, 52, 150, 14, 40
-    pw, ph = w - left - right, h - top - bottom
+    """SR (y, 0..1) against ATE in metres (x, 0..nice max) for one group's ranked entries.
+
+    Names are not written beside the points, where they overlap one another and the ticks: they
+    form a legend right of the plot, one line each, in the points' vertical order, each joined to
+    its point by a leader line; the picture widens to the longest name, so nothing is clipped."""
+    left, top, pw, ph = 52, 14, 360, 246
     ates = [float(e["metrics"]["navigation"]["ate_m"]) for e in g.entries]
     xmax = _nice_max(max(ates) * 1.05 if ates else 1.0)
+    points = []
+    circles = []
+    for e in g.entries:
+        nav = e["metrics"]["navigation"]
+        x = left + min(float(nav["ate_m"]) / xmax, 1.0) * pw
+        y = top + ph - min(max(float(nav["sr"]), 0.0), 1.0) * ph
+        points.append((x, y, g.label(e)))
+        circles.append(
+            f'<circle cx="{_g(x)}" cy="{_g(y)}" r="4.5"><title>{escape(g.label(e))}: SR {nav["sr"]:.3f}, '
+            f"ATE {nav['ate_m']:.3f} m</title></circle>"
+        )
+    labels = place_labels(points, legend_x=left + pw + 18, top=top)
+    longest = max((len(t) for *_, t in labels), default=0)
+    w = int(left + pw + 18 + longest * CHAR_W + 12)
+    h = int(max(top + ph + 40, (labels[-1][3] + 8) if labels else 0))
     parts = [
         f'<svg width="{w}" height="{h}" viewBox="0 0 {w} {h}" '
         f'role="img" aria-label="SR against ATE, {escape(g.title, quote=True)}">'
@@ -185,39 +217,38 @@ def scatter_svg(g: Group) -> str:
     parts.append(f'<line class="axis" x1="{left}" y1="{top + ph}" x2="{left + pw}" y2="{top + ph}"/>')
     parts.append(f'<line class="axis" x1="{left}" y1="{top}" x2="{left}" y2="{top + ph}"/>')
     parts.append(
-        f'<text x="{_g(left + pw / 2)}" y="{h - 6}" text-anchor="middle">ATE (m), lower is better</text>'
+        f'<text x="{_g(left + pw / 2)}" y="{top + ph + 34}" text-anchor="middle">'
+        "ATE (m), lower is better</text>"
     )
     parts.append(
         f'<text x="14" y="{_g(top + ph / 2)}" text-anchor="middle" '
         f'transform="rotate(-90 14 {_g(top + ph / 2)})">SR, higher is better</text>'
     )
-    points = []
-    for e in g.entries:
-        nav = e["metrics"]["navigation"]
-        x = left + min(float(nav["ate_m"]) / xmax, 1.0) * pw
-        y = top + ph - min(max(float(nav["sr"]), 0.0), 1.0) * ph
-        name = escape(e["method"]["name"])
-        points.append((x, y, e["method"]["name"]))
+    for px, py, lx, ly, _ in labels:
         parts.append(
-            f'<circle cx="{_g(x)}" cy="{_g(y)}" r="4.5"><title>{name}: SR {nav["sr"]:.3f}, '
-            f"ATE {nav['ate_m']:.3f} m</title></circle>"
+            f'<line class="leader" x1="{_g(px)}" y1="{_g(py)}" x2="{_g(lx - 3)}" y2="{_g(ly - 4)}"/>'
         )
-    for lx, ly, anchor, text in place_labels(points, width=w):
-        parts.append(f'<text x="{_g(lx)}" y="{_g(ly)}" text-anchor="{anchor}">{escape(text)}</text>')
+    parts += circles
+    for _, _, lx, ly, text in labels:
+        parts.append(f'<text x="{_g(lx)}" y="{_g(ly)}" text-anchor="start">{escape(text)}</text>')
     parts.append("</svg>")
     return "".join(parts)
 
 
-LABEL_H = 13  # px between two label baselines
+LABEL_H = 15  # px between two label baselines: an 11 px font's line box (ascent + descent) and a gap
 CHAR_W = 6.2  # px per character of an 11 px label (an estimate: no font metrics in a static page)
 
 
 def place_labels(
-    points: Sequence[tuple[float, float, str]], *, width: float
-) -> list[tuple[float, float, str, str]]:
-    """Labels for the scatter points that do not overlap: methods at the same point (ties) share
-    one label, and a label that would cover an earlier one moves down below it. Returns
-    (x, y, text-anchor, text), labels right of their point unless that runs off the picture."""
+    points: Sequence[tuple[float, float, str]], *, legend_x: float, top: float
+) -> list[tuple[float, float, float, float, str]]:
+    """The scatter's legend: (point x, point y, label x, label baseline, text) per label.
+
+    One line per method. Labels sit in one column at ``legend_x``, in the order of their points
+    from top to bottom (methods at one point, ties within 6 px, one after the other, joined to that
+    point), each as near its point's height as the lines above allow and at least ``LABEL_H``
+    below the previous one: no two overlap, and none is on the plot's ticks or outside the
+    picture on the left."""
     clusters: list[list[Any]] = []  # [x, y, names]
     for x, y, name in points:
         for c in clusters:
@@ -226,19 +257,13 @@ def place_labels(
                 break
         else:
             clusters.append([x, y, [name]])
-    placed: list[tuple[float, float, float, float]] = []  # label boxes: x0, x1, baseline, text
     out = []
+    prev = top + 10 - LABEL_H
     for x, y, names in sorted(clusters, key=lambda c: (c[1], c[0])):
-        text = ", ".join(names)
-        tw = len(text) * CHAR_W
-        anchor, x0 = ("start", x + 7) if x + 7 + tw <= width else ("end", x - 7 - tw)
-        x1 = x0 + tw
-        ly = y - 6
-        for bx0, bx1, by, _ in sorted(placed, key=lambda b: b[2]):
-            if bx0 < x1 and x0 < bx1 and abs(by - ly) < LABEL_H:
-                ly = by + LABEL_H
-        placed.append((x0, x1, ly, 0.0))
-        out.append((x + 7 if anchor == "start" else x - 7, ly, anchor, text))
+        for name in names:
+            ly = max(y + 4, prev + LABEL_H)
+            out.append((x, y, legend_x, ly, name))
+            prev = ly
     return out
 
 
@@ -313,6 +338,10 @@ def render_html(entries: Sequence[Mapping[str, Any]]) -> str:
         )
         body.append(_ranked_table(g, g.entries, NAV_COLUMNS, with_date=True))
         body.append(scatter_svg(g))
+        if g.apart:
+            body.append(f"<h3>{escape(APART_HEADING)}: {escape(g.title)}</h3>")
+            body.append(f'<p class="note">{escape(APART_NOTE)}</p>')
+            body.append(_ranked_table(g, g.apart, NAV_COLUMNS, with_date=True, ranked=False))
         if g.checks:
             body.append(f"<h3>{escape(CHECKS_HEADING)}: {escape(g.title)}</h3>")
             body.append(f'<p class="note">{escape(CHECKS_NOTE)}</p>')
@@ -320,6 +349,8 @@ def render_html(entries: Sequence[Mapping[str, Any]]) -> str:
         if g.imagination:
             body.append(f"<h3>Imagination: {escape(g.title)}</h3>")
             body.append(_ranked_table(g, g.imagination, IMG_COLUMNS, with_date=False))
+    if any(held_out_status(e) == "unknown" for g in gs for e in (*g.entries, *g.apart, *g.imagination)):
+        body.append(f'<p class="note">{escape(UNKNOWN_NOTE)}</p>')
     body.append(_paper_html())
     return (
         "<!DOCTYPE html>\n"

@@ -11,11 +11,14 @@ the markdown and the files, ``lcvn_bench.leaderboard.html`` the HTML page.
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from lcvn_bench.leaderboard.board import (
+    APART_HEADING,
+    APART_NOTE,
     CHECKS_HEADING,
     CHECKS_NOTE,
     IMG_COLUMNS,
@@ -24,13 +27,17 @@ from lcvn_bench.leaderboard.board import (
     PAPER_JSON,
     SYNTHETIC,
     SYNTHETIC_NOTE,
+    UNKNOWN_MARK,
+    UNKNOWN_NOTE,
+    Group,
     board_title,
     fmt,
     groups,
+    note_of,
     protocol_line,
     value,
 )
-from lcvn_bench.leaderboard.entries import load_entries
+from lcvn_bench.leaderboard.entries import held_out_status, is_check, load_entries
 from lcvn_bench.leaderboard.html import render_html
 from lcvn_bench.leaderboard.paper import (
     TABLE1,
@@ -48,16 +55,32 @@ README = "README.md"
 INDEX = "index.html"
 
 
-def _md_escape(text: str) -> str:
+def _md_cell(text: str) -> str:
+    """Trusted text (the board's own) in a table cell: only the cell separator and line breaks."""
     return text.replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
 
 
-def _method_cell(e: Mapping[str, Any]) -> str:
+def md_literal(text: str) -> str:
+    """User-supplied text (a method name, a metric name from an entry) as literal markdown: a code
+    span, in which nothing is markup (no HTML, links, images, emphasis, autolinks, mentions or
+    emoji on GitHub), fenced by more backticks than the text holds in a row; ``|`` escaped for the
+    table (GFM splits cells before reading code spans) and every control character a space."""
+    s = "".join(" " if (ord(ch) < 32 or ord(ch) == 127) else ch for ch in str(text)).strip() or " "
+    run = max((len(r) for r in re.findall(r"`+", s)), default=0)
+    fence = "`" * (run + 1)
+    pad = " " if s.startswith("`") or s.endswith("`") else ""
+    return f"{fence}{pad}{s.replace('|', chr(92) + '|')}{pad}{fence}"
+
+
+def _method_cell(e: Mapping[str, Any], g: Group) -> str:
     m = e["method"]
-    name = _md_escape(m["name"])
+    name = md_literal(g.label(e))
     if m.get("uses_external_data"):
         name += " (external data)"
-    return name
+    if held_out_status(e) == "unknown" and not is_check(e):  # a check reads the answer anyway
+        name += f" {UNKNOWN_MARK}"
+    note = note_of(e)
+    return f"{name} ({note})" if note else name
 
 
 def _table(header: list[str], rows: list[list[str]], align: list[str]) -> list[str]:
@@ -83,7 +106,7 @@ def paper_markdown() -> list[str]:
     rows = []
     for method, k, vals in TABLE1:
         label = f"**{method}**" if (method, k) in TABLE1_HEADLINE else method
-        rows.append([_md_escape(label), str(k), *(f"{v:.2f}" for v in vals)])
+        rows.append([_md_cell(label), str(k), *(f"{v:.2f}" for v in vals)])
     out += _table(header, rows, [":---", "---:"] + ["---:"] * 9)
     out.append("")
     out.append(f"### Paper Table 2 (tab:frame_generation): imagination on {TABLE2_SPLIT}, as reported")
@@ -92,7 +115,7 @@ def paper_markdown() -> list[str]:
     rows = []
     for method, k, vals in TABLE2:
         label = f"**{method}**" if (method, k) in TABLE2_HEADLINE else method
-        rows.append([_md_escape(label), str(k), *(f"{v:.3f}" for v in vals)])
+        rows.append([_md_cell(label), str(k), *(f"{v:.3f}" for v in vals)])
     out += _table(header, rows, [":---", "---:"] + ["---:"] * 8)
     out.append("")
     out.append("Bold: the configuration the paper selects (LCVN-Uni k = 2, LCVN-WM k = 4).")
@@ -100,11 +123,11 @@ def paper_markdown() -> list[str]:
     return out
 
 
-def _nav_rows(entries: Sequence[Mapping[str, Any]], *, ranked: bool) -> list[list[str]]:
+def _nav_rows(entries: Sequence[Mapping[str, Any]], g: Group, *, ranked: bool) -> list[list[str]]:
     return [
         [
             str(rank) if ranked else "—",
-            _method_cell(e),
+            _method_cell(e, g),
             *(fmt(value(e, c.key), c.digits) for c in NAV_COLUMNS),
             e["date"][:10],
             f"`{e['predictions_sha256'][:12]}`",
@@ -141,11 +164,15 @@ def render_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
         out.append("")
         header = ["#", "Method", *(c.label for c in NAV_COLUMNS), "Date", "Predictions"]
         align = ["---:", ":---"] + ["---:"] * len(NAV_COLUMNS) + [":---", ":---"]
-        out += _table(header, _nav_rows(g.entries, ranked=True), align)
+        out += _table(header, _nav_rows(g.entries, g, ranked=True), align)
         out.append("")
+        if g.apart:
+            out += [f"### {APART_HEADING}: {g.title}", "", APART_NOTE, ""]
+            out += _table(["", *header[1:]], _nav_rows(g.apart, g, ranked=False), align)
+            out.append("")
         if g.checks:
             out += [f"### {CHECKS_HEADING}: {g.title}", "", CHECKS_NOTE, ""]
-            out += _table(["", *header[1:]], _nav_rows(g.checks, ranked=False), align)
+            out += _table(["", *header[1:]], _nav_rows(g.checks, g, ranked=False), align)
             out.append("")
         if g.imagination:
             out += [f"### Imagination: {g.title}", ""]
@@ -155,7 +182,7 @@ def render_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
                 rows.append(
                     [
                         str(rank),
-                        _method_cell(e),
+                        _method_cell(e, g),
                         *(fmt(value(e, c.key), c.digits) for c in IMG_COLUMNS),
                         f"`{e['predictions_sha256'][:12]}`",
                     ]
@@ -165,10 +192,12 @@ def render_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
             skipped = sorted({k for e in g.imagination for k in (e.get("skipped_metrics") or {})})
             if skipped:
                 out.append(
-                    f"— : not computed ({', '.join(skipped)} skipped by the scorer: weights not available "
-                    "where it ran; see each entry's `skipped_metrics`)."
+                    f"— : not computed ({', '.join(md_literal(k) for k in skipped)} skipped by the scorer: "
+                    "weights not available where it ran; see each entry's `skipped_metrics`)."
                 )
                 out.append("")
+    if any(held_out_status(e) == "unknown" for g in gs for e in (*g.entries, *g.apart, *g.imagination)):
+        out += [UNKNOWN_NOTE, ""]
     out += paper_markdown()
     return "\n".join(out).rstrip("\n") + "\n"
 

@@ -47,8 +47,21 @@ def run_model(
 ) -> Path:
     """Write ``out`` (predictions.jsonl, frames in ``<stem>.frames/``) for ``model`` on ``split``."""
     from lcvn_bench.baselines.run import run_baseline
+    from lcvn_bench.models.registry import resolve_predictor
+    from lcvn_bench.scoring.heldout import checkpoint_record
 
     pred = make_predictor(model, checkpoint, options)
+    ref = getattr(pred.config, "checkpoint", None)
+    entry = resolve_predictor(model)[1]
+    # what the checkpoint learned from (None: a checkpoint without a record, reported as unknown)
+    trained_on = checkpoint_record(ref, entry.demo_checkpoint if entry else "") if ref else None
     return run_baseline(
-        pred.name, dataset, split, out, manifest=manifest, train_split=train_split, predictor=pred
+        pred.name,
+        dataset,
+        split,
+        out,
+        manifest=manifest,
+        train_split=train_split,
+        predictor=pred,
+        trained_on=trained_on,
     )

@@ -172,13 +172,18 @@ def _save_checkpoint(run: Path, model: nn.Module, ema: dict[str, torch.Tensor], 
 
 
 def export_ema(run: Path, model: nn.Module, ema: dict[str, torch.Tensor]) -> None:
-    """RUN/model: the model with its EMA weights, saved through the model's hub mixin."""
+    """RUN/model: the model with its EMA weights, saved through the model's hub mixin, with the
+    run's training record (RUN/trained_on.json, ``scoring.heldout``) beside its config."""
+    from lcvn_bench.scoring.heldout import RECORD_FILE
+
     raw = {k: v.detach().clone() for k, v in model.state_dict().items()}
     model.load_state_dict(ema, strict=False)  # buffers stay the raw model's
     tmp = run / "model.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     model.save_pretrained(tmp)  # type: ignore[operator]
     model.load_state_dict(raw)
+    if (run / RECORD_FILE).is_file():
+        shutil.copyfile(run / RECORD_FILE, tmp / RECORD_FILE)
     shutil.rmtree(run / "model", ignore_errors=True)
     tmp.rename(run / "model")
 
@@ -249,6 +254,12 @@ def train(
             "torch": torch.__version__,
         }
         info_path.write_text(json.dumps(info, indent=1, sort_keys=True, default=str) + "\n")
+        from lcvn_bench.scoring.heldout import record_for_run, write_record
+
+        # what the model learns from, for the held-out check of every board it is entered on
+        record = record_for_run(run_info, [t.id for t in getattr(data, "trajectories", [])])
+        if record is not None:
+            write_record(run, record)
 
     net: nn.Module = _LossModule(model)
     if world > 1:

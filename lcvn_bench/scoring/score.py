@@ -14,6 +14,7 @@ import numpy as np
 
 from lcvn_bench import __version__
 from lcvn_bench.errors import StoreError, UsageError
+from lcvn_bench.scoring import heldout
 from lcvn_bench.scoring.manifest import gt_actions as _gt_actions
 from lcvn_bench.scoring.manifest import track_of, validate_manifest
 from lcvn_bench.scoring.navigation import LENGTH_POLICIES, NavigationBatch, navigation_metrics
@@ -202,7 +203,9 @@ def score_with_details(
         "n_episodes_by_track": {t: int((track == t).sum()) for t in sorted(set(track.tolist()))},
         "n_excluded_trajectories": len(manifest.get("excluded", [])),
         "mean_step_m": dict(sbar),
-        "method": preds.header.get("method"),
+        # the training record's digest and sizes (its lists stay in the predictions header)
+        "method": _method_block(preds.header.get("method")),
+        "held_out": heldout.held_out((preds.header.get("method") or {}).get("trained_on"), manifest),
         "navigation": navigation,
         "imagination": imagination,
         "skipped_metrics": skipped,
@@ -214,6 +217,12 @@ def score_with_details(
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
     return ScoreDetails(scores=scores, rows=rows, predictions=preds)
+
+
+def _method_block(method: Any) -> Any:
+    if not isinstance(method, Mapping) or "trained_on" not in method:
+        return method
+    return {**method, "trained_on": heldout.summary(method["trained_on"])}
 
 
 def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:
@@ -235,6 +244,7 @@ def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:
         "length_policy": scores["length_policy"],
         "metrics": {"navigation": nav, "imagination": None if im is None else im.get("summary")},
         "skipped_metrics": scores.get("skipped_metrics", {}),
+        "held_out": scores.get("held_out") or {"status": "unknown", "why": "scored before held-out checks"},
         "date": scores["date"],
     }
 

@@ -15,7 +15,12 @@ PREDICTIONS_FORMAT = "lcvn-bench/predictions"
 FORMAT_VERSION = 1
 HEADER_KEYS = {"format", "format_version", "split", "method", "imagination", "extra"}
 HEADER_REQUIRED = ("format", "format_version", "split", "method")
-METHOD_KEYS = {"name", "team", "authors", "contact", "url", "paper", "description", "uses_external_data"}
+METHOD_KEYS = {
+    "name", "team", "authors", "contact", "url", "paper", "description", "uses_external_data",
+    "tracks",  # the tracks it competes in: navigation, imagination (docs/leaderboard.md)
+    "trained_on",  # what it learned from: a training record (scoring.heldout) or null (unknown)
+}  # fmt: skip
+TRACK_NAMES = ("navigation", "imagination")
 IMAG_HEADER_KEYS = ("context_frames", "one_step", "rollout_steps")
 EPISODE_KEYS = {"id", "actions", "stop", "imagination", "extra"}
 EPISODE_IMAG_KEYS = {"one_step", "rollout", "extra"}

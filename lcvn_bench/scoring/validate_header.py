@@ -13,6 +13,7 @@ from lcvn_bench.scoring.validate_common import (
     IMAG_HEADER_KEYS,
     METHOD_KEYS,
     PREDICTIONS_FORMAT,
+    TRACK_NAMES,
     ImaginationSpec,
     _Collector,
     _type_name,
@@ -67,6 +68,24 @@ def _check_method(m: Any, c: _Collector) -> None:
             1,
             path="$.method.uses_external_data",
         )
+    tr = m.get("tracks")
+    if tr is not None and (
+        not isinstance(tr, list) or not tr or not all(isinstance(x, str) and x in TRACK_NAMES for x in tr)
+    ):
+        c.add(
+            "E_HEADER_TYPE",
+            f"method.tracks must be a non-empty list of {', '.join(TRACK_NAMES)}, got {tr!r}"[:200],
+            1,
+            path="$.method.tracks",
+        )
+    if m.get("trained_on") is not None:
+        from lcvn_bench.errors import StoreError
+        from lcvn_bench.scoring.heldout import check_record
+
+        try:
+            check_record(m["trained_on"], "method.trained_on")
+        except StoreError as exc:
+            c.add("E_HEADER_TYPE", exc.message, 1, path="$.method.trained_on")
 
 
 def _check_header(h: Any, split: str, c: _Collector, proto: Protocol) -> ImaginationSpec | None:

@@ -30,6 +30,7 @@ class WorldModelPredictor(Predictor):
         "imagination only, no navigation."
     )
     imagines = True
+    tracks = ("imagination",)
 
     @dataclass(frozen=True)
     class Config:

@@ -1,0 +1,233 @@
+"""Held out means held out: what a method learned from, and whether it overlaps what it is scored on.
+
+A **training record** (``trained_on``) names the trajectories a method learned from::
+
+    {"format": "lcvn-bench/trained-on", "version": 1,
+     "dataset": {"name": ..., "synthetic": bool}, "split": "train",
+     "n_trajectories": N, "trajectories": [ids], "recordings": [recording ids],
+     "frames_sha256": [per-trajectory frame digests, as the manifests' frames_sha256],
+     "inherits": [records of models it was built on (an agent's world model)],
+     "sha256": digest of the rest}
+
+A trained checkpoint carries it as ``trained_on.json`` next to its ``config.json`` (written by the
+training loop); ``predict`` puts it into the predictions header's ``method.trained_on``; a baseline
+fitted on a split records that split; a baseline that learns nothing records no trajectory. The
+scorer compares the record with the manifest it scores against (``held_out``): an evaluation
+trajectory overlaps when its frames digest is one of the record's (the same segment, in any
+build), or its recording is one of the record's recordings (splits are made per recording, so a
+shared recording is leakage) - recordings are compared only between data of one kind (synthetic or
+not: the demo world reuses the real datasets' recording names). No record: ``unknown``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from lcvn_bench.errors import StoreError
+from lcvn_bench.hashing import sha256_json
+
+RECORD_FILE = "trained_on.json"
+RECORD_FORMAT = "lcvn-bench/trained-on"
+RECORD_VERSION = 1
+STATUSES = ("held_out", "overlap", "unknown")
+
+
+def _seal(body: dict[str, Any]) -> dict[str, Any]:
+    body = {k: v for k, v in body.items() if k != "sha256"}
+    body["sha256"] = sha256_json(body)
+    return body
+
+
+def empty_record() -> dict[str, Any]:
+    """The record of a method that learns from no trajectory (stand-still, copy-last-frame)."""
+    return make_record([], dataset={"name": "", "synthetic": False}, split="")
+
+
+def make_record(
+    trajectories: Iterable[tuple[str, str, str]],
+    *,
+    dataset: Mapping[str, Any],
+    split: str,
+    inherits: Iterable[Mapping[str, Any] | None] = (),
+) -> dict[str, Any]:
+    """The record of (trajectory id, recording id, frames digest) triples. An inherited record that
+    is None (a world model without one) is kept as null: the record is then incomplete."""
+    rows = sorted(set(trajectories))
+    return _seal(
+        {
+            "format": RECORD_FORMAT,
+            "version": RECORD_VERSION,
+            "dataset": {"name": str(dataset.get("name", "")), "synthetic": bool(dataset.get("synthetic"))},
+            "split": split,
+            "n_trajectories": len(rows),
+            "trajectories": [r[0] for r in rows],
+            "recordings": sorted({r[1] for r in rows}),
+            "frames_sha256": sorted({r[2] for r in rows}),
+            "inherits": [None if r is None else dict(r) for r in inherits],
+        }
+    )
+
+
+def record_from_dataset(
+    dataset_dir: str | Path, split: str, ids: Iterable[str] | None = None, **kw: Any
+) -> dict[str, Any] | None:
+    """The record of ``ids`` (default: all) of ``split`` of an exported dataset folder; None for a
+    dataset that is not a local folder (a Hub id: no rows to digest here)."""
+    from lcvn_bench.dataset.rows import iter_export_rows
+    from lcvn_bench.scoring.manifest import _frames_digest as frames_digest  # the same digest
+
+    d = Path(dataset_dir)
+    if not (d / "data").is_dir():
+        return None
+    want = None if ids is None else set(ids)
+    rows = []
+    for r in iter_export_rows(d, split, columns=["id", "recording_id", "frames"]):
+        if want is None or r["id"] in want:
+            rows.append((r["id"], r["recording_id"], frames_digest([f["bytes"] for f in r["frames"]])))
+    return make_record(rows, dataset=_dataset_of(d), split=split, **kw)
+
+
+def _dataset_of(d: Path) -> dict[str, Any]:
+    """Name and synthetic flag of an exported dataset, from its export report."""
+    try:
+        rep = json.loads((d / "export_report.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {"name": "", "synthetic": False}
+    return {"name": str(rep.get("pretty_name") or ""), "synthetic": bool(rep.get("synthetic"))}
+
+
+def check_record(rec: Any, where: str) -> dict[str, Any]:
+    """``rec`` if it is a well-formed, unmodified record; raises StoreError naming ``where``."""
+    if (
+        not isinstance(rec, dict)
+        or rec.get("format") != RECORD_FORMAT
+        or rec.get("version") != RECORD_VERSION
+    ):
+        raise StoreError(f"{where}: not a {RECORD_FORMAT} v{RECORD_VERSION} record")
+    for k in ("trajectories", "recordings", "frames_sha256", "inherits"):
+        if not isinstance(rec.get(k), list):
+            raise StoreError(f"{where}: training record lacks the list '{k}'")
+    if rec.get("sha256") != _seal(rec)["sha256"]:
+        raise StoreError(f"{where}: training record edited (its sha256 does not match its content)")
+    for i, parent in enumerate(rec["inherits"]):
+        if parent is not None:
+            check_record(parent, f"{where}: inherits[{i}]")
+    return rec
+
+
+def load_record(model_dir: str | Path) -> dict[str, Any] | None:
+    """The record of a checkpoint folder, or None when it has none (trained before records)."""
+    p = Path(model_dir) / RECORD_FILE
+    if not p.is_file():
+        return None
+    try:
+        rec = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise StoreError(f"{p}: not a readable training record ({exc})") from exc
+    return check_record(rec, str(p))
+
+
+def write_record(model_dir: str | Path, rec: Mapping[str, Any]) -> Path:
+    from lcvn_bench.tables import atomic_write_bytes
+
+    p = Path(model_dir) / RECORD_FILE
+    atomic_write_bytes(p, (json.dumps(rec, indent=1, sort_keys=True) + "\n").encode())
+    return p
+
+
+def checkpoint_record(ref: str | Path, demo_name: str = "") -> dict[str, Any] | None:
+    """The record of a checkpoint reference (``demo``, a run or model folder); None for one without
+    a record, or a Hub id (not fetched)."""
+    from lcvn_bench.models.checkpoint import resolve_checkpoint
+
+    where = Path(resolve_checkpoint(ref, demo_name))
+    return load_record(where) if where.is_dir() else None
+
+
+def record_for_run(run_info: Mapping[str, Any] | None, ids: Iterable[str]) -> dict[str, Any] | None:
+    """The record of a training run (``training.train``): the ``ids`` of ``run_info['split']`` of
+    ``run_info['dataset']``, inheriting the record of the world model named by ``run_info['wm']``
+    (an LCVN-AC agent learns inside it). None when the run names no local dataset."""
+    info = dict(run_info or {})
+    if not info.get("dataset") or not info.get("split"):
+        return None
+    inherits: list[dict[str, Any] | None] = []
+    if info.get("wm"):
+        from lcvn_bench.models.registry import model_by_family
+
+        inherits.append(checkpoint_record(str(info["wm"]), model_by_family("wm").demo_checkpoint))
+    return record_from_dataset(str(info["dataset"]), str(info["split"]), list(ids), inherits=inherits)
+
+
+def _flatten(rec: Mapping[str, Any]) -> tuple[list[Mapping[str, Any]], bool]:
+    """Every record in ``rec``'s tree, and whether the tree is complete (no null inherited record)."""
+    out, complete = [rec], True
+    for parent in rec.get("inherits") or []:
+        if parent is None:
+            complete = False
+            continue
+        more, ok = _flatten(parent)
+        out += more
+        complete &= ok
+    return out, complete
+
+
+def summary(rec: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """What an entry keeps of a record: its digest and sizes (the lists stay in the predictions)."""
+    if rec is None:
+        return None
+    recs, complete = _flatten(rec)
+    return {
+        "sha256": rec["sha256"],
+        "n_trajectories": sum(int(r["n_trajectories"]) for r in recs),
+        "n_recordings": len({x for r in recs for x in r["recordings"]}),
+        "datasets": sorted({r["dataset"]["name"] for r in recs if r["n_trajectories"]}),
+        "complete": complete,
+    }
+
+
+def held_out(rec: Mapping[str, Any] | None, manifest: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``held_out`` block of a scores.json: status (held_out / overlap / unknown) and counts.
+
+    Only counts of overlapping evaluation trajectories are reported, never which ones (the blind
+    split's ids and digests stay out of the returned scores)."""
+    trajs = manifest["trajectories"]
+    if rec is None:
+        return {"status": "unknown", "why": "the method declares no training record (method.trained_on)"}
+    recs, complete = _flatten(rec)
+    synthetic = bool(manifest.get("synthetic"))
+    frames = {d for r in recs for d in r["frames_sha256"]}
+    recordings = {x for r in recs if bool(r["dataset"]["synthetic"]) == synthetic for x in r["recordings"]}
+    by_frames = [t for t, tr in trajs.items() if tr.get("frames_sha256") in frames]
+    by_rec = [t for t, tr in trajs.items() if tr.get("recording_id") in recordings]
+    over = sorted(set(by_frames) | set(by_rec))
+    out: dict[str, Any] = {
+        "status": "overlap" if over else ("held_out" if complete else "unknown"),
+        "trained_on_sha256": rec["sha256"],
+        "n_evaluated": len(trajs),
+        "n_overlap": len(over),
+        "n_overlap_same_frames": len(by_frames),
+        "n_overlap_same_recording": len(by_rec),
+    }
+    if not over and not complete:
+        out["why"] = "a model it was built on (e.g. its world model) declares no training record"
+    return out
+
+
+__all__ = [
+    "RECORD_FILE",
+    "STATUSES",
+    "check_record",
+    "checkpoint_record",
+    "empty_record",
+    "held_out",
+    "load_record",
+    "make_record",
+    "record_for_run",
+    "record_from_dataset",
+    "summary",
+    "write_record",
+]
