@@ -270,8 +270,8 @@ def retrieval_search(sizes: list[int], old_queries: int = 100) -> None:
 
     import numpy as np
 
-    from lcvn_bench.baselines import create_predictor
-    from lcvn_bench.baselines.base import EpisodeInput, TrainingSet, TrainingTrajectory
+    from lcvn_bench.predictors.interface import EpisodeInput, TrainingSet, TrainingTrajectory
+    from lcvn_bench.predictors.registry import create_predictor
 
     print("\nretrieval search (no model: hash embeddings, D = 384); old rule timed on "
           f"{old_queries} queries and scaled; load average {_loadavg()}")  # fmt: skip

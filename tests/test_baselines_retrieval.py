@@ -11,9 +11,10 @@ import pytest
 from test_baselines_data import TRAIN, make_dataset, rows, write_split
 
 from lcvn_bench import geometry
-from lcvn_bench.baselines import create_predictor, load_training
-from lcvn_bench.baselines.base import EpisodeInput
-from lcvn_bench.baselines.run import run_baseline
+from lcvn_bench.predictors.interface import EpisodeInput
+from lcvn_bench.predictors.registry import create_predictor
+from lcvn_bench.predictors.runner import run_predictor
+from lcvn_bench.predictors.training_set import load_training
 from lcvn_bench.scoring.manifest import manifest_from_dataset
 from lcvn_bench.scoring.validate import read_predictions
 
@@ -86,7 +87,7 @@ def test_run_writes_valid_deterministic_predictions(dataset: Path, fitted, tmp_p
     manifest = manifest_from_dataset(dataset, "val_seen")
     outs = []
     for i in range(2):
-        out = run_baseline("retrieval", dataset, "val_seen", tmp_path / f"r{i}.jsonl", manifest=manifest,
+        out = run_predictor("retrieval", dataset, "val_seen", tmp_path / f"r{i}.jsonl", manifest=manifest,
                            options={"cache_dir": fitted.config.cache_dir})  # fmt: skip
         read_predictions(out, manifest)
         outs.append(out.read_bytes())
@@ -133,7 +134,7 @@ def _brute_force(model, text: str, style: str | None) -> tuple[str, str]:
 @pytest.mark.parametrize("same_style", [False, True])
 def test_blocked_search_matches_brute_force_including_ties(same_style: bool, monkeypatch) -> None:
     from lcvn_bench.baselines import retrieval as rt
-    from lcvn_bench.baselines.base import TrainingSet, TrainingTrajectory
+    from lcvn_bench.predictors.interface import TrainingSet, TrainingTrajectory
 
     monkeypatch.setattr(rt, "QUERY_BLOCK", 7)  # several blocks and a ragged last one
     model = create_predictor("retrieval", {"cache_dir": "none", "same_style": str(same_style)})

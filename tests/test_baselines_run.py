@@ -14,9 +14,9 @@ import pytest
 from PIL import Image
 from test_baselines_data import TRAIN, VAL_SEEN, make_dataset
 
-from lcvn_bench.baselines import create_predictor
-from lcvn_bench.baselines.run import run_baseline
 from lcvn_bench.errors import ConfigError, UsageError
+from lcvn_bench.predictors.registry import create_predictor
+from lcvn_bench.predictors.runner import run_predictor
 from lcvn_bench.scoring.manifest import manifest_from_dataset, write_manifest
 from lcvn_bench.scoring.score import score_predictions
 from lcvn_bench.scoring.validate import read_predictions
@@ -53,7 +53,7 @@ def _lines(path: Path) -> list[dict]:
 def test_every_baseline_writes_a_file_the_scorer_accepts(
     name: str, dataset: Path, manifest: dict, tmp_path: Path
 ) -> None:
-    out = run_baseline(name, dataset, "val_seen", tmp_path / f"{name}.jsonl", manifest=manifest)
+    out = run_predictor(name, dataset, "val_seen", tmp_path / f"{name}.jsonl", manifest=manifest)
     preds = read_predictions(out, manifest)  # raises ValidationFailed on any problem
     assert sorted(preds.episodes) == sorted(e["id"] for e in manifest["episodes"])
     header = _lines(out)[0]
@@ -63,7 +63,7 @@ def test_every_baseline_writes_a_file_the_scorer_accepts(
 
 
 def test_oracle_is_the_ceiling_through_the_real_scorer(dataset: Path, manifest: dict, tmp_path: Path) -> None:
-    out = run_baseline(
+    out = run_predictor(
         "oracle", dataset, "val_seen", tmp_path / "oracle.jsonl"
     )  # manifest built from the dataset
     nav = score_predictions(out, manifest)["navigation"]
@@ -73,7 +73,7 @@ def test_oracle_is_the_ceiling_through_the_real_scorer(dataset: Path, manifest: 
 
 
 def test_standstill_ate_is_the_rms_of_the_gt_positions(dataset: Path, manifest: dict, tmp_path: Path) -> None:
-    out = run_baseline("stand-still", dataset, "val_seen", tmp_path / "ss.jsonl", manifest=manifest)
+    out = run_predictor("stand-still", dataset, "val_seen", tmp_path / "ss.jsonl", manifest=manifest)
     assert all(e["actions"] == [] and e["stop"] is True for e in _lines(out)[1:])
     scores = score_predictions(out, manifest)
     # Under the hold policy a stopped agent stays at the origin for all T poses: ATE = RMS ||p_t||.
@@ -87,7 +87,7 @@ def test_standstill_ate_is_the_rms_of_the_gt_positions(dataset: Path, manifest: 
 def test_straight_uses_training_step_and_length_per_source(
     dataset: Path, manifest: dict, tmp_path: Path
 ) -> None:
-    out = run_baseline("straight", dataset, "val_seen", tmp_path / "st.jsonl", manifest=manifest)
+    out = run_predictor("straight", dataset, "val_seen", tmp_path / "st.jsonl", manifest=manifest)
     train = _rows(dataset, "train")
     expected = {}
     for source in {s for s, _ in TRAIN}:
@@ -112,13 +112,13 @@ def test_straight_uses_training_step_and_length_per_source(
 
 
 def test_straight_falls_back_to_pooled_stats_for_an_unseen_source(dataset: Path, tmp_path: Path) -> None:
-    out = run_baseline("straight", dataset, "val_unseen", tmp_path / "u.jsonl")
+    out = run_predictor("straight", dataset, "val_unseen", tmp_path / "u.jsonl")
     header, *eps = _lines(out)
     pooled = header["extra"]["run"]["train_stats"]["*"]
     assert "tartan_drive" not in header["extra"]["run"]["train_stats"]
     assert all(len(e["actions"]) == pooled["median_steps"] for e in eps)
     assert eps[0]["actions"][0][0] == pytest.approx(pooled["mean_step_m"])
-    pooled_only = run_baseline(
+    pooled_only = run_predictor(
         "straight", dataset, "val_seen", tmp_path / "p.jsonl", options={"per_source": "false"}
     )
     assert {len(e["actions"]) for e in _lines(pooled_only)[1:]} == {pooled["median_steps"]}
@@ -127,7 +127,7 @@ def test_straight_falls_back_to_pooled_stats_for_an_unseen_source(dataset: Path,
 def test_copy_last_frame_imagines_the_last_context_frame(
     dataset: Path, manifest: dict, tmp_path: Path
 ) -> None:
-    out = run_baseline(
+    out = run_predictor(
         "copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=manifest,
         options={"context_frames": "2", "rollout_steps": "3"},
     )  # fmt: skip
@@ -170,7 +170,7 @@ def test_copy_last_frame_imagines_the_last_context_frame(
 def test_copy_last_frame_rollout_length_follows_the_episode(
     dataset: Path, manifest: dict, tmp_path: Path
 ) -> None:
-    out = run_baseline(
+    out = run_predictor(
         "copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=manifest
     )  # k 4, n 8
     eps = {e["id"].split("#")[0]: e for e in _lines(out)[1:]}
@@ -184,13 +184,13 @@ def test_rerun_is_byte_identical_and_clears_stale_frames(
     dataset: Path, manifest: dict, tmp_path: Path
 ) -> None:
     out = tmp_path / "c.jsonl"
-    run_baseline(
+    run_predictor(
         "copy-last-frame", dataset, "val_seen", out, manifest=manifest, options={"context_frames": 1}
     )
     first = out.read_bytes()
     stray = tmp_path / "c.frames" / "stray.png"
     stray.write_bytes(b"x")
-    run_baseline(
+    run_predictor(
         "copy-last-frame", dataset, "val_seen", out, manifest=manifest, options={"context_frames": 1}
     )
     assert out.read_bytes() == first and not stray.exists()
@@ -198,23 +198,23 @@ def test_rerun_is_byte_identical_and_clears_stale_frames(
 
 def test_a_saved_manifest_works_like_the_built_one(dataset: Path, manifest: dict, tmp_path: Path) -> None:
     path = write_manifest(manifest, tmp_path / "val_seen.manifest.json")
-    out = run_baseline("copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=path)
+    out = run_predictor("copy-last-frame", dataset, "val_seen", tmp_path / "c.jsonl", manifest=path)
     assert len(read_predictions(out, manifest).episodes) == 3 * len(VAL_SEEN)
 
 
 def test_test_split_without_answers(dataset: Path, tmp_path: Path) -> None:
-    out = run_baseline("stand-still", dataset, "test", tmp_path / "t.jsonl")
+    out = run_predictor("stand-still", dataset, "test", tmp_path / "t.jsonl")
     ids = [e["id"] for e in _lines(out)[1:]]
     assert len(ids) == 6 and ids == sorted(ids)
     with pytest.raises(UsageError, match="without answers"):
-        run_baseline("oracle", dataset, "test", tmp_path / "o.jsonl")
+        run_predictor("oracle", dataset, "test", tmp_path / "o.jsonl")
 
 
 def test_bad_requests_are_one_line_errors(dataset: Path, tmp_path: Path) -> None:
-    with pytest.raises(UsageError, match="unknown baseline"):
-        run_baseline("nope", dataset, "val_seen", tmp_path / "x.jsonl")
+    with pytest.raises(UsageError, match="unknown predictor"):
+        run_predictor("nope", dataset, "val_seen", tmp_path / "x.jsonl")
     with pytest.raises(UsageError, match="unknown split"):
-        run_baseline("stand-still", dataset, "validation", tmp_path / "x.jsonl")
+        run_predictor("stand-still", dataset, "validation", tmp_path / "x.jsonl")
     with pytest.raises(ConfigError, match="unknown option"):
         create_predictor("straight", {"speed": "1"})
     with pytest.raises(ConfigError, match="not a valid"):
@@ -222,10 +222,10 @@ def test_bad_requests_are_one_line_errors(dataset: Path, tmp_path: Path) -> None
     with pytest.raises(ConfigError, match=r"1\.\.4"):
         create_predictor("copy-last-frame", {"context_frames": "5"}).imagination_spec()
     with pytest.raises(UsageError, match="no data/ folder"):
-        run_baseline("straight", tmp_path, "val_seen", tmp_path / "x.jsonl")
+        run_predictor("straight", tmp_path, "val_seen", tmp_path / "x.jsonl")
     (tmp_path / "data").mkdir()
     with pytest.raises(UsageError, match="no train split"):
-        run_baseline("straight", tmp_path, "val_seen", tmp_path / "x.jsonl")
+        run_predictor("straight", tmp_path, "val_seen", tmp_path / "x.jsonl")
 
 
 def test_cli_runs_a_baseline(dataset: Path, tmp_path: Path) -> None:

@@ -17,13 +17,13 @@ import pytest
 from PIL import Image
 from test_scoring_support import write_lines
 
-from lcvn_bench.baselines.run import run_baseline
 from lcvn_bench.dataset.blind import imagination_inputs, read_tracks
 from lcvn_bench.dataset.export import ExportConfig, export_dataset
 from lcvn_bench.dataset.rows import iter_export_rows
 from lcvn_bench.dataset.splits import split_stage
 from lcvn_bench.dataset.synthetic import write_synthetic_build
 from lcvn_bench.errors import ValidationFailed
+from lcvn_bench.predictors.runner import run_predictor
 from lcvn_bench.records import STYLES
 from lcvn_bench.scoring.manifest import load_manifest
 from lcvn_bench.scoring.score import score_predictions
@@ -113,7 +113,7 @@ def test_both_tracks_submitted_from_public_files_and_scored_privately(build: Pat
     im = s["imagination"]
     assert im["n_one_step_frames"] == 0 and im["n_rollout_episodes_at"]["8"] > 0
     # the public-only copy-last-frame equals the organisers' run with the private ground truth
-    ref = run_baseline(
+    ref = run_predictor(
         "copy-last-frame",
         build / "06_dataset",
         "test",

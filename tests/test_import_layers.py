@@ -8,7 +8,13 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "lcvn_bench"
 # packages whose modules must form no circle (a shared piece lives below both of its users)
-ACYCLIC = ("lcvn_bench.annotate", "lcvn_bench.leaderboard", "lcvn_bench.builder", "lcvn_bench.cli")
+ACYCLIC = (
+    "lcvn_bench.annotate",
+    "lcvn_bench.leaderboard",
+    "lcvn_bench.builder",
+    "lcvn_bench.cli",
+    "lcvn_bench.predictors",
+)
 
 
 def _module(path: Path) -> str:

@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 from test_baselines_data import make_dataset
 
-from lcvn_bench.baselines.run import run_baseline
 from lcvn_bench.errors import StoreError, UsageError
 from lcvn_bench.leaderboard import add_entry, build_board, load_entries, render_board, stale_files
 from lcvn_bench.leaderboard.paper import TABLE1, TABLE2, paper_rows
 from lcvn_bench.leaderboard.render import PAPER_HEADING
+from lcvn_bench.predictors.runner import run_predictor
 from lcvn_bench.scoring.manifest import manifest_from_dataset
 from lcvn_bench.scoring.score import score_predictions
 
@@ -32,7 +32,7 @@ def scored(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         ("straight", {}),
         ("copy-last-frame", {"one_step": False, "rollout_steps": 2}),
     ):
-        preds = run_baseline(name, ds, "val_seen", root / f"{name}.jsonl", manifest=manifest, options=opts)
+        preds = run_predictor(name, ds, "val_seen", root / f"{name}.jsonl", manifest=manifest, options=opts)
         scores = score_predictions(preds, manifest)
         path = root / f"{name}.scores.json"
         path.write_text(json.dumps(scores), encoding="utf-8")

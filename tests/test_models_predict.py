@@ -34,7 +34,7 @@ CFG = replace(
 MY_PREDICTOR = """
 from dataclasses import dataclass
 import numpy as np
-from lcvn_bench.baselines.base import Predictor, Prediction
+from lcvn_bench.predictors.interface import Prediction, Predictor
 
 class Turner(Predictor):
     name = "my-turner"

@@ -72,11 +72,11 @@ def test_demo_dataset_and_its_scores_say_synthetic(two_builds: tuple[Path, Path]
     assert lcvn["synthetic"] is True and lcvn["dataset"] == man["dataset"]
     private = json.loads((a / "06_private" / "test_manifest.json").read_text())
     assert private["synthetic"] is True and private["dataset"] == man["dataset"]
-    from lcvn_bench.baselines.run import run_baseline
+    from lcvn_bench.predictors.runner import run_predictor
     from lcvn_bench.scoring.score import score_predictions
 
     preds = a / "runs" / "straight.jsonl"
-    run_baseline("straight", a / "06_dataset", "val_seen", preds)
+    run_predictor("straight", a / "06_dataset", "val_seen", preds)
     scores = score_predictions(preds, man)
     assert scores["dataset"] == {"name": man["dataset"], "synthetic": True}
     assert entry_from_scores(scores)["dataset"]["synthetic"] is True

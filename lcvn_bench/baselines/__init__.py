@@ -1,39 +1,6 @@
-"""Baselines and the predictor interface the reference models use too.
+"""The reference baselines. Importing this package registers every one of them.
 
-Importing this package registers every baseline; ``run_baseline`` turns one into a predictions file.
+The interface they implement and the runner are in ``lcvn_bench.predictors``.
 """
 
 from lcvn_bench.baselines import copy_frame, oracle, retrieval, standstill, straight  # noqa: F401 - registers
-from lcvn_bench.baselines.base import (
-    REGISTRY,
-    EpisodeInput,
-    ImaginationSpec,
-    ImaginationTask,
-    OneStepQuery,
-    Prediction,
-    Predictor,
-    RolloutQuery,
-    TrainingSet,
-    TrainingTrajectory,
-    available_predictors,
-    create_predictor,
-    load_training,
-    register,
-)
-
-__all__ = [
-    "REGISTRY",
-    "EpisodeInput",
-    "ImaginationSpec",
-    "ImaginationTask",
-    "OneStepQuery",
-    "Prediction",
-    "Predictor",
-    "RolloutQuery",
-    "TrainingSet",
-    "TrainingTrajectory",
-    "available_predictors",
-    "create_predictor",
-    "load_training",
-    "register",
-]

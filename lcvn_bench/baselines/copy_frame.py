@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lcvn_bench.baselines.base import EpisodeInput, ImaginationSpec, Prediction, Predictor, register
 from lcvn_bench.errors import UsageError
+from lcvn_bench.predictors.interface import EpisodeInput, ImaginationSpec, Prediction, Predictor
+from lcvn_bench.predictors.registry import register
 
 
 @register

@@ -6,8 +6,9 @@ ATE = RPE = 0 and SR = 1. Its header says so (``uses_ground_truth`` in the descr
 
 from __future__ import annotations
 
-from lcvn_bench.baselines.base import EpisodeInput, Prediction, Predictor, register
 from lcvn_bench.errors import UsageError
+from lcvn_bench.predictors.interface import EpisodeInput, Prediction, Predictor
+from lcvn_bench.predictors.registry import register
 
 
 @register

@@ -28,17 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from lcvn_bench.baselines.base import (
-    F64,
-    EpisodeInput,
-    Prediction,
-    Predictor,
-    TrainingSet,
-    register,
-)
 from lcvn_bench.errors import EnvironmentProblem, UsageError
 from lcvn_bench.hashing import sha256_bytes, sha256_file, sha256_json
 from lcvn_bench.optional import require
+from lcvn_bench.predictors.interface import F64, EpisodeInput, Prediction, Predictor, TrainingSet
+from lcvn_bench.predictors.registry import register
 from lcvn_bench.tables import atomic_write_bytes
 
 #: Similarities within this of the best one count as a tie (float32 noise between batches).

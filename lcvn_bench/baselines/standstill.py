@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lcvn_bench.baselines.base import EpisodeInput, Prediction, Predictor, register
+from lcvn_bench.predictors.interface import EpisodeInput, Prediction, Predictor
+from lcvn_bench.predictors.registry import register
 
 
 @register

@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from lcvn_bench.baselines.base import EpisodeInput, Prediction, Predictor, TrainingSet, register
 from lcvn_bench.errors import UsageError
+from lcvn_bench.predictors.interface import EpisodeInput, Prediction, Predictor, TrainingSet
+from lcvn_bench.predictors.registry import register
 
 POOLED = "*"
 

@@ -64,7 +64,7 @@ def register(app: typer.Typer) -> None:
             "batch_size, cache_dir, model_path; copy-last-frame: context_frames, one_step, rollout_steps.",
         ),
     ) -> None:
-        from lcvn_bench.baselines.run import run_baseline
+        from lcvn_bench.predictors.runner import run_predictor
 
         data_dir, wd = dataset_and_layout(dataset)
         if out is None:
@@ -74,7 +74,7 @@ def register(app: typer.Typer) -> None:
                     hint="e.g. --out preds/straight.jsonl",
                 )
             out = check_path(wd.root / "predictions" / f"{name}.{split}.jsonl", "out-file", "--out")
-        path = run_baseline(
+        path = run_predictor(
             name,
             data_dir,
             split,

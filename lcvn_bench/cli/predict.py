@@ -12,7 +12,7 @@ HELP = (
     "Run a model on a split and write a predictions.jsonl the scorer accepts (imagined frames go to "
     "<stem>.frames/).\n\n"
     "--model is a registered model (lcvn-wm, ...) or package.module:Class, any subclass of "
-    "lcvn_bench.baselines.base.Predictor. --checkpoint is a training run folder, a saved model folder, "
+    "lcvn_bench.predictors.interface.Predictor. --checkpoint is a training run folder, a saved model folder, "
     "a Hub id (org/name) or demo (the checkpoint bundled in the package).\n\n"
     "Example: lcvn-bench predict --model lcvn-wm --checkpoint runs/wm-tiny --dataset work/demo/06_dataset "
     "--split val_seen --out preds/wm.jsonl"

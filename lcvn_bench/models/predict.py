@@ -1,6 +1,6 @@
 """Run a model (a registered name or ``package.module:Class``) over a split: predictions.jsonl.
 
-The same path as the baselines (``baselines.run.run_baseline``): the same episodes, imagination
+The same path as the baselines (``predictors.runner.run_predictor``): the same episodes, imagination
 queries, frame files and header; only the predictor differs. ``checkpoint`` fills the predictor
 config's ``checkpoint`` field when it has one.
 """
@@ -20,8 +20,8 @@ def make_predictor(
     """The predictor instance for ``model`` with ``options`` (strings allowed) and ``checkpoint``."""
     from dataclasses import fields
 
-    from lcvn_bench.baselines.base import parse_config
     from lcvn_bench.models.registry import resolve_predictor
+    from lcvn_bench.predictors.options import parse_config
 
     cls: Any
     cls, _entry = resolve_predictor(model)
@@ -46,9 +46,7 @@ def run_model(
     train_split: str = "train",
 ) -> Path:
     """Write ``out`` (predictions.jsonl, frames in ``<stem>.frames/``) for ``model`` on ``split``."""
-    from lcvn_bench.baselines.run import run_baseline
+    from lcvn_bench.predictors.runner import run_predictor
 
     pred = make_predictor(model, checkpoint, options)
-    return run_baseline(
-        pred.name, dataset, split, out, manifest=manifest, train_split=train_split, predictor=pred
-    )
+    return run_predictor(pred, dataset, split, out, manifest=manifest, train_split=train_split)

@@ -4,7 +4,7 @@ Each model family is a sub-package of ``lcvn_bench.models`` whose ``__init__`` d
 ``MODEL = ModelEntry(...)`` with dotted paths only (importing it stays light); the registry finds
 them by listing the sub-packages, so a new family needs no edit here. An entry names:
 
-- ``predictor``: a ``lcvn_bench.baselines.base.Predictor`` subclass whose ``Config`` has a
+- ``predictor``: a ``lcvn_bench.predictors.interface.Predictor`` subclass whose ``Config`` has a
   ``checkpoint`` field; ``lcvn-bench predict --model NAME`` runs it;
 - ``trainer``: ``train(dataset, out, *, preset, split, options, train) -> TrainResult``;
   ``lcvn-bench train FAMILY`` calls it (``options``: KEY=VALUE strings of the model config);
@@ -78,12 +78,12 @@ def model_by_family(family: str) -> ModelEntry:
 
 def resolve_predictor(model: str) -> tuple[type, ModelEntry | None]:
     """(predictor class, its entry or None) for a registered name or ``package.module:Class``."""
-    from lcvn_bench.baselines.base import Predictor
+    from lcvn_bench.predictors.interface import Predictor
 
     if ":" in model:
         cls = load_object(model)
         if not (isinstance(cls, type) and issubclass(cls, Predictor)):
-            raise UsageError(f"{model} is not a Predictor subclass (lcvn_bench.baselines.base.Predictor)")
+            raise UsageError(f"{model} is not a subclass of lcvn_bench.predictors.interface.Predictor")
         return cls, None
     models = known_models()
     if model not in models:

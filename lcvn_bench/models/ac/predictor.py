@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from lcvn_bench.baselines.base import EpisodeInput, Prediction, Predictor
 from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_bytes
+from lcvn_bench.predictors.interface import EpisodeInput, Prediction, Predictor
 from lcvn_bench.progress import track
 
 DEMO_CHECKPOINT = "lcvn-wm-ac-tiny"
@@ -38,7 +38,7 @@ def episode_seed(seed: int, episode_id: str) -> int:
 
 def _start_frame(episode: EpisodeInput) -> np.ndarray:
     """The start frame as the protocol's 256x256 RGB (so a batch of episodes stacks)."""
-    from lcvn_bench.baselines.base import resize_256
+    from lcvn_bench.predictors.interface import resize_256
 
     if episode.start_frame_jpeg is None:
         raise UsageError(f"episode {episode.id} has no start frame")
@@ -136,7 +136,7 @@ class WorldModelAgentPredictor(Predictor):
     def _write_imagined(self, episode: EpisodeInput, latents: Any) -> list[str]:
         from PIL import Image
 
-        from lcvn_bench.baselines.run import episode_dir_name
+        from lcvn_bench.predictors.runner import episode_dir_name
 
         folder = Path(self.config.imagined_dir) / episode_dir_name(episode.id)
         folder.mkdir(parents=True, exist_ok=True)

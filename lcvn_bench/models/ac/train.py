@@ -54,8 +54,8 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
 
 def _ac_options(options: dict[str, str]) -> dict[str, Any]:
     """ACConfig fields from KEY=VALUE strings (``action_scale`` as comma-separated floats)."""
-    from lcvn_bench.baselines.base import parse_config
     from lcvn_bench.models.ac.config import ACConfig
+    from lcvn_bench.predictors.options import parse_config
 
     known = {f.name for f in fields(ACConfig)} - {"latent_dim", "text_dim"}
     unknown = sorted(set(options) - known)
@@ -82,11 +82,11 @@ def build_model(
     trained: dict[str, Any] | None = None,
 ) -> tuple[Any, Any, dict[str, Any]]:
     """(LCVNAC with its world attached, the world, run info) for ``preset`` and ``options``."""
-    from lcvn_bench.baselines.base import parse_bool
     from lcvn_bench.models.ac.config import preset as ac_preset
     from lcvn_bench.models.ac.model import LCVNAC
     from lcvn_bench.models.ac.world import load_world
     from lcvn_bench.models.common.text import make_text_encoder
+    from lcvn_bench.predictors.options import parse_bool
 
     opts = dict(options)
     wm_ref = opts.pop("wm", "")

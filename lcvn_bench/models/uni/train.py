@@ -69,7 +69,7 @@ class UniSamples:
 
 
 def preset_config(preset: str, options: dict[str, str] | None = None) -> UniConfig:
-    from lcvn_bench.baselines.base import parse_config
+    from lcvn_bench.predictors.options import parse_config
 
     if preset not in PRESETS:
         raise UsageError(

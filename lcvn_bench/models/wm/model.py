@@ -149,7 +149,7 @@ def preset_name(config: WMConfig) -> str:
 
 def preset_config(preset: str, options: dict[str, Any] | None = None) -> WMConfig:
     """The preset's config with ``options`` (strings allowed, e.g. from ``--option use_language=false``)."""
-    from lcvn_bench.baselines.base import parse_config
+    from lcvn_bench.predictors.options import parse_config
 
     if preset not in PRESETS:
         raise ConfigError(f"unknown wm preset {preset!r}", hint=f"choose one of {', '.join(PRESETS)}")

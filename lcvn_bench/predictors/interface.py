@@ -1,40 +1,36 @@
-"""The predictor interface shared by the baselines and the reference models, and their registry.
+"""The predictor interface: what a predictor sees of an episode and what it returns.
 
 A predictor sees one episode at a time (``EpisodeInput``: the start frame, the instruction, its style
 and the source dataset) and returns a ``Prediction``: agent-frame actions (L, 3) in metres / radians,
 whether it stopped, and, when the run declares imagination, the imagined 256x256 RGB frames for the
-teacher-forced one-step queries and the open-loop rollout of scoring.md / protocol lcvn-v1.
+teacher-forced one-step queries and the open-loop rollout of scoring.md / the protocol.
 
 What a predictor never sees: the episode's ground-truth poses or its length. The only exception is
 a predictor that declares ``uses_ground_truth`` (the oracle, an upper bound and a scorer check): the
 runner then fills ``EpisodeInput.gt_actions``. Imagination queries carry GT frames and GT actions by
 design (teacher forcing), but only the frames a query is allowed to condition on.
 
-Training data is read from the exported dataset's ``data/train-*.parquet`` with the dataset's
-pyarrow-only reader, without the frame column (the baselines here train on poses and instructions).
+Every predictor is asked for its actions on every episode, whatever part of the split the episode
+belongs to. A predictor that imagines gets an ``ImaginationTask`` on every episode; where the
+episode has nothing to imagine (the navigation part of a split published without answers) the
+task's queries are empty, so the predictor returns its navigation and no frames.
 """
 
 from __future__ import annotations
 
 import io
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
-from pathlib import Path
-from typing import Any, ClassVar, TypeVar, get_type_hints
+from typing import Any, ClassVar
 
 import numpy as np
-import pyarrow as pa
 from numpy.typing import NDArray
 
-from lcvn_bench import geometry
-from lcvn_bench.errors import ConfigError, StoreError, UsageError
+from lcvn_bench.errors import ConfigError, UsageError
 
 F64 = NDArray[np.float64]
 U8 = NDArray[np.uint8]
-
-# --------------------------------------------------------------------------------------------------
-# What a predictor sees and returns
 
 
 @dataclass(frozen=True)
@@ -203,93 +199,11 @@ class Predictor(ABC):
 
     def header_extra(self) -> dict[str, Any]:
         """What the header's ``extra`` records about this run: the resolved config and fitted statistics."""
-        return {"config": _config_dict(self.config)}
+        return {"config": config_dict(self.config)}
 
 
-P = TypeVar("P", bound=type[Predictor])
-
-#: name -> predictor class. Filled by ``register`` (see ``lcvn_bench.baselines.__init__``).
-REGISTRY: dict[str, type[Predictor]] = {}
-
-
-def register(cls: P) -> P:
-    """Class decorator adding a predictor to the registry under its ``name``."""
-    if cls.name in REGISTRY and REGISTRY[cls.name] is not cls:
-        raise ValueError(f"predictor name {cls.name!r} registered twice")
-    REGISTRY[cls.name] = cls
-    return cls
-
-
-def available_predictors() -> list[str]:
-    from lcvn_bench import baselines  # noqa: F401 - importing the package registers the baselines
-
-    return sorted(REGISTRY)
-
-
-def create_predictor(name: str, options: Mapping[str, Any] | None = None) -> Predictor:
-    """Instantiate a registered predictor, building its ``Config`` from ``options`` (strings allowed)."""
-    names = available_predictors()
-    if name not in REGISTRY:
-        raise UsageError(f"unknown baseline {name!r}", hint=f"choose one of {', '.join(names)}")
-    cls = REGISTRY[name]
-    return cls(parse_config(cls.Config, options or {}, what=name))
-
-
-def _config_dict(config: Any) -> dict[str, Any]:
+def config_dict(config: Any) -> dict[str, Any]:
     return {f.name: getattr(config, f.name) for f in fields(config)} if config is not None else {}
-
-
-_BOOL = {
-    "1": True,
-    "true": True,
-    "yes": True,
-    "on": True,
-    "0": False,
-    "false": False,
-    "no": False,
-    "off": False,
-}
-
-
-def parse_bool(key: str, raw: Any, *, what: str) -> bool:
-    """A boolean option from its string form (true/false, yes/no, on/off, 1/0) or a bool."""
-    if isinstance(raw, bool):
-        return raw
-    try:
-        return _BOOL[str(raw).strip().lower()]
-    except KeyError:
-        raise ConfigError(
-            f"{what}: option {key}={raw!r} is not a valid bool", hint="use true or false"
-        ) from None
-
-
-def parse_config(config_cls: Callable[..., Any], options: Mapping[str, Any], *, what: str) -> Any:
-    """Build a frozen config dataclass from ``options``; string values are converted to the field types."""
-    hints = get_type_hints(config_cls)
-    known = {f.name for f in fields(config_cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(options) - known)
-    if unknown:
-        opts = ", ".join(sorted(known)) or "none"
-        raise ConfigError(f"{what}: unknown option(s) {', '.join(unknown)}", hint=f"options: {opts}")
-    values: dict[str, Any] = {}
-    for key, raw in options.items():
-        kind = hints[key]
-        try:
-            if not isinstance(raw, str):
-                values[key] = raw
-            elif kind is bool:
-                values[key] = parse_bool(key, raw, what=what)
-            elif kind is int:
-                values[key] = int(raw)
-            elif kind is float:
-                values[key] = float(raw)
-            else:
-                values[key] = raw
-        except (KeyError, ValueError) as exc:
-            raise ConfigError(
-                f"{what}: option {key}={raw!r} is not a valid {getattr(kind, '__name__', kind)}"
-            ) from exc
-    return config_cls(**values)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -309,65 +223,3 @@ def resize_256(jpeg: bytes) -> U8:
     from lcvn_bench.scoring.images import gt_frame_u8
 
     return gt_frame_u8(jpeg)
-
-
-# --------------------------------------------------------------------------------------------------
-# Reading the training split of an exported dataset
-
-_TRAIN_COLUMNS = ["id", "source", "position_m", "yaw_rad", "instructions"]
-
-
-def split_files(dataset_dir: str | Path, split: str) -> list[Path]:
-    """The Parquet shards ``<dataset_dir>/data/<split>-*-of-*.parquet`` of one split, in order."""
-    from lcvn_bench.dataset.rows import shard_files
-
-    return shard_files(dataset_dir, split)
-
-
-def load_training(dataset_dir: str | Path, split: str = "train") -> TrainingSet:
-    """Training trajectories (poses in the start frame, actions, instructions), in id order.
-
-    Read with the dataset's pyarrow-only reader, without the frames column. Rows without poses, with
-    fewer than two poses or with non-finite values are skipped and listed in ``TrainingSet.skipped``
-    (the run records how many, in the predictions header).
-    """
-    from lcvn_bench.dataset.rows import iter_export_rows
-
-    if not split_files(dataset_dir, split):
-        raise UsageError(
-            f"{dataset_dir} has no {split} split (no data/{split}-*.parquet)",
-            hint="pass the exported dataset directory (06_dataset of a build) with --dataset",
-        )
-    out: list[TrainingTrajectory] = []
-    skipped: list[tuple[str, str]] = []
-    try:
-        for row in iter_export_rows(dataset_dir, split, columns=_TRAIN_COLUMNS):
-            pos, yaw = row["position_m"], row["yaw_rad"]
-            if pos is None or yaw is None:
-                skipped.append((row["id"], "no poses"))
-                continue
-            if len(pos) < 2 or len(pos) != len(yaw):
-                skipped.append((row["id"], f"{len(pos)} positions, {len(yaw)} headings (need >= 2, equal)"))
-                continue
-            xy_w = np.asarray(pos, dtype=np.float64).reshape(-1, 2)
-            yaw_w = np.asarray(yaw, dtype=np.float64)
-            if not (np.isfinite(xy_w).all() and np.isfinite(yaw_w).all()):
-                skipped.append((row["id"], "non-finite pose values"))
-                continue
-            xy, psi = geometry.to_start_frame(xy_w, yaw_w)
-            out.append(
-                TrainingTrajectory(
-                    id=row["id"],
-                    source=row["source"],
-                    xy_m=xy,
-                    yaw_rad=psi,
-                    actions=geometry.agent_actions(xy, psi),
-                    instructions={k: v for k, v in (row["instructions"] or {}).items() if v},
-                )
-            )
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise StoreError(f"{dataset_dir}: the {split} split is not readable ({exc})") from exc
-    if not out:
-        raise StoreError(f"{dataset_dir}: the {split} split has no trajectory with usable poses")
-    out.sort(key=lambda t: t.id)
-    return TrainingSet(tuple(out), tuple(sorted(skipped)), dataset=str(dataset_dir))

@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 
 from lcvn_bench import __version__
-from lcvn_bench.baselines.base import (
+from lcvn_bench.errors import UsageError
+from lcvn_bench.hashing import sha256_bytes
+from lcvn_bench.predictors.interface import (
     U8,
     EpisodeInput,
     ImaginationSpec,
@@ -33,13 +35,10 @@ from lcvn_bench.baselines.base import (
     Prediction,
     Predictor,
     RolloutQuery,
-    create_predictor,
-    load_training,
     resize_256,
-    split_files,
 )
-from lcvn_bench.errors import UsageError
-from lcvn_bench.hashing import sha256_bytes
+from lcvn_bench.predictors.registry import create_predictor
+from lcvn_bench.predictors.training_set import load_training, split_files
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES
 
@@ -260,8 +259,8 @@ def _load_manifest(
         return None  # a split without answers: episodes from the dataset rows
 
 
-def run_baseline(
-    name: str,
+def run_predictor(
+    predictor: Predictor | str,
     dataset_dir: str | Path,
     split: str,
     out_path: str | Path,
@@ -269,13 +268,15 @@ def run_baseline(
     manifest: Mapping[str, Any] | str | Path | None = None,
     options: Mapping[str, Any] | None = None,
     train_split: str = "train",
-    predictor: Predictor | None = None,
 ) -> Path:
-    """Run baseline ``name`` (or the given ``predictor``) on ``split`` and write ``out_path``.
+    """Run ``predictor`` (an instance, or a registered name built with ``options``) on ``split`` and
+    write ``out_path``.
 
     ``manifest`` is a manifest object or path (required for the oracle and imagination on a split
     published without answers); by default it is built from ``dataset_dir``. Returns ``out_path``.
     """
+    if not isinstance(predictor, str) and options:
+        raise UsageError("options are for a predictor given by name; build the instance with them")
     if split not in SPLITS:
         raise UsageError(f"unknown split {split!r}", hint=f"use one of {', '.join(SPLITS)}")
     dataset = Path(dataset_dir)
@@ -284,7 +285,7 @@ def run_baseline(
     out = Path(out_path)
     if out.suffix != ".jsonl":
         raise UsageError(f"{out}: the predictions file must end in .jsonl")
-    model = predictor or create_predictor(name, options)
+    model = create_predictor(predictor, options) if isinstance(predictor, str) else predictor
     train_info: dict[str, Any] | None = None
     if model.needs_training:
         train = load_training(dataset, train_split)
@@ -313,27 +314,34 @@ def run_baseline(
                 f"{model.name}: imagination needs the GT frames of {split}", hint="pass --manifest"
             )
         shutil.rmtree(frames_root, ignore_errors=True)  # stale frames of an earlier run must not linger
-    cache = _FrameCache(man) if spec is not None and man is not None else None
+    cache = _FrameCache(man or {})
 
     def records() -> Iterator[dict[str, Any]]:
         for ep in track(inputs, total=len(inputs), label=f"{model.name} on {split}"):
             tr = man["trajectories"][ep.trajectory_id] if man is not None else {}
-            if tr.get("track") == "navigation":  # blind split: this part has nothing to imagine
-                pred = model.predict(ep) if spec is None else Prediction(actions=np.zeros((0, 3)))
+            part = tr.get("track", "both")  # a blind split's navigation / imagination part, or both
+            if spec is not None and man is not None:
+                # Every episode gets a task, so an imagining predictor is always asked the same way;
+                # where the part has nothing to imagine, the task has no queries (and the record
+                # no imagination block) but the predictor still gives its own navigation.
+                if part == "navigation":
+                    task = ImaginationTask(spec=spec, one_step=(), rollout=None)
+                else:
+                    gt_actions = np.asarray(tr["actions"], dtype=np.float64).reshape(-1, 3)
+                    task = imagination_task(
+                        cache.get(ep.trajectory_id), gt_actions, spec, man["protocol"]["name"]
+                    )
+                    if part == "imagination":  # blind split: rollouts only
+                        task = dataclasses.replace(task, one_step=())
+                ep = dataclasses.replace(ep, imagination=task)
+            pred = model.predict(ep)
+            if part == "navigation":
                 yield {
                     **episode_record(ep, pred, None, frames_root, out.parent, model.name),
                     "imagination": None,
                 }
-                continue
-            if cache is not None and spec is not None and man is not None:
-                gt_actions = np.asarray(tr["actions"], dtype=np.float64)
-                task = imagination_task(
-                    cache.get(ep.trajectory_id), gt_actions.reshape(-1, 3), spec, man["protocol"]["name"]
-                )
-                if tr.get("track") == "imagination":  # blind split: rollouts only
-                    task = dataclasses.replace(task, one_step=())
-                ep = dataclasses.replace(ep, imagination=task)
-            yield episode_record(ep, model.predict(ep), spec, frames_root, out.parent, model.name)
+            else:
+                yield episode_record(ep, pred, spec, frames_root, out.parent, model.name)
 
     header = {
         "format": PREDICTIONS_FORMAT,
