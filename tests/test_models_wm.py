@@ -1,4 +1,5 @@
-"""LCVN-WM: parameter counts, per-frame AdaLN, the released key map, checkpoints, prediction."""
+"""LCVN-WM: parameter counts, per-frame AdaLN, checkpoints, prediction (the released key map:
+test_models_wm_release.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,6 @@ import numpy as np
 import pytest
 import torch
 
-from lcvn_bench.models.wm.keymap import load_released, to_released
 from lcvn_bench.models.wm.ldit import DiTBlock
 from lcvn_bench.models.wm.model import PRESETS, LCVNWorldModel, WMConfig
 
@@ -74,74 +74,6 @@ def test_per_frame_adaln_equals_token_wise(residual: str) -> None:
     token_wise = block(x, c.repeat_interleave(p, dim=1), None, text)  # the release's form
     assert torch.allclose(per_frame, token_wise, atol=1e-5)
     assert not torch.allclose(per_frame, x)
-
-
-def released_layout(cfg: WMConfig) -> dict[str, tuple[int, ...]]:
-    """Key -> shape of the release's LightningModule state dict, written from its source
-    (dit3d.py, dit_base.py, dit_blocks.py, ldit_block.py, ldit_video_social.py), not from ours."""
-    h, c, p = cfg.hidden, cfg.latent_channels, cfg.patch
-    pre = "diffusion_model.model."
-    out: dict[str, tuple[int, ...]] = {
-        pre + "patch_embedder.proj.weight": (h, c, p, p),
-        pre + "patch_embedder.proj.bias": (h,),
-        pre + "noise_level_pos_embedding.embedding.linear_1.weight": (h, 256),
-        pre + "noise_level_pos_embedding.embedding.linear_1.bias": (h,),
-        pre + "noise_level_pos_embedding.embedding.linear_2.weight": (h, h),
-        pre + "noise_level_pos_embedding.embedding.linear_2.bias": (h,),
-    }
-
-    def lin(name: str, n_out: int, n_in: int) -> None:
-        out[name + ".weight"] = (n_out, n_in)
-        out[name + ".bias"] = (n_out,)
-
-    for i in range(cfg.depth):
-        blk = f"{pre}dit_base.blocks.{i}."
-        lin(blk + "norm1.modulation.1", 3 * h, h)
-        lin(blk + "attn.qkv", 3 * h, h)
-        lin(blk + "attn.proj", h, h)
-        if cfg.use_language and i in cfg.language_layers:
-            lin(blk + "norm_ca.modulation.1", 3 * h, h)
-            lin(blk + "ca.q", h, h)
-            lin(blk + "ca.kv", 2 * h, h)
-            lin(blk + "ca.proj", h, h)
-        lin(blk + "norm2.modulation.1", 3 * h, h)
-        lin(blk + "mlp.fc1", 4 * h, h)
-        lin(blk + "mlp.fc2", h, 4 * h)
-    lin(pre + "dit_base.final_layer.norm_final.modulation.1", 2 * h, h)
-    lin(pre + "dit_base.final_layer.linear", p * p * c, h)
-    lin("mlp_encoder.linear_encoder.0", 2 * (h - 8), 2)
-    lin("mlp_encoder.linear_encoder.2", h - 8, 2 * (h - 8))
-    lin("mlp_encoder.angular_encoder.0", 2 * (h - 8), 1)
-    lin("mlp_encoder.angular_encoder.2", h - 8, 2 * (h - 8))
-    lin("mlp_encoder.dt_encoder.0", 8, 1)
-    if cfg.use_language:
-        lin("clip_projection.0", h, cfg.text_dim)
-        lin("clip_projection.1", h, 0)  # LayerNorm: weight and bias of shape (h,)
-        out["clip_projection.1.weight"] = out["clip_projection.1.bias"] = (h,)
-        lin("clip_projection.3", h, h)
-    return out
-
-
-@pytest.mark.parametrize("use_language", [True, False])
-def test_released_state_dict_loads_strictly(use_language: bool) -> None:
-    cfg = replace(TINY, hidden=48, depth=4, heads=4, language_layers=(1, 3), use_language=use_language)
-    g = torch.Generator().manual_seed(0)
-    state = {k: torch.randn(s, generator=g) for k, s in released_layout(cfg).items()}
-    model = LCVNWorldModel(cfg)
-    assert load_released(model, state, strict=True) == []
-    ours = model.state_dict()
-    released_back = to_released(ours)
-    assert set(released_back) == set(state)
-    assert all(torch.equal(released_back[k], state[k]) for k in state)
-    wrapped = {"module." + k: v for k, v in state.items()}  # DDP-wrapped keys load too
-    load_released(LCVNWorldModel(cfg), wrapped, strict=True)
-
-
-def test_released_checkpoint_without_action_encoder_is_refused() -> None:
-    # the release's save hook keeps only diffusion_model.model.*: strict loading must say so
-    state = {k: torch.zeros(s) for k, s in released_layout(TINY).items() if k.startswith("diffusion_model.")}
-    with pytest.raises(KeyError, match="action_encoder"):
-        load_released(LCVNWorldModel(TINY), state, strict=True)
 
 
 def test_checkpoint_round_trip_gives_identical_predictions(tmp_path: Path) -> None:

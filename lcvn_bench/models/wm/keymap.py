@@ -3,14 +3,22 @@
 The release (``algorithms/ldit/ldit_video_social.py``) nests the backbone as
 ``diffusion_model.model`` (DFoT's ``DiT3D``, with the blocks in ``dit_base``) and keeps the action
 encoder (``mlp_encoder``) and text projection (``clip_projection``) at the top. Below the prefixes
-the names are the same, so the map is a prefix table. Its checkpoints drop ``mlp_encoder.*`` and
-``clip_projection.*`` at save time (models.md §0 item 7); ``from_released`` therefore reports what
-is missing instead of loading silently, and ``strict=True`` refuses a partial state dict.
+the names are the same, so the map is a prefix table.
+
+The release's checkpoints are written through its save filter (``_should_include_in_checkpoint`` in
+``algorithms/ldit/ldit_video.py``), which keeps only ``diffusion_model.model.*``: the action encoder
+(``mlp_encoder.*``) and the text projection (``clip_projection.*``) are never saved, and its own
+loader keeps them at their fresh initialisation (models.md §0 item 7). ``load_released`` loads such a
+checkpoint the same way and says so in one line (``ReleasedLoad.line``): a dropped head is either
+absent as a whole (kept at the model's initialisation) or present as a whole (loaded); anything else
+missing from, or unknown inside, the backbone is refused by name. ``tests/data/lcvn_release_keys.json``
+holds the release's own key names and shapes, the layout the tests load.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import torch
 
@@ -23,6 +31,14 @@ PREFIXES: tuple[tuple[str, str], ...] = (
     ("action_encoder.", "mlp_encoder."),
     ("text_projection.", "clip_projection."),
 )
+#: The heads the release's save filter drops: our prefix -> its released name.
+DROPPED_AT_SAVE: dict[str, str] = {
+    "action_encoder.": "mlp_encoder.*",
+    "text_projection.": "clip_projection.*",
+}
+#: What the release's checkpoints may hold: under this prefix every key must map to ours; keys
+#: outside it (the frozen CLIP tower, the diffusion schedule's buffers) are not weights of ours.
+BACKBONE = "diffusion_model.model."
 #: Lightning / DDP / torch.compile wrappers seen in the wild, stripped first.
 WRAPPERS = ("module.", "_orig_mod.")
 
@@ -64,18 +80,65 @@ def from_released(state: Mapping[str, torch.Tensor]) -> tuple[dict[str, torch.Te
     return out, unknown
 
 
-def load_released(
-    model: torch.nn.Module, state: Mapping[str, torch.Tensor], *, strict: bool = True
-) -> list[str]:
-    """Load a released state dict into ``model``; returns the released keys that were not used.
+@dataclass(frozen=True)
+class ReleasedLoad:
+    """What ``load_released`` did: the heads kept at initialisation and the released keys not used."""
 
-    ``strict`` (the default) refuses missing or unexpected backbone keys, naming them, so a
-    checkpoint saved without the action encoder or text projection fails loudly.
+    initialised: tuple[str, ...]  # released names of the dropped heads absent from the checkpoint
+    n_initialised: int  # tensors of ours kept at their initialisation
+    n_loaded: int  # tensors of ours loaded from the checkpoint
+    ignored: tuple[str, ...]  # released keys outside the backbone (frozen CLIP, schedule buffers)
+
+    @property
+    def line(self) -> str:
+        """The one-line report."""
+        kept = (
+            f"; not saved by the release, kept at initialisation: {', '.join(self.initialised)} "
+            f"({self.n_initialised} tensors)"
+            if self.initialised
+            else ""
+        )
+        ignored = f"; {len(self.ignored)} released keys outside the model ignored" if self.ignored else ""
+        return f"released checkpoint: {self.n_loaded} tensors loaded{kept}{ignored}"
+
+
+def load_released(
+    model: torch.nn.Module, state: Mapping[str, object], *, strict: bool = True
+) -> ReleasedLoad:
+    """Load a released state dict (or a Lightning checkpoint holding one under ``state_dict``).
+
+    The heads the release's save filter drops (``DROPPED_AT_SAVE``) keep the model's own values
+    when absent, as the release's loader keeps its fresh initialisation. ``strict`` (the default)
+    refuses, naming them, backbone keys missing or unknown and a head present only in part.
     """
-    mapped, unknown = from_released(state)
+    inner = state.get("state_dict") if isinstance(state.get("state_dict"), Mapping) else state
+    tensors = {k: v for k, v in inner.items() if isinstance(v, torch.Tensor)}  # type: ignore[union-attr]
+    mapped, unknown = from_released(tensors)
+    inside = [k for k in unknown if _strip(k).startswith(BACKBONE)]
+    ignored = tuple(k for k in unknown if k not in inside)
     result = model.load_state_dict(mapped, strict=False)
-    if strict and (result.missing_keys or result.unexpected_keys or unknown):
-        missing = ", ".join(result.missing_keys[:5])
-        extra = ", ".join([*result.unexpected_keys[:5], *unknown[:5]])
-        raise KeyError(f"released state dict does not match: missing [{missing}], unexpected [{extra}]")
-    return unknown
+    missing = list(result.missing_keys)
+    own = model.state_dict()
+    initialised, partial = [], []
+    for ours, theirs in DROPPED_AT_SAVE.items():
+        head = [k for k in own if k.startswith(ours)]
+        absent = [k for k in head if k in missing]
+        if head and len(absent) == len(head):
+            initialised.append(theirs)
+        elif absent:
+            partial.append(f"{theirs} ({len(absent)} of {len(head)} tensors missing)")
+    dropped = {k for k in missing if any(k.startswith(p) for p in DROPPED_AT_SAVE)}
+    backbone_missing = [k for k in missing if k not in dropped]
+    if strict and (backbone_missing or result.unexpected_keys or inside or partial):
+        raise KeyError(
+            "released state dict does not match: "
+            f"missing [{', '.join(backbone_missing[:5])}], "
+            f"unexpected [{', '.join([*result.unexpected_keys[:5], *inside[:5]])}], "
+            f"partial heads [{', '.join(partial)}]"
+        )
+    return ReleasedLoad(
+        initialised=tuple(initialised),
+        n_initialised=len(dropped),
+        n_loaded=len(own) - len(missing),
+        ignored=ignored,
+    )
