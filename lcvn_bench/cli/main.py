@@ -120,3 +120,7 @@ def _param_name(param: object) -> str:
     if opts and getattr(param, "param_type_name", "") != "argument":
         return opts[0]
     return str(getattr(param, "metavar", None) or getattr(param, "name", "") or "").upper()
+
+
+if __name__ == "__main__":  # python -m lcvn_bench.cli.main (torchrun -m lcvn_bench.cli.main train ...)
+    main()

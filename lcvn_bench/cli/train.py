@@ -12,7 +12,8 @@ HELP = (
     "Train a reference model on an exported dataset and write a run folder.\n\n"
     "RUN/model holds the EMA weights (config.json + model.safetensors) that predict --checkpoint RUN "
     "loads; RUN/checkpoint resumes exactly (re-run the same command); RUN/log.csv and RUN/loss.png are "
-    "the loss curve. Tiny presets train on the demo on CPU in minutes; S/B/L/XL are the GPU presets.\n\n"
+    "the loss curve. Progress: a bar on a terminal; one line per logged step on stdout otherwise (a log "
+    "file, a batch job). Tiny presets train on the demo on CPU in minutes; S/B/L/XL are the GPU presets.\n\n"
     "Example: lcvn-bench train wm --preset tiny --dataset work/demo/06_dataset --out runs/wm-tiny "
     "--max-steps 2000"
 )
@@ -37,6 +38,12 @@ def register(app: typer.Typer) -> None:
         ema_decay: float | None = typer.Option(None, "--ema-decay", help="EMA decay of the saved weights."),
         checkpoint_every: int | None = typer.Option(
             None, "--checkpoint-every", help="Steps between checkpoints."
+        ),
+        log_every: int | None = typer.Option(
+            None,
+            "--log-every",
+            help="Steps between log.csv rows and, when stdout is not a terminal, progress lines "
+            "(step, loss, steps/s, ETA).",
         ),
         seed: int = typer.Option(0, "--seed", help="Seed of initialisation, data order and noise."),
         device: str = typer.Option("cpu", "--device", help="cpu, cuda, cuda:1, ..."),
@@ -67,6 +74,7 @@ def register(app: typer.Typer) -> None:
             "warmup_steps": warmup_steps,
             "ema_decay": ema_decay,
             "checkpoint_every": checkpoint_every,
+            "log_every": log_every,
             "seed": seed,
             "device": device,
             "precision": precision,

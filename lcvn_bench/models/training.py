@@ -19,8 +19,15 @@ Run folder::
     RUN/loss.png      the loss curve (written at each checkpoint)
     RUN/run.json      the training config, the model config, data counts, versions
 
-Multi-GPU: launch with ``torchrun --nproc-per-node N -m lcvn_bench.cli.main train ...``; each rank
-takes its slice of every batch and gradients are averaged by DistributedDataParallel; rank 0 writes.
+Several processes: launch with ``torchrun --nproc-per-node N -m lcvn_bench.cli.main train ...``
+(NCCL on GPUs, gloo on CPU). Each rank takes its slice ``rank::N`` of every batch (the batch size
+must divide by N), DistributedDataParallel averages the gradients, so a step is the step of one
+process on the whole batch; the logged terms are averaged over the ranks; each rank's noise is
+seeded by (seed, step, rank), rank 0 seeded as a single process. Only rank 0 writes the run folder
+(``tests/test_models_ddp.py`` runs two gloo processes against one).
+
+Progress: a bar on a terminal; one line per logged step (step, loss, steps/s, ETA) on stdout when
+stdout is not a terminal (``lcvn_bench.progress.step_log``).
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ import torch
 from torch import nn
 
 from lcvn_bench.errors import UsageError
-from lcvn_bench.progress import track
+from lcvn_bench.progress import step_log
 
 
 class BatchSource(Protocol):
@@ -92,8 +99,9 @@ def lr_at(step: int, cfg: TrainConfig) -> float:
     return cfg.lr * (cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * frac)))
 
 
-def step_seed(seed: int, step: int) -> int:
-    return (seed * 1_000_003 + step * 7_919 + 12_345) % (2**63 - 1)
+def step_seed(seed: int, step: int, rank: int = 0) -> int:
+    """The torch seed of training step ``step`` on ``rank`` (rank 0: the single-process seed)."""
+    return (seed * 1_000_003 + step * 7_919 + 12_345 + rank * 1_000_000_007) % (2**63 - 1)
 
 
 @dataclass
@@ -122,6 +130,15 @@ def _to(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
 
 def _slice(batch: dict[str, Any], rank: int, world: int) -> dict[str, Any]:
     return {k: v[rank::world] for k, v in batch.items()}
+
+
+def _mean_over_ranks(values: dict[str, float], world: int, device: torch.device) -> dict[str, float]:
+    """Every rank's logged terms averaged over the ranks (the same dict on every rank)."""
+    if world == 1:
+        return values
+    t = torch.tensor(list(values.values()), dtype=torch.float64, device=device)
+    torch.distributed.all_reduce(t)
+    return dict(zip(values, (t / world).tolist(), strict=True))
 
 
 def _write_curve(run: Path) -> None:
@@ -204,8 +221,15 @@ def train(
     run = Path(run_dir)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
-    if world > 1 and not torch.distributed.is_initialized():
-        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    if world > 1 and cfg.batch_size % world:
+        raise UsageError(
+            f"batch size {cfg.batch_size} does not divide over {world} processes",
+            hint=f"pass --batch-size as a multiple of {world}",
+        )
+    own_group = world > 1 and not torch.distributed.is_initialized()
+    if own_group:
+        backend = "nccl" if cfg.device.startswith("cuda") and torch.cuda.is_available() else "gloo"
+        torch.distributed.init_process_group(backend)
     device = torch.device(cfg.device)
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
@@ -221,7 +245,6 @@ def train(
         betas=cfg.betas,
         weight_decay=cfg.weight_decay,
     )
-    ema = {k: v.detach().clone().float() for k, v in model.state_dict().items() if v.is_floating_point()}
     start = 0
     ckpt = run / "checkpoint"
     info_path = run / "run.json"
@@ -234,12 +257,18 @@ def train(
             )
         raw = load_file(str(ckpt / "raw" / "model.safetensors"))
         model.load_state_dict(raw, strict=True)
-        ema = {k: v.to(device) for k, v in load_file(str(ckpt / "ema.safetensors")).items()}
+        ema: dict[str, torch.Tensor] | None = {
+            k: v.to(device) for k, v in load_file(str(ckpt / "ema.safetensors")).items()
+        }
         state = torch.load(ckpt / "state.pt", map_location=device, weights_only=True)
         opt.load_state_dict(state["optimizer"])
         start = int(state["step"])
-    elif run.exists() and any(run.iterdir()) and rank == 0:
-        raise UsageError(f"{run} is not empty and holds no checkpoint", hint="choose a new --out folder")
+    else:
+        ema = None  # from the weights DDP gives every rank (rank 0's), below
+        if run.exists() and any(run.iterdir()):  # every rank decides alike, before rank 0 writes
+            raise UsageError(f"{run} is not empty and holds no checkpoint", hint="choose a new --out folder")
+    if world > 1:
+        torch.distributed.barrier()
     run.mkdir(parents=True, exist_ok=True)
     if rank == 0:
         info = {
@@ -252,9 +281,12 @@ def train(
 
     net: nn.Module = _LossModule(model)
     if world > 1:
+        # find_unused_parameters: a batch without instructions skips the text path on its rank
         net = nn.parallel.DistributedDataParallel(
-            net, device_ids=[device.index] if device.index is not None else None
+            net, device_ids=[device.index] if device.index is not None else None, find_unused_parameters=True
         )
+    if ema is None:
+        ema = {k: v.detach().clone().float() for k, v in model.state_dict().items() if v.is_floating_point()}
     if cfg.compile == "on" or (cfg.compile == "auto" and device.type == "cuda"):
         net = torch.compile(net)  # type: ignore[assignment]
 
@@ -269,50 +301,62 @@ def train(
     result = TrainResult(run, start, resumed_from=start)
     t0 = time.perf_counter()
     model.train()
-    for step in track(range(start, cfg.max_steps), total=cfg.max_steps - start, label="training"):
-        torch.manual_seed(step_seed(cfg.seed, step))
-        batch = data.batch(step, cfg.batch_size, cfg.seed)
-        if world > 1:
-            batch = _slice(batch, rank, world)
-        lr = lr_at(step, cfg)
-        for g in opt.param_groups:
-            g["lr"] = lr
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-            out = net(_to(batch, device))
-        loss = out["loss"]
-        if not torch.isfinite(loss):
-            raise UsageError(f"the loss became {loss.item()} at step {step}", hint="lower --lr")
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        opt.step()
-        with torch.no_grad():
-            d = min(cfg.ema_decay, (1 + step) / (10 + step))  # warm EMA: early steps follow the model
-            for k, v in model.state_dict().items():
-                if k in ema:
-                    ema[k].mul_(d).add_(v.float(), alpha=1 - d)
-        logs = {"loss": float(loss.detach())}
-        logs.update({k: float(v.detach()) for k, v in out.items() if k != "loss" and v.numel() == 1})
-        logs.update(lr=lr, grad_norm=float(gnorm))
-        done = step + 1
-        if rank == 0 and (done % cfg.log_every == 0 or done == cfg.max_steps):
-            row = {"step": str(done), **{k: f"{v:.6g}" for k, v in logs.items()}}
-            row["seconds"] = f"{time.perf_counter() - t0:.2f}"
-            if fields_ is None:
-                fields_ = list(row)
-            kept.append(row)
-            with open(log_path, "w", newline="") as f:  # rewritten whole: stays consistent on a kill
-                w = csv.DictWriter(f, fieldnames=fields_, extrasaction="ignore")
-                w.writeheader()
-                w.writerows(kept)
-            result.losses.append(logs["loss"])
-        if rank == 0 and (done % cfg.checkpoint_every == 0 or done == cfg.max_steps):
-            _save_checkpoint(run, model, ema, opt, done)
-            _write_curve(run)
-        result.steps = done
-        if on_step is not None:
-            on_step(done, logs)
+    progress = step_log(cfg.max_steps, start=start, every=cfg.log_every) if rank == 0 else None
+    try:
+        for step in range(start, cfg.max_steps):
+            torch.manual_seed(step_seed(cfg.seed, step, rank))
+            batch = data.batch(step, cfg.batch_size, cfg.seed)
+            if world > 1:
+                batch = _slice(batch, rank, world)
+            lr = lr_at(step, cfg)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                out = net(_to(batch, device))
+            loss = out["loss"]
+            logs = {"loss": float(loss.detach())}
+            logs.update({k: float(v.detach()) for k, v in out.items() if k != "loss" and v.numel() == 1})
+            logs = _mean_over_ranks(logs, world, device)  # every rank sees the same values (and stops alike)
+            if not math.isfinite(logs["loss"]):
+                raise UsageError(f"the loss became {logs['loss']} at step {step}", hint="lower --lr")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+            with torch.no_grad():
+                d = min(cfg.ema_decay, (1 + step) / (10 + step))  # warm EMA: early steps follow the model
+                for k, v in model.state_dict().items():
+                    if k in ema:
+                        ema[k].mul_(d).add_(v.float(), alpha=1 - d)
+            logs.update(lr=lr, grad_norm=float(gnorm))
+            done = step + 1
+            if rank == 0 and (done % cfg.log_every == 0 or done == cfg.max_steps):
+                row = {"step": str(done), **{k: f"{v:.6g}" for k, v in logs.items()}}
+                row["seconds"] = f"{time.perf_counter() - t0:.2f}"
+                if fields_ is None:
+                    fields_ = list(row)
+                kept.append(row)
+                with open(log_path, "w", newline="") as f:  # rewritten whole: stays consistent on a kill
+                    w = csv.DictWriter(f, fieldnames=fields_, extrasaction="ignore")
+                    w.writeheader()
+                    w.writerows(kept)
+                result.losses.append(logs["loss"])
+            if rank == 0 and (done % cfg.checkpoint_every == 0 or done == cfg.max_steps):
+                _save_checkpoint(run, model, ema, opt, done)
+                _write_curve(run)
+            result.steps = done
+            if progress is not None:
+                progress.update(done, loss=logs["loss"])
+            if on_step is not None:
+                on_step(done, logs)
+    finally:
+        if progress is not None:
+            progress.close()
     result.seconds = time.perf_counter() - t0
+    if world > 1:
+        torch.distributed.barrier()  # every rank returns once rank 0's files are written
+        if own_group:
+            torch.distributed.destroy_process_group()
     model.eval()
     return result
 
