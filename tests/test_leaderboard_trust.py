@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 from test_baselines_data import make_dataset
 
-from lcvn_bench.baselines.run import run_baseline
+from lcvn_bench.predictors.runner import run_predictor
 from lcvn_bench.dataset.rows import iter_export_rows
 from lcvn_bench.errors import UsageError
 from lcvn_bench.leaderboard import add_entry, load_entries, render_board
@@ -57,13 +57,13 @@ def _with_header(preds: Path, out: Path, **method: Any) -> Path:
 
 def test_fitted_and_trivial_baselines_declare_what_they_learned_from(ds: Path, tmp_path: Path) -> None:
     train_ids = sorted(r["id"] for r in iter_export_rows(ds, "train", columns=["id"]))
-    p = run_baseline("retrieval", ds, "val_seen", tmp_path / "r.jsonl")
+    p = run_predictor("retrieval", ds, "val_seen", tmp_path / "r.jsonl")
     rec = json.loads(p.read_text().splitlines()[0])["method"]["trained_on"]
     assert heldout.check_record(rec, "header")["trajectories"] == train_ids
     s = json.loads(_score(p, ds, tmp_path / "r.scores.json").read_text())
     assert s["held_out"]["status"] == "held_out" and s["held_out"]["n_overlap"] == 0
     assert s["method"]["trained_on"]["n_trajectories"] == len(train_ids)  # the summary, not the lists
-    p = run_baseline("stand-still", ds, "val_seen", tmp_path / "s.jsonl")
+    p = run_predictor("stand-still", ds, "val_seen", tmp_path / "s.jsonl")
     hdr = json.loads(p.read_text().splitlines()[0])["method"]
     assert hdr["trained_on"]["n_trajectories"] == 0 and hdr["tracks"] == ["navigation"]
     s = json.loads(_score(p, ds, tmp_path / "s.scores.json").read_text())
@@ -71,7 +71,7 @@ def test_fitted_and_trivial_baselines_declare_what_they_learned_from(ds: Path, t
 
 
 def test_an_overlapping_entry_is_refused_or_entered_marked(ds: Path, tmp_path: Path) -> None:
-    base = run_baseline("straight", ds, "val_seen", tmp_path / "b.jsonl")
+    base = run_predictor("straight", ds, "val_seen", tmp_path / "b.jsonl")
     # a model that trained on the very trajectories it is scored on
     leaked = heldout.record_from_dataset(ds, "val_seen")
     p = _with_header(base, tmp_path / "leak.jsonl", name="leaky", trained_on=leaked)
@@ -122,7 +122,7 @@ def test_an_overlapping_entry_is_refused_or_entered_marked(ds: Path, tmp_path: P
 def test_an_edited_training_record_is_rejected(ds: Path, tmp_path: Path) -> None:
     from lcvn_bench.errors import ValidationFailed
 
-    base = run_baseline("straight", ds, "val_seen", tmp_path / "b.jsonl")
+    base = run_predictor("straight", ds, "val_seen", tmp_path / "b.jsonl")
     rec = heldout.record_from_dataset(ds, "val_seen")
     rec["trajectories"] = []  # hide the overlap
     p = _with_header(base, tmp_path / "e.jsonl", trained_on=rec)
@@ -193,7 +193,7 @@ HOSTILE = [
 
 def test_markdown_board_renders_hostile_names_literally(ds: Path, tmp_path: Path) -> None:
     markdown_it = pytest.importorskip("markdown_it")
-    base = run_baseline("straight", ds, "val_seen", tmp_path / "b.jsonl")
+    base = run_predictor("straight", ds, "val_seen", tmp_path / "b.jsonl")
     entries = tmp_path / "entries"
     for i, name in enumerate(HOSTILE):
         p = _with_header(base, tmp_path / f"h{i}.jsonl", name=name, trained_on=None)
@@ -224,7 +224,7 @@ def test_scorer_checks_are_recognised_under_any_disguise(name: str) -> None:
 
 
 def test_oracle_with_a_zero_width_space_is_not_ranked(ds: Path, tmp_path: Path) -> None:
-    base = run_baseline("straight", ds, "val_seen", tmp_path / "b.jsonl")
+    base = run_predictor("straight", ds, "val_seen", tmp_path / "b.jsonl")
     entries = tmp_path / "entries"
     for name in ("straight", "oracle\u200b"):
         p = _with_header(base, tmp_path / f"{len(name)}.jsonl", name=name)
@@ -242,7 +242,7 @@ def test_imagination_only_methods_are_listed_apart_and_variants_told_apart(ds: P
     manifest = manifest_from_dataset(ds, "val_seen")
     entries = tmp_path / "entries"
     for k in (2, 4):
-        p = run_baseline(
+        p = run_predictor(
             "copy-last-frame",
             ds,
             "val_seen",
@@ -252,7 +252,7 @@ def test_imagination_only_methods_are_listed_apart_and_variants_told_apart(ds: P
         )
         assert json.loads(p.read_text().splitlines()[0])["method"]["tracks"] == ["imagination"]
         add_entry(_score(p, ds, tmp_path / f"c{k}.scores.json"), entries)
-    p = run_baseline("stand-still", ds, "val_seen", tmp_path / "s.jsonl")
+    p = run_predictor("stand-still", ds, "val_seen", tmp_path / "s.jsonl")
     add_entry(_score(p, ds, tmp_path / "s.scores.json"), entries)
     es = load_entries(entries)
     (g,) = groups(es)

@@ -1,6 +1,6 @@
 """Run a model (a registered name or ``package.module:Class``) over a split: predictions.jsonl.
 
-The same path as the baselines (``baselines.run.run_baseline``): the same episodes, imagination
+The same path as the baselines (``predictors.runner.run_predictor``): the same episodes, imagination
 queries, frame files and header; only the predictor differs. ``checkpoint`` fills the predictor
 config's ``checkpoint`` field when it has one.
 """
@@ -20,8 +20,8 @@ def make_predictor(
     """The predictor instance for ``model`` with ``options`` (strings allowed) and ``checkpoint``."""
     from dataclasses import fields
 
-    from lcvn_bench.baselines.base import parse_config
     from lcvn_bench.models.registry import resolve_predictor
+    from lcvn_bench.predictors.options import parse_config
 
     cls: Any
     cls, _entry = resolve_predictor(model)
@@ -46,8 +46,8 @@ def run_model(
     train_split: str = "train",
 ) -> Path:
     """Write ``out`` (predictions.jsonl, frames in ``<stem>.frames/``) for ``model`` on ``split``."""
-    from lcvn_bench.baselines.run import run_baseline
     from lcvn_bench.models.registry import resolve_predictor
+    from lcvn_bench.predictors.runner import run_predictor
     from lcvn_bench.scoring.heldout import checkpoint_record
 
     pred = make_predictor(model, checkpoint, options)
@@ -55,13 +55,6 @@ def run_model(
     entry = resolve_predictor(model)[1]
     # what the checkpoint learned from (None: a checkpoint without a record, reported as unknown)
     trained_on = checkpoint_record(ref, entry.demo_checkpoint if entry else "") if ref else None
-    return run_baseline(
-        pred.name,
-        dataset,
-        split,
-        out,
-        manifest=manifest,
-        train_split=train_split,
-        predictor=pred,
-        trained_on=trained_on,
+    return run_predictor(
+        pred, dataset, split, out, manifest=manifest, train_split=train_split, trained_on=trained_on
     )
