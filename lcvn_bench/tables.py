@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from lcvn_bench import __version__
+from lcvn_bench.atomic import (
+    atomic_write_bytes as atomic_write_bytes,  # re-exported: writers import it from here
+)
+from lcvn_bench.atomic import temp_beside
 from lcvn_bench.errors import StoreError
 from lcvn_bench.hashing import sha256_file, sha256_json
 from lcvn_bench.records import Trajectory
@@ -159,30 +162,6 @@ def provenance(stage: str, config: Any = None, inputs: dict[str, str] | None = N
 _INCOMPRESSIBLE = frozenset({"frames_jpeg"})
 
 
-def _umask_mode() -> int:
-    """The mode a plain ``open()`` would give a new file (mkstemp always makes 0600)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write a file so that a killed process leaves either the old file or the new one, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, _umask_mode())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, Any] | None = None) -> Path:
     """Validate ``table`` against the ``kind`` schema and write it atomically with its metadata."""
     schema, version = SCHEMAS[kind]
@@ -195,15 +174,12 @@ def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, An
     info = {"kind": kind, "schema_version": version, **(meta or {})}
     table = table.replace_schema_metadata({META_KEY: json.dumps(info, sort_keys=True).encode()})
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.fchmod(fd, _umask_mode())
-    os.close(fd)
+    tmp = temp_beside(path)
     try:
         # Small row groups: a row is a whole trajectory with its frames.
         # JPEG frames do not compress: storing them as they are saves the zstd pass (~0.1 s a part)
         codecs = {n: "none" if n in _INCOMPRESSIBLE else "zstd" for n in table.column_names}
-        pq.write_table(table, tmp, row_group_size=16, compression=codecs)
+        pq.write_table(table, str(tmp), row_group_size=16, compression=codecs)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -220,12 +196,9 @@ class TableWriter:
         self.kind = kind
         info = {"kind": kind, "schema_version": version, **(meta or {})}
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        os.close(fd)
-        self._tmp = Path(tmp)
+        self._tmp = tmp = temp_beside(self.path)
         schema = self.schema.with_metadata({META_KEY: json.dumps(info, sort_keys=True).encode()})
-        self._writer: pq.ParquetWriter | None = pq.ParquetWriter(tmp, schema, compression="zstd")
+        self._writer: pq.ParquetWriter | None = pq.ParquetWriter(str(tmp), schema, compression="zstd")
         self.rows = 0
 
     def write(self, table: pa.Table) -> None:

@@ -4,6 +4,7 @@ ground truth, --require-verified, pyarrow reader, LCVN folder round trip."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -79,7 +80,10 @@ def test_load_dataset_offline(tmp_path, monkeypatch):
     _build(tmp_path, shard_max_bytes=2000)
     files = sorted(p.name for p in (tmp_path / "06_dataset" / "data").iterdir())
     train = [f for f in files if f.startswith("train-")]
-    assert len(train) > 1 and train[-1].endswith(f"-of-{len(train):05d}.parquet")
+    # <split>-<i>-of-<n>-<first 16 hex of the shard's SHA-256>.parquet
+    assert len(train) > 1 and re.fullmatch(
+        rf"train-{len(train) - 1:05d}-of-{len(train):05d}-[0-9a-f]{{16}}\.parquet", train[-1]
+    )
     from lcvn_bench.dataset.hf import load_lcvn
 
     ds = load_lcvn(tmp_path / "06_dataset", cache_dir=str(tmp_path / "hf" / "cache"))

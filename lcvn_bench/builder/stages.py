@@ -20,6 +20,17 @@ from lcvn_bench.executor import EXECUTORS, ExecutorConfig
 from lcvn_bench.redact import mask_options
 
 VERIFY_MODES = ("none", "labelstudio", "import")
+#: BuildConfig fields that control how a build runs, not what it writes.
+RUN_CONTROL = (
+    "workers",
+    "executor",
+    "ray_address",
+    "until",
+    "from_stage",
+    "fingerprint",
+    "push_repo",
+    "push_private",
+)
 
 
 @dataclass(frozen=True)
@@ -84,6 +95,14 @@ class BuildConfig:
     def options(self) -> dict[str, Any]:
         """Backend options with CLI strings turned into numbers / booleans where they read as such."""
         return {k: _coerce(v) for k, v in self.backend_options}
+
+    def recorded(self) -> dict[str, Any]:
+        """What the outputs record of the config: ``public()`` without the options that control how
+        a build runs (workers, executor, resumption), which never change what it writes."""
+        d = self.public()
+        for k in RUN_CONTROL:
+            d.pop(k, None)
+        return d
 
     def public(self) -> dict[str, Any]:
         """The resolved config as recorded with the outputs (option values that look secret are masked)."""
@@ -324,42 +343,119 @@ def run_split(ctx: Context) -> dict[str, Any]:
     return {"items": rep["trajectories"], "per_split": rep["per_split"], "recordings": rep["recordings"]}
 
 
-def run_export(ctx: Context) -> dict[str, Any]:
-    from lcvn_bench.dataset.export import ExportConfig, export_dataset
+def is_synthetic(raw_root: Path | None) -> bool:
+    """Built from the procedural demo world (``--demo``, or a raw root inside a tree ``lcvn-bench
+    demo`` wrote): the card, its manifests and every score of it then say "synthetic demo data"."""
+    return raw_root is not None and any((d / "demo.json").is_file() for d in (raw_root, raw_root.parent))
 
-    # built from the procedural demo world (--demo, or --raw pointing into a tree `lcvn-bench demo`
-    # wrote): the card, its manifests and every score of it say "synthetic demo data"
-    synthetic = ctx.config.demo or any(
-        (d / "demo.json").is_file() for d in (ctx.raw_root, ctx.raw_root.parent)
-    )
-    cfg = ExportConfig(
+
+def run_export(ctx: Context) -> dict[str, Any]:
+    return export_stage(
+        ctx.wd,
+        ctx.inputs,
+        build=ctx.config,
+        raw_root=ctx.raw_root,
         publish_test_answers=ctx.config.publish_test_answers,
         require_verified=ctx.config.require_verified,
-        synthetic=synthetic,
     )
+
+
+def export_stage(
+    wd: WorkDir,
+    inputs: dict[str, str],
+    *,
+    build: BuildConfig | None,
+    raw_root: Path | None,
+    publish_test_answers: bool,
+    require_verified: bool,
+    shard_max_bytes: int | None = None,
+) -> dict[str, Any]:
+    """The export of a work directory, as ``build-dataset`` runs it and as ``lcvn-bench export
+    WORKDIR`` runs it alone (``build`` is then the recorded build config, None when the work directory
+    was made stage by stage): the same inputs give the same bytes either way."""
+    from lcvn_bench.dataset.export import ExportConfig, export_dataset
+
+    cfg = ExportConfig(
+        publish_test_answers=publish_test_answers,
+        require_verified=require_verified,
+        synthetic=(build is not None and build.demo) or is_synthetic(raw_root),
+        **({"shard_max_bytes": shard_max_bytes} if shard_max_bytes is not None else {}),
+    )
+    info: dict[str, Any] = {"inputs": inputs, "split_seed": split_seed(wd, build)}
+    if build is not None:
+        info["build_config"] = build.recorded() | {
+            "out": ".",
+            "publish_test_answers": publish_test_answers,
+            "require_verified": require_verified,
+        }
     rep = export_dataset(
-        ctx.wd.trajectories,
-        ctx.wd.segments,
-        ctx.wd.verified,
-        ctx.wd.splits,
-        ctx.wd.dataset,
-        lcvn_dir=ctx.wd.lcvn,
-        private_dir=ctx.wd.private,
+        wd.trajectories,
+        wd.segments,
+        wd.verified,
+        wd.splits,
+        wd.dataset,
+        lcvn_dir=wd.lcvn,
+        private_dir=wd.private,
         config=cfg,
-        build_info={
-            "build_config": ctx.config.public() | {"out": "."},
-            "inputs": ctx.inputs,
-            "split_seed": ctx.config.split_seed,
-        },
+        build_info=info,
     )
     return {
         "items": sum(v["rows"] for v in rep.splits.values()),
         "splits": {s: v["rows"] for s, v in rep.splits.items()},
+        "shards": {s: v["shards"] for s, v in rep.splits.items()},
+        "with_answers": {s: v["with_answers"] for s, v in rep.splits.items()},
         "instruction_status": rep.instruction_status,
         "dropped": len(rep.dropped),
         "notes": rep.notes,
-        "dataset": str(ctx.wd.dataset),
+        "dataset": str(wd.dataset),
     }
+
+
+def split_seed(wd: WorkDir, build: BuildConfig | None) -> Any:
+    """The seed the split stage used, from its own report (so a split re-run alone with another
+    ``--seed`` is recorded as it was made); the build's seed, else "?", when it has no report."""
+    import json
+
+    try:
+        return json.loads((wd.splits / "report.json").read_text())["config"]["seed"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return build.split_seed if build is not None else "?"
+
+
+def recorded_build(wd: WorkDir) -> BuildConfig | None:
+    """The build config ``build-dataset`` recorded in ``wd`` (build_config.json), or None."""
+    import json
+
+    path = wd.root / "build_config.json"
+    if not path.is_file():
+        return None
+    try:
+        d = json.loads(path.read_text())
+        names = set(BuildConfig.__dataclass_fields__)
+        d = {k: v for k, v in d.items() if k in names}
+        d["backend_options"] = tuple(
+            sorted((str(k), str(v)) for k, v in (d.get("backend_options") or {}).items())
+        )
+        d["out"] = str(wd.root)
+        return BuildConfig(**d)
+    except (ValueError, TypeError, UsageError) as exc:
+        raise UsageError(
+            f"{path}: not a build config this version reads ({exc})",
+            hint="re-run build-dataset, or give the stage's inputs as options",
+        ) from exc
+
+
+def stage_inputs(wd: WorkDir, name: str, fingerprint: str = "sha256") -> dict[str, str]:
+    """What a stage run alone records as its inputs: the digests of its dependencies' outputs, as
+    ``build-dataset`` records them (the same function over the same files)."""
+    from lcvn_bench.builder.workdir import digest_outputs
+
+    out = {}
+    for dep in STAGES[name].deps:
+        paths = STAGES[dep].outputs(wd)
+        if dep != "demo" and all(p.exists() for p in paths):
+            out[dep] = digest_outputs(paths, fingerprint)
+    return out
 
 
 def run_push(ctx: Context) -> dict[str, Any]:

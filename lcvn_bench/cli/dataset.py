@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
@@ -16,6 +17,10 @@ from lcvn_bench.cli.common import (
     say,
     workdir_of,
 )
+
+if TYPE_CHECKING:
+    from lcvn_bench.builder.stages import BuildConfig
+    from lcvn_bench.builder.workdir import WorkDir
 
 
 def register(app: typer.Typer) -> None:
@@ -130,10 +135,44 @@ def register(app: typer.Typer) -> None:
           --instructions w/04_verified/instructions.parquet --splits w/05_splits --out w/06_dataset
           --private w/06_private
         """
+        from lcvn_bench.builder.stages import export_stage, is_synthetic, recorded_build, stage_inputs
         from lcvn_bench.dataset.export import ExportConfig, export_dataset
 
-        explicit = all(p is not None for p in (store, segments, instructions, splits, out))
+        given = (store, segments, instructions, splits, out, lcvn, private)
+        explicit = all(p is not None for p in given[:5])
         wd = None if explicit and workdir is None else workdir_of(workdir)
+        if wd is not None and all(p is None for p in given):
+            # A work directory alone: the export stage exactly as build-dataset runs it (the build
+            # config it recorded, the same input digests), so both give byte-identical outputs.
+            build = recorded_build(wd)
+            for attr, option, made_by in (
+                ("trajectories", "--store", "lcvn-bench ingest"),
+                ("segments", "--segments", "lcvn-bench segment"),
+                ("verified", "--instructions", "lcvn-bench verify"),
+                ("splits", "--splits", "lcvn-bench split"),
+            ):
+                check_path(getattr(wd, attr), "path", option, hint=f"make it with `{made_by}`")
+            detail(f"work directory {wd.root} (build config: {'recorded' if build else 'none'})")
+            counts = export_stage(
+                wd,
+                stage_inputs(wd, "export", build.fingerprint if build else "sha256"),
+                build=build,
+                raw_root=_raw_root(wd, build),
+                publish_test_answers=publish_test_answers or bool(build and build.publish_test_answers),
+                require_verified=require_verified or bool(build and build.require_verified),
+                shard_max_bytes=shard_mb << 20,
+            )
+            for s, n in counts["splits"].items():
+                say(
+                    f"{s:<11} {n:>7} trajectories  {counts['shards'][s]} shard(s)"
+                    + ("" if counts["with_answers"][s] else "  (answers withheld)")
+                )
+            if counts["dropped"]:
+                say(f"{counts['dropped']} trajectory(ies) left out (see {wd.dataset}/export_report.json)")
+            for n in counts["notes"]:
+                say(n)
+            typer.echo(f"dataset: {wd.dataset}")
+            return 0
         store = from_workdir(store, wd, "trajectories", "--store", "path")
         segments = from_workdir(segments, wd, "segments", "--segments", "file")
         instructions = from_workdir(instructions, wd, "verified", "--instructions", "file")
@@ -143,10 +182,12 @@ def register(app: typer.Typer) -> None:
             lcvn = lcvn or wd.lcvn
             private = private or wd.private
         detail(f"store {store}, segments {segments}, instructions {instructions}, splits {splits} -> {out}")
+        around = wd or workdir_of(store)
         cfg = ExportConfig(
             publish_test_answers=publish_test_answers,
             require_verified=require_verified,
             shard_max_bytes=shard_mb << 20,
+            synthetic=around is not None and is_synthetic(_raw_root(around, recorded_build(around))),
         )
         rep = export_dataset(
             store, segments, instructions, splits, out, lcvn_dir=lcvn, private_dir=private, config=cfg
@@ -255,6 +296,13 @@ def register(app: typer.Typer) -> None:
             check_path(out, "out-file", "--out", hint="a card is one .png or .html file")
         typer.echo(show_command(target, traj_id, out=out, index=index, split=split, workers=workers))
         return 0
+
+
+def _raw_root(wd: WorkDir, build: BuildConfig | None) -> Path | None:
+    """The raw root a work directory was ingested from: the recorded build's, else its demo tree."""
+    if build is not None and build.raw:
+        return Path(build.raw)
+    return wd.raw / "raw" if wd.raw.is_dir() else None
 
 
 def _dataset_of(target: Path | None) -> Path:

@@ -60,10 +60,12 @@ FEATURE_DOCS: dict[str, str] = {
     "split": "train, val_seen, val_unseen or test",
     "parent_traj_id": "processed trajectory (reference naming) this sub-scene was cut from",
     "segment_start": "index of the first frame in the parent trajectory",
-    "frames": "T RGB JPEG frames at 4 Hz (`Image` structs: bytes + `<id>/<i>.jpg`); start frame only in a "
-    "test split published without answers",
+    "frames": "T RGB JPEG frames at 4 Hz (`Image` structs: bytes + `<id>/<i>.jpg`); in a test split "
+    "published without answers: the start frame only (navigation part) or the context frames 0-3 "
+    "(imagination part, see `test_tracks.json`)",
     "position_m": "(T, 2) positions x, y in the recording's odometry (world) frame, metres; x forward, "
-    "y left (REP-103); null in a test split without answers",
+    "y left (REP-103); in a test split without answers: null (navigation part) or published "
+    "(imagination part)",
     "yaw_rad": "(T,) heading in the world frame, radians, counter-clockwise, wrapped to (-pi, pi]",
     "delta": "(T-1, 3) world-frame steps [x[t+1]-x[t], y[t+1]-y[t] (m), wrap(yaw[t+1]-yaw[t]) (rad)], "
     "the LCVN release's `delta`",
@@ -165,7 +167,7 @@ def display_name(pretty_name: str, synthetic: bool) -> str:
 
 def front_matter(
     splits_present: list[str],
-    shard_glob: Mapping[str, str],
+    shard_glob: Mapping[str, str | list[str]],
     pretty_name: str,
     *,
     rows: int = 0,
@@ -218,7 +220,9 @@ def synthetic_folder_note(name: str) -> str:
 def render_card(info: Mapping[str, Any]) -> str:
     """README.md for an export. ``info`` is the export report (see ``export.export_dataset``)."""
     splits_present = [s for s in SPLITS if info["splits"].get(s, {}).get("rows", 0) > 0]
-    glob = {s: f"data/{s}-*.parquet" for s in splits_present}
+    # The exact shard files, not a glob: their names carry their content digest, and ``datasets``
+    # keys its cache on these patterns, so two different exports never share a cache entry.
+    glob = {s: info["splits"][s].get("files") or f"data/{s}-*.parquet" for s in splits_present}
     synthetic = bool(info.get("synthetic"))
     name = display_name(info.get("pretty_name") or "LCVN (lcvn-bench build)", synthetic)
     rows = sum(int(info["splits"][s].get("rows", 0)) for s in splits_present)
@@ -254,7 +258,7 @@ def render_card(info: Mapping[str, Any]) -> str:
         ans = (
             "n/a"
             if s != "test"
-            else ("published" if v.get("with_answers") else "withheld (start frame only)")
+            else ("published" if v.get("with_answers") else "withheld (see below)")
         )
         L.append(f"| {s} | {v['rows']} | {v['frames']} | {ans} |")
     L += [
@@ -267,9 +271,11 @@ def render_card(info: Mapping[str, Any]) -> str:
     if not info.get("test_with_answers", False) and "test" in splits_present:
         L += [
             "",
-            "The test split is for a leaderboard: it is published with the start frame and the instructions",
-            "only. Its ground truth is held privately by the benchmark maintainers; submit predictions",
-            "to be scored.",
+            "The test split is for a leaderboard, in two parts named in `test_tracks.json` (whole",
+            "recordings each): the navigation part is published with the start frame and the",
+            "instructions only (poses null); the imagination part with the context frames 0-3, the",
+            "poses and the actions, its later frames withheld. The ground truth is held privately by",
+            "the benchmark maintainers; submit predictions to be scored.",
         ]
     L += ["", "## Features", "", "| column | meaning |", "|---|---|"]
     L += [f"| `{k}` | {v} |" for k, v in FEATURE_DOCS.items()]
@@ -286,9 +292,16 @@ def render_card(info: Mapping[str, Any]) -> str:
     for st in STYLES:
         c = counts.get(st, {})
         L.append(f"| {st} | " + " | ".join(str(c.get(k, 0)) for k in STATUSES) + " |")
-    verified = sum(c.get(k, 0) for c in counts.values() for k in ("accepted", "edited"))
-    drafts = sum(c.get("draft", 0) for c in counts.values())
-    L += [""]
+    published = info.get("published_status", counts)
+    verified = sum(c.get(k, 0) for c in published.values() for k in ("accepted", "edited"))
+    drafts = sum(c.get("draft", 0) for c in published.values())
+    shown = sum(sum(c.values()) for c in published.values())
+    L += [
+        "",
+        "The table counts every instruction of the exported splits, published or not (rejected and",
+        f"failed texts are never published); {shown} of them are published.",
+        "",
+    ]
     if drafts:
         L.append(
             f"**{drafts} published instruction(s) are machine drafts that no person has reviewed** (status "

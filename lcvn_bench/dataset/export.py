@@ -24,6 +24,7 @@ from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_in
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
+from lcvn_bench.hashing import sha256_file
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES
 from lcvn_bench.streams.frame_check import check_frames
@@ -61,7 +62,10 @@ class ExportReport:
     lcvn_dir: str | None
     private_dir: str | None
     splits: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # per style and status: every instruction of the exported splits (rejected and failed included,
+    # whose texts are never published), and the published ones alone
     instruction_status: dict[str, dict[str, int]] = field(default_factory=dict)
+    published_status: dict[str, dict[str, int]] = field(default_factory=dict)
     dropped: list[dict[str, str]] = field(default_factory=list)  # {id, split, reason}
     notes: list[str] = field(default_factory=list)
 
@@ -137,7 +141,9 @@ class _ShardWriter:
         n = len(self.parts)
         final = []
         for i, p in enumerate(self.parts):
-            q = self.out_dir / f"{self.split}-{i:05d}-of-{n:05d}.parquet"
+            # Named by content: a reader that caches on file names (``datasets`` keys its cache on the
+            # card's data_files) never mistakes another export's shard for this one.
+            q = self.out_dir / f"{self.split}-{i:05d}-of-{n:05d}-{sha256_file(p)[:16]}.parquet"
             p.rename(q)
             final.append(q)
         return final
@@ -180,6 +186,7 @@ def export_dataset(
         str(dataset_dir), str(lcvn_dir) if lcvn_dir else None, str(private_dir) if private_dir else None
     )
     status_counts: dict[str, Counter[str]] = {s: Counter() for s in STYLES}
+    published_counts: dict[str, Counter[str]] = {s: Counter() for s in STYLES}
     kept_by_split: dict[str, list[str]] = {}
     sources: set[str] = set()
 
@@ -197,6 +204,8 @@ def export_dataset(
         rows = iter_rows(ids, split, segments, parents, instructions)
         for row in track(rows, total=len(ids), label=f"export {split}"):
             row = _filter_instructions(row, allowed)
+            for s, st in row.traj.instruction_status.items():  # every decision, published or not
+                status_counts[s][st] += 1
             parent = parents.get(row.traj.parent_traj_id)  # frames at their declared size, or refuse
             check_frames(row.traj.frames_jpeg, parent.width, parent.height, where=f"export: {row.traj.id}")
             if not row.traj.instructions:
@@ -204,9 +213,8 @@ def export_dataset(
                 st = ",".join(f"{k}={v}" for k, v in sorted(row.traj.instruction_status.items())) or "none"
                 report.dropped.append({"id": row.traj.id, "split": split, "reason": f"{why} ({st})"})
                 continue
-            for s, st in row.traj.instruction_status.items():
-                if s in row.traj.instructions:
-                    status_counts[s][st] += 1
+            for s in row.traj.instructions:
+                published_counts[s][row.traj.instruction_status[s]] += 1
             public = blind.public_row(row, split, with_answers, tracks)
             writer.add(public)
             if private is not None:
@@ -222,6 +230,7 @@ def export_dataset(
             "rows": len(kept),
             "frames": n_frames,
             "shards": len(shards),
+            "files": [f"data/{f.name}" for f in shards],
             "with_answers": with_answers,
         }
 
@@ -248,6 +257,7 @@ def export_dataset(
 
     kill_hook("export", "mid")  # test hook: shards staged, nothing swapped in yet
     report.instruction_status = {s: dict(sorted(c.items())) for s, c in status_counts.items()}
+    report.published_status = {s: dict(sorted(c.items())) for s, c in published_counts.items()}
     card_info = {
         **report.to_dict(),
         # the folders by name only: this file ships with the dataset, and the same data built in two

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from lcvn_bench.atomic import atomic_write_bytes
 from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_bytes
 from lcvn_bench.records import SPLITS, STYLES
@@ -99,9 +100,7 @@ def _record(r: dict[str, Any], img_dir: Path) -> list[Any]:
     name = image_name(r["id"], key)
     path = img_dir / name
     if not path.is_file():
-        tmp = path.with_name(f".{name}.tmp")
-        tmp.write_bytes(draw_strip(frames, xy))
-        tmp.replace(path)
+        atomic_write_bytes(path, draw_strip(frames, xy))
     length = round(float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()), 1) if xy is not None else None
     ins, status, flags = r["instructions"] or {}, r["instruction_status"] or {}, r["qa_flags"] or {}
     return [
@@ -143,7 +142,7 @@ def write_index(
     from lcvn_bench.dataset.rows import shard_files
     from lcvn_bench.executor import ExecutorConfig, map_ordered
     from lcvn_bench.progress import track
-    from lcvn_bench.tables import DATASET, atomic_write_bytes
+    from lcvn_bench.tables import DATASET
 
     ds = Path(dataset_dir)
     if split is not None and split not in SPLITS:

@@ -21,6 +21,7 @@ import numpy as np
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from lcvn_bench.atomic import atomic_write_bytes
 from lcvn_bench.dataset.inputs import ExportRow
 from lcvn_bench.dataset.rows import from_dataset_row
 from lcvn_bench.errors import UsageError
@@ -389,7 +390,7 @@ def show_command(
     out = out or Path(f"{traj_id}.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() in (".html", ".htm"):
-        out.write_text(card_html(row), encoding="utf-8")
+        atomic_write_bytes(out, card_html(row).encode("utf-8"))
     else:
-        draw_card(row).save(out, format="PNG")
+        atomic_write_bytes(out, _png_bytes(draw_card(row)))
     return f"card: {out}"

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from lcvn_bench.atomic import temp_dir_beside
 from lcvn_bench.errors import Problem, UsageError, ValidationFailed
 from lcvn_bench.geometry import world_deltas
 from lcvn_bench.lcvnfmt.common import FORMAT_VERSION, PICKLE_NAME, check_traj_id
@@ -104,7 +104,7 @@ def traj_pickle(t: BenchmarkTrajectory, primary_style: str = "concise") -> tuple
 def _write_folder(split_dir: Path, t: BenchmarkTrajectory, data: dict[str, Any]) -> bool:
     """Write one folder atomically; True when it replaced an existing one."""
     target = split_dir / t.id
-    tmp = Path(tempfile.mkdtemp(prefix=f".{t.id}.", suffix=".tmp", dir=split_dir))
+    tmp = temp_dir_beside(target)
     try:
         for i, jpg in enumerate(t.frames_jpeg):
             (tmp / f"{i}.jpg").write_bytes(jpg)
@@ -112,10 +112,9 @@ def _write_folder(split_dir: Path, t: BenchmarkTrajectory, data: dict[str, Any])
             f.write(safe_dumps(data))
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o755)  # mkdtemp makes 0700 folders
         replaced = target.exists()
         if replaced:
-            old = Path(tempfile.mkdtemp(prefix=f".{t.id}.", suffix=".old", dir=split_dir))
+            old = temp_dir_beside(target, suffix=".old")
             os.replace(target, old / "x")
             os.replace(tmp, target)
             shutil.rmtree(old, ignore_errors=True)

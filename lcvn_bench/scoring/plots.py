@@ -7,6 +7,7 @@ with imagination, a filmstrip of imagined (top) vs real (bottom) frames is writt
 
 from __future__ import annotations
 
+import io
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from lcvn_bench import geometry
+from lcvn_bench.atomic import atomic_write_bytes
 from lcvn_bench.scoring.images import gt_frame_rgb, load_png_rgb
 from lcvn_bench.scoring.manifest import gt_jpeg_frames, has_frames
 from lcvn_bench.scoring.protocol import load_protocol
@@ -84,6 +86,12 @@ def _trajectory_plot(pred_xy: np.ndarray, gt_xy: np.ndarray, title: str) -> Imag
     return img
 
 
+def _save_png(img: Image.Image, path: Path) -> None:
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def _filmstrip(pred: list[np.ndarray], real: list[np.ndarray], tile: int = 128) -> Image.Image:
     img = Image.new("RGB", (tile * len(pred), tile * 2 + 20), "white")
     for i, (a, b) in enumerate(zip(pred, real, strict=True)):
@@ -115,7 +123,7 @@ def write_plots(details: Any, manifest: Mapping[str, Any], out_dir: str | Path) 
         pred_xy, _ = geometry.integrate_actions(ep.actions)
         title = f"{label}: {r['id']}  ATE {r['ate_m']:.3f} m  FDE {r['fde_m']:.3f} m  success {r['success']}"
         f = out / f"{label}_trajectory.png"
-        _trajectory_plot(pred_xy, np.asarray(tr["xy_m"]), title).save(f)
+        _save_png(_trajectory_plot(pred_xy, np.asarray(tr["xy_m"]), title), f)
         files.append(f)
         frames = sorted((ep.one_step or {}).items())
         if not frames and ep.rollout:
@@ -127,6 +135,6 @@ def write_plots(details: Any, manifest: Mapping[str, Any], out_dir: str | Path) 
             frames = frames[:8]
             strip = _filmstrip([load_png_rgb(p) for _, p in frames], [gt_frame_rgb(gt[t]) for t, _ in frames])
             f = out / f"{label}_frames.png"
-            strip.save(f)
+            _save_png(strip, f)
             files.append(f)
     return files
