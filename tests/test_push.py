@@ -32,6 +32,7 @@ class FakeHub:
         self.files: dict[str, bytes] = {}
         self.repos: dict[str, dict] = {}
         self.branches: set[str] = set()
+        self.prs: list[dict] = []  # bodies of the pull requests opened
         self.auth: set[str | None] = set()
         self.validated: dict | None = None
         self.fail_with = fail_with
@@ -78,6 +79,26 @@ class FakeHub:
                     if op == "branch":
                         hub.branches.add(parts[5])
                         return self._send(200, {})
+                    if op == "discussions":  # pull requests (--create-pr): opened, then read back
+                        if method == "POST":
+                            hub.prs.append(json.loads(body))
+                            return self._send(200, {"num": len(hub.prs)})
+                        num = int(parts[5])
+                        return self._send(
+                            200,
+                            {
+                                "num": num,
+                                "title": hub.prs[num - 1].get("title", ""),
+                                "author": {"name": "user"},
+                                "createdAt": "2026-01-01T00:00:00.000Z",
+                                "status": "draft",
+                                "repo": {"name": "/".join(parts[2:4]), "type": "dataset"},
+                                "isPullRequest": True,
+                                "changes": {"base": "refs/heads/main"},
+                                "filesWithConflicts": [],
+                                "events": [],
+                            },
+                        )
                     if op == "tree":
                         return self._send(
                             200,

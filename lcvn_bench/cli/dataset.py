@@ -8,9 +8,11 @@ from typing import TYPE_CHECKING
 import typer
 
 from lcvn_bench.cli.common import (
+    JSON_OPT_HELP,
     WORKDIR_HELP,
     check_path,
     detail,
+    emit_json,
     from_workdir,
     path_argument,
     path_option,
@@ -229,6 +231,12 @@ def register(app: typer.Typer) -> None:
         endpoint: str | None = typer.Option(
             None, "--endpoint", help="Hub endpoint (default: HF_ENDPOINT or the Hub)."
         ),
+        dry_run: bool = typer.Option(
+            False,
+            "--dry-run",
+            help="Check the card and list what would be uploaded, and where; no network, no token.",
+        ),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Push an exported dataset to the Hugging Face Hub (the token is never printed).
 
@@ -237,9 +245,15 @@ def register(app: typer.Typer) -> None:
         committed in resumable batches: re-running after an interruption uploads only what is
         missing.
 
+        --revision BRANCH pushes to that branch (created from main if missing); --create-pr opens a
+        pull request against main (the Hub opens pull requests against the default branch only, so
+        the two are not combined).
+
+        Example: lcvn-bench push work/demo --repo-id my-org/lcvn-demo --dry-run
         Example: lcvn-bench push work/demo --repo-id my-org/lcvn-demo --private
+        Example: lcvn-bench push work/demo --repo-id my-org/lcvn-demo --revision v1
         """
-        from lcvn_bench.dataset.push import PushConfig, push_dataset
+        from lcvn_bench.dataset.push import PushConfig, plan_push, push_dataset
 
         dataset_dir = _dataset_of(target)
         cfg = PushConfig(
@@ -250,7 +264,23 @@ def register(app: typer.Typer) -> None:
             token_file=str(token_file) if token_file else None,
             endpoint=endpoint,
         )
+        if dry_run:
+            plan = plan_push(dataset_dir, cfg)
+            if as_json:
+                emit_json("push", {"dry_run": True, **plan.to_dict()})
+                return 0
+            say(f"card checked: {', '.join(f'{s} ({len(f)} shard(s))' for s, f in plan.splits.items())}")
+            for path, n in plan.files:
+                typer.echo(f"{n:>12,}  {path}")
+            typer.echo(
+                f"dry run: would push {len(plan.files)} files ({plan.bytes / 1e6:.1f} MB) to "
+                f"{plan.repo_id}, {plan.target}; nothing was sent"
+            )
+            return 0
         res = push_dataset(dataset_dir, cfg)
+        if as_json:
+            emit_json("push", {"dry_run": False, **{k: v for k, v in vars(res).items()}})
+            return 0
         say(
             f"pushed {res.files} files ({res.bytes / 1e6:.1f} MB) in {res.commits} commit(s) via {res.method}"
         )

@@ -52,6 +52,15 @@ class PushConfig:
         parts = self.repo_id.split("/")
         if len(parts) != 2 or not all(parts) or any(c.isspace() for c in self.repo_id):
             raise UsageError(f"--repo-id '{self.repo_id}' is not ORG/NAME")
+        if self.create_pr and self.revision not in (None, "main"):
+            # the Hub opens pull requests against the default branch only (huggingface_hub refuses
+            # the pair with a ValueError after the repo exists): refuse it before anything is done
+            raise UsageError(
+                f"--revision {self.revision} with --create-pr: the Hub opens pull requests against "
+                "the default branch (main) only",
+                hint=f"push to the branch with `--revision {self.revision}` alone, or open a pull "
+                "request against main with `--create-pr` alone",
+            )
         if self.batch_bytes < 1 or self.large_threshold_bytes < 0:
             raise ConfigError("batch_bytes must be positive and large_threshold_bytes non-negative")
 
@@ -116,6 +125,84 @@ def dataset_files(dataset_dir: str | Path) -> list[Path]:
     return files
 
 
+@dataclass
+class PushPlan:
+    """What ``push`` would do, worked out offline (``--dry-run``)."""
+
+    repo_id: str
+    target: str  # "branch main", "branch v1" or "a pull request against main"
+    files: list[tuple[str, int]]  # (path in the repo, bytes)
+    splits: dict[str, list[str]]  # split -> the card's data files for it
+
+    @property
+    def bytes(self) -> int:
+        return sum(n for _, n in self.files)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "repo_id": self.repo_id,
+            "target": self.target,
+            "files": [{"path": p, "bytes": n} for p, n in self.files],
+            "bytes": self.bytes,
+            "splits": self.splits,
+        }
+
+
+def check_card(dataset_dir: str | Path) -> dict[str, list[str]]:
+    """Validate the card as ``datasets`` and the Hub read it, offline: its YAML front matter parses,
+    names a default config, every split's data files exist, and every shard belongs to a split.
+    Returns split -> data files."""
+    from fnmatch import fnmatch
+
+    d = Path(dataset_dir)
+    hub = require("huggingface_hub", extra="hub", purpose="checking the dataset card")
+    try:
+        data = hub.DatasetCard.load(d / "README.md").data.to_dict()
+    except Exception as exc:  # the card parser's errors (YAML, front matter): one line
+        raise UsageError(
+            f"{d / 'README.md'}: the card's YAML front matter does not parse ({str(exc).splitlines()[0]})",
+            hint="re-run lcvn-bench export; do not edit the front matter by hand",
+        ) from None
+    configs = data.get("configs") or []
+    default = next((c for c in configs if c.get("default") or c.get("config_name") == "default"), None)
+    if default is None:
+        raise UsageError(
+            f"{d / 'README.md'}: the card names no default config", hint="re-run lcvn-bench export"
+        )
+    shards = sorted(f.relative_to(d).as_posix() for f in (d / "data").glob("*.parquet"))
+    splits: dict[str, list[str]] = {}
+    for entry in default.get("data_files") or []:
+        patterns = entry["path"] if isinstance(entry["path"], list) else [entry["path"]]
+        files = [f for f in shards if any(fnmatch(f, pat) for pat in patterns)]
+        if len(files) < len([p for p in patterns if "*" not in p]) or not files:
+            missing = [p for p in patterns if not any(fnmatch(f, p) for f in shards)]
+            raise UsageError(
+                f"{d / 'README.md'}: split '{entry['split']}' names data files that are not in the "
+                f"folder ({', '.join(missing)})",
+                hint="re-run lcvn-bench export (the card and the shards are written together)",
+            )
+        splits[entry["split"]] = files
+    orphans = sorted(set(shards) - {f for fs in splits.values() for f in fs})
+    if orphans:
+        raise UsageError(
+            f"{d}: {len(orphans)} shard(s) belong to no split of the card (e.g. {orphans[0]})",
+            hint="re-run lcvn-bench export, which replaces the whole folder",
+        )
+    return splits
+
+
+def plan_push(dataset_dir: str | Path, config: PushConfig) -> PushPlan:
+    """``push --dry-run``: the files a push would upload and where, the card checked; no network,
+    no token."""
+    d = Path(dataset_dir)
+    files = dataset_files(d)
+    splits = check_card(d)
+    target = "a pull request against main" if config.create_pr else f"branch {config.revision or 'main'}"
+    return PushPlan(
+        config.repo_id, target, [(f.relative_to(d).as_posix(), f.stat().st_size) for f in files], splits
+    )
+
+
 def _batches(files: Iterable[tuple[Path, str]], limit: int) -> list[list[tuple[Path, str]]]:
     out: list[list[tuple[Path, str]]] = []
     cur: list[tuple[Path, str]] = []
@@ -168,7 +255,7 @@ def _push(api: Any, d: Path, files: list[Path], total: int, config: PushConfig) 
             repo_id=repo,
             folder_path=str(d),
             repo_type="dataset",
-            revision=config.revision,
+            revision=None if config.create_pr else config.revision,  # a PR's base is main
             create_pr=config.create_pr,
             commit_message=config.commit_message,
             allow_patterns=["README.md", "export_report.json", "test_tracks.json", "data/*.parquet"],
