@@ -247,8 +247,12 @@ def annotate_segments(
     executor: ExecutorConfig = ExecutorConfig(),
     batch_size: int = 8,
     config: DraftConfig = DraftConfig(),
+    force: bool = False,
 ) -> AnnotateReport:
     """Draft every (segment, style) of the segments table and write/merge the INSTRUCTIONS table.
+
+    A draft whose inputs, prompt and model are unchanged is kept, unless ``force`` (re-draft the
+    styles asked for); a human-verified row is kept either way.
 
     Streams: the store is read part file by part file, requests (with their frames) are made as the
     backend takes them (at most a few batches per worker ahead), and drafted rows go to checkpoint
@@ -293,6 +297,8 @@ def annotate_segments(
     if earlier.num_rows:
         existing = merge_drafts(existing, earlier)
     old = _decision_columns(existing)
+    if force:  # only the human decisions stand: every other row of the styles is drafted again
+        old = {k: v for k, v in old.items() if v[0] in VERIFIED_STATUSES}
     phash = {s: prompts.draft_prompt_hash(s) for s in styles}
     seen_trajs: set[str] = set()
 

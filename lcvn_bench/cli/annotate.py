@@ -239,6 +239,12 @@ def register(app: typer.Typer) -> None:
         frames_as: str = typer.Option("video", "--frames-as", help="VLM input: video or images."),
         device: str = typer.Option("auto", "--device", help="qwen: auto, cpu, cuda, cuda:1 ..."),
         dtype: str = typer.Option("auto", "--dtype", help="qwen: auto, bfloat16, float16, float32."),
+        force: bool = typer.Option(
+            False,
+            "--force",
+            help="Re-draft the styles asked for even where inputs, prompt and model are unchanged "
+            "(human-verified rows are still kept).",
+        ),
     ) -> int:
         """Draft instructions in the three styles for every segment, with automatic QA flags.
 
@@ -248,7 +254,7 @@ def register(app: typer.Typer) -> None:
         landmarks table (`lcvn-bench landmarks` makes it); without one the command refuses.
 
         Examples:
-          lcvn-bench annotate work/demo --style landmark
+          lcvn-bench annotate work/demo --style landmark --force
 
           lcvn-bench annotate work/01_trajectories --segments seg.parquet --landmarks lm.parquet \\
             --out ins.parquet --style landmark --backend openai --base-url http://gpu-host:8000/v1 -j 8
@@ -283,6 +289,7 @@ def register(app: typer.Typer) -> None:
             landmarks_path=landmarks,
             executor=_executor(backend, workers, executor),
             batch_size=batch_size,
+            force=force,
         )
         flags = ", ".join(f"{k}={v}" for k, v in rep.flag_counts.items()) or "none"
         say(

@@ -105,6 +105,15 @@ def _check_kind(ctx: typer.Context, param: Any, value: Any) -> Any:
     if value is None or kind is None or ctx.resilient_parsing:
         return value
     for v in value if isinstance(value, (list, tuple)) else [value]:
+        if str(v).startswith("--"):
+            # `--torch-home $TORCH_HOME --dreamsim-cache D` with the variable unset: the shell drops
+            # the empty word and the next option becomes this option's value
+            raise typer.BadParameter(
+                f"got the option '{v}' as its path (was a shell variable empty or unset?); "
+                f"give a path, or leave {param.opts[0]} out",
+                ctx=ctx,
+                param=param,
+            )
         why = path_problem(Path(v), kind)
         if why:
             raise typer.BadParameter(f"{v}: {why}", ctx=ctx, param=param)

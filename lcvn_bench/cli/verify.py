@@ -151,7 +151,7 @@ def pull(
 
     accept -> accepted, edited -> edited (draft kept in draft_text), reject -> rejected (re-drafted
     later); a verified human edit is never overwritten by a later re-draft. If the server fails midway,
-    the reviews fetched so far are merged and written, and the command exits 1.
+    the reviews fetched so far are merged and written, and the command exits 4 (partly done).
 
     Example:
       lcvn-bench verify pull work/demo
