@@ -20,6 +20,9 @@ from lcvn_bench.executor import EXECUTORS, ExecutorConfig
 from lcvn_bench.redact import mask_options
 
 VERIFY_MODES = ("none", "labelstudio", "import")
+#: Where a source the benchmark does not know (a robot of one's own, ingested with --config) goes:
+#: "unseen" (the default: val_unseen / test, as TartanDrive) or "seen" (train / val_seen / test).
+CUSTOM_POOLS = ("unseen", "seen")
 #: BuildConfig fields that control how a build runs, not what it writes.
 RUN_CONTROL = (
     "workers",
@@ -60,6 +63,8 @@ class BuildConfig:
     until: str | None = None
     from_stage: str | None = None
     fingerprint: str = "sha256"  # how outputs are digested for the stamps: sha256 | stat
+    ingest_config: str | None = None  # --config: a TOML with [source] (another robot) and/or [ingest]
+    custom_pool: str = "unseen"  # where sources the benchmark does not know go in the splits
 
     def __post_init__(self) -> None:
         if self.demo == bool(self.raw):
@@ -75,6 +80,10 @@ class BuildConfig:
                 "--require-verified with --verify none: no instruction can be human-verified",
                 hint="review the drafts (--verify labelstudio) or import reviews "
                 "(--verify import --reviews FILE)",
+            )
+        if self.custom_pool not in CUSTOM_POOLS:
+            raise UsageError(
+                f"--custom-split {self.custom_pool}: not a pool", hint=f"use one of {', '.join(CUSTOM_POOLS)}"
             )
         if self.executor not in EXECUTORS:
             raise UsageError(f"unknown executor '{self.executor}'", hint=f"use one of {', '.join(EXECUTORS)}")
@@ -102,6 +111,8 @@ class BuildConfig:
         d = self.public()
         for k in RUN_CONTROL:
             d.pop(k, None)
+        if self.ingest_config:  # by name (its content is in the ingest stage's key): no local path
+            d["ingest_config"] = Path(self.ingest_config).name
         return d
 
     def public(self) -> dict[str, Any]:
@@ -196,7 +207,14 @@ def run_ingest(ctx: Context) -> dict[str, Any]:
     # The demo stage rewrites its recordings on every run: identify them by content, since size +
     # mtime (the default) would differ between two identical builds and enter the tables' provenance.
     cfg = IngestConfig(fingerprint="sha256") if ctx.config.demo else IngestConfig()
-    rep = ingest_tree(ctx.raw_root, ctx.wd.trajectories, config=cfg, executor=ctx.config.executor_config)
+    custom = None
+    if ctx.config.ingest_config:
+        from lcvn_bench.sources.bag_config import load_custom_config
+
+        custom, cfg = load_custom_config(Path(ctx.config.ingest_config), cfg)
+    rep = ingest_tree(
+        ctx.raw_root, ctx.wd.trajectories, config=cfg, executor=ctx.config.executor_config, custom=custom
+    )
     totals = rep.totals()
     statuses = Counter(r.status for r in rep.recordings)
     if not totals["trajectories"]:
@@ -330,13 +348,32 @@ def _small(rep: Any) -> dict[str, Any]:
     return {k: v for k, v in d.items() if isinstance(v, (int, float, str, bool)) or v is None}
 
 
+def split_config(segments_path: Path, seed: int, custom_pool: str = "unseen") -> Any:
+    """The split config of a build (and of ``lcvn-bench split``, the same function): the paper's
+    pools, with every source the benchmark does not know (another robot's) in ``custom_pool``."""
+    from dataclasses import replace
+
+    import pyarrow.parquet as pq
+
+    from lcvn_bench.dataset.splits import SplitConfig
+
+    cfg = SplitConfig(seed=seed)
+    present = set(pq.read_table(segments_path, columns=["source"]).column("source").to_pylist())
+    custom = tuple(sorted(present - set(cfg.seen_sources) - set(cfg.unseen_sources)))
+    if not custom:
+        return cfg
+    if custom_pool == "seen":
+        return replace(cfg, seen_sources=(*cfg.seen_sources, *custom))
+    return replace(cfg, unseen_sources=(*cfg.unseen_sources, *custom))
+
+
 def run_split(ctx: Context) -> dict[str, Any]:
-    from lcvn_bench.dataset.splits import SplitConfig, split_stage
+    from lcvn_bench.dataset.splits import split_stage
 
     rep = split_stage(
         ctx.wd.segments,
         ctx.wd.splits,
-        config=SplitConfig(seed=ctx.config.split_seed),
+        config=split_config(ctx.wd.segments, ctx.config.split_seed, ctx.config.custom_pool),
         instructions_path=ctx.wd.verified,
         fixed_dir=ctx.config.fixed_splits,
     )
@@ -500,6 +537,22 @@ def _demo_key(c: BuildConfig) -> dict[str, Any]:
     return key
 
 
+def _ingest_key(c: BuildConfig) -> dict[str, Any]:
+    key: dict[str, Any] = {"raw": None if c.demo else str(Path(c.raw or "").resolve())}
+    if c.ingest_config:  # by content: editing the robot's config re-ingests (absent: old stamps hold)
+        from lcvn_bench.hashing import sha256_file
+
+        key["config"] = sha256_file(c.ingest_config)
+    return key
+
+
+def _split_key(c: BuildConfig) -> dict[str, Any]:
+    key = {"split_seed": c.split_seed, "fixed": _fixed_digest(c.fixed_splits)}
+    if c.custom_pool != "unseen":
+        key["custom_pool"] = c.custom_pool
+    return key
+
+
 STAGES: dict[str, Stage] = {
     s.name: s
     for s in (
@@ -514,7 +567,7 @@ STAGES: dict[str, Stage] = {
         Stage(
             "ingest",
             ("demo",),
-            lambda c: {"raw": None if c.demo else str(Path(c.raw or "").resolve())},
+            _ingest_key,
             lambda w: [w.trajectories],
             run_ingest,
             "ingest",
@@ -549,7 +602,7 @@ STAGES: dict[str, Stage] = {
         Stage(
             "split",
             ("segment", "verify"),
-            lambda c: {"split_seed": c.split_seed, "fixed": _fixed_digest(c.fixed_splits)},
+            _split_key,
             lambda w: [w.splits],
             run_split,
             "split",
@@ -619,6 +672,14 @@ def check_config(config: BuildConfig) -> None:
                 else "does not exist"
             )
             raise UsageError(f"--raw {raw}: {what}")
+    if config.ingest_config is not None:
+        from lcvn_bench.sources.bag_config import load_custom_config
+
+        if not Path(config.ingest_config).is_file():
+            raise UsageError(f"--config {config.ingest_config}: no such file")
+        load_custom_config(Path(config.ingest_config))  # a bad key or value: refused before any stage
+        if config.demo:
+            raise UsageError("--config is for --raw recordings of another robot, not --demo")
     if config.fixed_splits is not None and not Path(config.fixed_splits).exists():
         raise UsageError(f"--fixed-splits {config.fixed_splits}: does not exist")
     if config.verify_file is not None and not Path(config.verify_file).is_file():

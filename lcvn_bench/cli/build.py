@@ -20,6 +20,19 @@ def register(app: typer.Typer) -> None:
         raw: Path | None = path_option(
             "dir", None, "--raw", help="Raw root holding the sources in their native layouts."
         ),
+        config_file: Path | None = path_option(
+            "file",
+            None,
+            "--config",
+            help="With --raw: a TOML config, [source] for another robot's bags and/or [ingest] "
+            "overrides (as `lcvn-bench ingest --config`, docs/ingestion.md).",
+        ),
+        custom_split: str = typer.Option(
+            "unseen",
+            "--custom-split",
+            help="Where sources the benchmark does not know (a --config robot) go: unseen "
+            "(val_unseen / test, as TartanDrive; the default) or seen (train / val_seen / test).",
+        ),
         demo: bool = typer.Option(
             False, "--demo", help="Build from the procedural demo world (written to 00_raw)."
         ),
@@ -106,6 +119,7 @@ def register(app: typer.Typer) -> None:
 
         Example: lcvn-bench build-dataset --demo --out work/demo
         Example: lcvn-bench build-dataset --raw /data/lcvn_raw --out work/lcvn --backend qwen -j 8
+        Example: lcvn-bench build-dataset --raw bags/ --config robot.toml --out work/robot
         """
         from lcvn_bench.builder.pipeline import run_build
         from lcvn_bench.builder.stages import BuildConfig
@@ -136,6 +150,8 @@ def register(app: typer.Typer) -> None:
             until=until,
             from_stage=from_stage,
             fingerprint=fingerprint,
+            ingest_config=str(config_file) if config_file else None,
+            custom_pool=custom_split,
         )
 
         def on_stage(name: str, i: int, n: int, status: str) -> None:

@@ -56,6 +56,12 @@ def register(app: typer.Typer) -> None:
             "--fixed-splits",
             help="Reuse splits: a manifest folder or a released LCVN root ({split}/{id}/).",
         ),
+        custom_split: str = typer.Option(
+            "unseen",
+            "--custom-split",
+            help="Where sources the benchmark does not know (another robot's) go: unseen "
+            "(val_unseen / test; the default) or seen (train / val_seen / test).",
+        ),
     ) -> int:
         """Assign trajectories to train / val_seen / val_unseen / test, whole recordings at a time.
 
@@ -66,7 +72,12 @@ def register(app: typer.Typer) -> None:
         Example: lcvn-bench split work/demo --seed 0
         Example: lcvn-bench split work/02_segments/segments.parquet --out work/05_splits --seed 0
         """
-        from lcvn_bench.dataset.splits import SplitConfig, render_report, split_stage
+        from lcvn_bench.builder.stages import CUSTOM_POOLS, split_config
+        from lcvn_bench.dataset.splits import render_report, split_stage
+        from lcvn_bench.errors import UsageError
+
+        if custom_split not in CUSTOM_POOLS:
+            raise UsageError(f"--custom-split {custom_split}: use one of {', '.join(CUSTOM_POOLS)}")
 
         wd = workdir_of(target)
         if target is not None and target.is_file():
@@ -81,7 +92,7 @@ def register(app: typer.Typer) -> None:
         rep = split_stage(
             segments,
             out,
-            config=SplitConfig(seed=seed),
+            config=split_config(segments, seed, custom_split),
             instructions_path=instructions,
             fixed_dir=fixed_splits,
         )

@@ -83,7 +83,8 @@ def _pool_of(source: str, config: SplitConfig) -> str:
         return "unseen"
     raise ConfigError(
         f"source '{source}' is in neither the seen nor the unseen sources",
-        hint="add it to SplitConfig.seen_sources or unseen_sources",
+        hint="`lcvn-bench split` and `build-dataset` place sources they do not know with "
+        "--custom-split unseen|seen; in Python, add it to SplitConfig.seen_sources or unseen_sources",
     )
 
 
