@@ -188,7 +188,8 @@ def sandbox(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     root = tmp_path_factory.mktemp("docs")
     demo = root / "work" / "demo"
-    run_build(BuildConfig(out=str(demo), demo=True))
+    report = run_build(BuildConfig(out=str(demo), demo=True))
+    BUILD_COUNTS.update({st.name: st.counts for st in report.stages})
     # `work/` as a work directory of its own (docs/annotation.md, docs/ingestion.md): a copy of the
     # build's outputs, so an example that rewrites them never touches work/demo
     for top in demo.iterdir():
@@ -203,6 +204,34 @@ def sandbox(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 RESULTS: dict[str, list[str]] = {"executed": [], "checked": [], "stand-in": []}
+BUILD_COUNTS: dict[str, dict] = {}  # stage -> counts of the sandbox's demo build, before any example
+
+
+@pytest.mark.slow
+def test_the_docs_figures_of_the_demo_build_are_the_builds(sandbox: Path) -> None:
+    """Counts the docs quote from a default demo build are the build's own (timings are measured and
+    dated where they stand; counts do not depend on the machine, so a stale one is drift)."""
+    ing, seg = BUILD_COUNTS["ingest"], BUILD_COUNTS["segment"]
+    building = (ROOT / "docs" / "building-the-dataset.md").read_text()
+    table = {
+        m[1]: int(m[2])
+        for m in re.finditer(r"^\| (\w+) \| [\d.]+ \| (\d+) \|", building, re.M)
+        if m[1] in BUILD_COUNTS
+    }
+    # the demo stage's items are the recordings it wrote, which ingest reads back
+    want = {name: ing["recordings"] if name == "demo" else BUILD_COUNTS[name]["items"] for name in table}
+    assert table == want and len(want) >= 7
+    quoted = re.search(r"(\d+)\s+recordings -> (\d+) trajectories, ([\d,]+) frames", building)
+    assert quoted and [int(x.replace(",", "")) for x in quoted.groups()] == [
+        ing["recordings"],
+        ing["trajectories"],
+        ing["frames"],
+    ]
+    annotation = (ROOT / "docs" / "annotation.md").read_text()
+    m = re.search(r"(\d+) processed trajectories, (\d+) frames", annotation)
+    assert m and (int(m[1]), int(m[2])) == (ing["trajectories"], ing["frames"])
+    m = re.search(r"(\d+) sub-scenes from (\d+) processed trajectories", annotation)
+    assert m and (int(m[1]), int(m[2])) == (seg["items"], ing["trajectories"])
 
 
 def _run_example(ex: Example, root: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:

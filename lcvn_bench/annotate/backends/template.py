@@ -33,6 +33,11 @@ def _metres(d: float) -> str:
     return "one meter" if d == 1 else f"{d:.0f} meters"
 
 
+def _seconds(t: float) -> str:
+    t = max(1.0, round(t))
+    return "one second" if t == 1 else f"{t:.0f} seconds"
+
+
 def _article(name: str) -> str:
     return ("an " if name[:1].lower() in "aeiou" else "a ") + name
 
@@ -189,6 +194,12 @@ class _Writer:
             lead = ["Further on", "A little later", "Then"]
             for i, lm in enumerate(scene[1:]):
                 sentences.append(f"{lead[i % 3]}, {self.ref(lm['name'])} comes into view {_side(lm)}.")
+        elif self.stop_landmark() is not None:
+            # the stop names a landmark: the scene sentence must not say there is nothing to see
+            sentences.append(
+                f"Little stands out along the way until {self.ref(self.stop_landmark()['name'])} "
+                "near the end."
+            )
         else:
             sentences.append(
                 self.pick(
@@ -204,7 +215,7 @@ class _Writer:
         m = self.meta
         sentences.append(
             f"The whole route is about {_metres(m['path_length_m'])} long and takes about "
-            f"{max(1, round(m['duration_s'])):.0f} seconds."
+            f"{_seconds(m['duration_s'])}."
         )
         return " ".join(sentences)
 
