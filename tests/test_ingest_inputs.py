@@ -125,7 +125,7 @@ def test_unindexed_bag_in_a_folder_is_a_failure_for_ingest_and_inspect(tmp_path,
     code, out, _ = _run(["inspect", str(tmp_path / "raw")], capsys)
     assert code == 4 and "killed.bag: ERROR" in out and "unindexed" in out
     code, out, _ = _run(["inspect", str(tmp_path / "raw"), "--json"], capsys)
-    assert code == 4 and json.loads(out)["tree"]["errors"] == 1
+    assert code == 4 and json.loads(out)["result"]["tree"]["errors"] == 1
 
 
 def test_only_an_unreadable_bag_exits_4_not_no_recordings(tmp_path, capsys):

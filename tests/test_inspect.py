@@ -406,7 +406,7 @@ def test_tree_summary_and_json(tmp_path: Path, capsys) -> None:
 
     rc = app(args=["inspect", str(tmp_path), "--json"], standalone_mode=False)
     assert rc == 4
-    data = json.loads(capsys.readouterr().out)
+    data = json.loads(capsys.readouterr().out)["result"]
     assert data["tree"]["errors"] == 1 and data["tree"]["per_source"]["recon"]["recordings"] == 1
 
 

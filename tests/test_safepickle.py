@@ -163,7 +163,7 @@ def test_corpus_through_inspect(tmp_path: Path, capsys) -> None:
     crafted = _tree_with_corpus(tmp_path / "raw")
     code, out, err = _run(["inspect", str(tmp_path / "raw"), "--json", "--all"], capsys)
     assert code == 4 and "Traceback" not in err
-    recs = {Path(r["path"]).name: r for r in json.loads(out)["tree"]["recordings"]}
+    recs = {Path(r["path"]).name: r for r in json.loads(out)["result"]["tree"]["recordings"]}
     assert recs["no1_good"]["error"] is None
     for folder, name in zip(crafted, NAMES, strict=True):
         assert MANIFEST[name]["reason"] in recs[folder]["error"] and "\n" not in recs[folder]["error"]

@@ -6,7 +6,15 @@ from pathlib import Path
 
 import typer
 
-from lcvn_bench.cli.common import WORKDIR_HELP, check_path, dataset_and_layout, parse_options, path_option
+from lcvn_bench.cli.common import (
+    JSON_OPT_HELP,
+    WORKDIR_HELP,
+    check_path,
+    dataset_and_layout,
+    emit_json,
+    parse_options,
+    path_option,
+)
 from lcvn_bench.errors import UsageError
 
 BASELINE_NAMES = "stand-still, straight, retrieval, oracle, copy-last-frame"
@@ -63,6 +71,7 @@ def register(app: typer.Typer) -> None:
             help="Baseline option KEY=VALUE (repeatable). straight: per_source; retrieval: same_style, "
             "batch_size, cache_dir, model_path; copy-last-frame: context_frames, one_step, rollout_steps.",
         ),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> None:
         from lcvn_bench.baselines.run import run_baseline
 
@@ -83,4 +92,7 @@ def register(app: typer.Typer) -> None:
             options=parse_options(option, "per_source=false"),
             train_split=train_split,
         )
-        typer.echo(f"wrote {path}")
+        if as_json:
+            emit_json("baseline", {"predictions_path": str(path), "baseline": name, "split": split})
+        else:
+            typer.echo(f"wrote {path}")

@@ -305,7 +305,25 @@ JSON_SCHEMA = "lcvn-bench/1"
 def emit_json(command: str, result: Any, exit_code: int = 0) -> None:
     """Print the one JSON document of ``--json``: ``{"schema", "command", "exit_code", "result"}``.
     ``schema`` changes only when a key is removed or changes meaning (docs/cli.md)."""
-    doc = {"schema": JSON_SCHEMA, "command": command, "exit_code": exit_code, "result": result}
+    doc = {"schema": JSON_SCHEMA, "command": command, "exit_code": exit_code, "result": result, "error": None}
+    typer.echo(json.dumps(doc, indent=2, sort_keys=True, default=str))
+
+
+def emit_json_error(command: str, exit_code: int, exc: BaseException | None, message: str) -> None:
+    """The ``--json`` document of a failed command: the same envelope, ``result`` null and
+    ``error`` {message, hint, kind[, problems]} (a rejected input lists every problem)."""
+    error: dict[str, Any] = {
+        "message": getattr(exc, "message", message) if exc is not None else message,
+        "hint": getattr(exc, "hint", None),
+        "kind": type(exc).__name__ if exc is not None else "UsageError",
+    }
+    problems = getattr(exc, "problems", None)
+    if problems is not None:
+        from dataclasses import asdict
+
+        error["problems"] = [asdict(p) for p in problems]
+        error["total"] = getattr(exc, "total", len(problems))
+    doc = {"schema": JSON_SCHEMA, "command": command, "exit_code": exit_code, "result": None, "error": error}
     typer.echo(json.dumps(doc, indent=2, sort_keys=True, default=str))
 
 

@@ -62,6 +62,7 @@ def register(app: typer.Typer) -> None:
             help="Where sources the benchmark does not know (another robot's) go: unseen "
             "(val_unseen / test; the default) or seen (train / val_seen / test).",
         ),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Assign trajectories to train / val_seen / val_unseen / test, whole recordings at a time.
 
@@ -96,6 +97,9 @@ def register(app: typer.Typer) -> None:
             instructions_path=instructions,
             fixed_dir=fixed_splits,
         )
+        if as_json:
+            emit_json("split", rep)
+            return 0
         say(render_report(rep))
         return 0
 
@@ -138,6 +142,7 @@ def register(app: typer.Typer) -> None:
             False, "--require-verified", help="Only human-verified (accepted/edited) instructions."
         ),
         shard_mb: int = typer.Option(256, "--shard-mb", help="Frame megabytes per Parquet shard."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Export the dataset: Parquet shards + dataset card (loads with datasets.load_dataset(DIR)),
         optional LCVN folders, and the test ground truth kept private.
@@ -175,6 +180,9 @@ def register(app: typer.Typer) -> None:
                 require_verified=require_verified or bool(build and build.require_verified),
                 shard_max_bytes=shard_mb << 20,
             )
+            if as_json:
+                emit_json("export", counts)
+                return 0
             for s, n in counts["splits"].items():
                 say(
                     f"{s:<11} {n:>7} trajectories  {counts['shards'][s]} shard(s)"
@@ -205,6 +213,9 @@ def register(app: typer.Typer) -> None:
         rep = export_dataset(
             store, segments, instructions, splits, out, lcvn_dir=lcvn, private_dir=private, config=cfg
         )
+        if as_json:
+            emit_json("export", {**rep.to_dict(), "dataset": str(out)})
+            return 0
         for s, v in rep.splits.items():
             say(
                 f"{s:<11} {v['rows']:>7} trajectories  {v['shards']} shard(s)"
@@ -318,6 +329,7 @@ def register(app: typer.Typer) -> None:
         index: bool = typer.Option(False, "--index", help="Write a browsable HTML index of a split."),
         split: str | None = typer.Option(None, "--split", help="With --index: the split (default: all)."),
         workers: int = typer.Option(1, "--workers", "-j", help="With --index: processes drawing images."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Draw one trajectory (frames strip, top-down path with turns and stops, the three
         instructions with status and QA flags) as a PNG or an HTML card; or write an HTML index.
@@ -335,7 +347,12 @@ def register(app: typer.Typer) -> None:
                 check_path(out, "out-dir", "--out", hint="with --index, --out names the index folder")
         elif out is not None:
             check_path(out, "out-file", "--out", hint="a card is one .png or .html file")
-        typer.echo(show_command(target, traj_id, out=out, index=index, split=split, workers=workers))
+        written = show_command(target, traj_id, out=out, index=index, split=split, workers=workers)
+        if as_json:
+            kind, _, path = written.partition(": ")
+            emit_json("show", {kind: path})
+        else:
+            typer.echo(written)
         return 0
 
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
 
-from lcvn_bench.cli.common import path_argument
+from lcvn_bench.cli.common import emit_json, path_argument
 
 _HELP = (
     "Show what a recording holds, like `rosbag info`, and which source layout it matches.\n\n"
@@ -43,7 +42,7 @@ def register(app: typer.Typer) -> None:
 
         result = inspect_path(path)
         if as_json:
-            typer.echo(json.dumps(result.to_dict(), indent=2, sort_keys=True))
+            emit_json("inspect", result.to_dict(), result.exit_code)
         else:
             typer.echo(render(result, limit=0 if show_all else 10))
         return result.exit_code

@@ -85,12 +85,32 @@ def main(argv: list[str] | None = None) -> None:
         _run(command, argv)
 
 
+def _fail(argv: list[str] | None, code: int, message: str, exc: BaseException | None = None) -> None:
+    """One line on stderr; with ``--json`` also the error envelope on stdout (the envelope of results,
+    with ``result`` null and ``error`` set), so a script reads one document whatever happened."""
+    print(f"lcvn-bench: error: {message}", file=sys.stderr)
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--json" in args:
+        from lcvn_bench.cli.common import emit_json_error
+
+        emit_json_error(_command_name(args), code, exc, message)
+    sys.exit(code)
+
+
+def _command_name(args: list[str]) -> str:
+    """The command path ("score", "verify pull") an argument list names."""
+    words = [a for a in args if not a.startswith("-")][:2]
+    group = app.registered_groups
+    if words and any(g.name == words[0] for g in group) and len(words) > 1:
+        return " ".join(words)
+    return words[0] if words else ""
+
+
 def _run(command: object, argv: list[str] | None) -> None:
     try:
         rc = command.main(args=argv, prog_name="lcvn-bench", standalone_mode=False)  # type: ignore[attr-defined]
     except LcvnError as exc:
-        print(f"lcvn-bench: error: {exc}", file=sys.stderr)
-        sys.exit(exc.exit_code)
+        _fail(argv, exc.exit_code, str(exc), exc)
     except KeyboardInterrupt:
         print("lcvn-bench: interrupted; re-running the same command resumes", file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)
@@ -101,8 +121,7 @@ def _run(command: object, argv: list[str] | None) -> None:
         sys.exit(EXIT_INTERRUPTED)
     except typer.BadParameter as exc:  # a wrong value (a path of the wrong kind): one line naming it
         name = _param_name(exc.param) if exc.param is not None else exc.param_hint or "a value"
-        print(f"lcvn-bench: error: {name} {exc.message}", file=sys.stderr)
-        sys.exit(EXIT_USAGE)
+        _fail(argv, EXIT_USAGE, f"{name} {exc.message}")
     except typer.TyperException as exc:  # other usage errors: typer prints them with a hint to --help
         show = getattr(exc, "show", None)
         if show is not None:
