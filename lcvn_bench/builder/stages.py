@@ -20,6 +20,20 @@ from lcvn_bench.executor import EXECUTORS, ExecutorConfig
 from lcvn_bench.redact import mask_options
 
 VERIFY_MODES = ("none", "labelstudio", "import")
+#: Where a source the benchmark does not know (a robot of one's own, ingested with --config) goes:
+#: "unseen" (the default: val_unseen / test, as TartanDrive) or "seen" (train / val_seen / test).
+CUSTOM_POOLS = ("unseen", "seen")
+#: BuildConfig fields that control how a build runs, not what it writes.
+RUN_CONTROL = (
+    "workers",
+    "executor",
+    "ray_address",
+    "until",
+    "from_stage",
+    "fingerprint",
+    "push_repo",
+    "push_private",
+)
 
 
 @dataclass(frozen=True)
@@ -49,6 +63,8 @@ class BuildConfig:
     until: str | None = None
     from_stage: str | None = None
     fingerprint: str = "sha256"  # how outputs are digested for the stamps: sha256 | stat
+    ingest_config: str | None = None  # --config: a TOML with [source] (another robot) and/or [ingest]
+    custom_pool: str = "unseen"  # where sources the benchmark does not know go in the splits
 
     def __post_init__(self) -> None:
         if self.demo == bool(self.raw):
@@ -64,6 +80,10 @@ class BuildConfig:
                 "--require-verified with --verify none: no instruction can be human-verified",
                 hint="review the drafts (--verify labelstudio) or import reviews "
                 "(--verify import --reviews FILE)",
+            )
+        if self.custom_pool not in CUSTOM_POOLS:
+            raise UsageError(
+                f"--custom-split {self.custom_pool}: not a pool", hint=f"use one of {', '.join(CUSTOM_POOLS)}"
             )
         if self.executor not in EXECUTORS:
             raise UsageError(f"unknown executor '{self.executor}'", hint=f"use one of {', '.join(EXECUTORS)}")
@@ -84,6 +104,16 @@ class BuildConfig:
     def options(self) -> dict[str, Any]:
         """Backend options with CLI strings turned into numbers / booleans where they read as such."""
         return {k: _coerce(v) for k, v in self.backend_options}
+
+    def recorded(self) -> dict[str, Any]:
+        """What the outputs record of the config: ``public()`` without the options that control how
+        a build runs (workers, executor, resumption), which never change what it writes."""
+        d = self.public()
+        for k in RUN_CONTROL:
+            d.pop(k, None)
+        if self.ingest_config:  # by name (its content is in the ingest stage's key): no local path
+            d["ingest_config"] = Path(self.ingest_config).name
+        return d
 
     def public(self) -> dict[str, Any]:
         """The resolved config as recorded with the outputs (option values that look secret are masked)."""
@@ -177,7 +207,14 @@ def run_ingest(ctx: Context) -> dict[str, Any]:
     # The demo stage rewrites its recordings on every run: identify them by content, since size +
     # mtime (the default) would differ between two identical builds and enter the tables' provenance.
     cfg = IngestConfig(fingerprint="sha256") if ctx.config.demo else IngestConfig()
-    rep = ingest_tree(ctx.raw_root, ctx.wd.trajectories, config=cfg, executor=ctx.config.executor_config)
+    custom = None
+    if ctx.config.ingest_config:
+        from lcvn_bench.sources.bag_config import load_custom_config
+
+        custom, cfg = load_custom_config(Path(ctx.config.ingest_config), cfg)
+    rep = ingest_tree(
+        ctx.raw_root, ctx.wd.trajectories, config=cfg, executor=ctx.config.executor_config, custom=custom
+    )
     totals = rep.totals()
     statuses = Counter(r.status for r in rep.recordings)
     if not totals["trajectories"]:
@@ -311,55 +348,151 @@ def _small(rep: Any) -> dict[str, Any]:
     return {k: v for k, v in d.items() if isinstance(v, (int, float, str, bool)) or v is None}
 
 
+def split_config(segments_path: Path, seed: int, custom_pool: str = "unseen") -> Any:
+    """The split config of a build (and of ``lcvn-bench split``, the same function): the paper's
+    pools, with every source the benchmark does not know (another robot's) in ``custom_pool``."""
+    from dataclasses import replace
+
+    import pyarrow.parquet as pq
+
+    from lcvn_bench.dataset.splits import SplitConfig
+
+    cfg = SplitConfig(seed=seed)
+    present = set(pq.read_table(segments_path, columns=["source"]).column("source").to_pylist())
+    custom = tuple(sorted(present - set(cfg.seen_sources) - set(cfg.unseen_sources)))
+    if not custom:
+        return cfg
+    if custom_pool == "seen":
+        return replace(cfg, seen_sources=(*cfg.seen_sources, *custom))
+    return replace(cfg, unseen_sources=(*cfg.unseen_sources, *custom))
+
+
 def run_split(ctx: Context) -> dict[str, Any]:
-    from lcvn_bench.dataset.splits import SplitConfig, split_stage
+    from lcvn_bench.dataset.splits import split_stage
 
     rep = split_stage(
         ctx.wd.segments,
         ctx.wd.splits,
-        config=SplitConfig(seed=ctx.config.split_seed),
+        config=split_config(ctx.wd.segments, ctx.config.split_seed, ctx.config.custom_pool),
         instructions_path=ctx.wd.verified,
         fixed_dir=ctx.config.fixed_splits,
     )
     return {"items": rep["trajectories"], "per_split": rep["per_split"], "recordings": rep["recordings"]}
 
 
-def run_export(ctx: Context) -> dict[str, Any]:
-    from lcvn_bench.dataset.export import ExportConfig, export_dataset
+def is_synthetic(raw_root: Path | None) -> bool:
+    """Built from the procedural demo world (``--demo``, or a raw root inside a tree ``lcvn-bench
+    demo`` wrote): the card, its manifests and every score of it then say "synthetic demo data"."""
+    return raw_root is not None and any((d / "demo.json").is_file() for d in (raw_root, raw_root.parent))
 
-    # built from the procedural demo world (--demo, or --raw pointing into a tree `lcvn-bench demo`
-    # wrote): the card, its manifests and every score of it say "synthetic demo data"
-    synthetic = ctx.config.demo or any(
-        (d / "demo.json").is_file() for d in (ctx.raw_root, ctx.raw_root.parent)
-    )
-    cfg = ExportConfig(
+
+def run_export(ctx: Context) -> dict[str, Any]:
+    return export_stage(
+        ctx.wd,
+        ctx.inputs,
+        build=ctx.config,
+        raw_root=ctx.raw_root,
         publish_test_answers=ctx.config.publish_test_answers,
         require_verified=ctx.config.require_verified,
-        synthetic=synthetic,
     )
+
+
+def export_stage(
+    wd: WorkDir,
+    inputs: dict[str, str],
+    *,
+    build: BuildConfig | None,
+    raw_root: Path | None,
+    publish_test_answers: bool,
+    require_verified: bool,
+    shard_max_bytes: int | None = None,
+) -> dict[str, Any]:
+    """The export of a work directory, as ``build-dataset`` runs it and as ``lcvn-bench export
+    WORKDIR`` runs it alone (``build`` is then the recorded build config, None when the work directory
+    was made stage by stage): the same inputs give the same bytes either way."""
+    from lcvn_bench.dataset.export import ExportConfig, export_dataset
+
+    cfg = ExportConfig(
+        publish_test_answers=publish_test_answers,
+        require_verified=require_verified,
+        synthetic=(build is not None and build.demo) or is_synthetic(raw_root),
+        **({"shard_max_bytes": shard_max_bytes} if shard_max_bytes is not None else {}),
+    )
+    info: dict[str, Any] = {"inputs": inputs, "split_seed": split_seed(wd, build)}
+    if build is not None:
+        info["build_config"] = build.recorded() | {
+            "out": ".",
+            "publish_test_answers": publish_test_answers,
+            "require_verified": require_verified,
+        }
     rep = export_dataset(
-        ctx.wd.trajectories,
-        ctx.wd.segments,
-        ctx.wd.verified,
-        ctx.wd.splits,
-        ctx.wd.dataset,
-        lcvn_dir=ctx.wd.lcvn,
-        private_dir=ctx.wd.private,
+        wd.trajectories,
+        wd.segments,
+        wd.verified,
+        wd.splits,
+        wd.dataset,
+        lcvn_dir=wd.lcvn,
+        private_dir=wd.private,
         config=cfg,
-        build_info={
-            "build_config": ctx.config.public() | {"out": "."},
-            "inputs": ctx.inputs,
-            "split_seed": ctx.config.split_seed,
-        },
+        build_info=info,
     )
     return {
         "items": sum(v["rows"] for v in rep.splits.values()),
         "splits": {s: v["rows"] for s, v in rep.splits.items()},
+        "shards": {s: v["shards"] for s, v in rep.splits.items()},
+        "with_answers": {s: v["with_answers"] for s, v in rep.splits.items()},
         "instruction_status": rep.instruction_status,
         "dropped": len(rep.dropped),
         "notes": rep.notes,
-        "dataset": str(ctx.wd.dataset),
+        "dataset": str(wd.dataset),
     }
+
+
+def split_seed(wd: WorkDir, build: BuildConfig | None) -> Any:
+    """The seed the split stage used, from its own report (so a split re-run alone with another
+    ``--seed`` is recorded as it was made); the build's seed, else "?", when it has no report."""
+    import json
+
+    try:
+        return json.loads((wd.splits / "report.json").read_text())["config"]["seed"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return build.split_seed if build is not None else "?"
+
+
+def recorded_build(wd: WorkDir) -> BuildConfig | None:
+    """The build config ``build-dataset`` recorded in ``wd`` (build_config.json), or None."""
+    import json
+
+    path = wd.root / "build_config.json"
+    if not path.is_file():
+        return None
+    try:
+        d = json.loads(path.read_text())
+        names = set(BuildConfig.__dataclass_fields__)
+        d = {k: v for k, v in d.items() if k in names}
+        d["backend_options"] = tuple(
+            sorted((str(k), str(v)) for k, v in (d.get("backend_options") or {}).items())
+        )
+        d["out"] = str(wd.root)
+        return BuildConfig(**d)
+    except (ValueError, TypeError, UsageError) as exc:
+        raise UsageError(
+            f"{path}: not a build config this version reads ({exc})",
+            hint="re-run build-dataset, or give the stage's inputs as options",
+        ) from exc
+
+
+def stage_inputs(wd: WorkDir, name: str, fingerprint: str = "sha256") -> dict[str, str]:
+    """What a stage run alone records as its inputs: the digests of its dependencies' outputs, as
+    ``build-dataset`` records them (the same function over the same files)."""
+    from lcvn_bench.builder.workdir import digest_outputs
+
+    out = {}
+    for dep in STAGES[name].deps:
+        paths = STAGES[dep].outputs(wd)
+        if dep != "demo" and all(p.exists() for p in paths):
+            out[dep] = digest_outputs(paths, fingerprint)
+    return out
 
 
 def run_push(ctx: Context) -> dict[str, Any]:
@@ -404,6 +537,22 @@ def _demo_key(c: BuildConfig) -> dict[str, Any]:
     return key
 
 
+def _ingest_key(c: BuildConfig) -> dict[str, Any]:
+    key: dict[str, Any] = {"raw": None if c.demo else str(Path(c.raw or "").resolve())}
+    if c.ingest_config:  # by content: editing the robot's config re-ingests (absent: old stamps hold)
+        from lcvn_bench.hashing import sha256_file
+
+        key["config"] = sha256_file(c.ingest_config)
+    return key
+
+
+def _split_key(c: BuildConfig) -> dict[str, Any]:
+    key = {"split_seed": c.split_seed, "fixed": _fixed_digest(c.fixed_splits)}
+    if c.custom_pool != "unseen":
+        key["custom_pool"] = c.custom_pool
+    return key
+
+
 STAGES: dict[str, Stage] = {
     s.name: s
     for s in (
@@ -418,7 +567,7 @@ STAGES: dict[str, Stage] = {
         Stage(
             "ingest",
             ("demo",),
-            lambda c: {"raw": None if c.demo else str(Path(c.raw or "").resolve())},
+            _ingest_key,
             lambda w: [w.trajectories],
             run_ingest,
             "ingest",
@@ -453,7 +602,7 @@ STAGES: dict[str, Stage] = {
         Stage(
             "split",
             ("segment", "verify"),
-            lambda c: {"split_seed": c.split_seed, "fixed": _fixed_digest(c.fixed_splits)},
+            _split_key,
             lambda w: [w.splits],
             run_split,
             "split",
@@ -523,6 +672,14 @@ def check_config(config: BuildConfig) -> None:
                 else "does not exist"
             )
             raise UsageError(f"--raw {raw}: {what}")
+    if config.ingest_config is not None:
+        from lcvn_bench.sources.bag_config import load_custom_config
+
+        if not Path(config.ingest_config).is_file():
+            raise UsageError(f"--config {config.ingest_config}: no such file")
+        load_custom_config(Path(config.ingest_config))  # a bad key or value: refused before any stage
+        if config.demo:
+            raise UsageError("--config is for --raw recordings of another robot, not --demo")
     if config.fixed_splits is not None and not Path(config.fixed_splits).exists():
         raise UsageError(f"--fixed-splits {config.fixed_splits}: does not exist")
     if config.verify_file is not None and not Path(config.verify_file).is_file():

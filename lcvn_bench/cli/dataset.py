@@ -3,19 +3,26 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from lcvn_bench.cli.common import (
+    JSON_OPT_HELP,
     WORKDIR_HELP,
     check_path,
     detail,
+    emit_json,
     from_workdir,
     path_argument,
     path_option,
     say,
     workdir_of,
 )
+
+if TYPE_CHECKING:
+    from lcvn_bench.builder.stages import BuildConfig
+    from lcvn_bench.builder.workdir import WorkDir
 
 
 def register(app: typer.Typer) -> None:
@@ -49,6 +56,13 @@ def register(app: typer.Typer) -> None:
             "--fixed-splits",
             help="Reuse splits: a manifest folder or a released LCVN root ({split}/{id}/).",
         ),
+        custom_split: str = typer.Option(
+            "unseen",
+            "--custom-split",
+            help="Where sources the benchmark does not know (another robot's) go: unseen "
+            "(val_unseen / test; the default) or seen (train / val_seen / test).",
+        ),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Assign trajectories to train / val_seen / val_unseen / test, whole recordings at a time.
 
@@ -59,7 +73,12 @@ def register(app: typer.Typer) -> None:
         Example: lcvn-bench split work/demo --seed 0
         Example: lcvn-bench split work/02_segments/segments.parquet --out work/05_splits --seed 0
         """
-        from lcvn_bench.dataset.splits import SplitConfig, render_report, split_stage
+        from lcvn_bench.builder.stages import CUSTOM_POOLS, split_config
+        from lcvn_bench.dataset.splits import render_report, split_stage
+        from lcvn_bench.errors import UsageError
+
+        if custom_split not in CUSTOM_POOLS:
+            raise UsageError(f"--custom-split {custom_split}: use one of {', '.join(CUSTOM_POOLS)}")
 
         wd = workdir_of(target)
         if target is not None and target.is_file():
@@ -74,10 +93,13 @@ def register(app: typer.Typer) -> None:
         rep = split_stage(
             segments,
             out,
-            config=SplitConfig(seed=seed),
+            config=split_config(segments, seed, custom_split),
             instructions_path=instructions,
             fixed_dir=fixed_splits,
         )
+        if as_json:
+            emit_json("split", rep)
+            return 0
         say(render_report(rep))
         return 0
 
@@ -120,6 +142,7 @@ def register(app: typer.Typer) -> None:
             False, "--require-verified", help="Only human-verified (accepted/edited) instructions."
         ),
         shard_mb: int = typer.Option(256, "--shard-mb", help="Frame megabytes per Parquet shard."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Export the dataset: Parquet shards + dataset card (loads with datasets.load_dataset(DIR)),
         optional LCVN folders, and the test ground truth kept private.
@@ -130,10 +153,47 @@ def register(app: typer.Typer) -> None:
           --instructions w/04_verified/instructions.parquet --splits w/05_splits --out w/06_dataset
           --private w/06_private
         """
+        from lcvn_bench.builder.stages import export_stage, is_synthetic, recorded_build, stage_inputs
         from lcvn_bench.dataset.export import ExportConfig, export_dataset
 
-        explicit = all(p is not None for p in (store, segments, instructions, splits, out))
+        given = (store, segments, instructions, splits, out, lcvn, private)
+        explicit = all(p is not None for p in given[:5])
         wd = None if explicit and workdir is None else workdir_of(workdir)
+        if wd is not None and all(p is None for p in given):
+            # A work directory alone: the export stage exactly as build-dataset runs it (the build
+            # config it recorded, the same input digests), so both give byte-identical outputs.
+            build = recorded_build(wd)
+            for attr, option, made_by in (
+                ("trajectories", "--store", "lcvn-bench ingest"),
+                ("segments", "--segments", "lcvn-bench segment"),
+                ("verified", "--instructions", "lcvn-bench verify"),
+                ("splits", "--splits", "lcvn-bench split"),
+            ):
+                check_path(getattr(wd, attr), "path", option, hint=f"make it with `{made_by}`")
+            detail(f"work directory {wd.root} (build config: {'recorded' if build else 'none'})")
+            counts = export_stage(
+                wd,
+                stage_inputs(wd, "export", build.fingerprint if build else "sha256"),
+                build=build,
+                raw_root=_raw_root(wd, build),
+                publish_test_answers=publish_test_answers or bool(build and build.publish_test_answers),
+                require_verified=require_verified or bool(build and build.require_verified),
+                shard_max_bytes=shard_mb << 20,
+            )
+            if as_json:
+                emit_json("export", counts)
+                return 0
+            for s, n in counts["splits"].items():
+                say(
+                    f"{s:<11} {n:>7} trajectories  {counts['shards'][s]} shard(s)"
+                    + ("" if counts["with_answers"][s] else "  (answers withheld)")
+                )
+            if counts["dropped"]:
+                say(f"{counts['dropped']} trajectory(ies) left out (see {wd.dataset}/export_report.json)")
+            for n in counts["notes"]:
+                say(n)
+            typer.echo(f"dataset: {wd.dataset}")
+            return 0
         store = from_workdir(store, wd, "trajectories", "--store", "path")
         segments = from_workdir(segments, wd, "segments", "--segments", "file")
         instructions = from_workdir(instructions, wd, "verified", "--instructions", "file")
@@ -143,14 +203,19 @@ def register(app: typer.Typer) -> None:
             lcvn = lcvn or wd.lcvn
             private = private or wd.private
         detail(f"store {store}, segments {segments}, instructions {instructions}, splits {splits} -> {out}")
+        around = wd or workdir_of(store)
         cfg = ExportConfig(
             publish_test_answers=publish_test_answers,
             require_verified=require_verified,
             shard_max_bytes=shard_mb << 20,
+            synthetic=around is not None and is_synthetic(_raw_root(around, recorded_build(around))),
         )
         rep = export_dataset(
             store, segments, instructions, splits, out, lcvn_dir=lcvn, private_dir=private, config=cfg
         )
+        if as_json:
+            emit_json("export", {**rep.to_dict(), "dataset": str(out)})
+            return 0
         for s, v in rep.splits.items():
             say(
                 f"{s:<11} {v['rows']:>7} trajectories  {v['shards']} shard(s)"
@@ -188,6 +253,12 @@ def register(app: typer.Typer) -> None:
         endpoint: str | None = typer.Option(
             None, "--endpoint", help="Hub endpoint (default: HF_ENDPOINT or the Hub)."
         ),
+        dry_run: bool = typer.Option(
+            False,
+            "--dry-run",
+            help="Check the card and list what would be uploaded, and where; no network, no token.",
+        ),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Push an exported dataset to the Hugging Face Hub (the token is never printed).
 
@@ -196,9 +267,15 @@ def register(app: typer.Typer) -> None:
         committed in resumable batches: re-running after an interruption uploads only what is
         missing.
 
+        --revision BRANCH pushes to that branch (created from main if missing); --create-pr opens a
+        pull request against main (the Hub opens pull requests against the default branch only, so
+        the two are not combined).
+
+        Example: lcvn-bench push work/demo --repo-id my-org/lcvn-demo --dry-run
         Example: lcvn-bench push work/demo --repo-id my-org/lcvn-demo --private
+        Example: lcvn-bench push work/demo --repo-id my-org/lcvn-demo --revision v1
         """
-        from lcvn_bench.dataset.push import PushConfig, push_dataset
+        from lcvn_bench.dataset.push import PushConfig, plan_push, push_dataset
 
         dataset_dir = _dataset_of(target)
         cfg = PushConfig(
@@ -209,7 +286,23 @@ def register(app: typer.Typer) -> None:
             token_file=str(token_file) if token_file else None,
             endpoint=endpoint,
         )
+        if dry_run:
+            plan = plan_push(dataset_dir, cfg)
+            if as_json:
+                emit_json("push", {"dry_run": True, **plan.to_dict()})
+                return 0
+            say(f"card checked: {', '.join(f'{s} ({len(f)} shard(s))' for s, f in plan.splits.items())}")
+            for path, n in plan.files:
+                typer.echo(f"{n:>12,}  {path}")
+            typer.echo(
+                f"dry run: would push {len(plan.files)} files ({plan.bytes / 1e6:.1f} MB) to "
+                f"{plan.repo_id}, {plan.target}; nothing was sent"
+            )
+            return 0
         res = push_dataset(dataset_dir, cfg)
+        if as_json:
+            emit_json("push", {"dry_run": False, **{k: v for k, v in vars(res).items()}})
+            return 0
         say(
             f"pushed {res.files} files ({res.bytes / 1e6:.1f} MB) in {res.commits} commit(s) via {res.method}"
         )
@@ -236,6 +329,7 @@ def register(app: typer.Typer) -> None:
         index: bool = typer.Option(False, "--index", help="Write a browsable HTML index of a split."),
         split: str | None = typer.Option(None, "--split", help="With --index: the split (default: all)."),
         workers: int = typer.Option(1, "--workers", "-j", help="With --index: processes drawing images."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Draw one trajectory (frames strip, top-down path with turns and stops, the three
         instructions with status and QA flags) as a PNG or an HTML card; or write an HTML index.
@@ -253,8 +347,20 @@ def register(app: typer.Typer) -> None:
                 check_path(out, "out-dir", "--out", hint="with --index, --out names the index folder")
         elif out is not None:
             check_path(out, "out-file", "--out", hint="a card is one .png or .html file")
-        typer.echo(show_command(target, traj_id, out=out, index=index, split=split, workers=workers))
+        written = show_command(target, traj_id, out=out, index=index, split=split, workers=workers)
+        if as_json:
+            kind, _, path = written.partition(": ")
+            emit_json("show", {kind: path})
+        else:
+            typer.echo(written)
         return 0
+
+
+def _raw_root(wd: WorkDir, build: BuildConfig | None) -> Path | None:
+    """The raw root a work directory was ingested from: the recorded build's, else its demo tree."""
+    if build is not None and build.raw:
+        return Path(build.raw)
+    return wd.raw / "raw" if wd.raw.is_dir() else None
 
 
 def _dataset_of(target: Path | None) -> Path:

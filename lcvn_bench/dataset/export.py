@@ -25,6 +25,7 @@ from lcvn_bench.dataset.leakcheck import PrivateFacts, check_release, refuse_lea
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import GAPS_FILE, read_gaps, read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
+from lcvn_bench.hashing import sha256_file
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES
 from lcvn_bench.streams.frame_check import check_frames
@@ -62,7 +63,10 @@ class ExportReport:
     lcvn_dir: str | None
     private_dir: str | None
     splits: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # per style and status: every instruction of the exported splits (rejected and failed included,
+    # whose texts are never published), and the published ones alone
     instruction_status: dict[str, dict[str, int]] = field(default_factory=dict)
+    published_status: dict[str, dict[str, int]] = field(default_factory=dict)
     dropped: list[dict[str, str]] = field(default_factory=list)  # {id, split, reason}
     notes: list[str] = field(default_factory=list)
 
@@ -138,7 +142,9 @@ class _ShardWriter:
         n = len(self.parts)
         final = []
         for i, p in enumerate(self.parts):
-            q = self.out_dir / f"{self.split}-{i:05d}-of-{n:05d}.parquet"
+            # Named by content: a reader that caches on file names (``datasets`` keys its cache on the
+            # card's data_files) never mistakes another export's shard for this one.
+            q = self.out_dir / f"{self.split}-{i:05d}-of-{n:05d}-{sha256_file(p)[:16]}.parquet"
             p.rename(q)
             final.append(q)
         return final
@@ -182,6 +188,7 @@ def export_dataset(
         str(dataset_dir), str(lcvn_dir) if lcvn_dir else None, str(private_dir) if private_dir else None
     )
     status_counts: dict[str, Counter[str]] = {s: Counter() for s in STYLES}
+    published_counts: dict[str, Counter[str]] = {s: Counter() for s in STYLES}
     kept_by_split: dict[str, list[str]] = {}  # segment ids
     sources: set[str] = set()
     # A withheld test split is published under opaque ids, in their order, and leak-checked.
@@ -207,6 +214,8 @@ def export_dataset(
             row = _filter_instructions(row, allowed)
             segment_id = row.traj.id
             row.traj.id = pub_ids.get(segment_id, segment_id)
+            for s, st in row.traj.instruction_status.items():  # every decision, published or not
+                status_counts[s][st] += 1
             parent = parents.get(row.traj.parent_traj_id)  # frames at their declared size, or refuse
             check_frames(row.traj.frames_jpeg, parent.width, parent.height, where=f"export: {row.traj.id}")
             if not row.traj.instructions:
@@ -214,9 +223,8 @@ def export_dataset(
                 st = ",".join(f"{k}={v}" for k, v in sorted(row.traj.instruction_status.items())) or "none"
                 report.dropped.append({"id": row.traj.id, "split": split, "reason": f"{why} ({st})"})
                 continue
-            for s, st in row.traj.instruction_status.items():
-                if s in row.traj.instructions:
-                    status_counts[s][st] += 1
+            for s in row.traj.instructions:
+                published_counts[s][row.traj.instruction_status[s]] += 1
             public = blind.public_row(row, split, with_answers, pub_tracks)
             writer.add(public)
             if not with_answers:
@@ -234,6 +242,7 @@ def export_dataset(
             "rows": len(kept),
             "frames": n_frames,
             "shards": len(shards),
+            "files": [f"data/{f.name}" for f in shards],
             "with_answers": with_answers,
         }
 
@@ -265,6 +274,7 @@ def export_dataset(
             f"test: {len(gaps)} gap segment(s) between published test segments left unpublished "
             f"(05_splits/{GAPS_FILE})"
         )
+    report.published_status = {s: dict(sorted(c.items())) for s, c in published_counts.items()}
     card_info = {
         **report.to_dict(),
         # the folders by name only: this file ships with the dataset, and the same data built in two
