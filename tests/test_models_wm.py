@@ -184,7 +184,9 @@ def test_language_changes_the_prediction_and_empty_text_skips_it() -> None:
     none = model(x, k, acts, None, None)
     t3, m3 = model.embed_text(["", "turn left"])
     both = model(x.repeat(2, 1, 1, 1, 1), k.repeat(2, 1), acts.repeat(2, 1, 1), t3, m3)
-    assert torch.allclose(both[0], none[0], atol=1e-6)  # "" skips cross-attention
+    # "" skips cross-attention; the rest is float32 (eps 1.2e-7) through two blocks on values up to
+    # ~4 (standardised actions, randomised weights): batched matmuls round differently by ~1e-6
+    assert torch.allclose(both[0], none[0], atol=2e-5)
 
 
 def test_causal_and_released_alignments() -> None:
@@ -248,3 +250,72 @@ def test_a_token_wider_than_the_model_is_refused() -> None:
         replace(PRESETS["tiny"], latent_channels=12, pixel_size=32, pixel_unshuffle=2)
     for name, cfg in PRESETS.items():  # every preset passes
         assert cfg.patch**2 * cfg.latent_channels <= cfg.hidden, name
+
+
+def _cond(moves: list[list[float]], known: list[bool]) -> torch.Tensor:
+    out = torch.zeros(1, len(moves), 4)
+    for j, (m, k) in enumerate(zip(moves, known, strict=True)):
+        if k:
+            out[0, j, :3] = torch.tensor(m)
+            out[0, j, 3] = 0.1
+    return out
+
+
+def test_actions_are_standardised_by_the_recorded_statistics() -> None:
+    """The encoder sees (a - mean) / std of a known row: an action at the training mean reaches it as
+    zeros, and two models with different statistics see different inputs for one action."""
+    cfg = replace(TINY, action_mean=(0.3, 0.0, 0.0), action_std=(0.1, 0.05, 0.2))
+    torch.manual_seed(0)
+    model = LCVNWorldModel(cfg)
+    seen: list[torch.Tensor] = []
+    model.action_encoder.register_forward_hook(lambda _m, inp, _o: seen.append(inp[0]))
+    model.condition(_cond([[0, 0, 0], [0.3, 0.0, 0.0], [0.4, 0.05, -0.2]], [False, True, True]))
+    moves = seen[0][0, :, :3]
+    assert torch.equal(moves[0], torch.zeros(3))  # unknown: all zero, dt 0 as well
+    assert torch.allclose(moves[1], torch.zeros(3))  # the mean action
+    assert torch.allclose(moves[2], torch.tensor([1.0, 1.0, -1.0]))  # one sd on each axis
+    assert torch.allclose(seen[0][0, :, 3], torch.tensor([0.0, 0.1, 0.1]))
+
+
+def test_every_frame_is_conditioned_unless_context_actions_is_zero() -> None:
+    """context_actions=given (the release's data): a context frame's action changes the prediction
+    of that frame; zero: it cannot."""
+    for mode, changes in (("given", True), ("zero", False)):
+        torch.manual_seed(0)
+        model = LCVNWorldModel(replace(TINY, context_actions=mode)).eval()
+        _randomise(model)
+        x, k = torch.randn(1, 3, 3, 8, 8), torch.tensor([[300, 300, 500]])
+        a = _cond([[0, 0, 0], [0.3, 0, 0.1], [0.3, 0, 0]], [False, True, True])
+        b = a.clone()
+        b[0, 1, 2] = -0.4  # another turn into context frame 1
+        assert (not torch.allclose(model(x, k, a), model(x, k, b))) is changes, mode
+
+
+def test_the_action_embedding_is_as_large_as_the_noise_level_embedding() -> None:
+    """The release's 1/sqrt(hidden) on raw metres gave an action embedding ~100x smaller than the
+    noise level's (docs/models.md, conditioning probe). With standardised inputs and no division,
+    a one-sd change of the action moves the embedding by at least a tenth of the typical distance
+    between noise-level embeddings at initialisation; with the division it is much smaller."""
+    sizes = {}
+    for scale in ("unit", "released"):
+        torch.manual_seed(0)
+        model = LCVNWorldModel(replace(TINY, hidden=96, heads=4, action_scale=scale))
+        a, b = _cond([[0.0, 0, 0]], [True]), _cond([[1.0, 0, 0]], [True])  # one sd apart (std 1)
+        d_action = float((model.condition(a) - model.condition(b)).norm())
+        emb = model.ldit.noise_level_pos_embedding(torch.tensor([100, 500]))
+        d_noise = float((emb[0] - emb[1]).norm())
+        sizes[scale] = d_action / d_noise
+    assert sizes["unit"] > 0.1
+    assert sizes["released"] < sizes["unit"] / 5  # sqrt(96) = 9.8
+
+
+def test_train_wm_records_the_action_statistics_of_its_split() -> None:
+    from lcvn_bench.models.data import Trajectory, WindowData
+    from lcvn_bench.models.wm.train import MIN_ACTION_STD, action_statistics
+
+    acts = np.array([[0.2, 0.0, 0.1], [0.4, 0.0, -0.1], [0.3, 0.0, 0.3]], dtype=np.float32)
+    traj = Trajectory("t", "demo", torch.zeros(4, 3, 8, 8), acts, {})
+    mean, std = action_statistics(WindowData([traj], window=2))
+    assert mean == pytest.approx((0.3, 0.0, 0.1), abs=1e-6)
+    # dy never varies: its sd is floored, never 0 (a division by it would blow noise up)
+    assert std == pytest.approx((float(np.std([0.2, 0.4, 0.3])), MIN_ACTION_STD, float(np.std([0.1, -0.1, 0.3]))), abs=1e-6)

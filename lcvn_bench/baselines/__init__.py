@@ -3,7 +3,14 @@
 Importing this package registers every baseline; ``run_baseline`` turns one into a predictions file.
 """
 
-from lcvn_bench.baselines import copy_frame, oracle, retrieval, standstill, straight  # noqa: F401 - registers
+from lcvn_bench.baselines import (  # noqa: F401 - registers
+    constant_speed,
+    copy_frame,
+    oracle,
+    retrieval,
+    standstill,
+    straight,
+)
 from lcvn_bench.baselines.base import (
     REGISTRY,
     EpisodeInput,

@@ -143,78 +143,79 @@ def _advance(
     return np.stack([x, y, wrap(th)], axis=1)
 
 
-def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
-    """A seeded route of about ``duration_s`` seconds with straights, both turns, stops and a reverse.
+def _loop(rng: np.random.Generator, sign: float, extras: set[str]) -> list[tuple[str, float, float, float]]:
+    """One closed loop from the hub (the origin, heading +x) back to it: four straight sides and four
+    90-degree arcs turning to ``sign`` (+1 left, -1 right), as (kind, duration, speed factor, turn
+    rate). Lengths are in cruise-seconds (distance / cruise speed), so the loop closes whatever the
+    cruise speed: opposite sides are equally long and the four arcs share one speed and turn rate.
 
-    The script repeats a shuffled block that contains every manoeuvre, so even a short route has
-    all of them. Turns steer back towards the start when the robot wanders far, keeping the world
-    around the route compact.
+    ``extras`` adds, inside the first side, a stop ("pause": a slow-down, then standing still) and
+    a reverse stretch (backwards, then the same length forwards again), both closing as well.
+    """
+    a, b = float(rng.uniform(1.0, 3.0)), float(rng.uniform(1.0, 3.0))  # side lengths, cruise-s
+    f_arc, w = 0.6, float(rng.uniform(0.5, 0.9))  # arc speed factor, turn rate (rad/s)
+    out: list[tuple[str, float, float, float]] = []
+    for side, length in enumerate((a, b, a, b)):
+        f = float(rng.uniform(0.6, 1.4))  # each side its own speed: the speed is not a constant
+        if side == 0 and extras:
+            split = float(rng.uniform(0.3, 0.6)) * length
+            out.append(("straight", split / f, f, 0.0))
+            if "pause" in extras:
+                out.append(("straight", 0.3 / 0.25, 0.25, 0.0))  # slow down before the stop
+                out.append(("pause", float(rng.uniform(1.5, 3.0)), 0.0, 0.0))
+                length -= 0.3  # the slow-down's distance
+            if "reverse" in extras:
+                back = float(rng.uniform(0.4, 0.8))
+                out.append(("reverse", back / 0.4, -0.4, 0.0))
+                out.append(("straight", back / f, f, 0.0))
+            length -= split  # >= 0.4 a - 0.3 > 0: the side still closes
+        out.append(("straight", length / f, f, 0.0))
+        out.append(("left" if sign > 0 else "right", (math.pi / 2) / w, f_arc, sign * w))
+    return out
+
+
+def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
+    """A seeded route of about ``duration_s`` seconds: closed loops that all leave from one hub.
+
+    Each loop leaves the hub (the start pose) straight ahead and turns left or right at its first
+    corner, so two trajectories that start at the hub share their start view and part ways at the
+    first turn: only the instruction tells them apart. Between loops the robot stops at the hub.
+    Sides change speed, corners their turn rate, and the first two loops (one left, one right)
+    carry a stop and a reverse stretch, so even a short route has every manoeuvre. The cruise speed
+    is solved so that the mean distance per 0.25 s is the source's ``MEAN_STEP_M``.
     """
     rng = np.random.default_rng([seed, *map(ord, profile.key)])
-    # Speed factors relative to the cruise speed; the cruise speed is solved for below.
-    block = [
-        "straight",
-        "left",
-        "straight",
-        "pause",
-        "right",
-        "straight",
-        "reverse",
-        "straight",
-        "turn",
-        "pause",
-    ]
-    kinds: list[str] = ["straight"]
-    durations: list[float] = [float(rng.uniform(5.0, 8.0))]
-    factors: list[float] = [1.0]
-    turn_angles: list[float] = [0.0]
-    t = durations[0]
+    first = 1.0 if rng.random() < 0.5 else -1.0
+    prims: list[tuple[str, float, float, float]] = []
+    t, n_loops = 0.0, 0
     while t < duration_s:
-        order = [block[0]] + [block[i] for i in 1 + rng.permutation(len(block) - 1)]
-        for kind in order:
-            if t >= duration_s:
-                break
-            if kind == "pause" and kinds[-1] in ("pause", "reverse"):
-                kind = "straight"  # one stop at a time, each with its own landmark in view
-            if kind == "straight":
-                d, f, a = float(rng.uniform(4.0, 9.0)), 1.0, 0.0
-            elif kind in ("left", "right", "turn"):
-                a = float(rng.uniform(math.radians(40), math.radians(110)))
-                d, f = a / 0.45, 0.6  # 0.45 rad/s
-            elif kind == "pause":
-                d, f, a = float(rng.uniform(2.0, 3.5)), 0.0, 0.0
-            else:  # reverse
-                d, f, a = float(rng.uniform(1.5, 2.5)), -0.4, 0.0
-            kinds.append(kind)
-            durations.append(d)
-            factors.append(f)
-            turn_angles.append(a)
-            t += d
-    # Stretch the last primitive (a straight if possible) so the route lasts duration_s exactly.
-    durations[-1] = max(0.5, durations[-1] - (t - duration_s))
-    dur = np.asarray(durations)
-    fac = np.asarray(factors)
+        if n_loops:
+            prims.append(("pause", float(rng.uniform(1.5, 3.0)), 0.0, 0.0))  # at the hub
+        sign = first if n_loops == 0 else -first if n_loops == 1 else (1.0 if rng.random() < 0.5 else -1.0)
+        extras = {"pause", "reverse"} if n_loops < 2 else {e for e in ("pause", "reverse") if rng.random() < 0.4}
+        prims += _loop(rng, sign, extras)
+        t = sum(d for _, d, _, _ in prims)
+        n_loops += 1
+    # Drop what lies past duration_s and trim the last primitive so the route lasts duration_s.
+    kept: list[tuple[str, float, float, float]] = []
+    t = 0.0
+    for kind, d, f, w in prims:
+        if t >= duration_s:
+            break
+        kept.append((kind, min(d, max(0.5, duration_s - t)), f, w))
+        t += d
+    kinds = [k for k, _, _, _ in kept]
+    dur = np.asarray([d for _, d, _, _ in kept])
+    fac = np.asarray([f for _, _, f, _ in kept])
+    w = np.asarray([x for _, _, _, x in kept])
     # Mean |distance| per second = cruise * sum(|f| d) / sum(d); solve for cruise so it equals 4 steps.
     cruise = profile.mean_step_m * 4.0 * dur.sum() / float((np.abs(fac) * dur).sum())
     v = fac * cruise
-    w = np.zeros_like(v)
-    reach = 6.0 * cruise  # how far the route may wander before turns steer it home
     pose = np.zeros(3)
     pose0 = np.zeros((len(kinds), 3))
     starts = np.concatenate([[0.0], np.cumsum(dur)[:-1]])
-    for i, kind in enumerate(kinds):
+    for i in range(len(kinds)):
         pose0[i] = pose
-        if kind in ("left", "right", "turn"):
-            if kind == "turn":
-                home = math.atan2(-pose[1], -pose[0])
-                if math.hypot(pose[0], pose[1]) > reach:
-                    sign = 1.0 if wrap(np.array(home - pose[2])) > 0 else -1.0
-                else:
-                    sign = 1.0 if rng.random() < 0.5 else -1.0
-            else:
-                sign = 1.0 if kind == "left" else -1.0
-            w[i] = sign * turn_angles[i] / dur[i]
-            kinds[i] = "left" if sign > 0 else "right"
         pose = _advance(pose, v[i : i + 1], w[i : i + 1], dur[i : i + 1])[0]
     return Route(starts, dur, v, w, pose0, kinds)
 

@@ -253,7 +253,18 @@ def build_world(
     stop_landmarks: list[str] = []
     sight: list[NDArray[np.float64]] = []
     for k, (sx, sy, syaw) in enumerate(stops_xyyaw):
-        kind = order[k % len(order)]
+        # a stop where an earlier one was (the routes' hub) sees that stop's landmark again
+        same = [
+            j
+            for j in range(k)
+            if stop_landmarks[j]
+            and np.hypot(sx - stops_xyyaw[j][0], sy - stops_xyyaw[j][1]) < 0.5
+            and abs(np.angle(np.exp(1j * (syaw - stops_xyyaw[j][2])))) < 0.3
+        ]
+        if same:
+            stop_landmarks.append(stop_landmarks[same[0]])
+            continue
+        kind = order[len(stop_landmarks) % len(order)]
         size = LANDMARK_SIZE_M[kind]
         placed = None
         # In view: a few metres ahead, a little to one side; try both sides and a few distances.

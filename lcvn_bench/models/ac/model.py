@@ -172,13 +172,13 @@ def load_agent(
 
     ``wm`` overrides the world model the checkpoint names; ``ddim_steps`` > 0 the WM's sampling
     steps; ``stop_threshold`` >= 0 the stop rule's threshold; ``max_steps`` > 0 the step cap."""
-    from lcvn_bench.models.ac.predictor import DEMO_CHECKPOINT
+    from lcvn_bench.models.ac import MODEL
     from lcvn_bench.models.ac.world import load_world
     from lcvn_bench.models.checkpoint import load_model, resolve_checkpoint
     from lcvn_bench.models.common.text import make_text_encoder
 
-    where = resolve_checkpoint(ref, DEMO_CHECKPOINT)
-    model = load_model(LCVNAC, ref, demo_name=DEMO_CHECKPOINT).to(device).eval()
+    where = resolve_checkpoint(ref, MODEL.demo_checkpoint)
+    model = load_model(LCVNAC, ref, demo_name=MODEL.demo_checkpoint).to(device).eval()
     wm_ref = wm or str(model.config_dict["wm"]["checkpoint"])
     if str(ref) == "demo" and not wm:
         wm_ref = "demo"  # the bundled agent goes with the bundled WM

@@ -27,9 +27,8 @@ import numpy as np
 from lcvn_bench.baselines.base import EpisodeInput, Prediction, Predictor
 from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_bytes
+from lcvn_bench.models.ac.model import load_agent
 from lcvn_bench.progress import track
-
-DEMO_CHECKPOINT = "lcvn-wm-ac-tiny"
 
 
 def episode_seed(seed: int, episode_id: str) -> int:
@@ -77,8 +76,6 @@ class WorldModelAgentPredictor(Predictor):
 
     def load(self) -> Any:
         if self.model is None:
-            from lcvn_bench.models.ac.model import load_agent
-
             self.model, self.info = load_agent(
                 self.config.checkpoint,
                 wm=self.config.wm_checkpoint,

@@ -70,13 +70,15 @@ class ReleasedActionEncoder(nn.Module):
     """The release's ``MLPConditionEncoder``: [dx, dy, dyaw, dt] (.., 4) -> (.., hidden).
 
     ``MLP(dx, dy) + MLP(dyaw)`` (hidden - dt_dim wide), concatenated with ``SiLU(Linear(dt))``
-    (dt_dim), divided by sqrt(hidden). No sin-cos features. Xavier init, zero biases.
+    (dt_dim), divided by sqrt(hidden) with ``divide`` (the release). No sin-cos features. Xavier
+    init, zero biases.
     """
 
-    def __init__(self, hidden: int, dt_dim: int = 8) -> None:
+    def __init__(self, hidden: int, dt_dim: int = 8, *, divide: bool = True) -> None:
         super().__init__()
         lin = hidden - dt_dim
         self.hidden = hidden
+        self.divisor = math.sqrt(hidden) if divide else 1.0
         self.linear_encoder = nn.Sequential(nn.Linear(2, 2 * lin), nn.SiLU(), nn.Linear(2 * lin, lin))
         self.angular_encoder = nn.Sequential(nn.Linear(1, 2 * lin), nn.SiLU(), nn.Linear(2 * lin, lin))
         self.dt_encoder = nn.Sequential(nn.Linear(1, dt_dim), nn.SiLU())
@@ -87,7 +89,7 @@ class ReleasedActionEncoder(nn.Module):
     def forward(self, a: torch.Tensor) -> torch.Tensor:
         spatial = self.linear_encoder(a[..., :2]) + self.angular_encoder(a[..., 2:3])
         out = torch.cat([spatial, self.dt_encoder(a[..., 3:4])], dim=-1)
-        return out / math.sqrt(self.hidden)
+        return out / self.divisor
 
 
 class PaperActionEncoder(nn.Module):
@@ -111,9 +113,10 @@ class PaperActionEncoder(nn.Module):
         return torch.stack(feats).sum(0)
 
 
-def make_action_encoder(kind: ActionEncoding, hidden: int) -> nn.Module:
+def make_action_encoder(kind: ActionEncoding, hidden: int, *, divide: bool = True) -> nn.Module:
+    """The action encoder ``kind``; ``divide`` (released only) keeps the release's 1/sqrt(hidden)."""
     if kind == "released":
-        return ReleasedActionEncoder(hidden)
+        return ReleasedActionEncoder(hidden, divide=divide)
     if kind == "paper":
         return PaperActionEncoder(hidden)
     raise ValueError(f"unknown action encoding {kind!r} (released or paper)")

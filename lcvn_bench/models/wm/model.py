@@ -57,9 +57,23 @@ class WMConfig:
     codec_model: str = ""  # sd-vae codec: AutoencoderKL folder or Hub id
     action_encoding: str = "released"  # released (MLPConditionEncoder) | paper (sin-cos + MLP)
     alignment: str = "causal"  # causal | released (one-step lag)
-    context_actions: str = (
-        "zero"  # zero: only the target's action is given (what one-step queries carry) | given
-    )
+    # given: every frame of the window is conditioned on the action into it, as the release's data
+    # does; a frame whose action is unknown (before the trajectory, or the context of a one-step
+    # query, which carries only the target's action) gets an all-zero row, dt included, so the dt
+    # entry marks a known action. zero: only the target frame's action (the context rows zeroed).
+    context_actions: str = "given"
+    # given: the share of training windows whose context actions are dropped (zeroed), so that the
+    # one-step query (only the target's action known) is a case the model was trained on
+    context_action_dropout: float = 0.5
+    # per-dimension statistics of [dx, dy, dyaw] over the training split's actions (``train wm``
+    # fills them in): the encoder sees (a - mean) / std. The release feeds raw metres and radians
+    # (0.3 m and 0.05 rad steps), which reached the network as an embedding ~100x smaller than
+    # the noise level's (docs/models.md, conditioning probe)
+    action_mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    action_std: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    # released: the encoder's output divided by sqrt(hidden), as MLPConditionEncoder; unit: not
+    # divided, so the action embedding is of the noise-level embedding's size (the tiny preset)
+    action_scale: str = "released"
     residual: str = "released"  # released (DFoT's) | standard (DiT's)
     noise: str = "diffusion_forcing"  # diffusion_forcing (independent level per frame) | clean_context
     timesteps: int = 1000
@@ -71,10 +85,20 @@ class WMConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "language_layers", tuple(int(i) for i in self.language_layers))
+        for key in ("action_mean", "action_std"):
+            value = tuple(float(v) for v in getattr(self, key))
+            if len(value) != 3:
+                raise ConfigError(f"wm: {key} needs 3 values (dx, dy, dyaw), got {len(value)}")
+            object.__setattr__(self, key, value)
+        if min(self.action_std) <= 0:
+            raise ConfigError(f"wm: action_std must be positive (got {self.action_std})")
+        if not 0.0 <= self.context_action_dropout <= 1.0:
+            raise ConfigError(f"wm: context_action_dropout must be in [0, 1] (got {self.context_action_dropout})")
         choices = {
             "action_encoding": ("released", "paper"),
             "alignment": ("causal", "released"),
             "context_actions": ("zero", "given"),
+            "action_scale": ("released", "unit"),
             "residual": ("released", "standard"),
             "noise": ("diffusion_forcing", "clean_context"),
             "codec": ("pixels", "sd-vae"),
@@ -122,7 +146,7 @@ def _full(hidden: int, depth: int, heads: int) -> WMConfig:
 #: The presets. tiny trains on the demo on CPU in minutes; S/B/L use DiT's standard widths and
 #: depths with CA at d/4, d/2, 3d/4; XL is the release's configuration (CA at 7/14/21).
 PRESETS: dict[str, WMConfig] = {
-    "tiny": WMConfig(),
+    "tiny": WMConfig(action_scale="unit"),
     "S": _full(384, 12, 6),
     "B": _full(768, 12, 12),
     "L": _full(1024, 24, 16),
@@ -140,6 +164,8 @@ def preset_name(config: WMConfig) -> str:
             use_language=config.use_language,
             use_time=config.use_time,
             ddim_steps=config.ddim_steps,
+            action_mean=config.action_mean,  # statistics of the training data, not of the preset
+            action_std=config.action_std,
             language_layers=config.language_layers if not config.use_language else base.language_layers,
         )
         if variant == config:
@@ -192,7 +218,13 @@ class LCVNWorldModel(
             language_layers=c.language_layers if c.use_language else (),
             residual=c.residual,  # type: ignore[arg-type]
         )
-        self.action_encoder = make_action_encoder(c.action_encoding, c.hidden)  # type: ignore[arg-type]
+        self.action_encoder = make_action_encoder(
+            c.action_encoding,  # type: ignore[arg-type]
+            c.hidden,
+            divide=c.action_scale == "released",
+        )
+        self.register_buffer("action_mean", torch.tensor(c.action_mean), persistent=False)
+        self.register_buffer("action_std", torch.tensor(c.action_std), persistent=False)
         self.text_projection: nn.Module | None = None
         if c.use_language:
             self.text_projection = nn.Sequential(
@@ -226,13 +258,23 @@ class LCVNWorldModel(
         return self.text_projection(emb)[:, None], mask
 
     def condition(self, actions: torch.Tensor) -> torch.Tensor:
-        """(B, T, 4) -> (B, T, hidden); context frames' actions zeroed under ``context_actions=zero``,
-        the dt channel under ``use_time=false``."""
+        """(B, T, 4) [dx, dy, dyaw, dt] -> (B, T, hidden).
+
+        A row with dt > 0 is a known action: its moves are standardised by the training split's
+        statistics; a row with dt = 0 (unknown: padding, a one-step query's context) stays all-zero.
+        Context rows are zeroed under ``context_actions=zero``. ``use_time=false`` zeroes the dt
+        entry; every row is then standardised (unknown rows read as a stop, the ablation's price).
+        """
         if self.config.context_actions == "zero":
             actions = torch.cat([torch.zeros_like(actions[:, :-1]), actions[:, -1:]], dim=1)
-        if not self.config.use_time:
-            actions = torch.cat([actions[..., :3], torch.zeros_like(actions[..., 3:])], dim=-1)
-        return self.action_encoder(actions)
+        dt = actions[..., 3:4]
+        if not self.config.use_time:  # no dt input, so nothing marks a row unknown: all are moves
+            dt = torch.zeros_like(dt)
+            known = torch.ones_like(dt, dtype=torch.bool)
+        else:
+            known = dt > 0
+        moves = torch.where(known, (actions[..., :3] - self.action_mean) / self.action_std, 0.0)
+        return self.action_encoder(torch.cat([moves, dt], dim=-1))
 
     def forward(
         self,
@@ -259,7 +301,13 @@ class LCVNWorldModel(
         noise = torch.randn_like(x0).clamp(-self.config.noise_clip, self.config.noise_clip)
         x_k = D.q_sample(sched, x0, k, noise)
         text, mask = self.embed_text(batch.get("instruction"))
-        v_hat = self(x_k, k, batch["actions"], text, mask)
+        actions = batch["actions"]
+        if self.config.context_actions == "given" and self.config.context_action_dropout > 0:
+            drop = torch.rand(b, device=x0.device) < self.config.context_action_dropout
+            context = torch.ones_like(actions[..., :1], dtype=torch.bool)
+            context[:, -1] = False  # the target's action is always given
+            actions = torch.where(drop[:, None, None] & context, 0.0, actions)
+        v_hat = self(x_k, k, actions, text, mask)
         err = (v_hat - D.v_target(sched, x0, k, noise)).pow(2).mean(dim=(2, 3, 4))  # (B, T)
         if self.config.noise == "clean_context":
             w = D.fused_min_snr_weights(sched, k[:, -1:], self.config.snr_clip, self.config.cum_snr_decay)

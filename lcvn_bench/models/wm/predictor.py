@@ -112,12 +112,16 @@ class WorldModelPredictor(Predictor):
         )
         return g
 
-    def _cond(self, action: np.ndarray | None, frames: int, dt: float) -> np.ndarray:
-        """(frames, 4) conditions: the target's action (or zeros when unknown), context rows zero."""
-        out = np.zeros((frames, 4), dtype=np.float32)
-        if action is not None:
-            out[-1, :3] = action
-            out[-1, 3] = dt
+    def _cond(self, into: list[np.ndarray | None], dt: float, lag: bool) -> np.ndarray:
+        """(len(into), 4) conditions from the action into each frame (None: unknown, an all-zero
+        row), the last frame the target; ``lag`` (released alignment) gives frame j the action into
+        frame j - 1."""
+        rows: list[np.ndarray | None] = [None, *into[:-1]] if lag else list(into)
+        out = np.zeros((len(rows), 4), dtype=np.float32)
+        for j, a in enumerate(rows):
+            if a is not None:
+                out[j, :3] = a
+                out[j, 3] = dt
         return out
 
     def _decode(self, latents: Any, detail_from: np.ndarray) -> list[np.ndarray]:
@@ -148,11 +152,12 @@ class WorldModelPredictor(Predictor):
         steps = self.config.ddim_steps or cfg.ddim_steps
         dev = self.config.device
         gen = self._generator(seed_key)
-        lag = cfg.alignment == "released"  # the target then sees the previous step's action
+        lag = cfg.alignment == "released"  # frame j then sees the action into frame j - 1
         one_step = None
         if task.spec.one_step and task.one_step:
             ctx = torch.stack([self._codec.encode(q.context[-k:]) for q in task.one_step]).to(dev)
-            acts = np.stack([self._cond(None if lag else q.action, k + 1, cfg.dt) for q in task.one_step])
+            # the protocol gives the target's action only: the context rows are unknown
+            acts = np.stack([self._cond([*[None] * k, q.action], cfg.dt, lag) for q in task.one_step])
             lat = model.sample_next(
                 ctx, torch.from_numpy(acts).to(dev), [text] * len(task.one_step), steps=steps, generator=gen
             )
@@ -162,12 +167,13 @@ class WorldModelPredictor(Predictor):
         if task.rollout is not None:
             ro = task.rollout
             window = self._codec.encode(ro.context[-k:]).to(dev)[None]  # (1, k, C, h, w)
+            into: list[np.ndarray | None] = [None] * k  # the GT context's own actions are not given
             outs = []
-            for i, a in enumerate(ro.actions):
-                act = (ro.actions[i - 1] if i > 0 else None) if lag else a
-                cond = torch.from_numpy(self._cond(act, k + 1, cfg.dt))[None].to(dev)
+            for a in ro.actions:
+                cond = torch.from_numpy(self._cond([*into, a], cfg.dt, lag))[None].to(dev)
                 nxt = model.sample_next(window, cond, [text], steps=steps, generator=gen)
                 outs.append(nxt)
                 window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
+                into = [*into[1:], a]  # an imagined frame's action is known: the one that made it
             rollout = self._decode(torch.cat(outs), ro.context[-1])
         return Prediction(actions=np.zeros((0, 3)), stop=True, one_step=one_step, rollout=rollout)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +55,24 @@ def make_codec(cfg: Any) -> Any:
     return codec
 
 
+#: Smallest standard deviation an action dimension is divided by (metres, radians): a dimension
+#: that barely varies (dy of a unicycle) must not be blown up into noise.
+MIN_ACTION_STD = 0.01
+
+
+def action_statistics(data: Any) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Per-dimension mean and std of [dx, dy, dyaw] over every action of ``data``'s trajectories."""
+    import numpy as np
+
+    acts = np.concatenate([t.actions for t in data.trajectories if len(t.actions)])
+    mean = acts.mean(axis=0)
+    std = np.maximum(acts.std(axis=0), MIN_ACTION_STD)
+    return (
+        tuple(round(float(v), 6) for v in mean),  # type: ignore[return-value]
+        tuple(round(float(v), 6) for v in std),
+    )
+
+
 def train(
     dataset: str,
     out: str | Path,
@@ -74,13 +92,6 @@ def train(
     from lcvn_bench.models.wm.model import LCVNWorldModel, preset_config
 
     cfg = preset_config(preset, options)
-    if resume:
-        training.refuse_other_config(
-            out,
-            asdict(cfg),
-            what="model config",
-            hint="resume with the same --preset and --option values, or choose a new --out",
-        )
     tcfg = with_overrides(TRAIN_PRESETS.get(preset, TRAIN_PRESETS["S"]), **(overrides or {}))
     codec = make_codec(cfg)
     data = load_windows(
@@ -92,6 +103,15 @@ def train(
         dt=cfg.dt,
         cache_dir=latent_cache_dir() if cfg.codec != "pixels" else None,
     )
+    mean, std = action_statistics(data)
+    cfg = replace(cfg, action_mean=mean, action_std=std)
+    if resume:
+        training.refuse_other_config(
+            out,
+            asdict(cfg),
+            what="model config",
+            hint="resume with the same --preset, --option values and dataset, or choose a new --out",
+        )
     torch.manual_seed(tcfg.seed)
     model = LCVNWorldModel(cfg)
     if cfg.use_language:  # embed every instruction once, in batches, before the loop
