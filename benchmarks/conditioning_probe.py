@@ -116,9 +116,49 @@ def wm_probe(wm: Any, data: Any, *, every: int, steps: int) -> dict[str, float]:
     return rows
 
 
+def rollout_probe(wm: Any, data: Any, *, horizon: int, steps: int) -> dict[str, float]:
+    """Latent MSE at step 1 and step ``horizon`` of an autoregressive rollout driven by the GT actions
+    (the protocol's rollout: the GT context's own actions unknown, an imagined frame's known),
+    against copy-last (the newest GT context latent held)."""
+    k, dt = wm.config.context, wm.config.dt
+    ctx, fut, acts, texts = [], [], [], []
+    for t in data.trajectories:
+        instruction = next((v for v in t.instructions.values() if v), "")
+        for i in range(k - 1, len(t.actions) - horizon + 1, horizon):
+            ctx.append(t.latents[i - k + 1 : i + 1])
+            fut.append(t.latents[i + 1 : i + 1 + horizon])
+            acts.append(torch.from_numpy(np.asarray(t.actions[i : i + horizon])))
+            texts.append(instruction)
+    if not ctx:
+        return {}
+    window, future, a = torch.stack(ctx).float(), torch.stack(fut).float(), torch.stack(acts).float()
+    n = len(window)
+    known = torch.zeros(n, k, 4)  # conditions of the window's frames (unknown for the GT context)
+    g = torch.Generator().manual_seed(0)
+    outs = []
+    for j in range(horizon):
+        target = torch.zeros(n, 1, 4)
+        target[:, 0, :3], target[:, 0, 3] = a[:, j], dt
+        cond = torch.cat([known, target], dim=1)
+        nxt = wm.sample_next(window, cond, texts, steps=steps, generator=g)
+        outs.append(nxt)
+        window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
+        known = torch.cat([known[:, 1:], target], dim=1)
+    pred = torch.stack(outs, 1)
+    last = torch.stack(ctx).float()[:, -1:]
+    err = ((pred - future) ** 2).mean(dim=(0, 2, 3, 4))
+    copy = ((last - future) ** 2).mean(dim=(0, 2, 3, 4))
+    return {
+        "rollout_windows": float(n),
+        "rollout_mse_at_1": float(err[0]),
+        f"rollout_mse_at_{horizon}": float(err[-1]),
+        "copy_last_mse_at_1": float(copy[0]),
+        f"copy_last_mse_at_{horizon}": float(copy[-1]),
+    }
+
+
 def ac_probe(model: Any, data: Any, *, steps: int) -> dict[str, float]:
     from lcvn_bench import geometry
-    from lcvn_bench.models.ac.agent import max_cos_reward
 
     trajs = [t for t in data.trajectories if any(t.instructions.values())]
     s0 = torch.stack([t.latents[0] for t in trajs]).float().flatten(1)
@@ -160,7 +200,7 @@ def ac_probe(model: Any, data: Any, *, steps: int) -> dict[str, float]:
         g = torch.Generator().manual_seed(0)
         dyn = world.dynamics(model.wm_instructions([texts[trajs.index(t)] for t in first]), g)
         with torch.no_grad():
-            rewards[name] = float(max_cos_reward(dyn(hist, acts), gt_next).mean())
+            rewards[name] = float(model.agent.reward(dyn(hist, acts), gt_next).mean())
     return {
         "episodes": float(len(trajs)),
         "endpoint_shift_instruction_swap_m": float(np.linalg.norm(swap - ref, axis=1).mean()),
@@ -186,6 +226,7 @@ def main() -> None:
     ap.add_argument("--ac", default="demo", help="AC run / model folder, Hub id or demo ('' skips)")
     ap.add_argument("--every", type=int, default=2, help="one WM window every N frames")
     ap.add_argument("--ddim", type=int, default=0, help="DDIM steps (0: the checkpoint's)")
+    ap.add_argument("--rollout", type=int, default=8, help="WM rollout horizon (0 skips the rollout)")
     ap.add_argument("--json", default="", help="also write the numbers to this file")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -200,7 +241,12 @@ def main() -> None:
         wm = world.wm
         data = load_windows(args.dataset, args.split, world.codec, window=1, cache_dir=latent_cache_dir())
         steps = args.ddim or wm.config.ddim_steps
-        out["wm"] = {"checkpoint": info["checkpoint"], "ddim_steps": steps, **wm_probe(wm, data, every=args.every, steps=steps)}
+        out["wm"] = {
+            "checkpoint": info["checkpoint"],
+            "ddim_steps": steps,
+            **wm_probe(wm, data, every=args.every, steps=steps),
+            **(rollout_probe(wm, data, horizon=args.rollout, steps=steps) if args.rollout else {}),
+        }
         print(f"WM {info['checkpoint']} (k={wm.config.context}, DDIM {steps}) on {args.split}:")
         for key, v in out["wm"].items():
             if isinstance(v, float):

@@ -5,14 +5,16 @@
 #   lcvn-bench build-dataset --demo --routes 8 --out work/demo-train
 #   scripts/ac-entries.sh work/demo-train/06_dataset
 #
-# Variants (one WM and one agent each):
+# Variants (one WM and one agent each, except k2-bc, which trains an agent in k2's WM):
 #   k1, k2, k4     WM context k = 1, 2, 4                            val_seen, val_unseen, test
 #   k2-nolang      WM and agent trained without the instruction      val_seen, val_unseen
 #   k2-notime      the WM's dt input zeroed                          val_seen, val_unseen
+#   k2-bc          the agent's GT phase only (behaviour cloning),    val_seen, val_unseen
+#                  in k2's WM: what the WM phase adds
 # test is predicted only when <dataset>/../06_private/test_manifest.json exists (a build's layout).
 #
 # Environment: RUNS (runs, predictions and scores, default work/ac), ENTRIES (default
-# leaderboard/demo-train/entries), LCVN (default .venv/bin/lcvn-bench), PY (.venv/bin/python),
+# leaderboard/demo-train/entries; "" scores without entering), LCVN (default .venv/bin/lcvn-bench), PY (.venv/bin/python),
 # WM_STEPS (default 1500, the WM preset's), AC_STEPS (default: the AC preset's, 2000), SEED (0),
 # VARIANTS (default "k1 k2 k4 k2-nolang k2-notime"), BASELINES (1; 0 skips the baselines, for a
 # second process running other variants beside the first). A run whose checkpoint reached its
@@ -28,7 +30,7 @@ cd "$(dirname "$0")/.."
 LCVN=${LCVN:-.venv/bin/lcvn-bench}
 PY=${PY:-.venv/bin/python}
 RUNS=${RUNS:-work/ac}
-ENTRIES=${ENTRIES:-leaderboard/demo-train/entries}
+ENTRIES=${ENTRIES-leaderboard/demo-train/entries}
 WM_STEPS=${WM_STEPS:-1500}
 SEED=${SEED:-0}
 VARIANTS=(${VARIANTS:-k1 k2 k4 k2-nolang k2-notime})
@@ -37,6 +39,7 @@ AC_STEPS_OPT=()
 PRIVATE="$DATASET/../06_private"
 mkdir -p "$RUNS/eval"
 
+wm_run() { [ "$1" = k2-bc ] && echo "$RUNS/wm-k2" || echo "$RUNS/wm-$1"; }
 wm_options() {
   case $1 in
     k1) echo "--option context=1" ;;
@@ -47,7 +50,13 @@ wm_options() {
     *) echo "unknown variant $1" >&2; exit 2 ;;
   esac
 }
-ac_options() { [ "$1" = k2-nolang ] && echo "--option use_language=false" || echo ""; }
+ac_options() {
+  case $1 in
+    k2-nolang) echo "--option use_language=false" ;;
+    k2-bc) echo "--option gt_phase_fraction=1.0" ;;
+    *) echo "" ;;
+  esac
+}
 splits() {
   case $1 in
     k1|k2|k4) echo "val_seen val_unseen" && [ -f "$PRIVATE/test_manifest.json" ] && echo test || true ;;
@@ -78,15 +87,16 @@ PYEOF
 }
 enter() {  # predictions file, split, manifest: score and add to the board
   "$LCVN" score "$1" --manifest "$3" --split "$2" --out "${1%.jsonl}.scores.json"
+  [ -n "$ENTRIES" ] || return 0
   "$LCVN" leaderboard add "${1%.jsonl}.scores.json" --predictions "$1" --entries "$ENTRIES" --exist-ok
 }
 
 for v in "${VARIANTS[@]}"; do
   # shellcheck disable=SC2046
-  finished "$RUNS/wm-$v" || "$LCVN" train wm --preset tiny --dataset "$DATASET" \
-    --out "$RUNS/wm-$v" --max-steps "$WM_STEPS" --seed "$SEED" $(wm_options "$v")
+  finished "$(wm_run "$v")" || "$LCVN" train wm --preset tiny --dataset "$DATASET" \
+    --out "$(wm_run "$v")" --max-steps "$WM_STEPS" --seed "$SEED" $(wm_options "${v%-bc}")
   # shellcheck disable=SC2046
-  finished "$RUNS/ac-$v" || "$LCVN" train ac --preset tiny --wm "$RUNS/wm-$v" \
+  finished "$RUNS/ac-$v" || "$LCVN" train ac --preset tiny --wm "$(wm_run "$v")" \
     --dataset "$DATASET" --out "$RUNS/ac-$v" --seed "$SEED" $(ac_options "$v") "${AC_STEPS_OPT[@]}"
   for split in $(splits "$v"); do
     echo "== $split: WM+AC $v"
@@ -98,7 +108,7 @@ for v in "${VARIANTS[@]}"; do
 done
 for split in val_seen val_unseen $([ -f "$PRIVATE/test_manifest.json" ] && echo test); do
   [ "${BASELINES:-1}" = 1 ] || break
-  for b in stand-still straight retrieval; do
+  for b in stand-still straight constant-speed retrieval; do
     echo "== $split: $b"
     out="$RUNS/eval/$split--$b.jsonl"
     "$LCVN" baseline "$b" --dataset "$DATASET" --split "$split" --manifest "$(manifest "$split")" --out "$out"

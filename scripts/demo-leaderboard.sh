@@ -35,7 +35,7 @@ PY=${PY:-.venv/bin/python}
 RUNS=${RUNS:-work/leaderboard-runs}
 ENTRIES=${ENTRIES:-leaderboard/entries}
 BOARD=${BOARD:-leaderboard}
-BASELINES=(stand-still straight retrieval copy-last-frame)
+BASELINES=(stand-still straight constant-speed retrieval copy-last-frame)
 
 for split in "${SPLITS[@]}"; do
   dir="$RUNS/$split"

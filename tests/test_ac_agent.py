@@ -156,3 +156,21 @@ def test_navigation_is_deterministic_by_default_and_seeded_when_sampling() -> No
     a, b = run(deterministic=False, generator=g()), run(deterministic=False, generator=g())
     torch.testing.assert_close(a, b)
     assert not torch.equal(run(deterministic=False, generator=torch.Generator().manual_seed(8)), a)
+
+
+def test_the_wm_phase_reward_compares_latents_centred_on_the_training_mean() -> None:
+    """Two frames that share their layout (the mean) and differ elsewhere: uncentred, max-cos is near
+    1 whatever differs; centred on the mean (reward_center, the tiny preset) it is the agreement of
+    the differences only."""
+    agent = _agent(reward_center=True)
+    mean = torch.full((D,), 5.0)
+    agent.latent_mean.copy_(mean)
+    a, b = mean.clone()[None], mean.clone()[None]
+    a[0, 0] += 1.0
+    b[0, 1] += 1.0
+    assert float(agent.reward(a, b)) == pytest.approx(0.0, abs=1e-6)  # orthogonal differences
+    assert float(agent.reward(a, a)) == pytest.approx(1.0, abs=1e-6)
+    plain = _agent(reward_center=False)
+    plain.latent_mean.copy_(mean)
+    # uncentred: <a, b> / max(|a|, |b|)^2 = (12 * 25 + 2 * 5) / (12 * 25 + 10 + 1) = 310 / 311
+    assert float(plain.reward(a, b)) == pytest.approx(310 / 311, abs=1e-6)

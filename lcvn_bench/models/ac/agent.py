@@ -94,6 +94,9 @@ class LCVNAgent(nn.Module):
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.proj = ClipProjection(cfg)
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))  # loss() calls in training
+        # the training split's mean latent (flattened), subtracted before the reward under
+        # ``reward_center`` (set by the trainer, saved with the weights)
+        self.register_buffer("latent_mean", torch.zeros(cfg.latent_dim))
 
     # ------------------------------------------------------------------ parameters
 
@@ -154,7 +157,7 @@ class LCVNAgent(nn.Module):
                     ctx, acts = history.query(a.detach())
                     nxt = dynamics(ctx, acts)
                 history.push(a.detach(), nxt)
-                out["r"].append(max_cos_reward(nxt, latents[:, k + 1]))
+                out["r"].append(self.reward(nxt, latents[:, k + 1]))
                 state = nxt
         return Rollout(
             z=torch.stack(out["z"]),
@@ -165,6 +168,13 @@ class LCVNAgent(nn.Module):
             target_values=torch.stack(out["vt"]),
             rewards=torch.stack(out["r"]),
         )
+
+    def reward(self, imagined: Tensor, expert: Tensor) -> Tensor:
+        """The WM-phase reward of imagined latents (B, D) against the expert's (B, D)."""
+        if self.cfg.reward_center:
+            mean: Tensor = self.latent_mean  # type: ignore[assignment]
+            return max_cos_reward(imagined - mean, expert - mean)
+        return max_cos_reward(imagined, expert)
 
     @staticmethod
     def _context_frames(dynamics: Dynamics | None) -> int:

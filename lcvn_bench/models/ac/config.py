@@ -68,6 +68,12 @@ class ACConfig:
     kl_balance: float = 0.8  # 0.8 KL(sg(post)||prior) + 0.2 KL(post||sg(prior))
     clip_beta: float = 3.0
     clip_logit_init: float = math.log(1 / 0.07)
+    # -- the WM-phase reward max_cos(s_hat, s^E) on flattened latents. reward_center: both latents
+    # minus the training split's mean latent first (``LCVNAgent.latent_mean``, recorded by the
+    # trainer). Uncentred, two demo frames share their layout (sky, floor, walls) and every action
+    # scored max-cos 0.99 +- 0.001; centred, the score is the agreement of what differs between
+    # frames (docs/models.md, conditioning probe). The release does not centre.
+    reward_center: bool = False
     # -- schedule: the GT phase (next states from the data, reward = action agreement) comes first
     gt_phase_fraction: float = 0.2  # released: 20 of 100 epochs
     wm_sampling_steps: int = 10  # DDIM steps of the frozen WM inside the rollout (released ckpt: 10)
@@ -176,6 +182,7 @@ TINY = ACConfig(
     grad_clip=10.0,
     # the demo's smallest mean step is GO Stanford's 0.12 m: 0.05 m is "not moving" at every source
     stop_threshold=0.05,
+    reward_center=True,
     # the tiny agent does not learn to stop on the demo (its mean action at the trajectories' last
     # frames stays ~0.25 m; docs/models.md, LCVN-AC results), so the fixed cap of 48 steps, about twice
     # the demo's 25, decided its ATE: the cap is the training trajectories' median length instead

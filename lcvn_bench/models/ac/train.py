@@ -166,6 +166,9 @@ def train(
         model.embed(sorted({v for t in traj.trajectories for v in t.instructions.values()}))
     # the navigation cap of max_steps 0 (ACConfig): the median training trajectory, in steps
     model.step_cap.fill_(int(np.median([len(t.actions) for t in traj.trajectories])))
+    # the reward's centre (reward_center): the mean latent over every training frame
+    frames = torch.cat([t.latents.flatten(1) for t in traj.trajectories])
+    model.agent.latent_mean.copy_(frames.float().mean(0))
     ac = model.ac_config
     data = ACWindows(traj.trajectories, horizon=ac.horizon, action_dim=ac.action_dim, dt=wm_cfg.dt)
     info = {
