@@ -3,4 +3,11 @@
 The interface they implement and the runner are in ``lcvn_bench.predictors``.
 """
 
-from lcvn_bench.baselines import copy_frame, oracle, retrieval, standstill, straight  # noqa: F401 - registers
+from lcvn_bench.baselines import (  # noqa: F401 - registers
+    constant_speed,
+    copy_frame,
+    oracle,
+    retrieval,
+    standstill,
+    straight,
+)

@@ -255,7 +255,18 @@ def build_world(
     stop_landmarks: list[str] = []
     sight: list[NDArray[np.float64]] = []
     for k, (sx, sy, syaw) in enumerate(stops_xyyaw):
-        kind = order[k % len(order)]
+        # a stop where an earlier one was (the routes' hub) sees that stop's landmark again
+        same = [
+            j
+            for j in range(k)
+            if stop_landmarks[j]
+            and float(pm.hypot(sx - stops_xyyaw[j][0], sy - stops_xyyaw[j][1])) < 0.5
+            and abs((syaw - stops_xyyaw[j][2] + np.pi) % (2 * np.pi) - np.pi) < 0.3  # exact: no libm
+        ]
+        if same:
+            stop_landmarks.append(stop_landmarks[same[0]])
+            continue
+        kind = order[len(stop_landmarks) % len(order)]
         size = LANDMARK_SIZE_M[kind]
         placed = None
         sin_yaw, cos_yaw = (float(v) for v in pm.sin_cos(syaw))
