@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 from test_baselines_data import make_dataset
 
-from lcvn_bench.baselines import create_predictor
-from lcvn_bench.baselines.base import EpisodeInput, TrainingSet, TrainingTrajectory, load_training
-from lcvn_bench.baselines.run import run_baseline
+from lcvn_bench.predictors.interface import EpisodeInput, TrainingSet, TrainingTrajectory
+from lcvn_bench.predictors.registry import create_predictor
+from lcvn_bench.predictors.runner import run_predictor
+from lcvn_bench.predictors.training_set import load_training
 from lcvn_bench.scoring.manifest import manifest_from_dataset
 from lcvn_bench.scoring.validate import read_predictions
 
@@ -49,7 +50,7 @@ def test_mean_action_and_median_length_per_source_with_a_pooled_fallback() -> No
 def test_writes_a_file_the_scorer_accepts_and_uses_the_training_split(tmp_path: Path) -> None:
     dataset = make_dataset(tmp_path / "ds", test_without_answers=True)
     manifest = manifest_from_dataset(dataset, "val_seen")
-    out = run_baseline("constant-speed", dataset, "val_seen", tmp_path / "cs.jsonl", manifest=manifest)
+    out = run_predictor("constant-speed", dataset, "val_seen", tmp_path / "cs.jsonl", manifest=manifest)
     read_predictions(out, manifest)  # raises on any problem the scorer would refuse
     train = load_training(dataset)
     rows = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()[1:]]

@@ -17,13 +17,15 @@ from lcvn_bench.cli.common import (
 )
 from lcvn_bench.errors import UsageError
 
-BASELINE_NAMES = "stand-still, straight, retrieval, oracle, copy-last-frame"
+BASELINE_NAMES = "stand-still, straight, constant-speed, retrieval, oracle, copy-last-frame"
 
 
 HELP = (
     "Run a baseline on a split and write a predictions.jsonl the scorer accepts.\n\n"
     "stand-still stops at once; straight drives ahead at the training mean step for the training median "
-    "length; retrieval replays the training trajectory with the nearest instruction (all-MiniLM-L6-v2); "
+    "length; constant-speed repeats the training mean action (turning included) for the training median "
+    "length, the control a learned agent must beat; retrieval replays the training trajectory with the "
+    "nearest instruction (all-MiniLM-L6-v2); "
     "oracle replays the ground truth (an upper bound); copy-last-frame imagines every frame as the last "
     "context frame.\n\n"
     "In a build work directory (or with --dataset WORKDIR) the dataset is its 06_dataset and the "
@@ -63,12 +65,12 @@ def register(app: typer.Typer) -> None:
             "need it for a test split published without answers).",
         ),
         train_split: str = typer.Option(
-            "train", "--train-split", help="Split that straight/retrieval learn from."
+            "train", "--train-split", help="Split that straight, constant-speed and retrieval learn from."
         ),
         option: list[str] = typer.Option(
             [],
             "--option",
-            help="Baseline option KEY=VALUE (repeatable). straight: per_source; retrieval: same_style, "
+            help="Baseline option KEY=VALUE (repeatable). straight, constant-speed: per_source; retrieval: same_style, "
             "batch_size, cache_dir, model_path; copy-last-frame: context_frames, one_step, rollout_steps.",
         ),
         as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
