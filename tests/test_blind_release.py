@@ -233,15 +233,46 @@ def test_gap_rule_keeps_every_other_contiguous_segment() -> None:
     assert gaps == {"w_s1", "w_s2", "w_s4", "w_s5"}
 
 
-def test_a_release_without_gaps_is_refused_and_nothing_is_written(tmp_path: Path) -> None:
+def _without_gaps(tmp_path: Path) -> dict[str, Path]:
+    """A build whose split folder is as made before gaps: every test segment listed, neighbours too."""
     p = write_synthetic_build(tmp_path / "in", frames_per_traj=24)
     split_stage(p["segments"], tmp_path / "05", instructions_path=p["instructions"])
     gaps = (tmp_path / "05" / "test_gaps.txt").read_text()
     assert gaps.strip()
-    # a split folder as made before gaps: every test segment published, adjacent ones included
     with open(tmp_path / "05" / "test.txt", "a") as f:
         f.write(gaps)
     (tmp_path / "05" / "test_gaps.txt").unlink()
+    return p
+
+
+def test_neighbours_that_would_leak_are_withheld_and_named(tmp_path: Path) -> None:
+    p = _without_gaps(tmp_path)
+    n_listed = len((tmp_path / "05" / "test.txt").read_text().split())
+    _export(tmp_path, p, tmp_path / "05")
+    rep = json.loads((tmp_path / "06_dataset" / "export_report.json").read_text())
+    withheld = [d for d in rep["dropped"] if d["reason"].startswith("withheld")]
+    published = rep["splits"]["test"]["rows"]
+    assert withheld and published and published + len(rep["dropped"]) == n_listed
+    # named by public id only (the report ships with the release), and the release holds no leak
+    assert all(re.fullmatch(r"\w+_test_[0-9a-f]{16}", d["id"]) for d in withheld)
+    assert any("withheld" in n for n in rep["notes"])
+    # the export ran its leak check over the staged release and wrote it: nothing leaks; the withheld
+    # trajectories are neither published nor scored
+    public = {r["id"] for r in iter_export_rows(tmp_path / "06_dataset", "test", columns=["id"])}
+    scored = {
+        e["trajectory"] for e in load_manifest(tmp_path / "06_private" / "test_manifest.json")["episodes"]
+    }
+    assert len(public) == published and scored and scored <= public
+    assert not public & {d["id"] for d in withheld}
+
+
+def test_a_leak_past_the_selection_is_refused_and_nothing_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import lcvn_bench.dataset.export as export
+
+    p = _without_gaps(tmp_path)
+    monkeypatch.setattr(export, "publishable", lambda cands, k_max: {})  # the last gate alone
     with pytest.raises(
         StoreError, match=r"export refused: the release would publish private test data: .*private frame"
     ):

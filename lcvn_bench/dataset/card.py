@@ -257,11 +257,7 @@ def render_card(info: Mapping[str, Any]) -> str:
     ]
     for s in splits_present:
         v = info["splits"][s]
-        ans = (
-            "n/a"
-            if s != "test"
-            else ("published" if v.get("with_answers") else "withheld (see below)")
-        )
+        ans = "n/a" if s != "test" else ("published" if v.get("with_answers") else "withheld (see below)")
         L.append(f"| {s} | {v['rows']} | {v['frames']} | {ans} |")
     L += [
         "",

@@ -21,7 +21,7 @@ from lcvn_bench import __version__
 from lcvn_bench.dataset import blind
 from lcvn_bench.dataset.card import display_name, render_card, synthetic_folder_note
 from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
-from lcvn_bench.dataset.leakcheck import PrivateFacts, check_release, refuse_leaks
+from lcvn_bench.dataset.leakcheck import PrivateFacts, check_release, publishable, refuse_leaks
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import GAPS_FILE, read_gaps, read_manifests
 from lcvn_bench.errors import ConfigError, UsageError
@@ -198,8 +198,20 @@ def export_dataset(
     facts = PrivateFacts(k_max)
     pub_tracks = {pub_ids.get(i, i): t for i, t in tracks.items()}
 
+    revisits = _withhold_revisits(assignment, segments, parents, instructions, pub_ids, pub_tracks, k_max)
+    if revisits:
+        withheld_ids = sorted((pub_ids[i], r) for i, r in revisits.items())  # public order: says nothing
+        report.dropped += [{"id": p, "split": "test", "reason": r} for p, r in withheld_ids]
+        report.notes.append(
+            f"test: {len(revisits)} segment(s) withheld: each would publish a view or pose another test "
+            "segment keeps private (a place its recording comes back to)"
+        )
+
     for split in SPLITS:
-        ids = sorted((i for i, s in assignment.items() if s == split), key=lambda i: (pub_ids.get(i, i), i))
+        ids = sorted(
+            (i for i, s in assignment.items() if s == split and i not in revisits),
+            key=lambda i: (pub_ids.get(i, i), i),
+        )
         with_answers = split != "test" or config.publish_test_answers
         writer = _ShardWriter(ds_stage / "data", split, config.shard_max_bytes, meta)
         private = (
@@ -324,6 +336,30 @@ def export_dataset(
     if priv_stage is not None and private_dir is not None:
         _swap_in(priv_stage, Path(private_dir))
     return report
+
+
+def _withhold_revisits(
+    assignment: Mapping[str, str],
+    segments: Mapping[str, Any],
+    parents: ParentStore,
+    instructions: Mapping[str, Any],
+    pub_ids: Mapping[str, str],
+    pub_tracks: Mapping[str, str],
+    k_max: int,
+) -> dict[str, str]:
+    """Segment id -> reason of the withheld test segments that cannot be published beside the others
+    (``leakcheck.publishable``, by public id: the reasons go into the public export report; none
+    when the test answers are published)."""
+    if not pub_ids:
+        return {}
+    ids = sorted((i for i, s in assignment.items() if s == "test"), key=lambda i: (pub_ids[i], i))
+    rows = iter_rows(ids, "test", segments, parents, instructions)
+    cands = (
+        (pub_ids[r.traj.id], r.traj, blind.track_of(pub_tracks, "test", pub_ids[r.traj.id]))
+        for r in track(rows, total=len(ids), label="export test: revisits")
+    )
+    segment_of = {p: i for i, p in pub_ids.items()}
+    return {segment_of[p]: why for p, why in publishable(cands, k_max).items()}
 
 
 def _public_test_ids(

@@ -16,6 +16,12 @@ the card, the reports) and compares:
   ``segment_start``) and every public file's text with the private segment ids.
 
 The export refuses a release with any leak (``refuse_leaks``), before anything is swapped in.
+
+Before that, ``publishable`` picks which withheld trajectories can be published together at all: a
+robot that comes back to a place (a hub, a dock, a stop) gives two segments of one recording the
+same or nearly the same view, so one segment's public start frame would be another's private goal.
+Such a segment is withheld from the release (like a gap segment, named in the export report), so a
+recording that revisits places still exports.
 """
 
 from __future__ import annotations
@@ -199,6 +205,80 @@ def _check_lcvn(c: _Checker, lcvn_dir: Path) -> None:
             _check_other_file(c, p)
 
 
+@dataclass
+class _Views:
+    """What one withheld trajectory would publish and what it keeps private."""
+
+    pub_sha: set[str]
+    priv_sha: set[str]
+    pub_th: np.ndarray  # (n, 16, 16, 3)
+    priv_th: np.ndarray
+    pub_pos: set[tuple[float, float]]
+    priv_pos: set[tuple[float, float]]
+
+
+def _views(traj: Any, track: str, k_max: int) -> _Views:
+    n_pub = k_max if track == "imagination" else 1
+    pub, priv = traj.frames_jpeg[:n_pub], traj.frames_jpeg[n_pub:]
+    xy = set(map(tuple, np.asarray(traj.xy_m, dtype=np.float64).tolist()))
+    empty = np.zeros((0, THUMB_PX, THUMB_PX, 3), np.float32)
+    return _Views(
+        {_sha(f) for f in pub},
+        {_sha(f) for f in priv},
+        np.stack([thumbnail(f) for f in pub]) if pub else empty,
+        np.stack([thumbnail(f) for f in priv]) if priv else empty,
+        xy if track == "imagination" else set(),  # the imagination part publishes its poses
+        set() if track == "imagination" else xy,
+    )
+
+
+def _near(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether any thumbnail of ``a`` nearly equals any of ``b``."""
+    if not len(a) or not len(b):
+        return False
+    diff = np.abs(a[:, None] - b[None, :]).mean(axis=(2, 3, 4))
+    return bool((diff <= NEAR_LEVELS).any())
+
+
+def publishable(candidates: Iterable[tuple[str, Any, str]], k_max: int) -> dict[str, str]:
+    """The withheld trajectories (id -> reason) that cannot be published beside the others.
+
+    ``candidates`` are (id, full trajectory, track) in publishing order; each is kept unless what it
+    would publish equals (frames: by digest, anywhere; by thumbnail within its recording; positions
+    within its recording) what a kept one keeps private, or the other way round, or its own
+    private frames repeat its public ones. Greedy in the given (opaque, unordered) order.
+    """
+    pub_sha: dict[str, str] = {}
+    priv_sha: dict[str, str] = {}
+    kept: dict[str, list[tuple[str, _Views]]] = defaultdict(list)  # recording -> kept views
+    out: dict[str, str] = {}
+    for tid, traj, track in candidates:
+        v = _views(traj, track, k_max)
+        rec = traj.recording_id
+        other = next((priv_sha[h] for h in v.pub_sha if h in priv_sha), None) or next(
+            (pub_sha[h] for h in v.priv_sha if h in pub_sha), None
+        )
+        if other is None and v.pub_sha & v.priv_sha:
+            other = tid
+        for oid, o in kept[rec] if other is None else ():
+            if (
+                _near(v.pub_th, o.priv_th)
+                or _near(v.priv_th, o.pub_th)
+                or v.pub_pos & o.priv_pos
+                or v.priv_pos & o.pub_pos
+            ):
+                other = oid
+                break
+        if other is not None:
+            whose = "it keeps" if other == tid else f"{other} keeps"
+            out[tid] = f"withheld: it would publish a view or pose {whose} private (a revisited place)"
+            continue
+        pub_sha.update(dict.fromkeys(v.pub_sha, tid))
+        priv_sha.update(dict.fromkeys(v.priv_sha, tid))
+        kept[rec].append((tid, v))
+    return out
+
+
 def check_release(dataset_dir: Path, lcvn_dir: Path | None, facts: PrivateFacts) -> list[str]:
     """Every leak of a private value of ``facts`` in the staged release (empty: none)."""
     c = _Checker(facts)
@@ -222,4 +302,4 @@ def refuse_leaks(leaks: Iterable[str]) -> None:
         )
 
 
-__all__ = ["NEAR_LEVELS", "PrivateFacts", "check_release", "refuse_leaks", "thumbnail"]
+__all__ = ["NEAR_LEVELS", "PrivateFacts", "check_release", "publishable", "refuse_leaks", "thumbnail"]
