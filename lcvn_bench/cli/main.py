@@ -3,6 +3,7 @@ function; modules import heavy packages only inside their commands, so ``--help`
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
@@ -76,10 +77,24 @@ for _module in (
     _module.register(app)
 
 
+#: Third-party libraries print their own progress bars and load notes (transformers' "Loading
+#: weights" bar, hub download bars), which a log keeps as noise beside the command's own progress:
+#: off for every command. Set before any of them is imported (commands import them lazily); a
+#: value already in the environment wins, so ``HF_HUB_DISABLE_PROGRESS_BARS=0`` brings them back.
+LIBRARY_QUIET = {
+    "HF_HUB_DISABLE_PROGRESS_BARS": "1",
+    "TRANSFORMERS_VERBOSITY": "error",
+    "TRANSFORMERS_NO_ADVISORY_WARNINGS": "1",
+    "DIFFUSERS_VERBOSITY": "error",
+}
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: known errors become one line on stderr and their exit code; bugs keep a traceback."""
     from lcvn_bench.cli.common import finish_app, scoped_verbosity
 
+    for key, value in LIBRARY_QUIET.items():
+        os.environ.setdefault(key, value)
     command = finish_app(app)
     with scoped_verbosity():
         _run(command, argv)
