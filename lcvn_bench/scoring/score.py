@@ -209,6 +209,9 @@ def score_with_details(
         "navigation": navigation,
         "imagination": imagination,
         "skipped_metrics": skipped,
+        # per-episode values for `lcvn-bench compare`; none for the blind split, whose scores go
+        # back to submitters (one value per episode would tell more of the private ground truth)
+        "episodes": None if blind else episode_values(rows),
         "environment": {
             "python": platform.python_version(),
             "packages": _package_versions(packages),
@@ -217,6 +220,25 @@ def score_with_details(
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
     return ScoreDetails(scores=scores, rows=rows, predictions=preds)
+
+
+#: The per-episode columns kept in scores.json (the CSV of ``--episodes-csv`` has every column).
+EPISODE_KEYS = ("id", "track", "style", "ate_m", "rpe_m", "rpe_rot_deg", "fde_m", "success")
+
+
+def episode_values(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The ``episodes`` block: id, track, style, the navigation metrics and any imagination means
+    (``ssim``, ``psnr@8``, ...) of each episode, in manifest order."""
+    out = []
+    for r in rows:
+        e = {k: r[k] for k in EPISODE_KEYS}
+        e.update({k: v for k, v in r.items() if _is_frame_metric(k)})
+        out.append(e)
+    return out
+
+
+def _is_frame_metric(key: str) -> bool:
+    return key.split("@")[0] in ("ssim", "psnr", "lpips", "dreamsim")
 
 
 def _method_block(method: Any) -> Any:
@@ -249,4 +271,4 @@ def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-__all__ = ["ScoreDetails", "leaderboard_entry", "score_predictions", "score_with_details"]
+__all__ = ["ScoreDetails", "episode_values", "leaderboard_entry", "score_predictions", "score_with_details"]
