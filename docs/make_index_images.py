@@ -38,7 +38,7 @@ def check_page(index: Path) -> None:
     def page(h: str) -> tuple[int, str | None]:
         dom = _chromium("--dump-dom", f"{index.resolve().as_uri()}#{h}")
         count = re.search(r'<span id="count">([\d,]+) of', dom)
-        first = re.search(r'<div class="id">([^<]*)', dom)
+        first = re.search(r'<div class="id">(?:<a [^>]*>)?([^<]*)', dom)
         assert count, "the page did not render (script error?)"
         return int(count.group(1).replace(",", "")), first.group(1) if first else None
 

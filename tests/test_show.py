@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 from lcvn_bench.dataset.export import export_dataset
-from lcvn_bench.dataset.show import _simple_events, draw_card, find_row, show_command, write_index
+from lcvn_bench.dataset.show import _simple_events, card_html, draw_card, find_row, show_command, write_index
 from lcvn_bench.dataset.splits import split_stage
 from lcvn_bench.dataset.synthetic import write_synthetic_build
 from lcvn_bench.errors import UsageError
@@ -52,15 +52,72 @@ def test_png_card(ds, tmp_path):
     assert ((px[..., 0] > 180) & (px[..., 1] < 50) & (px[..., 2] < 50)).any()
 
 
-def test_html_card_and_withheld_test_uses_private_copy(ds, tmp_path):
-    tid = _first(ds, "test")
+def _card_data(page):
+    import json
+
+    start = page.index("<script type='application/json' id='card-data'>") + len(
+        "<script type='application/json' id='card-data'>"
+    )
+    return json.loads(page[start : page.index("</script>", start)])
+
+
+def test_html_card_scrubs_every_frame_along_the_path(ds, tmp_path):
+    tid = _first(ds, "val_seen")
     show_command(ds / "06_dataset", tid, out=tmp_path / "c.html", index=False, split=None)
     page = (tmp_path / "c.html").read_text()
-    assert "data:image/png;base64," in page and tid in page and "accepted" in page
-    # through the work directory, the private full copy gives the test trajectory its path
-    row = find_row(ds, tid)
-    assert row.traj.has_answers and len(row.traj.frames_jpeg) > 1
-    assert not find_row(ds / "06_dataset", tid).traj.has_answers
+    row = find_row(ds / "06_dataset", tid)
+    data = _card_data(page)
+    # one slider position per frame, each frame inline, and the marker's point for each pose
+    assert len(data["frames"]) == len(row.traj.frames_jpeg) and data["frames"][0].startswith(
+        "data:image/jpeg"
+    )
+    assert f"max='{len(row.traj.frames_jpeg) - 1}'" in page and "id='scrub'" in page
+    assert len(data["pts"]) == len(row.traj.xy_m) and "<svg" in page and "id='pos'" in page
+    # the header is text once (no card PNG carrying it a second time), the instructions too
+    assert page.count(tid) == 2 and "data:image/png" not in page  # <title> and <h1>
+    assert "accepted" in page and "class='private'" not in page and "Private ground truth" not in page
+
+
+def test_withheld_test_trajectory_is_public_unless_private_is_asked_for(ds, tmp_path):
+    tid = _first(ds, "test")
+    public = find_row(ds, tid)
+    assert not public.traj.has_answers  # the work directory alone: only published data
+    msg = show_command(ds, tid, out=tmp_path / "pub.html", index=False, split=None)
+    page = (tmp_path / "pub.html").read_text()
+    assert "private" not in msg and "Private ground truth" not in page
+    assert _card_data(page)["pts"] == [] and "path withheld" in page
+    assert len(_card_data(page)["frames"]) == len(public.traj.frames_jpeg)
+    # asked for: the private full copy, labelled as such in the HTML card and in the PNG
+    msg = show_command(ds, tid, out=tmp_path / "priv.html", index=False, split=None, private=True)
+    assert msg.endswith("(private ground truth)")
+    private = find_row(ds, tid, private=True)
+    assert private.traj.has_answers and len(private.traj.frames_jpeg) > len(public.traj.frames_jpeg)
+    page = (tmp_path / "priv.html").read_text()
+    assert "class='private'" in page and "Private ground truth" in page
+    assert len(_card_data(page)["pts"]) == len(private.traj.xy_m)
+    show_command(ds, tid, out=tmp_path / "priv.png", index=False, split=None, private=True)
+    show_command(ds, tid, out=tmp_path / "pub.png", index=False, split=None)
+    priv_px = np.asarray(Image.open(tmp_path / "priv.png").convert("RGB"))
+    pub_px = np.asarray(Image.open(tmp_path / "pub.png").convert("RGB"))
+    band = priv_px[2:20, 400:1000]  # the red band across the top, behind its white text
+    assert (np.abs(band.astype(int) - (200, 40, 40)).sum(axis=2) < 30).mean() > 0.5
+    assert not (np.abs(pub_px[2:20, 400:1000].astype(int) - (200, 40, 40)).sum(axis=2) < 30).any()
+    # --private needs the build's private copy; the exported dataset alone has none
+    with pytest.raises(UsageError, match="no 06_private"):
+        find_row(ds / "06_dataset", tid, private=True)
+    with pytest.raises(UsageError, match="public data only"):
+        show_command(ds, None, out=tmp_path / "i", index=True, split=None, private=True)
+
+
+def test_card_escapes_hostile_text(ds):
+    from dataclasses import replace
+
+    row = find_row(ds / "06_dataset", _first(ds, "train"))
+    evil = "</script><img src=x onerror=alert(1)>"
+    traj = replace(row.traj, recording_id=evil, instructions={"concise": evil})
+    page = card_html(replace(row, traj=traj, qa_flags={"concise": [evil]}))
+    assert evil not in page and "&lt;/script&gt;" in page
+    assert page.count("</script>") == 2  # the data block and the script: nothing closed early
 
 
 def _index_data(folder):
@@ -82,6 +139,11 @@ def test_index(ds, tmp_path):
         img = Image.open(tmp_path / "idx" / "img" / r[6])
         assert img.format == "JPEG" and img.size == (380, 48)
         assert r[2] == "train" and len(r[7]) == len(r[8]) == len(r[9]) == 3
+        card = (tmp_path / "idx" / "cards" / r[10]).read_text()  # each row links to its card
+        assert r[0] in card and "id='scrub'" in card
+    assert 'ln.href="cards/"+encodeURIComponent(r.card)' in page
+    # a long recording path wraps inside its column instead of running under the instructions
+    assert ".meta{" in page and "overflow-wrap:anywhere" in page.split(".meta{")[1].split("}")[0]
     with pytest.raises(UsageError, match="unknown split"):
         show_command(ds / "06_dataset", None, out=tmp_path / "x", index=True, split="dev")
 

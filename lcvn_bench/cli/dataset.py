@@ -329,10 +329,21 @@ def register(app: typer.Typer) -> None:
         index: bool = typer.Option(False, "--index", help="Write a browsable HTML index of a split."),
         split: str | None = typer.Option(None, "--split", help="With --index: the split (default: all)."),
         workers: int = typer.Option(1, "--workers", "-j", help="With --index: processes drawing images."),
+        cards: bool = typer.Option(
+            True, "--cards/--no-cards", help="With --index: write a card per row, linked from its id."
+        ),
+        private: bool = typer.Option(
+            False,
+            "--private",
+            help="Draw a test trajectory's private ground truth (the build's 06_private), labelled "
+            "as private; without it only published data is drawn.",
+        ),
         as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),
     ) -> int:
         """Draw one trajectory (frames strip, top-down path with turns and stops, the three
-        instructions with status and QA flags) as a PNG or an HTML card; or write an HTML index.
+        instructions with status and QA flags) as a PNG, or as an HTML card with a slider through
+        the frames and the frame's place on the path; or write an HTML index whose rows link to
+        such cards.
 
         Example: lcvn-bench show work/demo recon_jackal_..._s0 --out card.png
         Example: lcvn-bench show work/demo --index --split val_seen --out work/demo/browse
@@ -347,10 +358,13 @@ def register(app: typer.Typer) -> None:
                 check_path(out, "out-dir", "--out", hint="with --index, --out names the index folder")
         elif out is not None:
             check_path(out, "out-file", "--out", hint="a card is one .png or .html file")
-        written = show_command(target, traj_id, out=out, index=index, split=split, workers=workers)
+        written = show_command(
+            target, traj_id, out=out, index=index, split=split, workers=workers, private=private, cards=cards
+        )
         if as_json:
             kind, _, path = written.partition(": ")
-            emit_json("show", {kind: path})
+            path, private_note, _ = path.partition(" (private")
+            emit_json("show", {kind: path, "private": bool(private_note)})
         else:
             typer.echo(written)
         return 0

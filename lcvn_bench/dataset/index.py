@@ -35,7 +35,10 @@ FRAME_W, FRAME_H = 64, 48
 MAP_PX = 48
 ROW_GROUPS_PER_JOB = 8  # a job draws 8 row groups (~128 trajectories)
 _COLUMNS = ["id", "source", "recording_id", "split", "frames", "position_m", "yaw_rad", "instructions",
-            "instruction_status", "instruction_producer", "qa_flags"]  # fmt: skip
+            "instruction_status", "instruction_producer", "qa_flags", "step_scale_m", "parent_traj_id",
+            "segment_start"]  # fmt: skip
+#: Bump when the card page changes: every card is then written again.
+CARD_VERSION = 1
 _SAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -44,6 +47,7 @@ class _Job:
     shard: str
     row_groups: tuple[int, ...]
     img_dir: str
+    cards: bool = True
 
 
 def image_name(traj_id: str, digest: str) -> str:
@@ -87,8 +91,27 @@ def draw_strip(frames: list[bytes], xy: np.ndarray | None) -> bytes:
     return buf.getvalue()
 
 
-def _record(r: dict[str, Any], img_dir: Path) -> list[Any]:
-    """One row of rows.js; draws the row's image unless an identical one exists."""
+def _card(r: dict[str, Any], image_key: str, card_dir: Path) -> str:
+    """The row's HTML card (``show --out X.html``: a slider through every frame, the frame's place
+    on the path), written unless an identical one exists; returns its file name."""
+    text = {k: r[k] for k in ("source", "recording_id", "split", "instructions", "instruction_status",
+                              "instruction_producer", "qa_flags")}  # fmt: skip
+    key = sha256_bytes(
+        json.dumps([CARD_VERSION, image_key, len(r["frames"] or []), text], sort_keys=True).encode()
+        + b"".join(sha256_bytes(f["bytes"]).encode() for f in (r["frames"] or []) if f and f.get("bytes"))
+    )
+    name = image_name(r["id"], key)[: -len(".jpg")] + ".html"
+    path = card_dir / name
+    if not path.is_file():
+        from lcvn_bench.dataset.rows import from_dataset_row
+        from lcvn_bench.dataset.show import card_html
+
+        atomic_write_bytes(path, card_html(from_dataset_row(r)).encode("utf-8"))
+    return name
+
+
+def _record(r: dict[str, Any], img_dir: Path, cards: bool = True) -> list[Any]:
+    """One row of rows.js; draws the row's image (and card) unless an identical one exists."""
     frames = [f["bytes"] for f in (r["frames"] or []) if f and f.get("bytes")]
     pos = r["position_m"]
     xy = np.asarray(pos, dtype=np.float64).reshape(-1, 2) if pos else None
@@ -101,6 +124,7 @@ def _record(r: dict[str, Any], img_dir: Path) -> list[Any]:
     path = img_dir / name
     if not path.is_file():
         atomic_write_bytes(path, draw_strip(frames, xy))
+    card = _card(r, key, img_dir.parent / "cards") if cards else None
     length = round(float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()), 1) if xy is not None else None
     ins, status, flags = r["instructions"] or {}, r["instruction_status"] or {}, r["qa_flags"] or {}
     return [
@@ -114,6 +138,7 @@ def _record(r: dict[str, Any], img_dir: Path) -> list[Any]:
         [status.get(s) or "missing" for s in STYLES],
         [ins.get(s) or "" for s in STYLES],
         [list(flags.get(s) or []) for s in STYLES],
+        card,
     ]
 
 
@@ -124,7 +149,7 @@ def _draw_job(job: _Job) -> list[list[Any]]:
     out = []
     for g in job.row_groups:
         for r in pf.read_row_group(g, columns=_COLUMNS).to_pylist():
-            out.append(_record(r, Path(job.img_dir)))
+            out.append(_record(r, Path(job.img_dir), job.cards))
     return out
 
 
@@ -135,8 +160,10 @@ def write_index(
     *,
     limit: int | None = None,
     workers: int = 1,
+    cards: bool = True,
 ) -> Path:
-    """Write ``out_dir/index.html`` (+ ``rows.js``, ``img/``) for one split or all; returns its path."""
+    """Write ``out_dir/index.html`` (+ ``rows.js``, ``img/``, and with ``cards`` one HTML card per
+    trajectory under ``cards/``, which the rows link to) for one split or all; returns its path."""
     import pyarrow.parquet as pq
 
     from lcvn_bench.dataset.rows import shard_files
@@ -150,6 +177,8 @@ def write_index(
     out = Path(out_dir)
     img_dir = out / "img"
     img_dir.mkdir(parents=True, exist_ok=True)
+    if cards:
+        (out / "cards").mkdir(exist_ok=True)
     jobs: list[_Job] = []
     for s in [split] if split else list(SPLITS):
         for f in shard_files(ds, s):
@@ -158,7 +187,7 @@ def write_index(
                 raise UsageError(f"{f}: not a dataset shard of this schema", hint="re-run the export")
             groups = list(range(pf.num_row_groups))
             for i in range(0, len(groups), ROW_GROUPS_PER_JOB):
-                jobs.append(_Job(str(f), tuple(groups[i : i + ROW_GROUPS_PER_JOB]), str(img_dir)))
+                jobs.append(_Job(str(f), tuple(groups[i : i + ROW_GROUPS_PER_JOB]), str(img_dir), cards))
     rows: list[list[Any]] = []
     results = map_ordered(_draw_job, jobs, ExecutorConfig(workers=max(1, workers)))
     for part in track(results, total=len(jobs), label="index"):
@@ -166,9 +195,9 @@ def write_index(
         if limit is not None and len(rows) >= limit:
             rows = rows[:limit]
             break
-    named = {r[6] for r in rows}
-    if limit is None:
-        for p in img_dir.glob("*.jpg"):  # images of trajectories that changed or left the dataset
+    named = {r[6] for r in rows} | {r[10] for r in rows if r[10]}
+    if limit is None:  # images and cards of trajectories that changed or left the dataset
+        for p in [*img_dir.glob("*.jpg"), *(out / "cards").glob("*.html")]:
             if p.name not in named:
                 p.unlink()
     data = {"styles": list(STYLES), "splits": list(SPLITS), "rows": rows}
@@ -202,7 +231,9 @@ th.sorted::after{content:attr(data-dir);margin-left:4px;color:#27c}
 col.c-img{width:384px}col.c-id{width:250px}
 td img{display:block;max-width:100%;height:auto}
 .id{font-family:ui-monospace,monospace;font-size:12px;word-break:break-all}
-.meta{color:#666;font-size:12px}
+.id a{color:#1558b0}
+.meta{color:#666;font-size:12px;overflow-wrap:anywhere;word-break:break-all}
+td{overflow:hidden;overflow-wrap:anywhere}
 .st{padding:0 5px;border-radius:3px;color:#fff;font-size:11px;margin-right:4px}
 .draft{background:#999}.accepted{background:#2a6}.edited{background:#27c}
 .rejected,.failed,.missing{background:#c44}
@@ -237,8 +268,8 @@ td img{display:block;max-width:100%;height:auto}
 <th data-k="status">instructions</th></tr></thead><tbody id="rows"></tbody></table>
 <div id="pager"><button id="prev">&#8592; previous</button><span id="page"></span>
 <button id="next">next &#8594;</button></div>
-<p class="meta">Dataset: @DATASET@. A full card of one trajectory:
-<code>lcvn-bench show DATASET ID --out card.png</code></p>
+<p class="meta">Dataset: @DATASET@. Each id opens the trajectory's card (every frame with a
+slider, its place on the path); the same card: <code>lcvn-bench show DATASET ID --out card.html</code></p>
 <script src="rows.js"></script>
 <script>
 (function(){
@@ -247,7 +278,7 @@ var D=window.LCVN_INDEX, S=D.styles, PAGE=50;
 var rows=D.rows.map(function(r){
   var codes=[];r[9].forEach(function(fl){fl.forEach(function(f){codes.push(f.split(":")[0]);});});
   return {id:r[0],source:r[1],split:r[2],rec:r[3],frames:r[4],length:r[5],img:r[6],status:r[7],
-    text:r[8],flags:r[9],codes:codes,hay:(r[0]+" "+r[3]+" "+r[8].join(" ")).toLowerCase()};
+    text:r[8],flags:r[9],card:r[10],codes:codes,hay:(r[0]+" "+r[3]+" "+r[8].join(" ")).toLowerCase()};
 });
 function $(id){return document.getElementById(id);}
 function uniq(f){var s={};rows.forEach(function(r){[].concat(f(r)).forEach(function(v){s[v]=1;});});
@@ -289,7 +320,11 @@ function render(){
     var tr=el("tr"),a=el("td"),b=el("td"),c=el("td","ins"),img=el("img");
     img.loading="lazy";img.decoding="async";img.src="img/"+encodeURIComponent(r.img);
     img.alt="path and frames of "+r.id;img.width=380;img.height=48;a.appendChild(img);
-    b.appendChild(el("div","id",r.id));
+    var idv=el("div","id");
+    if(r.card){var ln=el("a",null,r.id);ln.href="cards/"+encodeURIComponent(r.card);
+      ln.title="the card: frames with a slider, the path";idv.appendChild(ln);}
+    else idv.textContent=r.id;
+    b.appendChild(idv);
     b.appendChild(el("div","meta",r.source+" \\u00b7 "+r.split+" \\u00b7 "+r.frames+" frames \\u00b7 "+
       (r.length===null?"path withheld":r.length+"\\u00a0m")));
     b.appendChild(el("div","meta",r.rec));

@@ -9,8 +9,6 @@ not a dependency).
 
 from __future__ import annotations
 
-import base64
-import html
 import io
 import textwrap
 from dataclasses import dataclass, field
@@ -97,8 +95,15 @@ def _dataset_dir(target: Path) -> Path | None:
     return None
 
 
-def find_row(target: str | Path, traj_id: str) -> ExportRow:
-    """The trajectory ``traj_id`` from an exported dataset, a work directory or a trajectory store."""
+def find_row(target: str | Path, traj_id: str, *, private: bool = False) -> ExportRow:
+    """The trajectory ``traj_id`` from an exported dataset, a work directory or a trajectory store;
+    with ``private``, a test trajectory's private ground truth (06_private) where there is one."""
+    return locate_row(target, traj_id, private=private)[0]
+
+
+def locate_row(target: str | Path, traj_id: str, *, private: bool = False) -> tuple[ExportRow, bool]:
+    """``find_row`` and whether the row is private ground truth (from 06_private). Only public
+    data is read unless ``private`` is asked for."""
     target = Path(target)
     if not target.exists():
         raise UsageError(f"{target}: no such dataset, work directory or store")
@@ -110,13 +115,21 @@ def find_row(target: str | Path, traj_id: str) -> ExportRow:
             if t.num_rows:
                 row = from_dataset_row(t.to_pylist()[0])
                 break
-    # the test split may be published without answers: the work directory's private copy has them
+    # the test split is published without answers: the work directory's private copy has them,
+    # read only on request (a card of it must not be mistaken for public data)
     priv = target / "06_private"
-    if (row is None or not row.traj.has_answers) and priv.is_dir():
+    from_private = False
+    if private and (row is None or not row.traj.has_answers):
+        if not priv.is_dir():
+            raise UsageError(
+                f"{target}: no 06_private/ here (--private reads a build's private ground truth)",
+                hint="give the build work directory, not its 06_dataset",
+            )
         for f in sorted(priv.glob("*-full-*.parquet")):
             t = pq.read_table(f, filters=pc.field("id") == traj_id)
             if t.num_rows:
                 row = from_dataset_row(t.to_pylist()[0])
+                from_private = True
     if row is None:
         row = _from_build(target, traj_id)
     if row is None:
@@ -124,7 +137,7 @@ def find_row(target: str | Path, traj_id: str) -> ExportRow:
             f"{target}: no trajectory '{traj_id}'",
             hint="ids are listed in 05_splits/*.txt; `lcvn-bench show DATASET --index` lists a split",
         )
-    return row
+    return row, from_private
 
 
 def _from_build(target: Path, traj_id: str) -> ExportRow | None:
@@ -204,8 +217,8 @@ def _decode(jpeg: bytes) -> Any:
     return Image.open(io.BytesIO(jpeg)).convert("RGB")
 
 
-def draw_card(row: ExportRow, *, max_frames: int = 10, thumb_w: int = 160) -> Any:
-    """The card as a PIL image."""
+def draw_card(row: ExportRow, *, max_frames: int = 10, thumb_w: int = 160, private: bool = False) -> Any:
+    """The card as a PIL image; ``private`` marks it as private ground truth (a red band)."""
     from PIL import Image, ImageDraw
 
     t = row.traj
@@ -215,21 +228,27 @@ def draw_card(row: ExportRow, *, max_frames: int = 10, thumb_w: int = 160) -> An
     thumb_h = max(1, round(thumb_w * first.height / max(first.width, 1)))
     W = max(1100, len(pick) * (thumb_w + 6) + 20)
     plot = 420
-    H = 60 + thumb_h + 30 + plot + 40
+    band = 30 if private else 0
+    H = band + 60 + thumb_h + 30 + plot + 40
     img = Image.new("RGB", (W, H), (255, 255, 255))
     d = ImageDraw.Draw(img)
     f_big, f, f_small = _font(18), _font(14), _font(11)
 
     has = t.has_answers and t.xy_m is not None and t.yaw_rad is not None
     length = f"{path_length(t.xy_m):.1f} m" if has and t.xy_m is not None else "poses withheld"
-    d.text((10, 8), t.id, fill=(0, 0, 0), font=f_big)
+    if private:
+        from lcvn_bench.dataset.scrub_card import PRIVATE_NOTE
+
+        d.rectangle((0, 0, W, band - 4), fill=(200, 40, 40))
+        d.text((10, 6), "PRIVATE  " + PRIVATE_NOTE, fill=(255, 255, 255), font=f)
+    d.text((10, 8 + band), t.id, fill=(0, 0, 0), font=f_big)
     d.text(
-        (10, 34),
+        (10, 34 + band),
         f"source {t.source}   split {t.split or '-'}   recording {t.recording_id}   {n} frames   {length}",
         fill=(60, 60, 60),
         font=f,
     )
-    y0 = 60
+    y0 = 60 + band
     for k, i in enumerate(pick):
         im = _decode(t.frames_jpeg[i]).resize((thumb_w, thumb_h))
         x = 10 + k * (thumb_w + 6)
@@ -246,9 +265,10 @@ def _draw_path(d: Any, row: ExportRow, box: tuple[int, int, int, int], font: Any
     d.rectangle(box, outline=(180, 180, 180))
     t = row.traj
     if not t.has_answers or t.xy_m is None or t.yaw_rad is None or len(t.xy_m) == 0:
-        d.text(
-            (x0 + 10, y0 + 10), "path withheld (test split without answers)", fill=(120, 120, 120), font=font
-        )
+        for k, line in enumerate(
+            ("path withheld (test split without answers)", "--private draws the private ground truth")
+        ):
+            d.text((x0 + 10, y0 + 10 + 16 * k), line, fill=(120, 120, 120), font=font)
         return
     xy, yaw = t.xy_m, t.yaw_rad
     lo, hi = xy.min(axis=0), xy.max(axis=0)
@@ -322,38 +342,15 @@ def _png_bytes(img: Any) -> bytes:
     return buf.getvalue()
 
 
-def card_html(row: ExportRow) -> str:
-    """A self-contained HTML card: the PNG inline plus the instruction texts as selectable text."""
+def card_html(row: ExportRow, *, private: bool = False) -> str:
+    """A self-contained HTML card: a slider through the frames with the frame's place on the path,
+    the header and instructions as text (``lcvn_bench.dataset.scrub_card``)."""
+    from lcvn_bench.dataset.scrub_card import card_page
+
     t = row.traj
-    png = base64.b64encode(_png_bytes(draw_card(row))).decode()
-    items = []
-    for style in STYLES:
-        st = t.instruction_status.get(style, "missing")
-        flags = ", ".join(row.qa_flags.get(style) or [])
-        items.append(
-            f"<li><b>{style}</b> <span class='st {st}'>{st}</span>"
-            + (f" <i>QA: {html.escape(flags)}</i>" if flags else "")
-            + f"<br>{html.escape(t.instructions.get(style) or '(no published text)')}</li>"
-        )
-    return _page(
-        html.escape(t.id),
-        f"<h1>{html.escape(t.id)}</h1><p>source {html.escape(t.source)} · "
-        f"split {html.escape(t.split or '-')} · "
-        f"recording {html.escape(t.recording_id)}</p><img src='data:image/png;base64,{png}' alt='card'>"
-        f"<ul>{''.join(items)}</ul>",
-    )
-
-
-def _page(title: str, body: str) -> str:
-    css = (
-        "body{font-family:sans-serif;margin:20px;max-width:1400px}img{max-width:100%}"
-        "table{border-collapse:collapse}"
-        "td,th{border:1px solid #ddd;padding:4px;vertical-align:top;font-size:13px}"
-        ".st{padding:1px 5px;border-radius:3px;color:#fff;font-size:12px}.draft{background:#999}"
-        ".accepted{background:#2a6}.edited{background:#27c}.rejected,.failed,.missing{background:#c44}"
-    )
-    head = f"<meta charset='utf-8'><title>{title}</title><style>{css}</style>"
-    return f"<!doctype html><html><head>{head}</head><body>{body}</body></html>\n"
+    has_path = t.has_answers and t.xy_m is not None and t.yaw_rad is not None and len(t.xy_m) > 0
+    ev = events_of(t.xy_m, t.yaw_rad, t.step_scale_m) if has_path else Events()
+    return card_page(row, ev, private=private)
 
 
 def write_index(
@@ -363,6 +360,7 @@ def write_index(
     *,
     limit: int | None = None,
     workers: int = 1,
+    cards: bool = True,
 ) -> Path:
     """The browsable index of an exported dataset (or a work directory's): ``lcvn_bench.dataset.index``."""
     from lcvn_bench.dataset import index
@@ -370,27 +368,37 @@ def write_index(
     ds = _dataset_dir(Path(target))
     if ds is None:
         raise UsageError(f"{target}: not an exported dataset", hint="run the export first (06_dataset)")
-    return index.write_index(ds, out_dir, split, limit=limit, workers=workers)
+    return index.write_index(ds, out_dir, split, limit=limit, workers=workers, cards=cards)
 
 
 def show_command(
-    target: Path, traj_id: str | None, *, out: Path | None, index: bool, split: str | None, workers: int = 1
+    target: Path,
+    traj_id: str | None,
+    *,
+    out: Path | None,
+    index: bool,
+    split: str | None,
+    workers: int = 1,
+    private: bool = False,
+    cards: bool = True,
 ) -> str:
     """What ``lcvn-bench show`` does; returns the line to print."""
+    if index and private:
+        raise UsageError("--private draws one card; the index shows public data only")
     if index:
         if out is None:
             raise UsageError("--index needs --out DIR")
         if split is not None and split not in SPLITS:
             raise UsageError(f"unknown split '{split}'", hint=f"use one of {', '.join(SPLITS)}")
-        p = write_index(target, out, split, workers=workers)
+        p = write_index(target, out, split, workers=workers, cards=cards)
         return f"index: {p}"
     if traj_id is None:
         raise UsageError("give a trajectory ID, or --index --out DIR")
-    row = find_row(target, traj_id)
+    row, from_private = locate_row(target, traj_id, private=private)
     out = out or Path(f"{traj_id}.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() in (".html", ".htm"):
-        atomic_write_bytes(out, card_html(row).encode("utf-8"))
+        atomic_write_bytes(out, card_html(row, private=from_private).encode("utf-8"))
     else:
-        atomic_write_bytes(out, _png_bytes(draw_card(row)))
-    return f"card: {out}"
+        atomic_write_bytes(out, _png_bytes(draw_card(row, private=from_private)))
+    return f"card: {out}" + (" (private ground truth)" if from_private else "")
