@@ -193,3 +193,19 @@ def test_fallback_events_find_turns_and_stops():
 def test_draw_card_returns_image(ds):
     row = find_row(ds / "06_dataset", _first(ds, "val_seen"))
     assert draw_card(row).size[0] >= 1100
+
+
+def test_cli_private_flag_and_json(ds, tmp_path, capsys):
+    import json
+
+    from lcvn_bench.cli.main import main
+
+    tid = _first(ds, "test")
+    for extra, want in (([], False), (["--private"], True)):
+        out = tmp_path / f"c{len(extra)}.html"
+        with pytest.raises(SystemExit) as exc:
+            main(["show", str(ds), tid, "--out", str(out), "--json", *extra])
+        assert exc.value.code in (0, None)
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["result"] == {"card": str(out), "private": want}
+        assert ("Private ground truth" in out.read_text()) is want
