@@ -22,11 +22,17 @@ from lcvn_bench import portable_math as pm
 F64 = NDArray[np.float64]
 
 
+def _half_open(a: F64) -> F64:
+    """atan2 returns -pi itself for y = -0.0 or a y so small that -pi + y rounds to -pi (a heading
+    of -180 degrees from a quaternion does): the interval is (-pi, pi], so -pi is written as pi."""
+    return np.where(a <= -np.pi, np.pi, a)
+
+
 def wrap(angle_rad: ArrayLike) -> F64:
     """Wrap angles to (-pi, pi] via atan2(sin a, cos a)."""
     a = np.asarray(angle_rad, dtype=np.float64)
     s, c = pm.sin_cos(a)
-    return pm.arctan2(s, c)
+    return _half_open(pm.arctan2(s, c))
 
 
 def rotate(xy: ArrayLike, angle_rad: ArrayLike) -> F64:
@@ -40,7 +46,7 @@ def rotate(xy: ArrayLike, angle_rad: ArrayLike) -> F64:
 def yaw_from_quaternion(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> F64:
     """Heading of a quaternion: atan2(2(wz + xy), 1 - 2(y^2 + z^2)), in (-pi, pi]."""
     x, y, z, w = (np.asarray(v, dtype=np.float64) for v in (x, y, z, w))
-    return pm.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return _half_open(pm.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
 def to_start_frame(xy: ArrayLike, yaw_rad: ArrayLike) -> tuple[F64, F64]:

@@ -87,3 +87,19 @@ def test_forward_progress_sign_and_path_length() -> None:
     np.testing.assert_allclose(g.forward_progress(xy, yaw), [1.0, -0.5])
     assert g.path_length(xy) == 1.5
     assert g.path_length(xy[:1]) == 0.0
+
+
+def test_headings_of_minus_180_degrees_are_written_as_pi() -> None:
+    """(-pi, pi]: atan2 gives -pi itself for a heading of -180 degrees (y = -0.0, or a y too small to
+    move -pi), which the interval excludes."""
+    import math
+
+    from lcvn_bench.geometry import wrap, yaw_from_quaternion
+
+    # the quaternion of a -180 degree heading: z = sin(-pi/2) = -1, w = cos(-pi/2) = 6e-17
+    assert float(np.arctan2(2 * math.cos(-math.pi / 2) * -1.0, -1.0)) == -math.pi  # the raw atan2
+    assert float(yaw_from_quaternion(0.0, 0.0, -1.0, math.cos(-math.pi / 2))) == math.pi
+    assert float(wrap(-math.pi)) == math.pi
+    out = wrap(np.array([-math.pi, -3 * math.pi, math.pi, 0.0, -0.5]))
+    assert np.all((out > -math.pi) & (out <= math.pi))
+    assert out[-1] == -0.5 and out[-2] == 0.0
