@@ -14,6 +14,8 @@ A checkpoint reference is one of:
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -91,7 +93,10 @@ def load_model(
             f"checkpoint {where}: no {WEIGHTS}{found}", hint=f"accepted: {ACCEPTED}; {_PICKLE_NOTE}"
         )
     try:
-        return cls.from_pretrained(where, revision=revision, strict=True, **kw)  # type: ignore[attr-defined]
+        # huggingface_hub's mixin print()s "Loading weights from local directory" for every local
+        # folder: kept out of the command's output (a predictions run loads several models)
+        with contextlib.redirect_stdout(io.StringIO()):
+            return cls.from_pretrained(where, revision=revision, strict=True, **kw)  # type: ignore[attr-defined]
     except Exception as exc:  # any failure to load is the checkpoint's: one line, never a traceback
         raise UsageError(
             f"cannot load checkpoint {where}: {_reason(exc)}", hint=f"accepted: {ACCEPTED}"

@@ -74,6 +74,14 @@ class WMConfig:
     # released: the encoder's output divided by sqrt(hidden), as MLPConditionEncoder; unit: not
     # divided, so the action embedding is of the noise-level embedding's size (the tiny preset)
     action_scale: str = "released"
+    # frame: every frame of the window is diffused as it is (the release). change: every frame after
+    # the first as its change from the frame before, divided by ``change_std`` (the training split's
+    # std of one-step latent changes, set by ``train wm``), so the diffused target is the motion at
+    # unit scale and copy-last is the zero target: the action decides the target at every noise
+    # level instead of a change of ~0.1 std hidden under the noise at all but the lowest levels
+    # (measured: docs/models.md, LCVN-WM results)
+    target: str = "frame"
+    change_std: float = 1.0
     residual: str = "released"  # released (DFoT's) | standard (DiT's)
     noise: str = "diffusion_forcing"  # diffusion_forcing (independent level per frame) | clean_context
     timesteps: int = 1000
@@ -90,15 +98,20 @@ class WMConfig:
             if len(value) != 3:
                 raise ConfigError(f"wm: {key} needs 3 values (dx, dy, dyaw), got {len(value)}")
             object.__setattr__(self, key, value)
+        if not self.change_std > 0:
+            raise ConfigError(f"wm: change_std must be positive (got {self.change_std})")
         if min(self.action_std) <= 0:
             raise ConfigError(f"wm: action_std must be positive (got {self.action_std})")
         if not 0.0 <= self.context_action_dropout <= 1.0:
-            raise ConfigError(f"wm: context_action_dropout must be in [0, 1] (got {self.context_action_dropout})")
+            raise ConfigError(
+                f"wm: context_action_dropout must be in [0, 1] (got {self.context_action_dropout})"
+            )
         choices = {
             "action_encoding": ("released", "paper"),
             "alignment": ("causal", "released"),
             "context_actions": ("zero", "given"),
             "action_scale": ("released", "unit"),
+            "target": ("frame", "change"),
             "residual": ("released", "standard"),
             "noise": ("diffusion_forcing", "clean_context"),
             "codec": ("pixels", "sd-vae"),
@@ -146,7 +159,7 @@ def _full(hidden: int, depth: int, heads: int) -> WMConfig:
 #: The presets. tiny trains on the demo on CPU in minutes; S/B/L use DiT's standard widths and
 #: depths with CA at d/4, d/2, 3d/4; XL is the release's configuration (CA at 7/14/21).
 PRESETS: dict[str, WMConfig] = {
-    "tiny": WMConfig(action_scale="unit"),
+    "tiny": WMConfig(action_scale="unit", target="change"),
     "S": _full(384, 12, 6),
     "B": _full(768, 12, 12),
     "L": _full(1024, 24, 16),
@@ -166,6 +179,7 @@ def preset_name(config: WMConfig) -> str:
             ddim_steps=config.ddim_steps,
             action_mean=config.action_mean,  # statistics of the training data, not of the preset
             action_std=config.action_std,
+            change_std=config.change_std,
             language_layers=config.language_layers if not config.use_language else base.language_layers,
         )
         if variant == config:
@@ -276,6 +290,13 @@ class LCVNWorldModel(
         moves = torch.where(known, (actions[..., :3] - self.action_mean) / self.action_std, 0.0)
         return self.action_encoder(torch.cat([moves, dt], dim=-1))
 
+    def to_diffused(self, frames: torch.Tensor) -> torch.Tensor:
+        """Latents (B, T, C, H, W) as the model diffuses them: as they are, or (``target=change``)
+        the first frame and then each frame's change from the one before, over ``change_std``."""
+        if self.config.target == "frame":
+            return frames
+        return torch.cat([frames[:, :1], (frames[:, 1:] - frames[:, :-1]) / self.config.change_std], dim=1)
+
     def forward(
         self,
         x: torch.Tensor,
@@ -292,7 +313,7 @@ class LCVNWorldModel(
 
     def loss(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         """Diffusion-forcing v-loss with fused min-SNR weights over every frame of the window."""
-        x0 = batch["frames"]  # (B, T, C, H, W)
+        x0 = self.to_diffused(batch["frames"])  # (B, T, C, H, W)
         b, t = x0.shape[:2]
         sched = self.schedule.to(x0.device)
         k = torch.randint(0, self.config.timesteps, (b, t), device=x0.device)
@@ -340,7 +361,7 @@ class LCVNWorldModel(
         target = torch.randn(
             (b, *context.shape[2:]), device=context.device, dtype=context.dtype, generator=generator
         ).clamp(-self.config.noise_clip, self.config.noise_clip)
-        x = torch.cat([context, target[:, None]], dim=1)
+        x = torch.cat([self.to_diffused(context), target[:, None]], dim=1)
         text, mask = self.embed_text(instructions)
         levels = ddim_noise_levels(steps or self.config.ddim_steps, self.config.timesteps).to(context.device)
         ctx = torch.full((b, context.shape[1]), -1, device=context.device, dtype=torch.long)
@@ -349,6 +370,8 @@ class LCVNWorldModel(
             k_next = torch.cat([ctx, nxt.expand(b, 1)], dim=1)
             v = self(x, k, actions, text, mask)
             x = D.ddim_step(sched, x, k, k_next, v)
+        if self.config.target == "change":
+            return context[:, -1] + self.config.change_std * x[:, -1]
         return x[:, -1]
 
     def describe(self) -> dict[str, Any]:

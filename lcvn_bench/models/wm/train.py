@@ -73,6 +73,22 @@ def action_statistics(data: Any) -> tuple[tuple[float, float, float], tuple[floa
     )
 
 
+def change_statistic(data: Any) -> float:
+    """Std of the one-step latent changes (frame t+1 - frame t) over ``data``'s trajectories."""
+    import numpy as np
+
+    total, sq, n = 0.0, 0.0, 0
+    for t in data.trajectories:
+        lat = np.asarray(t.latents, dtype=np.float64)
+        if len(lat) > 1:
+            d = lat[1:] - lat[:-1]
+            total, sq, n = total + float(d.sum()), sq + float((d * d).sum()), n + d.size
+    if n == 0:
+        return 1.0
+    mean = total / n
+    return round(max((sq / n - mean * mean) ** 0.5, 1e-3), 6)
+
+
 def train(
     dataset: str,
     out: str | Path,
@@ -105,6 +121,8 @@ def train(
     )
     mean, std = action_statistics(data)
     cfg = replace(cfg, action_mean=mean, action_std=std)
+    if cfg.target == "change":
+        cfg = replace(cfg, change_std=change_statistic(data))
     if resume:
         training.refuse_other_config(
             out,
