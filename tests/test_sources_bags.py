@@ -91,9 +91,11 @@ def test_only_needed_connections_deserialised(spot, monkeypatch):
 
     monkeypatch.setattr(bagread._Bag, "deserialize", spy)
     _, rep = ingest_recording(bag, "scand")
-    # /tf and /velodyne_points are never deserialised; images and poses only once per sample at most
+    # /tf and /velodyne_points are never deserialised; poses once per sample at most, images once
+    # per sample for their header stamps and once more for each frame that is decoded
     assert set(seen) == {"sensor_msgs/msg/CompressedImage", "nav_msgs/msg/Odometry"}
-    assert seen.count("sensor_msgs/msg/CompressedImage") <= rep.samples
+    assert seen.count("nav_msgs/msg/Odometry") <= rep.samples
+    assert seen.count("sensor_msgs/msg/CompressedImage") <= 2 * rep.samples
 
 
 def test_jackal_skips_empty_odom_and_distractor_before_camera(tmp_path):

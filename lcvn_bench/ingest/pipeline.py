@@ -14,6 +14,7 @@ import os
 import traceback
 from collections import Counter
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -55,12 +56,18 @@ def fingerprint(path: Path, method: str = "stat") -> str:
     return f"{method}:" + sha256_json(parts)
 
 
-def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
-    """Remove samples whose frame repeats the previous sample's (duplicates="drop")."""
+def _unrepeated(s: Samples) -> list[int]:
+    """Indices of the samples whose frame does not repeat the previous sample's."""
     keep = [0] if len(s.t_ns) else []
     for k in range(1, len(s.t_ns)):
         if not (s.image_ordinal[k] >= 0 and s.image_ordinal[k] == s.image_ordinal[k - 1]):
             keep.append(k)
+    return keep
+
+
+def _drop_duplicates(s: Samples) -> tuple[Samples, int]:
+    """Remove samples whose frame repeats the previous sample's (duplicates="drop")."""
+    keep = _unrepeated(s)
     removed = len(s.t_ns) - len(keep)
     steps: list[str] = []
     for i0, i1 in itertools.pairwise(keep):
@@ -115,17 +122,9 @@ def build_trajectories(
         if removed:
             dropped["duplicate"] += removed
     yaw = apply_yaw_offset(samples.yaw_rad, reader.yaw_offset_rad)
-    if reader.backward_filter(config) and len(yaw) > 1:
-        motion = motion_step_reasons(
-            samples.xy_m, yaw, min_forward_m=config.min_forward_m, stationary_m=config.stationary_m
-        )
-    else:
-        motion = [""] * max(len(yaw) - 1, 0)
-    steps = [a or b for a, b in zip(samples.step_reasons, motion, strict=True)]
+    steps, fast, fastest = _step_reasons(samples, yaw, reader, config)
     limit = max_speed_mps(reader, config)
-    fast, fastest = speed_jumps(samples.t_ns, samples.xy_m, samples.frame_reasons, limit)
     if fast:
-        steps = ["speed_jump" if k in fast else r for k, r in enumerate(steps)]
         rep.notes.append(
             f"{len(fast)} step(s) faster than {limit:g} m/s ({reader.name}'s max_speed_mps), up to "
             f"{fastest:.1f} m/s: a pose jump, cut there (speed_jump)"
@@ -177,6 +176,46 @@ def build_trajectories(
             top = max(dropped.items(), key=lambda kv: kv[1])[0] if dropped else "none"
             rep.notes.append(f"no trajectory survived filtering (mostly {top})")
     return trajs, rep
+
+
+def _step_reasons(
+    samples: Samples, yaw: np.ndarray, reader: SourceReader, config: IngestConfig
+) -> tuple[list[str], set[int], float]:
+    """(per step: why it cuts, "" if it does not; the speed-jump steps; the top speed of those)."""
+    if reader.backward_filter(config) and len(yaw) > 1:
+        motion = motion_step_reasons(
+            samples.xy_m, yaw, min_forward_m=config.min_forward_m, stationary_m=config.stationary_m
+        )
+    else:
+        motion = [""] * max(len(yaw) - 1, 0)
+    steps = [a or b for a, b in zip(samples.step_reasons, motion, strict=True)]
+    fast, fastest = speed_jumps(
+        samples.t_ns, samples.xy_m, samples.frame_reasons, max_speed_mps(reader, config)
+    )
+    if fast:
+        steps = ["speed_jump" if k in fast else r for k, r in enumerate(steps)]
+    return steps, fast, fastest
+
+
+def frames_in_runs(samples: Samples, reader: SourceReader, config: IngestConfig) -> list[int]:
+    """The samples whose frames can matter: those at either end of a usable step, computed as
+    ``build_trajectories`` does, on samples whose frames are not decoded yet (treated as good).
+
+    A frame that then fails to decode only removes steps (runs split, none appear), so every frame
+    of the final trajectories is among these, and so is every frame whose own failure changes
+    them (a run's last frame included, which the reference's rule drops but still ends the run
+    with). A damaged frame outside every run is not decoded: it is counted under its step's reason
+    (``backwards``, ...) instead of corrupt_jpeg; no stored frame or pose changes.
+    """
+    keep = _unrepeated(samples) if config.duplicates == "drop" else list(range(len(samples.t_ns)))
+    s = _drop_duplicates(samples)[0] if config.duplicates == "drop" else samples
+    steps, _, _ = _step_reasons(s, apply_yaw_offset(s.yaw_rad, reader.yaw_offset_rad), reader, config)
+    bad = s.frame_reasons
+    out: set[int] = set()
+    for k, r in enumerate(steps):
+        if not r and not bad[k] and not bad[k + 1]:
+            out.update((keep[k], keep[k + 1]))
+    return sorted(out)
 
 
 #: A custom bag source without its own max_speed_mps: this many times its mean speed at 4 Hz.
@@ -243,7 +282,7 @@ def ingest_recording(
         raise UsageError(f"{path}: no such file or folder")
     reader = get_reader(source, custom)
     with single_threaded():
-        samples = reader.read(path, config)
+        samples = reader.read(path, config, partial(frames_in_runs, reader=reader, config=config))
     return build_trajectories(
         samples, reader, config, recording_id=_recording_id(path, raw_root), id_base=reader.id_base(path)
     )

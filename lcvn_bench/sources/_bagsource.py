@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lcvn_bench.sources.base import Samples
-from lcvn_bench.sources.custom_bag import BagPreset, read_bag_samples
+from lcvn_bench.sources.custom_bag import BagPreset, FrameSelect, read_bag_samples
 from lcvn_bench.streams.config import IngestConfig
 
 
@@ -32,8 +32,8 @@ class BagSourceReader:
     def geometry(self, config: IngestConfig) -> str:
         return self.preset.geometry
 
-    def read(self, path: Path, config: IngestConfig) -> Samples:
-        return read_bag_samples(Path(path), self.preset, config, self.geometry(config))
+    def read(self, path: Path, config: IngestConfig, select: FrameSelect | None = None) -> Samples:
+        return read_bag_samples(Path(path), self.preset, config, self.geometry(config), select)
 
     def backward_filter(self, config: IngestConfig) -> bool:
         return config.backward_filter

@@ -69,6 +69,39 @@ class _Bag:
     def messages(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, bytes]]:
         yield from self.reader.messages(connections=list(connections))
 
+    #: Whether ``index`` hands out handles that ``raw`` reads later without holding message data.
+    indexed = False
+
+    def index(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, Any]]:
+        """(connection, record time, handle) of every message of ``connections``, in the order of
+        ``messages``; ``raw(handle)`` is the message's bytes. Without an index the handle *is* the
+        bytes (read now); a ROS1 bag's handle is its index entry (nothing read until ``raw``)."""
+        yield from self.messages(connections)
+
+    def raw(self, handle: Any) -> bytes:
+        return handle  # type: ignore[no-any-return]
+
+    def read_ordinals(
+        self, connections: Sequence[Any], handles: dict[int, Any]
+    ) -> Iterator[tuple[int, bytes]]:
+        """(ordinal, bytes) of the wanted messages of ``connections`` (ordinal: position in
+        ``index(connections)``), in ordinal order: by handle when indexed, else one more pass."""
+        wanted = sorted(handles)
+        if not wanted:
+            return
+        if self.indexed:
+            for o in wanted:
+                yield o, self.raw(handles[o])
+            return
+        todo = iter(wanted)
+        nxt = next(todo)
+        for o, (_, _, data) in enumerate(self.messages(connections)):
+            if o == nxt:
+                yield o, data
+                nxt = next(todo, -1)
+                if nxt < 0:
+                    return
+
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
         """One message (the only place messages are decoded: tests count calls here)."""
         return self._decode(raw, msgtype)
@@ -100,7 +133,29 @@ class _NeededTypesBag(_Bag):
 
     def __enter__(self) -> _NeededTypesBag:
         self.reader.open()
+        # ROS1: messages are read from the bag's index entries, one at a time and only when asked
+        # (rosbags' Reader internals: indexes, chunks, bio; pinned in requirements.lock). Without
+        # them (another rosbags) every message is read in one pass as before.
+        self.indexed = not self.is2 and all(hasattr(self.reader, a) for a in ("indexes", "chunks", "bio"))
+        self._chunk: tuple[int, bytes] = (-1, b"")
         return self
+
+    def index(self, connections: Sequence[Any]) -> Iterator[tuple[Any, int, Any]]:
+        if not self.indexed:
+            yield from self.messages(connections)
+            return
+        import heapq
+
+        # the order of rosbags' Reader.messages: by time, ties in the order of ``connections``
+        lists = [[(e, c) for e in self.reader.indexes[c.id]] for c in connections]
+        for entry, conn in heapq.merge(*lists, key=lambda ec: ec[0].time):
+            yield conn, entry.time, (entry, conn)
+
+    def raw(self, handle: Any) -> bytes:
+        if not self.indexed:
+            return handle  # type: ignore[no-any-return]
+        entry, conn = handle
+        return _ros1_message(self.reader, entry, conn, self)
 
     def prepare(self, needed: Sequence[Any]) -> None:
         from rosbags.interfaces import MessageDefinitionFormat
@@ -126,6 +181,63 @@ class _NeededTypesBag(_Bag):
         if self.is2:
             return self.typestore.deserialize_cdr(raw, msgtype)
         return self.typestore.deserialize_ros1(raw, msgtype)
+
+
+def _ros1_message(reader: Any, entry: Any, conn: Any, cache: Any) -> bytes:
+    """The bytes of one ROS1 message from its index entry (what rosbags' ``Reader.messages`` does
+    for each entry): straight from the file in an uncompressed chunk, else from the chunk
+    decompressed once (``cache._chunk`` holds the last one: entries come in time order)."""
+    from rosbags.rosbag1.reader import Header, ReaderError, RecordType, decompressors, read_bytes
+
+    chunk = reader.chunks.get(entry.chunk_pos)
+    if chunk is None:
+        raise ReaderError(f"index entry points at no chunk ({entry.chunk_pos})")
+    if chunk.decompressor is decompressors["none"]:
+        reader.bio.seek(chunk.datapos + entry.offset)
+        src: Any = _Bounded(reader.bio, chunk.datasize - entry.offset)
+    else:
+        if cache._chunk[0] != entry.chunk_pos:
+            reader.bio.seek(chunk.datapos)
+            cache._chunk = (entry.chunk_pos, chunk.decompressor(reader.bio.read(chunk.datasize)))
+        import io
+
+        src = io.BytesIO(cache._chunk[1])
+        src.seek(entry.offset)
+    while True:
+        header = Header.read(src)
+        op = header.get_uint8("op")
+        if op != RecordType.CONNECTION:
+            break
+        src.seek(_uint32(src), 1)
+    if op != RecordType.MSGDATA or header.get_uint32("conn") != conn.id:
+        raise ReaderError("Expected to find message data.")
+    return read_bytes(src, _uint32(src))  # type: ignore[no-any-return]
+
+
+def _uint32(src: Any) -> int:
+    from rosbags.rosbag1.reader import read_uint32
+
+    return int(read_uint32(src))
+
+
+class _Bounded:
+    """A file read no further than ``left`` bytes on: a damaged length in an uncompressed chunk
+    reads to the chunk's end and fails there, never into the rest of the bag or past memory."""
+
+    def __init__(self, f: Any, left: int) -> None:
+        self.f, self.left = f, max(int(left), 0)
+
+    def read(self, n: int) -> bytes:
+        n = min(int(n), self.left)
+        data = self.f.read(n)
+        self.left -= len(data)
+        return data  # type: ignore[no-any-return]
+
+    def seek(self, n: int, whence: int = 0) -> None:
+        assert whence == 1  # only relative skips of connection records
+        n = min(int(n), self.left)
+        self.f.seek(n, 1)
+        self.left -= n
 
 
 class _AnyBag(_Bag):

@@ -8,6 +8,7 @@ way for every source.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -70,8 +71,15 @@ class SourceReader(Protocol):
         """Trajectory id without the trailing _<i> (the reference naming); also the part file name."""
         ...
 
-    def read(self, path: Path, config: IngestConfig) -> Samples:
-        """Sample and process one recording. Raises SourceError for a recording that cannot be read."""
+    def read(
+        self, path: Path, config: IngestConfig, select: Callable[[Samples], Iterable[int]] | None = None
+    ) -> Samples:
+        """Sample and process one recording. Raises SourceError for a recording that cannot be read.
+
+        ``select``, given the samples with every reason known except their frames' own, names the
+        samples whose frames must be decoded; a reader may leave the other usable samples'
+        frames None (their frames can end up in no trajectory). None: decode every usable one.
+        """
         ...
 
     def backward_filter(self, config: IngestConfig) -> bool:

@@ -2,19 +2,22 @@
 
 The three bag sources (SCAND, HuRoN, TartanDrive) are presets of ``BagPreset``; a user's robot is
 one more preset loaded from a small TOML or JSON file (``sources.bag_config``, format in
-docs/ingestion.md). ``read_bag_samples`` does the work for all of them in one streaming pass:
-sample times (grid or reference rule), latest-before image and pose, decode only sampled frames.
+docs/ingestion.md). ``read_bag_samples`` does the work for all of them: sample times (grid or
+reference rule) on the message index, latest-before image and pose, then decode only the frames
+that a trajectory can keep.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from lcvn_bench.errors import ConfigError, SourceError
 from lcvn_bench.geometry import yaw_from_quaternion
@@ -116,17 +119,23 @@ def _deserialize(bag: Any, raw: bytes, msgtype: str) -> Any | None:
         return None
 
 
-def _image_entry(
-    bag: Any, ordinal: int, raw: bytes, msgtype: str, spec: FrameSpec
-) -> tuple[int, bytes | None, str, int]:
-    """(ordinal, output JPEG or None, reason, header stamp) of one camera message."""
+def _image_header(bag: Any, ordinal: int, raw: bytes, msgtype: str) -> tuple[int, str, int]:
+    """(ordinal, reason, header stamp) of one sampled camera message, its frame not decoded yet."""
     msg = _deserialize(bag, raw, msgtype)
     if msg is None:
-        return ordinal, None, "corrupt_message", 0
+        return ordinal, "corrupt_message", 0
+    return ordinal, "", _stamp_ns(msg.header)
+
+
+def _frame(bag: Any, raw: bytes, msgtype: str, spec: FrameSpec) -> tuple[bytes | None, str]:
+    """(output JPEG or None, reason) of one camera message."""
+    msg = _deserialize(bag, raw, msgtype)
+    if msg is None:
+        return None, "corrupt_message"
     try:
-        return ordinal, _process_image(msg, msgtype, spec), "", _stamp_ns(msg.header)
+        return _process_image(msg, msgtype, spec), ""
     except FrameError:
-        return ordinal, None, "corrupt_jpeg", _stamp_ns(msg.header)
+        return None, "corrupt_jpeg"
 
 
 def _pose_entry(
@@ -137,9 +146,19 @@ def _pose_entry(
 
 
 def read_bag_samples(
-    path: Path, preset: BagPreset, config: IngestConfig, geometry: str | None = None
+    path: Path,
+    preset: BagPreset,
+    config: IngestConfig,
+    geometry: str | None = None,
+    select: FrameSelect | None = None,
 ) -> Samples:
-    """Sample one bag: grid from the bag-wide start, latest-before image and pose per grid time."""
+    """Sample one bag: grid from the bag-wide start, latest-before image and pose per grid time.
+
+    Two steps, so that only frames a trajectory can keep are read twice and decoded: (1) sampling
+    on the message index, the sampled pose and camera messages deserialised (poses, header stamps,
+    damaged messages), every check that needs no pixels; (2) ``select`` (None: every usable
+    sample) names the samples whose frames are decoded; the others keep ``frames[k] = None``.
+    """
     path = Path(path)
     spec = frame_spec(config, geometry or preset.geometry)
     max_stale_ns = round(config.max_stale_s * 1e9)
@@ -180,23 +199,23 @@ def read_bag_samples(
         tf_hits = [0]
 
         def events() -> Any:
-            for conn, t_ns, raw in bag.messages([*img_conns, *pose_conns]):
+            # handles, not bytes: a ROS1 bag reads a message only when it is sampled
+            for conn, t_ns, handle in bag.index([*img_conns, *pose_conns]):
                 if id(conn) in img_ids:
-                    yield 0, t_ns, raw
+                    yield 0, t_ns, handle
                 elif kind == "tf":  # /tf carries many frames: only messages with our transform count
-                    tf_msg = _deserialize(bag, raw, pose_type)
+                    tf_msg = _deserialize(bag, bag.raw(handle), pose_type)
                     got = None if tf_msg is None else pose_of(tf_msg, kind, preset)
                     if got is not None:
                         tf_hits[0] += 1
                         yield 1, t_ns, got
                 else:
-                    yield 1, t_ns, raw
+                    yield 1, t_ns, handle
 
         sampler = reference_samples if config.sampling == "reference" else stream_latest_before
         t_list: list[int] = []
         xy: list[tuple[float, float]] = []
         yaw: list[float] = []
-        frames: list[bytes | None] = []
         reasons: list[str] = []
         img_ord: list[int] = []
         pose_ord: list[int] = []
@@ -204,23 +223,27 @@ def read_bag_samples(
         pose_stamp: list[int] = []
         img_rec: list[int] = []
         pose_rec: list[int] = []
-        cache_img: tuple[int, bytes | None, str, int] = (-1, None, "", 0)
+        cache_img: tuple[int, str, int] = (-1, "", 0)
         cache_pose: tuple[int, tuple[float, float, float, int] | None] = (-1, None)
+        img_handles: dict[int, Any] = {}  # sampled camera message -> its handle (indexed bags)
         try:
             for _, t_k, (li, lp) in sampler(events(), bag.start_time, config.period_ns, 2):
                 if li is None or lp is None:
                     continue  # before the first message of one stream: no sample (as the reference)
                 if cache_img[0] != li.ordinal:
-                    cache_img = _image_entry(bag, li.ordinal, li.payload, img_type, spec)
+                    cache_img = _image_header(bag, li.ordinal, bag.raw(li.payload), img_type)
+                    img_handles[li.ordinal] = li.payload if bag.indexed else None
                 if cache_pose[0] != lp.ordinal:
                     cache_pose = (
                         lp.ordinal,
-                        lp.payload if kind == "tf" else _pose_entry(bag, lp.payload, pose_type, kind, preset),
+                        lp.payload
+                        if kind == "tf"
+                        else _pose_entry(bag, bag.raw(lp.payload), pose_type, kind, preset),
                     )
                 p = cache_pose[1]
                 if p is None:  # the pose message does not deserialise
                     p = (math.nan, math.nan, math.nan, 0)
-                reason = cache_img[2]
+                reason = cache_img[1]
                 if t_k - li.t_ns > max_stale_ns or t_k - lp.t_ns > max_stale_ns:
                     reason = "time_gap"
                 elif cache_pose[1] is None:
@@ -230,11 +253,10 @@ def read_bag_samples(
                 t_list.append(t_k)
                 xy.append((p[0], p[1]))
                 yaw.append(p[2])
-                frames.append(cache_img[1] if not reason else None)
                 reasons.append(reason)
                 img_ord.append(li.ordinal)
                 pose_ord.append(lp.ordinal)
-                img_stamp.append(cache_img[3])
+                img_stamp.append(cache_img[2])
                 pose_stamp.append(p[3])
                 img_rec.append(li.t_ns)
                 pose_rec.append(lp.t_ns)
@@ -250,8 +272,78 @@ def read_bag_samples(
                 hint=f"transforms on {pose_topic}: {tf_pairs(bag, pose_conns) or 'none'}"
                 + _static_note(bag, preset),
             )
-    io = np.asarray(img_ord, dtype=np.int64)
-    po = np.asarray(pose_ord, dtype=np.int64)
+        io = np.asarray(img_ord, dtype=np.int64)
+        step_reasons, findings = _stamp_checks(
+            config,
+            reasons,
+            ("image", img_topic, io, img_stamp, img_rec),
+            ("pose", pose_topic, np.asarray(pose_ord, dtype=np.int64), pose_stamp, pose_rec),
+        )
+        samples = Samples(
+            t_ns=np.asarray(t_list, dtype=np.int64),
+            xy_m=np.asarray(xy, dtype=np.float64).reshape(-1, 2),
+            yaw_rad=np.asarray(yaw, dtype=np.float64),
+            frames=[None] * len(t_list),
+            frame_reasons=reasons,
+            image_ordinal=io,
+            step_reasons=step_reasons,
+            width=spec.width,
+            height=spec.height,
+            info={
+                "image_topic": img_topic,
+                "pose_topic": pose_topic,
+                "image_type": img_type,
+                "pose_type": pose_type,
+            },
+            findings=findings,
+        )
+        try:
+            _decode_selected(bag, samples, img_conns, img_handles, img_type, spec, select)
+        except Exception as exc:  # rosbags / lz4 / struct errors while reading chunks
+            if isinstance(exc, (AssertionError, NameError, TypeError)):
+                raise
+            raise bag_error(path, exc) from None
+    return samples
+
+
+#: Which samples' frames to decode, given the samples with every reason known but the frames'
+#: own (``lcvn_bench.ingest.pipeline.frames_in_runs``); None decodes every usable sample.
+FrameSelect = Callable[[Samples], Iterable[int]]
+
+
+def _decode_selected(
+    bag: Any,
+    samples: Samples,
+    img_conns: list[Any],
+    handles: dict[int, Any],
+    img_type: str,
+    spec: FrameSpec,
+    select: FrameSelect | None,
+) -> None:
+    """Decode the frames of the selected usable samples into ``samples`` (once per camera
+    message); a frame that does not decode marks its samples corrupt_jpeg."""
+    chosen = range(len(samples.t_ns)) if select is None else select(samples)
+    wanted = sorted({k for k in chosen if not samples.frame_reasons[k]})
+    by_ordinal: dict[int, list[int]] = {}
+    for k in wanted:
+        by_ordinal.setdefault(int(samples.image_ordinal[k]), []).append(k)
+    for ordinal, raw in bag.read_ordinals(img_conns, {o: handles[o] for o in by_ordinal}):
+        jpeg, reason = _frame(bag, raw, img_type, spec)
+        for k in by_ordinal.pop(ordinal):
+            samples.frames[k] = jpeg
+            samples.frame_reasons[k] = reason
+    if by_ordinal:  # pragma: no cover - the second pass found fewer camera messages than the first
+        raise SourceError(f"camera messages {sorted(by_ordinal)[:3]} vanished between two reads")
+
+
+def _stamp_checks(
+    config: IngestConfig,
+    reasons: list[str],
+    *streams: tuple[str, str, NDArray[np.int64], list[int], list[int]],
+) -> tuple[list[str], list[str]]:
+    """(step reasons from the header stamps, report lines) of the sampled image and pose messages;
+    samples whose message was recorded far off its own stamp are marked clock_skew in ``reasons``."""
+    (_, img_topic, io, img_stamp, img_rec), (_, pose_topic, po, pose_stamp, pose_rec) = streams
     steps_img, note_img = checked_step_reasons(
         config.stamps, "image", img_topic, io, np.asarray(img_stamp, np.int64), np.asarray(img_rec, np.int64)
     )
@@ -283,27 +375,9 @@ def read_bag_samples(
         for k in np.flatnonzero(skewed):
             if not reasons[k]:
                 reasons[k] = "clock_skew"
-                frames[k] = None
         if note:
             skew_notes.append(note)
-    return Samples(
-        t_ns=np.asarray(t_list, dtype=np.int64),
-        xy_m=np.asarray(xy, dtype=np.float64).reshape(-1, 2),
-        yaw_rad=np.asarray(yaw, dtype=np.float64),
-        frames=frames,
-        frame_reasons=reasons,
-        image_ordinal=io,
-        step_reasons=step_reasons,
-        width=spec.width,
-        height=spec.height,
-        info={
-            "image_topic": img_topic,
-            "pose_topic": pose_topic,
-            "image_type": img_type,
-            "pose_type": pose_type,
-        },
-        findings=[n for n in (note_pose, note_img, *skew_notes) if n],
-    )
+    return step_reasons, [n for n in (note_pose, note_img, *skew_notes) if n]
 
 
 def tf_pairs(bag: Any, conns: list[Any], limit: int = 200) -> str:

@@ -38,7 +38,9 @@ class GoStanfordReader:
     def backward_filter(self, config: IngestConfig) -> bool:
         return config.backward_filter
 
-    def read(self, path: Path, config: IngestConfig) -> Samples:
+    def read(self, path: Path, config: IngestConfig, select: object = None) -> Samples:
+        # every frame is decoded (``select`` is a permission to skip some, not a requirement):
+        # these frames are small and one per sample
         folder = Path(path)
         pkl = folder / TRAJ_PICKLE
         if not pkl.is_file():

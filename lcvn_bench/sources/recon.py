@@ -46,7 +46,9 @@ class ReconReader:
     def backward_filter(self, config: IngestConfig) -> bool:
         return config.backward_filter and config.recon_backward_filter
 
-    def read(self, path: Path, config: IngestConfig) -> Samples:
+    def read(self, path: Path, config: IngestConfig, select: object = None) -> Samples:
+        # every frame is decoded (``select`` is a permission to skip some, not a requirement):
+        # these frames are small and one per sample
         import h5py
 
         path = Path(path)

@@ -12,6 +12,7 @@ builds the demo both ways and compares).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -158,19 +159,53 @@ def area_resize(img: Frame, width: int, height: int) -> Frame:
     stored JPEG bytes). Upscaling repeats or blends the nearest pixels the same way.
     """
     h, w = img.shape[:2]
-    jx, wx = _area_weights(w, width)
-    jy, wy = _area_weights(h, height)
-    # Sums reach 255 * w * h (overlaps are in 1/width and 1/height pixel units).
+    # Sums reach 255 * w * h (overlaps are in 1/width and 1/height pixel units). Integer sums are
+    # exact in any order, so the two passes and their layout are free to follow speed.
     acc_t = np.int32 if 255 * w * h < 2**31 else np.int64
-    src = img.astype(acc_t)
-    rows = src[:, jx[:, 0]] * wx[:, 0, None].astype(acc_t)  # (h, width, C)
-    for k in range(1, jx.shape[1]):
-        rows += src[:, jx[:, k]] * wx[:, k, None].astype(acc_t)
-    acc = rows[jy[:, 0]] * wy[:, 0, None, None].astype(acc_t)  # (height, width, C)
-    for k in range(1, jy.shape[1]):
-        acc += rows[jy[:, k]] * wy[:, k, None, None].astype(acc_t)
+    # channels first: each pass then runs along rows of one plane (long inner loops, not 3-wide)
+    src = np.ascontiguousarray(img.transpose(2, 0, 1), dtype=acc_t)
+    cols = _area_pass(src, 1, h, height, acc_t)  # (C, height, w)
+    acc = _area_pass(cols, 2, w, width, acc_t)  # (C, height, width)
     den = w * h
-    return ((acc + den // 2) // den).astype(np.uint8)
+    return np.ascontiguousarray(((acc + den // 2) // den).astype(np.uint8).transpose(1, 2, 0))
+
+
+#: Largest output period (n_dst / gcd) done block-wise; a longer one gathers per output pixel.
+_BLOCK_PERIOD = 16
+
+
+def _area_pass(a: NDArray[Any], axis: int, n_src: int, n_dst: int, acc_t: Any) -> NDArray[Any]:
+    """Weighted sums along ``axis`` (1: rows, 2: columns) of (C, H, W) ``a``: one pass of
+    ``area_resize``.
+
+    The overlaps repeat every ``n_src / g`` source and ``n_dst / g`` output pixels (g = gcd), so
+    when that period is short (1280x720 -> 240x180 -> 160x120: 3 -> 2) the pass is a few
+    multiply-adds of strided views, one per non-zero overlap of one period, instead of gathers.
+    """
+    j, wt = _area_weights(n_src, n_dst)
+    g = math.gcd(n_src, n_dst)
+    ps, pd = n_src // g, n_dst // g
+    if pd <= _BLOCK_PERIOD:
+        shape = list(a.shape)
+        blocks = a.reshape([*shape[:axis], g, ps, *shape[axis + 1 :]])
+        out_shape = [*shape[:axis], g, pd, *shape[axis + 1 :]]
+        out = np.zeros(out_shape, dtype=acc_t)
+        idx: list[Any] = [slice(None)] * len(out_shape)
+        for d in range(pd):
+            idx[axis + 1] = d
+            dst = out[tuple(idx)]
+            for k in range(j.shape[1]):
+                if wt[d, k]:
+                    idx[axis + 1] = int(j[d, k])  # inside the first period: < ps where overlap > 0
+                    dst += blocks[tuple(idx)] * acc_t(wt[d, k])
+                    idx[axis + 1] = d
+        return out.reshape([*shape[:axis], n_dst, *shape[axis + 1 :]])
+    wk = wt.astype(acc_t)
+    bshape = (1, -1, 1) if axis == 1 else (1, 1, -1)
+    out = np.take(a, j[:, 0], axis=axis) * wk[:, 0].reshape(bshape)
+    for k in range(1, j.shape[1]):
+        out += np.take(a, j[:, k], axis=axis) * wk[:, k].reshape(bshape)
+    return out
 
 
 def encode(bgr: Frame, spec: FrameSpec) -> bytes:
