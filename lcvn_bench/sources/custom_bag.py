@@ -69,9 +69,25 @@ def _strip(frame: str) -> str:
     return frame.strip().lstrip("/")
 
 
+#: A pose as read: x, y, the orientation quaternion (x, y, z, w) and the header stamp (ns).
+PoseParts = tuple[float, float, tuple[float, float, float, float], int]
+_NO_POSE: PoseParts = (math.nan, math.nan, (math.nan,) * 4, 0)
+
+
 def pose_of(msg: Any, kind: str, preset: BagPreset) -> tuple[float, float, float, int] | None:
     """(x, y, yaw from quaternion, header stamp ns) of a pose message; None if a /tf message does not
     hold the configured parent -> child transform."""
+    got = pose_parts(msg, kind, preset)
+    if got is None:
+        return None
+    x, y, q, st = got
+    return x, y, float(yaw_from_quaternion(*q)), st
+
+
+def pose_parts(msg: Any, kind: str, preset: BagPreset) -> PoseParts | None:
+    """``pose_of`` with the quaternion instead of the yaw: the reader turns the yaws of all its
+    samples into angles in one vectorised call (the same numbers; per message it costs more than
+    the rest of the pose)."""
     if kind == "odometry" or kind == "pose_cov_stamped":
         p, q, st = msg.pose.pose.position, msg.pose.pose.orientation, _stamp_ns(msg.header)
     elif kind == "pose_stamped":
@@ -89,8 +105,7 @@ def pose_of(msg: Any, kind: str, preset: BagPreset) -> tuple[float, float, float
             return None
     else:  # pragma: no cover - kinds come from POSE_TYPES
         raise ValueError(kind)
-    yaw = float(yaw_from_quaternion(q.x, q.y, q.z, q.w))
-    return float(p.x), float(p.y), yaw, st
+    return float(p.x), float(p.y), (float(q.x), float(q.y), float(q.z), float(q.w)), st
 
 
 def frame_spec(config: IngestConfig, geometry: str | None = None) -> FrameSpec:
@@ -138,11 +153,9 @@ def _frame(bag: Any, raw: bytes, msgtype: str, spec: FrameSpec) -> tuple[bytes |
         return None, "corrupt_jpeg"
 
 
-def _pose_entry(
-    bag: Any, raw: bytes, msgtype: str, kind: str, preset: BagPreset
-) -> tuple[float, float, float, int] | None:
+def _pose_entry(bag: Any, raw: bytes, msgtype: str, kind: str, preset: BagPreset) -> PoseParts | None:
     msg = _deserialize(bag, raw, msgtype)
-    return None if msg is None else pose_of(msg, kind, preset)
+    return None if msg is None else pose_parts(msg, kind, preset)
 
 
 def read_bag_samples(
@@ -205,7 +218,7 @@ def read_bag_samples(
                     yield 0, t_ns, handle
                 elif kind == "tf":  # /tf carries many frames: only messages with our transform count
                     tf_msg = _deserialize(bag, bag.raw(handle), pose_type)
-                    got = None if tf_msg is None else pose_of(tf_msg, kind, preset)
+                    got = None if tf_msg is None else pose_parts(tf_msg, kind, preset)
                     if got is not None:
                         tf_hits[0] += 1
                         yield 1, t_ns, got
@@ -215,7 +228,6 @@ def read_bag_samples(
         sampler = reference_samples if config.sampling == "reference" else stream_latest_before
         t_list: list[int] = []
         xy: list[tuple[float, float]] = []
-        yaw: list[float] = []
         reasons: list[str] = []
         img_ord: list[int] = []
         pose_ord: list[int] = []
@@ -224,7 +236,9 @@ def read_bag_samples(
         img_rec: list[int] = []
         pose_rec: list[int] = []
         cache_img: tuple[int, str, int] = (-1, "", 0)
-        cache_pose: tuple[int, tuple[float, float, float, int] | None] = (-1, None)
+        cache_pose: tuple[int, PoseParts | None] = (-1, None)
+        quats: list[tuple[float, float, float, float]] = []
+        img_reasons: list[str] = []  # the camera message's own (lowest precedence, set below)
         img_handles: dict[int, Any] = {}  # sampled camera message -> its handle (indexed bags)
         try:
             for _, t_k, (li, lp) in sampler(events(), bag.start_time, config.period_ns, 2):
@@ -242,18 +256,17 @@ def read_bag_samples(
                     )
                 p = cache_pose[1]
                 if p is None:  # the pose message does not deserialise
-                    p = (math.nan, math.nan, math.nan, 0)
-                reason = cache_img[1]
+                    p = _NO_POSE
+                reason = ""  # nan_pose and the camera message's reason once the yaws are known
                 if t_k - li.t_ns > max_stale_ns or t_k - lp.t_ns > max_stale_ns:
                     reason = "time_gap"
                 elif cache_pose[1] is None:
                     reason = "corrupt_message"
-                elif not (math.isfinite(p[0]) and math.isfinite(p[1]) and math.isfinite(p[2])):
-                    reason = "nan_pose"
                 t_list.append(t_k)
                 xy.append((p[0], p[1]))
-                yaw.append(p[2])
+                quats.append(p[2])
                 reasons.append(reason)
+                img_reasons.append(cache_img[1])
                 img_ord.append(li.ordinal)
                 pose_ord.append(lp.ordinal)
                 img_stamp.append(cache_img[2])
@@ -272,6 +285,11 @@ def read_bag_samples(
                 hint=f"transforms on {pose_topic}: {tf_pairs(bag, pose_conns) or 'none'}"
                 + _static_note(bag, preset),
             )
+        yaw = yaw_from_quaternion(*np.asarray(quats, dtype=np.float64).reshape(-1, 4).T)
+        for k, r in enumerate(reasons):
+            if not r:
+                finite = math.isfinite(xy[k][0]) and math.isfinite(xy[k][1]) and math.isfinite(yaw[k])
+                reasons[k] = img_reasons[k] if finite else "nan_pose"
         io = np.asarray(img_ord, dtype=np.int64)
         step_reasons, findings = _stamp_checks(
             config,

@@ -160,52 +160,69 @@ def area_resize(img: Frame, width: int, height: int) -> Frame:
     """
     h, w = img.shape[:2]
     # Sums reach 255 * w * h (overlaps are in 1/width and 1/height pixel units). Integer sums are
-    # exact in any order, so the two passes and their layout are free to follow speed.
-    acc_t = np.int32 if 255 * w * h < 2**31 else np.int64
-    # channels first: each pass then runs along rows of one plane (long inner loops, not 3-wide)
-    src = np.ascontiguousarray(img.transpose(2, 0, 1), dtype=acc_t)
-    cols = _area_pass(src, 1, h, height, acc_t)  # (C, height, w)
-    acc = _area_pass(cols, 2, w, width, acc_t)  # (C, height, width)
+    # exact in any order, so the passes are free to follow speed: down the columns first (sums
+    # reach 255 * h: uint16 when that fits), then the same pass on the transposed image.
+    acc_t: Any = np.int32 if 255 * w * h < 2**31 else np.int64
+    cols = _area_rows(img, height, np.uint16 if 255 * h < 2**16 else acc_t)  # (height, w, C)
+    acc = _area_rows(_transposed(cols.astype(acc_t, copy=False)), width, acc_t)  # (width, height, C)
     den = w * h
-    return np.ascontiguousarray(((acc + den // 2) // den).astype(np.uint8).transpose(1, 2, 0))
+    return _transposed(((acc + den // 2) // den).astype(np.uint8))
 
 
-#: Largest output period (n_dst / gcd) done block-wise; a longer one gathers per output pixel.
+#: Largest output period (n_dst / gcd) done block-wise; a longer one gathers rows per output row.
 _BLOCK_PERIOD = 16
 
 
-def _area_pass(a: NDArray[Any], axis: int, n_src: int, n_dst: int, acc_t: Any) -> NDArray[Any]:
-    """Weighted sums along ``axis`` (1: rows, 2: columns) of (C, H, W) ``a``: one pass of
-    ``area_resize``.
+def _area_rows(a: NDArray[Any], n_dst: int, acc_t: Any) -> NDArray[Any]:
+    """Overlap-weighted sums of the rows of (N, M, C) ``a`` for ``n_dst`` output rows.
 
-    The overlaps repeat every ``n_src / g`` source and ``n_dst / g`` output pixels (g = gcd), so
-    when that period is short (1280x720 -> 240x180 -> 160x120: 3 -> 2) the pass is a few
-    multiply-adds of strided views, one per non-zero overlap of one period, instead of gathers.
+    The overlaps repeat every ``N / g`` source and ``n_dst / g`` output rows (g = gcd), so when
+    that period is short (a 1280x720 frame at 1/4, cropped to 240x180 -> 160x120: 3 -> 2) each
+    output row of a period is a few multiply-adds of whole strided row blocks.
     """
+    n_src = a.shape[0]
+    period = _area_period(n_src, n_dst)
+    if period is not None:
+        g, ps, terms = period
+        blocks = a.reshape(g, ps, -1)
+        out = np.empty((g, len(terms), blocks.shape[2]), dtype=acc_t)
+        for d, row_terms in enumerate(terms):
+            (row, weight), *more = row_terms
+            np.multiply(blocks[:, row], acc_t(weight), out=out[:, d], dtype=acc_t)
+            for row, weight in more:
+                out[:, d] += blocks[:, row] * acc_t(weight)
+        return out.reshape(n_dst, *a.shape[1:])
     j, wt = _area_weights(n_src, n_dst)
-    g = math.gcd(n_src, n_dst)
-    ps, pd = n_src // g, n_dst // g
-    if pd <= _BLOCK_PERIOD:
-        shape = list(a.shape)
-        blocks = a.reshape([*shape[:axis], g, ps, *shape[axis + 1 :]])
-        out_shape = [*shape[:axis], g, pd, *shape[axis + 1 :]]
-        out = np.zeros(out_shape, dtype=acc_t)
-        idx: list[Any] = [slice(None)] * len(out_shape)
-        for d in range(pd):
-            idx[axis + 1] = d
-            dst = out[tuple(idx)]
-            for k in range(j.shape[1]):
-                if wt[d, k]:
-                    idx[axis + 1] = int(j[d, k])  # inside the first period: < ps where overlap > 0
-                    dst += blocks[tuple(idx)] * acc_t(wt[d, k])
-                    idx[axis + 1] = d
-        return out.reshape([*shape[:axis], n_dst, *shape[axis + 1 :]])
+    flat = a.reshape(n_src, -1)
     wk = wt.astype(acc_t)
-    bshape = (1, -1, 1) if axis == 1 else (1, 1, -1)
-    out = np.take(a, j[:, 0], axis=axis) * wk[:, 0].reshape(bshape)
+    acc = np.take(flat, j[:, 0], axis=0) * wk[:, 0, None]
     for k in range(1, j.shape[1]):
-        out += np.take(a, j[:, k], axis=axis) * wk[:, k].reshape(bshape)
-    return out
+        acc += np.take(flat, j[:, k], axis=0) * wk[:, k, None]
+    return acc.reshape(n_dst, *a.shape[1:])
+
+
+@lru_cache(maxsize=64)
+def _area_period(n_src: int, n_dst: int) -> tuple[int, int, list[list[tuple[int, int]]]] | None:
+    """(periods, source rows per period, per output row of a period its (source row, overlap)
+    pairs) when the period is at most ``_BLOCK_PERIOD`` output rows, else None."""
+    g = math.gcd(n_src, n_dst)
+    if n_dst // g > _BLOCK_PERIOD:
+        return None
+    j, wt = _area_weights(n_src, n_dst)
+    # within one period the overlapped rows are < n_src / g wherever the overlap is not 0
+    terms = [
+        [(int(j[d, k]), int(wt[d, k])) for k in range(j.shape[1]) if wt[d, k]] for d in range(n_dst // g)
+    ]
+    return g, n_src // g, terms
+
+
+def _transposed(a: NDArray[Any]) -> NDArray[Any]:
+    """(N, M, C) -> (M, N, C), contiguous: ``cv2.transpose`` (a pure copy of elements, so the same
+    on every CPU, and much faster than numpy's for 3-channel pixels) where it takes the type."""
+    if a.dtype in (np.uint8, np.uint16, np.int32) and 1 <= a.shape[2] <= 4:
+        t = cv2.transpose(np.ascontiguousarray(a))
+        return t.reshape(a.shape[1], a.shape[0], a.shape[2])
+    return np.ascontiguousarray(a.transpose(1, 0, 2))
 
 
 def encode(bgr: Frame, spec: FrameSpec) -> bytes:
