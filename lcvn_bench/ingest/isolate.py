@@ -2,8 +2,10 @@
 
 Raw recordings are read by C code on file data (libhdf5 through h5py, lz4 / bz2 chunks of a bag,
 libjpeg through OpenCV, numpy). A crash, a runaway loop or an allocation there must cost that one
-recording, not the run: ``run_isolated`` runs the work item in a child forked from a clean
-forkserver (no threads, no torch state inherited) with ``RLIMIT_CPU`` and ``RLIMIT_AS`` set, and
+recording, not the run: ``run_isolated`` runs the work item in a child with ``RLIMIT_CPU`` and
+``RLIMIT_AS`` set, forked straight from this process when that is clean (no other Python thread,
+no torch loaded: the ``lcvn-bench ingest`` command and its pool workers), else from a forkserver
+(no threads, no torch state inherited; the server costs a second import of the pipeline), and
 turns a child that dies (a signal, the CPU budget, no result) into one failed-recording line while
 the rest of the tree goes on. The pickle decoder has its own, much smaller budgets
 (``lcvn_bench.safepickle``); these limits are the backstop for every decoder.
@@ -19,6 +21,8 @@ import multiprocessing
 import os
 import resource
 import signal
+import sys
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
@@ -116,8 +120,21 @@ def _death(exitcode: int | None, limits: DecodeLimits) -> str:
 _CONTEXT: Any = None
 
 
+def _fork_is_clean() -> bool:
+    """Whether a child forked from this process starts as clean as one from the forkserver.
+
+    Another Python thread may hold a lock (logging, a buffer) that stays held in the child, and
+    torch's thread pools and CUDA state do not survive a fork; without either, a direct fork costs
+    a few milliseconds where the forkserver re-imports the pipeline (~0.5 CPU-s, and the calling
+    script's main module once per child).
+    """
+    return threading.active_count() == 1 and "torch" not in sys.modules
+
+
 def _context() -> Any:
     global _CONTEXT
+    if _fork_is_clean():
+        return multiprocessing.get_context("fork")
     if _CONTEXT is None:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
