@@ -16,6 +16,7 @@ parent run anything by what it sends back.
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import multiprocessing
 import os
@@ -87,6 +88,9 @@ def _child(
     conn: Connection, fn: Callable[[Any], Any], arg: Any, limits: DecodeLimits, context: _Context
 ) -> None:
     context.enter()
+    # a crash is reported by the parent in one line; a forked child would otherwise keep a
+    # faulthandler the caller enabled (pytest, python -X faulthandler) and dump its stacks too
+    faulthandler.disable()
     _apply_limits(limits)
     try:
         result: list[Any] = ["ok", fn(arg)]
