@@ -6,9 +6,12 @@ worker count or on which worker finished first. ``fn`` must be a module-level fu
 
 from __future__ import annotations
 
+import sys
+import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, TypeVar
@@ -40,11 +43,46 @@ class ExecutorConfig:
 IN_FLIGHT_PER_WORKER = 4
 
 
-def map_ordered(fn: Callable[[T], R], items: Iterable[T], config: ExecutorConfig) -> Iterator[R]:
+def fork_is_clean() -> bool:
+    """Whether a process forked from this one starts as clean as a freshly spawned one.
+
+    Another Python thread may hold a lock (logging, a buffer) that stays held in the child, and
+    torch's thread pools and CUDA state do not survive a fork; without either, a fork costs a few
+    milliseconds where a spawned process imports everything again (~0.5 CPU-s for the ingest
+    pipeline, plus the calling script's main module).
+    """
+    return threading.active_count() == 1 and "torch" not in sys.modules
+
+
+@contextmanager
+def native_pools_joined() -> Iterator[None]:
+    """Hold OpenCV at one thread (restored after) around a fork.
+
+    OpenCV's worker threads do not survive a fork, but its record of them does: a child that then
+    sets its thread count (``single_threaded``) waits forever on their condition variable. Going
+    to one thread first joins them, so the child starts with no pool to tear down.
+    """
+    cv2: Any = sys.modules.get("cv2")
+    if cv2 is None:
+        yield
+        return
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
+
+
+def map_ordered(
+    fn: Callable[[T], R], items: Iterable[T], config: ExecutorConfig, *, fork: bool = False
+) -> Iterator[R]:
     """Yield ``fn(item)`` for each item, in input order, as soon as each next result is ready.
 
     ``items`` may be a lazy iterator: it is consumed as results are taken, at most
-    ``IN_FLIGHT_PER_WORKER * workers`` items ahead of the consumer.
+    ``IN_FLIGHT_PER_WORKER * workers`` items ahead of the consumer. ``fork``: the pool's workers
+    are forked from this process when ``fork_is_clean()`` (a caller whose work uses no state a
+    fork breaks, e.g. ingest, which runs OpenCV single-threaded), else spawned.
     """
     if config.kind == "ray":
         yield from _map_ray(fn, items, config)
@@ -62,7 +100,12 @@ def map_ordered(fn: Callable[[T], R], items: Iterable[T], config: ExecutorConfig
             yield fn(item)
         return
     # spawn: workers never inherit a parent's torch/threads state (fork + OpenMP can deadlock).
-    with ProcessPoolExecutor(config.workers, mp_context=get_context("spawn")) as pool:
+    # With fork, Python 3.11's pool starts every worker before its manager thread.
+    method = "fork" if fork and fork_is_clean() else "spawn"
+    with (
+        native_pools_joined() if method == "fork" else nullcontext(),
+        ProcessPoolExecutor(config.workers, mp_context=get_context(method)) as pool,
+    ):
         window: deque[Future[R]] = deque(pool.submit(fn, x) for x in (first, second))
         limit = IN_FLIGHT_PER_WORKER * config.workers
         for item in it:

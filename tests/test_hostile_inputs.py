@@ -191,6 +191,26 @@ def test_cpu_and_memory_budgets_stop_the_child() -> None:
     assert run_isolated(len, [1, 2, 3], DecodeLimits()) == 3  # and a good result comes back
 
 
+def _blur_on_one_thread(size: int) -> int:
+    import cv2
+
+    from lcvn_bench.streams.frames import single_threaded
+
+    with single_threaded():  # what every ingest child does first: resizes OpenCV's pool
+        out = cv2.GaussianBlur(np.zeros((size, size, 3), np.uint8), (15, 15), 0)
+    return int(out.shape[0])
+
+
+def test_a_child_forked_after_opencv_used_its_threads_does_not_hang() -> None:
+    import cv2
+
+    cv2.setNumThreads(2)
+    cv2.GaussianBlur(np.zeros((1500, 1500, 3), np.uint8), (15, 15), 0)  # OpenCV's pool now runs
+    time.sleep(1.0)  # its worker stops spinning and waits on the pool's condition variable
+    out = run_isolated(_blur_on_one_thread, 64, DecodeLimits(wall_s=20.0))
+    assert out == 64, out  # a hang would come back as the wall-clock budget
+
+
 # --- file names are bytes -------------------------------------------------------------------------
 
 

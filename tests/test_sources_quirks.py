@@ -284,3 +284,40 @@ def test_undeserialisable_messages_are_dropped_not_fatal(tmp_path):
     trajs, rep = ingest_recording(bad, "scand")
     assert rep.dropped_frames.get("corrupt_message", 0) >= 1
     assert len(trajs) >= 2 and all(np.all(np.isfinite(t.xy_m)) for t in trajs)
+
+
+@pytest.mark.parametrize("reference_mode", [False, True])
+def test_frames_left_undecoded_change_no_trajectory(tmp_path, monkeypatch, reference_mode):
+    """Only frames at the ends of usable steps are decoded; the trajectories are the ones that
+    decoding every usable sample gives, damaged JPEGs inside and outside the kept runs included."""
+    from lcvn_bench.ingest.pipeline import build_trajectories
+    from lcvn_bench.sources.registry import get_reader
+
+    log = make_log()  # the route reverses for a while: samples that no trajectory keeps
+    s = compressed_image_stream("/image_raw/compressed", log, "camera")
+    good = s.payload
+    s.payload = lambda i: good(i)[: len(good(i)) // 3] if i % 17 == 5 else good(i)
+    path = _spot(tmp_path / "random_mdps" / "r.bag", log, img=s)
+    cfg = (
+        IngestConfig(sampling="reference", keep_last_frame=False, min_steps=0, stamps="record")
+        if reference_mode
+        else IngestConfig()
+    )
+    import lcvn_bench.sources.custom_bag as cb
+
+    calls = []
+    orig = cb.process_compressed
+    monkeypatch.setattr(cb, "process_compressed", lambda data, spec: (calls.append(1), orig(data, spec))[1])
+    trajs, rep = ingest_recording(path, "scand", cfg)
+    decoded = len(calls)
+    reader = get_reader("scand")
+    everything = reader.read(path, cfg)  # select=None: every usable sample's frame decoded
+    usable = sum(1 for k, r in enumerate(everything.frame_reasons) if not r or r == "corrupt_jpeg")
+    want, _ = build_trajectories(everything, reader, cfg, recording_id="x", id_base=reader.id_base(path))
+
+    def key(ts):
+        return [(t.traj_id, t.t_ns.tolist(), t.xy_m.tolist(), t.yaw_rad.tolist(), t.frames_jpeg) for t in ts]
+
+    assert trajs and key(trajs) == key(want)
+    assert rep.dropped_frames.get("corrupt_jpeg", 0) >= 1  # damaged frames inside the runs still cut
+    assert decoded < usable  # the reversing part's frames were never decoded

@@ -22,14 +22,14 @@ import multiprocessing
 import os
 import resource
 import signal
-import sys
-import threading
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any, TypeVar
 
 from lcvn_bench.errors import ConfigError
+from lcvn_bench.executor import fork_is_clean, native_pools_joined
 
 T = TypeVar("T")
 
@@ -124,20 +124,9 @@ def _death(exitcode: int | None, limits: DecodeLimits) -> str:
 _CONTEXT: Any = None
 
 
-def _fork_is_clean() -> bool:
-    """Whether a child forked from this process starts as clean as one from the forkserver.
-
-    Another Python thread may hold a lock (logging, a buffer) that stays held in the child, and
-    torch's thread pools and CUDA state do not survive a fork; without either, a direct fork costs
-    a few milliseconds where the forkserver re-imports the pipeline (~0.5 CPU-s, and the calling
-    script's main module once per child).
-    """
-    return threading.active_count() == 1 and "torch" not in sys.modules
-
-
 def _context() -> Any:
     global _CONTEXT
-    if _fork_is_clean():
+    if fork_is_clean():  # a direct fork: no second import of the pipeline in a server
         return multiprocessing.get_context("fork")
     if _CONTEXT is None:
         ctx = multiprocessing.get_context("forkserver")
@@ -156,7 +145,8 @@ def run_isolated(fn: Callable[[T], Any], arg: T, limits: DecodeLimits) -> Any:
     ctx = _context()
     recv, send = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(send, fn, arg, limits, _Context.here()), daemon=True)
-    proc.start()
+    with native_pools_joined() if ctx.get_start_method() == "fork" else nullcontext():
+        proc.start()
     send.close()
     try:
         if recv.poll(limits.wall_s or None):

@@ -451,7 +451,9 @@ def ingest_tree(
                 )
             )
             reports.append(None)
-    done = iter(track(map_ordered(_run_guarded, items, executor), total=len(items), label="ingest"))
+    done = iter(
+        track(map_ordered(_run_guarded, items, executor, fork=True), total=len(items), label="ingest")
+    )
     recs = [r if r is not None else next(done) for r in reports]
     for path, why in failures:
         error = why if why.startswith(str(path)) else f"{path}: {why}"
