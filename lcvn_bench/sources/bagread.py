@@ -3,7 +3,8 @@
 ROS1 bags are read with ``rosbags.rosbag1.Reader`` and a type store built from the needed
 connections' own definitions (what ``AnyReader`` does for ROS1, minus importing the ROS2 side and
 parsing every distractor's definition); ROS2 bags through ``rosbags.highlevel.AnyReader``. Only the
-connections a reader needs are read and only sampled messages are deserialised. Topic names are
+connections a reader needs are read and only sampled messages are deserialised; a ROS1 bag hands
+out index entries (``index``) and reads a message's bytes only when asked (``raw``). Topic names are
 compared without their leading slash (real bags have both spellings). If a ROS2 bag's type
 definitions as a whole cannot be loaded (a custom message type whose definition does not parse or
 whose hash does not match), the bag is re-opened with the plain rosbag2 reader and a type store
@@ -79,7 +80,7 @@ class _Bag:
         yield from self.messages(connections)
 
     def raw(self, handle: Any) -> bytes:
-        return handle  # type: ignore[no-any-return]
+        return handle
 
     def read_ordinals(
         self, connections: Sequence[Any], handles: dict[int, Any]
@@ -153,7 +154,7 @@ class _NeededTypesBag(_Bag):
 
     def raw(self, handle: Any) -> bytes:
         if not self.indexed:
-            return handle  # type: ignore[no-any-return]
+            return handle
         entry, conn = handle
         return _ros1_message(self.reader, entry, conn, self)
 
@@ -211,7 +212,7 @@ def _ros1_message(reader: Any, entry: Any, conn: Any, cache: Any) -> bytes:
         src.seek(_uint32(src), 1)
     if op != RecordType.MSGDATA or header.get_uint32("conn") != conn.id:
         raise ReaderError("Expected to find message data.")
-    return read_bytes(src, _uint32(src))  # type: ignore[no-any-return]
+    return read_bytes(src, _uint32(src))
 
 
 def _uint32(src: Any) -> int:
@@ -231,7 +232,7 @@ class _Bounded:
         n = min(int(n), self.left)
         data = self.f.read(n)
         self.left -= len(data)
-        return data  # type: ignore[no-any-return]
+        return data
 
     def seek(self, n: int, whence: int = 0) -> None:
         assert whence == 1  # only relative skips of connection records
