@@ -2,8 +2,10 @@
 
 Raw recordings are read by C code on file data (libhdf5 through h5py, lz4 / bz2 chunks of a bag,
 libjpeg through OpenCV, numpy). A crash, a runaway loop or an allocation there must cost that one
-recording, not the run: ``run_isolated`` runs the work item in a child forked from a clean
-forkserver (no threads, no torch state inherited) with ``RLIMIT_CPU`` and ``RLIMIT_AS`` set, and
+recording, not the run: ``run_isolated`` runs the work item in a child with ``RLIMIT_CPU`` and
+``RLIMIT_AS`` set, forked straight from this process when that is clean (no other Python thread,
+no torch loaded: the ``lcvn-bench ingest`` command and its pool workers), else from a forkserver
+(no threads, no torch state inherited; the server costs a second import of the pipeline), and
 turns a child that dies (a signal, the CPU budget, no result) into one failed-recording line while
 the rest of the tree goes on. The pickle decoder has its own, much smaller budgets
 (``lcvn_bench.safepickle``); these limits are the backstop for every decoder.
@@ -14,17 +16,20 @@ parent run anything by what it sends back.
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import multiprocessing
 import os
 import resource
 import signal
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any, TypeVar
 
 from lcvn_bench.errors import ConfigError
+from lcvn_bench.executor import fork_is_clean, native_pools_joined
 
 T = TypeVar("T")
 
@@ -83,6 +88,9 @@ def _child(
     conn: Connection, fn: Callable[[Any], Any], arg: Any, limits: DecodeLimits, context: _Context
 ) -> None:
     context.enter()
+    # a crash is reported by the parent in one line; a forked child would otherwise keep a
+    # faulthandler the caller enabled (pytest, python -X faulthandler) and dump its stacks too
+    faulthandler.disable()
     _apply_limits(limits)
     try:
         result: list[Any] = ["ok", fn(arg)]
@@ -118,6 +126,8 @@ _CONTEXT: Any = None
 
 def _context() -> Any:
     global _CONTEXT
+    if fork_is_clean():  # a direct fork: no second import of the pipeline in a server
+        return multiprocessing.get_context("fork")
     if _CONTEXT is None:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)
@@ -135,7 +145,8 @@ def run_isolated(fn: Callable[[T], Any], arg: T, limits: DecodeLimits) -> Any:
     ctx = _context()
     recv, send = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_child, args=(send, fn, arg, limits, _Context.here()), daemon=True)
-    proc.start()
+    with native_pools_joined() if ctx.get_start_method() == "fork" else nullcontext():
+        proc.start()
     send.close()
     try:
         if recv.poll(limits.wall_s or None):

@@ -12,6 +12,7 @@ builds the demo both ways and compares).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -158,19 +159,70 @@ def area_resize(img: Frame, width: int, height: int) -> Frame:
     stored JPEG bytes). Upscaling repeats or blends the nearest pixels the same way.
     """
     h, w = img.shape[:2]
-    jx, wx = _area_weights(w, width)
-    jy, wy = _area_weights(h, height)
-    # Sums reach 255 * w * h (overlaps are in 1/width and 1/height pixel units).
-    acc_t = np.int32 if 255 * w * h < 2**31 else np.int64
-    src = img.astype(acc_t)
-    rows = src[:, jx[:, 0]] * wx[:, 0, None].astype(acc_t)  # (h, width, C)
-    for k in range(1, jx.shape[1]):
-        rows += src[:, jx[:, k]] * wx[:, k, None].astype(acc_t)
-    acc = rows[jy[:, 0]] * wy[:, 0, None, None].astype(acc_t)  # (height, width, C)
-    for k in range(1, jy.shape[1]):
-        acc += rows[jy[:, k]] * wy[:, k, None, None].astype(acc_t)
+    # Sums reach 255 * w * h (overlaps are in 1/width and 1/height pixel units). Integer sums are
+    # exact in any order, so the passes are free to follow speed: down the columns first (sums
+    # reach 255 * h: uint16 when that fits), then the same pass on the transposed image.
+    acc_t: Any = np.int32 if 255 * w * h < 2**31 else np.int64
+    cols = _area_rows(img, height, np.uint16 if 255 * h < 2**16 else acc_t)  # (height, w, C)
+    acc = _area_rows(_transposed(cols.astype(acc_t, copy=False)), width, acc_t)  # (width, height, C)
     den = w * h
-    return ((acc + den // 2) // den).astype(np.uint8)
+    return _transposed(((acc + den // 2) // den).astype(np.uint8))
+
+
+#: Largest output period (n_dst / gcd) done block-wise; a longer one gathers rows per output row.
+_BLOCK_PERIOD = 16
+
+
+def _area_rows(a: NDArray[Any], n_dst: int, acc_t: Any) -> NDArray[Any]:
+    """Overlap-weighted sums of the rows of (N, M, C) ``a`` for ``n_dst`` output rows.
+
+    The overlaps repeat every ``N / g`` source and ``n_dst / g`` output rows (g = gcd), so when
+    that period is short (a 1280x720 frame at 1/4, cropped to 240x180 -> 160x120: 3 -> 2) each
+    output row of a period is a few multiply-adds of whole strided row blocks.
+    """
+    n_src = a.shape[0]
+    period = _area_period(n_src, n_dst)
+    if period is not None:
+        g, ps, terms = period
+        blocks = a.reshape(g, ps, -1)
+        out = np.empty((g, len(terms), blocks.shape[2]), dtype=acc_t)
+        for d, row_terms in enumerate(terms):
+            (row, weight), *more = row_terms
+            np.multiply(blocks[:, row], acc_t(weight), out=out[:, d], dtype=acc_t)
+            for row, weight in more:
+                out[:, d] += blocks[:, row] * acc_t(weight)
+        return out.reshape(n_dst, *a.shape[1:])
+    j, wt = _area_weights(n_src, n_dst)
+    flat = a.reshape(n_src, -1)
+    wk = wt.astype(acc_t)
+    acc = np.take(flat, j[:, 0], axis=0) * wk[:, 0, None]
+    for k in range(1, j.shape[1]):
+        acc += np.take(flat, j[:, k], axis=0) * wk[:, k, None]
+    return acc.reshape(n_dst, *a.shape[1:])
+
+
+@lru_cache(maxsize=64)
+def _area_period(n_src: int, n_dst: int) -> tuple[int, int, list[list[tuple[int, int]]]] | None:
+    """(periods, source rows per period, per output row of a period its (source row, overlap)
+    pairs) when the period is at most ``_BLOCK_PERIOD`` output rows, else None."""
+    g = math.gcd(n_src, n_dst)
+    if n_dst // g > _BLOCK_PERIOD:
+        return None
+    j, wt = _area_weights(n_src, n_dst)
+    # within one period the overlapped rows are < n_src / g wherever the overlap is not 0
+    terms = [
+        [(int(j[d, k]), int(wt[d, k])) for k in range(j.shape[1]) if wt[d, k]] for d in range(n_dst // g)
+    ]
+    return g, n_src // g, terms
+
+
+def _transposed(a: NDArray[Any]) -> NDArray[Any]:
+    """(N, M, C) -> (M, N, C), contiguous: ``cv2.transpose`` (a pure copy of elements, so the same
+    on every CPU, and much faster than numpy's for 3-channel pixels) where it takes the type."""
+    if a.dtype in (np.uint8, np.uint16, np.int32) and 1 <= a.shape[2] <= 4:
+        t = cv2.transpose(np.ascontiguousarray(a))
+        return t.reshape(a.shape[1], a.shape[0], a.shape[2])
+    return np.ascontiguousarray(a.transpose(1, 0, 2))
 
 
 def encode(bgr: Frame, spec: FrameSpec) -> bytes:
