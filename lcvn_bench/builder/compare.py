@@ -2,10 +2,13 @@
 pool vs Ray, one worker vs many). Parquet files are compared by their table contents (provenance
 metadata holds paths and differs between work directories); frames, pickles and manifests by bytes.
 Reports, stamps and cards (timings, paths) are left out, and so are wall-clock columns
-(``VOLATILE_COLUMNS``: an instruction's ``updated_at``)."""
+(``VOLATILE_COLUMNS``: an instruction's ``updated_at``). Export shards are named by a digest of
+their bytes, metadata included (``<split>-00000-of-00001-<16 hex>.parquet``), so they are keyed by
+the name without it: two builds are compared shard by shard, by table contents."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pyarrow as pa
@@ -25,6 +28,9 @@ STAGE_DIRS = (
 )
 _SKIP_SUFFIXES = (".json", ".md", ".html")
 
+
+#: The content digest in an export shard's name (``dataset.export``).
+_SHARD_DIGEST = re.compile(r"-[0-9a-f]{16}(\.parquet)$")
 
 #: Columns holding wall-clock time (when a draft was written), which two runs never share.
 VOLATILE_COLUMNS = ("updated_at",)
@@ -61,7 +67,7 @@ def output_digests(
                 or (f.suffix in _SKIP_SUFFIXES and not f.name.endswith("_manifest.json"))
             ):
                 continue
-            out[rel.as_posix()] = (
+            out[_SHARD_DIGEST.sub(r"\1", rel.as_posix())] = (
                 table_digest(f, volatile) if f.suffix == ".parquet" else sha256_bytes(f.read_bytes())
             )
     return out
