@@ -70,8 +70,14 @@ def _rows(md: str, heading: str) -> list[str]:
         if line.startswith("#"):
             break
         if line.startswith("| ") and not line.startswith("| # ") and not line.startswith("|  |"):
-            out.append(line.split("|")[2].strip())
+            out.append(_method_name(line.split("|")[2].strip()))
     return out
+
+
+def _method_name(cell: str) -> str:
+    """The method name of a board cell: the literal inside its code span (marks after it dropped)."""
+    m = re.match(r"(`+) ?(.*?) ?\1(?!`)", cell)
+    return m.group(2) if m else cell
 
 
 def test_committed_board_ranks_no_oracle_and_says_synthetic() -> None:
