@@ -44,7 +44,9 @@ def split_stats(dataset: str, split: str, twin_mae: float, apart_m: float) -> di
         if row["position_m"] is None or not row["frames"]:
             continue
         n += 1
-        xy, psi = geometry.to_start_frame(np.asarray(row["position_m"]).reshape(-1, 2), np.asarray(row["yaw_rad"]))
+        xy, psi = geometry.to_start_frame(
+            np.asarray(row["position_m"]).reshape(-1, 2), np.asarray(row["yaw_rad"])
+        )
         acts = geometry.agent_actions(xy, psi)
         steps.append(acts)
         lengths.append(len(acts))
@@ -88,7 +90,11 @@ def main() -> None:
     args = ap.parse_args()
     for split in args.splits.split(","):
         s = split_stats(args.dataset, split, args.twin_mae, args.apart_m)
-        print(split + ": " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in s.items()))
+        print(
+            split
+            + ": "
+            + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in s.items())
+        )
 
 
 if __name__ == "__main__":

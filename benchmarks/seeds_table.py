@@ -56,16 +56,23 @@ def main() -> None:
                 for key, v in (data.get(part) or {}).items():
                     if isinstance(v, int | float):
                         probes[(data["split"], part)][key].append(float(v))
-    print(f"| split | method | n | SR | ATE m | RPE m | FDE m | stop rate | mean steps |")
+    print("| split | method | n | SR | ATE m | RPE m | FDE m | stop rate | mean steps |")
     print("|---|---|---:|---|---|---|---|---|---|")
     for (split, method), vals in sorted(nav.items()):
         n = len(vals["ate_m"])
-        cells = [fmt(vals[k], 2 if k in ("stop_rate", "mean_pred_steps") else 3) if vals[k] else "" for k in NAV]
+        cells = [
+            fmt(vals[k], 2 if k in ("stop_rate", "mean_pred_steps") else 3) if vals[k] else "" for k in NAV
+        ]
         print(f"| {split} | {method} | {n} | " + " | ".join(cells) + " |")
     for (split, part), vals in sorted(probes.items()):
         print(f"\nprobe {part} on {split} (n = {len(next(iter(vals.values())))}):")
         for key, v in vals.items():
-            if part == "wm" and key not in PROBE and not key.startswith("ratio") and not key.startswith("response"):
+            if (
+                part == "wm"
+                and key not in PROBE
+                and not key.startswith("ratio")
+                and not key.startswith("response")
+            ):
                 continue
             print(f"  {key:<36} {fmt(v, 6 if part == 'wm' else 4)}")
 

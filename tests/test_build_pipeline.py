@@ -83,7 +83,6 @@ def test_rerun_skips_everything_and_changes_nothing(built, tmp_path):
 
 
 def _raw(wd):
-    import json
 
     return json.loads((wd / "build_config.json").read_text())["raw"]
 
@@ -137,7 +136,6 @@ def test_option_errors():
 def test_verify_import_and_require_verified(built, tmp_path):
     """Reviews imported from a Label Studio export reach the dataset; --require-verified keeps only
     what a person accepted or edited, and a later re-draft never overwrites it."""
-    import json
 
     from lcvn_bench.verify.offline import export_tasks
 

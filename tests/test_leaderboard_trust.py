@@ -20,12 +20,12 @@ from typing import Any
 import pytest
 from test_baselines_data import make_dataset
 
-from lcvn_bench.predictors.runner import run_predictor
 from lcvn_bench.dataset.rows import iter_export_rows
 from lcvn_bench.errors import UsageError
 from lcvn_bench.leaderboard import add_entry, load_entries, render_board
 from lcvn_bench.leaderboard.board import groups
 from lcvn_bench.leaderboard.entries import is_check, normal_name
+from lcvn_bench.predictors.runner import run_predictor
 from lcvn_bench.scoring import heldout
 from lcvn_bench.scoring.manifest import manifest_from_dataset
 from lcvn_bench.scoring.score import score_predictions

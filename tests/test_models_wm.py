@@ -258,4 +258,6 @@ def test_train_wm_records_the_action_statistics_of_its_split() -> None:
     mean, std = action_statistics(WindowData([traj], window=2))
     assert mean == pytest.approx((0.3, 0.0, 0.1), abs=1e-6)
     # dy never varies: its sd is floored, never 0 (a division by it would blow noise up)
-    assert std == pytest.approx((float(np.std([0.2, 0.4, 0.3])), MIN_ACTION_STD, float(np.std([0.1, -0.1, 0.3]))), abs=1e-6)
+    assert std == pytest.approx(
+        (float(np.std([0.2, 0.4, 0.3])), MIN_ACTION_STD, float(np.std([0.1, -0.1, 0.3]))), abs=1e-6
+    )

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from lcvn_bench.errors import UsageError
 from lcvn_bench.predictors.interface import EpisodeInput, Prediction, Predictor, TrainingSet
 from lcvn_bench.predictors.registry import register
-from lcvn_bench.errors import UsageError
 
 POOLED = "*"
 
@@ -84,7 +84,11 @@ class ConstantSpeed(Predictor):
     def header_extra(self) -> dict[str, Any]:
         extra = super().header_extra()
         extra["train_stats"] = {
-            k: {"mean_action": list(v.mean_action), "median_steps": v.median_steps, "n_trajectories": v.n_trajectories}
+            k: {
+                "mean_action": list(v.mean_action),
+                "median_steps": v.median_steps,
+                "n_trajectories": v.n_trajectories,
+            }
             for k, v in self.stats.items()
         }
         return extra

@@ -10,7 +10,7 @@ from __future__ import annotations
 import shutil
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -416,8 +416,9 @@ def export_stage(
         publish_test_answers=publish_test_answers,
         require_verified=require_verified,
         synthetic=(build is not None and build.demo) or is_synthetic(raw_root),
-        **({"shard_max_bytes": shard_max_bytes} if shard_max_bytes is not None else {}),
     )
+    if shard_max_bytes is not None:
+        cfg = replace(cfg, shard_max_bytes=shard_max_bytes)
     info: dict[str, Any] = {"inputs": inputs, "split_seed": split_seed(wd, build)}
     if build is not None:
         info["build_config"] = build.recorded() | {

@@ -70,7 +70,8 @@ def register(app: typer.Typer) -> None:
         option: list[str] = typer.Option(
             [],
             "--option",
-            help="Baseline option KEY=VALUE (repeatable). straight, constant-speed: per_source; retrieval: same_style, "
+            help="Baseline option KEY=VALUE (repeatable). straight, constant-speed: per_source; "
+            "retrieval: same_style, "
             "batch_size, cache_dir, model_path; copy-last-frame: context_frames, one_step, rollout_steps.",
         ),
         as_json: bool = typer.Option(False, "--json", help=JSON_OPT_HELP),

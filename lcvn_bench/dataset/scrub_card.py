@@ -85,6 +85,7 @@ def card_page(row: ExportRow, events: Any, *, private: bool = False) -> str:
     has_path = t.has_answers and t.xy_m is not None and t.yaw_rad is not None and len(t.xy_m) > 0
     frames = [f"data:image/jpeg;base64,{base64.b64encode(j).decode()}" for j in t.frames_jpeg]
     if has_path:
+        assert t.xy_m is not None and t.yaw_rad is not None  # has_path
         svg, pts = _path_svg(t.xy_m, t.yaw_rad, events.turns, events.stops)
         length = f"{path_length(t.xy_m):.1f} m"
     else:

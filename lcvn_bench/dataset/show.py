@@ -349,7 +349,7 @@ def card_html(row: ExportRow, *, private: bool = False) -> str:
 
     t = row.traj
     has_path = t.has_answers and t.xy_m is not None and t.yaw_rad is not None and len(t.xy_m) > 0
-    ev = events_of(t.xy_m, t.yaw_rad, t.step_scale_m) if has_path else Events()
+    ev = events_of(t.xy_m, t.yaw_rad, t.step_scale_m) if has_path else Events()  # type: ignore[arg-type]
     return card_page(row, ev, private=private)
 
 

@@ -195,7 +195,9 @@ def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
         if n_loops:
             prims.append(("pause", float(rng.uniform(1.5, 3.0)), 0.0, 0.0))  # at the hub
         sign = first if n_loops == 0 else -first if n_loops == 1 else (1.0 if rng.random() < 0.5 else -1.0)
-        extras = {"pause", "reverse"} if n_loops < 2 else {e for e in ("pause", "reverse") if rng.random() < 0.4}
+        extras = (
+            {"pause", "reverse"} if n_loops < 2 else {e for e in ("pause", "reverse") if rng.random() < 0.4}
+        )
         prims += _loop(rng, sign, extras)
         t = sum(d for _, d, _, _ in prims)
         n_loops += 1
@@ -210,7 +212,7 @@ def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
     kinds = [k for k, _, _, _ in kept]
     dur = np.asarray([d for _, d, _, _ in kept])
     fac = np.asarray([f for _, _, f, _ in kept])
-    w = np.asarray([x for _, _, _, x in kept])
+    w_rate = np.asarray([x for _, _, _, x in kept])
     # Mean |distance| per second = cruise * sum(|f| d) / sum(d); solve for cruise so it equals 4 steps.
     cruise = profile.mean_step_m * 4.0 * dur.sum() / float((np.abs(fac) * dur).sum())
     v = fac * cruise
@@ -219,8 +221,8 @@ def make_route(profile: RobotProfile, seed: int, duration_s: float) -> Route:
     starts = np.concatenate([[0.0], np.cumsum(dur)[:-1]])
     for i in range(len(kinds)):
         pose0[i] = pose
-        pose = _advance(pose, v[i : i + 1], w[i : i + 1], dur[i : i + 1])[0]
-    return Route(starts, dur, v, w, pose0, kinds)
+        pose = _advance(pose, v[i : i + 1], w_rate[i : i + 1], dur[i : i + 1])[0]
+    return Route(starts, dur, v, w_rate, pose0, kinds)
 
 
 class RenderedFrames(Sequence[NDArray[np.uint8]]):

@@ -249,6 +249,7 @@ def probe(
         from lcvn_bench.models.ac.model import load_agent
 
         agent, info = load_agent(ac, ddim_steps=ddim)
-        data = load_windows(dataset, split, agent.world.codec, window=1, cache_dir=latent_cache_dir())
+        codec = agent.world.codec  # type: ignore[attr-defined]  # the WM world the agent was trained in
+        data = load_windows(dataset, split, codec, window=1, cache_dir=latent_cache_dir())
         out["ac"] = {"checkpoint": info["checkpoint"], **ac_probe(agent, data, steps=info["ddim_steps"])}
     return out

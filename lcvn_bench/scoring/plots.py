@@ -112,11 +112,11 @@ def trajectory_plot(
     )
     d.text((4, top - 17), "y (m, left)", fill=(40, 40, 40), font=small)
     for xy, colour in ((gt_xy, (30, 120, 30)), (pred_xy, (200, 40, 40))):
-        line = [px(float(x), float(y)) for x, y in xy.reshape(-1, 2)]
-        if len(line) > 1:
-            d.line(line, fill=colour, width=3)
-        for x, y in line:
-            d.ellipse((x - 3, y - 3, x + 3, y + 3), fill=colour)
+        points = [px(float(x), float(y)) for x, y in xy.reshape(-1, 2)]
+        if len(points) > 1:
+            d.line(points, fill=colour, width=3)
+        for cx, cy in points:
+            d.ellipse((cx - 3, cy - 3, cx + 3, cy + 3), fill=colour)
     sx, sy = px(0.0, 0.0)
     d.rectangle((sx - 5, sy - 5, sx + 5, sy + 5), outline="black", width=2)
     d.line((sx, sy, sx + 16, sy), fill="black", width=2)  # heading at the start: +x

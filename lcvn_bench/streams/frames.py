@@ -297,7 +297,7 @@ def raw_to_bgr(encoding: str, height: int, width: int, step: int, data: Frame | 
     img = buf[: step * height].reshape(height, step)[:, : width * channels].reshape(height, width, channels)
     if enc in ("bgr8", "8uc3"):
         return img
-    img = np.ascontiguousarray(img)
+    img = np.ascontiguousarray(img)  # type: ignore[assignment]  # the same array, made contiguous
     if enc == "rgb8":
         return cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     if enc == "bgra8":

@@ -194,12 +194,10 @@ class _Writer:
             lead = ["Further on", "A little later", "Then"]
             for i, lm in enumerate(scene[1:]):
                 sentences.append(f"{lead[i % 3]}, {self.ref(lm['name'])} comes into view {_side(lm)}.")
-        elif self.stop_landmark() is not None:
+        elif (at_stop := self.stop_landmark()) is not None:
             # the stop names a landmark: the scene sentence must not say there is nothing to see
-            sentences.append(
-                f"Little stands out along the way until {self.ref(self.stop_landmark()['name'])} "
-                "near the end."
-            )
+            until = self.ref(at_stop["name"])
+            sentences.append(f"Little stands out along the way until {until} near the end.")
         else:
             sentences.append(
                 self.pick(

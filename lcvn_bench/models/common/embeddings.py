@@ -82,7 +82,8 @@ class ReleasedActionEncoder(nn.Module):
         self.linear_encoder = nn.Sequential(nn.Linear(2, 2 * lin), nn.SiLU(), nn.Linear(2 * lin, lin))
         self.angular_encoder = nn.Sequential(nn.Linear(1, 2 * lin), nn.SiLU(), nn.Linear(2 * lin, lin))
         self.dt_encoder = nn.Sequential(nn.Linear(1, dt_dim), nn.SiLU())
-        for m in (*self.linear_encoder[::2], *self.angular_encoder[::2], self.dt_encoder[0]):
+        layers = (*self.linear_encoder, *self.angular_encoder, *self.dt_encoder)
+        for m in (m for m in layers if isinstance(m, nn.Linear)):
             nn.init.xavier_uniform_(m.weight)
             nn.init.zeros_(m.bias)
 

@@ -111,8 +111,9 @@ def load_released(
     when absent, as the release's loader keeps its fresh initialisation. ``strict`` (the default)
     refuses, naming them, backbone keys missing or unknown and a head present only in part.
     """
-    inner = state.get("state_dict") if isinstance(state.get("state_dict"), Mapping) else state
-    tensors = {k: v for k, v in inner.items() if isinstance(v, torch.Tensor)}  # type: ignore[union-attr]
+    wrapped = state.get("state_dict")
+    inner: Mapping[str, object] = wrapped if isinstance(wrapped, Mapping) else state
+    tensors = {k: v for k, v in inner.items() if isinstance(v, torch.Tensor)}
     mapped, unknown = from_released(tensors)
     inside = [k for k in unknown if _strip(k).startswith(BACKBONE)]
     ignored = tuple(k for k in unknown if k not in inside)

@@ -287,7 +287,9 @@ class LCVNWorldModel(
             known = torch.ones_like(dt, dtype=torch.bool)
         else:
             known = dt > 0
-        moves = torch.where(known, (actions[..., :3] - self.action_mean) / self.action_std, 0.0)
+        mean, std = self.action_mean, self.action_std
+        assert isinstance(mean, torch.Tensor) and isinstance(std, torch.Tensor)  # buffers
+        moves = torch.where(known, (actions[..., :3] - mean) / std, 0.0)
         return self.action_encoder(torch.cat([moves, dt], dim=-1))
 
     def to_diffused(self, frames: torch.Tensor) -> torch.Tensor:
