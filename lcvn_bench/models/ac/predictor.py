@@ -156,7 +156,13 @@ class WorldModelAgentPredictor(Predictor):
         ablated = (("language", not model.use_language), ("time", not wm_cfg.use_time))
         without = [w for w, off in ablated if off]
         preset = trained.get("preset") or "custom"
-        m["name"] = f"{self.name}-{preset} k={wm_cfg.context}" + "".join(f" w/o {w}" for w in without)
+        # an agent trained in its GT phase only never learned inside the WM: behaviour cloning
+        bc_only = bool(trained) and model.gt_phase_steps >= int(trained.get("max_steps") or 0)
+        m["name"] = (
+            f"{self.name}-{preset} k={wm_cfg.context}"
+            + "".join(f" w/o {w}" for w in without)
+            + (" BC only" if bc_only else "")
+        )
         if trained:
             data = "/".join(Path(str(trained.get("dataset"))).parts[-2:])
             m["description"] = (
@@ -164,7 +170,10 @@ class WorldModelAgentPredictor(Predictor):
                 f"LCVN-AC preset {preset}, {self.info.get('steps_trained') or trained.get('max_steps')} "
                 f"steps (of {trained.get('max_steps')} planned) on {data} "
                 f"{trained.get('split')}, step cap {self.info.get('max_steps')}; inside LCVN-WM "
-                f"k={wm_cfg.context}" + "".join(f", without {w}" for w in without) + "."
+                f"k={wm_cfg.context}"
+                + "".join(f", without {w}" for w in without)
+                + (", GT phase only (behaviour cloning, no WM phase)" if bc_only else "")
+                + "."
             )
         return m
 
