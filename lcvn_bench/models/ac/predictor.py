@@ -28,7 +28,7 @@ from lcvn_bench.errors import UsageError
 from lcvn_bench.hashing import sha256_bytes
 from lcvn_bench.models.ac.model import load_agent
 from lcvn_bench.predictors.interface import EpisodeInput, Prediction, Predictor
-from lcvn_bench.progress import track
+from lcvn_bench.progress import track_chunks
 
 
 def episode_seed(seed: int, episode_id: str) -> int:
@@ -90,8 +90,8 @@ class WorldModelAgentPredictor(Predictor):
         """Navigate every episode now, ``batch_size`` at a time (in the given order)."""
         bs = max(1, self.config.batch_size)
         todo = [e for e in episodes if e.id not in self.results]
-        for lo in track(range(0, len(todo), bs), total=-(-len(todo) // bs), label="lcvn-wm-ac navigating"):
-            self._navigate(todo[lo : lo + bs])
+        for chunk in track_chunks(todo, bs, label="lcvn-wm-ac navigating", unit="episode"):
+            self._navigate(chunk)  # progress counts episodes, not batches
 
     def _navigate(self, batch: Sequence[EpisodeInput]) -> None:
         import torch
