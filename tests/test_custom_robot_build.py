@@ -5,9 +5,12 @@ know, described by a `[source]` config, go from raw to an exported dataset and a
 
 from __future__ import annotations
 
+import dataclasses
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from test_sources_logs import make_log
@@ -25,6 +28,25 @@ mean_step_m = 0.25
 """
 
 
+class _Marked(Sequence[np.ndarray]):
+    """Frames of recording ``k``, each marked with its recording and index: four recordings of one
+    flat-frame route would otherwise be the same pictures, which the blind split's leak check
+    rightly withholds (a duplicated recording)."""
+
+    def __init__(self, base: Sequence[np.ndarray], k: int) -> None:
+        self.base, self.k = base, k
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, i):  # type: ignore[no-untyped-def,override]
+        img = np.array(self.base[i])
+        h, w = img.shape[:2]
+        img[: h // 3, : w // 3] = (60 * self.k, 255 - 60 * self.k, 40)
+        img[h // 2 :, w // 2 :, 2] = (i * 37) % 256
+        return img
+
+
 def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
     with pytest.raises(SystemExit) as exc:
         main(argv)
@@ -37,6 +59,7 @@ def raw(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("robot")
     for i in range(4):  # four recordings: the unseen pool's two splits get whole recordings each
         log = make_log(duration_s=22.0, size=(96, 72), yaw_offset_rad=0.3 * i)
+        log = dataclasses.replace(log, images=_Marked(log.images, i))
         write_bag(
             targets(root / "raw" / "myrobot" / f"run{i}.bag", None),
             [compressed_image_stream("/front/image/compressed", log, "cam"), odometry_stream("/odom", log)],

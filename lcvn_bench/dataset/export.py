@@ -8,6 +8,7 @@ run is removed by the next one.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import json
 import shutil
@@ -352,6 +353,14 @@ def _withhold_revisits(
     when the test answers are published)."""
     if not pub_ids:
         return {}
+    # every frame the other splits publish (a recording duplicated into another split shows a test
+    # trajectory's private frames there)
+    elsewhere: set[str] = set()
+    for sid, split in assignment.items():
+        if split != "test" and sid in segments:
+            seg = segments[sid]
+            frames = parents.get(seg["traj_id"]).frames_jpeg[int(seg["start"]) : int(seg["stop"])]
+            elsewhere.update(hashlib.sha256(f).hexdigest() for f in frames)
     ids = sorted((i for i, s in assignment.items() if s == "test"), key=lambda i: (pub_ids[i], i))
     rows = iter_rows(ids, "test", segments, parents, instructions)
     cands = (
@@ -359,7 +368,7 @@ def _withhold_revisits(
         for r in track(rows, total=len(ids), label="export test: revisits")
     )
     segment_of = {p: i for i, p in pub_ids.items()}
-    return {segment_of[p]: why for p, why in publishable(cands, k_max).items()}
+    return {segment_of[p]: why for p, why in publishable(cands, k_max, elsewhere).items()}
 
 
 def _public_test_ids(

@@ -240,13 +240,17 @@ def _near(a: np.ndarray, b: np.ndarray) -> bool:
     return bool((diff <= NEAR_LEVELS).any())
 
 
-def publishable(candidates: Iterable[tuple[str, Any, str]], k_max: int) -> dict[str, str]:
+def publishable(
+    candidates: Iterable[tuple[str, Any, str]], k_max: int, elsewhere: frozenset[str] | set[str] = frozenset()
+) -> dict[str, str]:
     """The withheld trajectories (id -> reason) that cannot be published beside the others.
 
     ``candidates`` are (id, full trajectory, track) in publishing order; each is kept unless what it
     would publish equals (frames: by digest, anywhere; by thumbnail within its recording; positions
     within its recording) what a kept one keeps private, or the other way round, or its own
-    private frames repeat its public ones. Greedy in the given (opaque, unordered) order.
+    private frames repeat its public ones, or one of its private frames is published by another
+    split (``elsewhere``: frame digests; a recording duplicated into another split). Greedy in the
+    given (opaque, unordered) order.
     """
     pub_sha: dict[str, str] = {}
     priv_sha: dict[str, str] = {}
@@ -260,6 +264,9 @@ def publishable(candidates: Iterable[tuple[str, Any, str]], k_max: int) -> dict[
         )
         if other is None and v.pub_sha & v.priv_sha:
             other = tid
+        if other is None and v.priv_sha & elsewhere:
+            out[tid] = "withheld: another split publishes one of its private frames (a duplicated recording)"
+            continue
         for oid, o in kept[rec] if other is None else ():
             if (
                 _near(v.pub_th, o.priv_th)
