@@ -15,11 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from lcvn_bench.errors import UsageError
-from lcvn_bench.predictors.interface import EpisodeInput, Prediction, Predictor, TrainingSet
+from lcvn_bench.baselines.straight import POOLED, PerSourceStats
+from lcvn_bench.predictors.interface import EpisodeInput, Prediction, TrainingSet
 from lcvn_bench.predictors.registry import register
-
-POOLED = "*"
 
 
 @dataclass(frozen=True)
@@ -49,32 +47,16 @@ def action_stats(train: TrainingSet) -> dict[str, ActionStats]:
 
 
 @register
-class ConstantSpeed(Predictor):
+class ConstantSpeed(PerSourceStats):
     name = "constant-speed"
     description = (
         "Repeats the training split's mean action (dx, dy, dyaw) for the training split's median "
         "number of steps, per source (pooled over sources for a source not in training); "
         "it ignores the start frame and the instruction."
     )
-    needs_training = True
 
-    @dataclass(frozen=True)
-    class Config:
-        per_source: bool = True  # statistics of the episode's source (else pooled over all sources)
-
-    def __init__(self, config: Any = None) -> None:
-        super().__init__(config)
-        self.stats: dict[str, ActionStats] = {}
-
-    def fit(self, train: TrainingSet) -> None:
-        self.stats = action_stats(train)
-
-    def stats_for(self, source: str) -> ActionStats:
-        if not self.stats:
-            raise UsageError("constant-speed: fit() was not called with the training split")
-        if self.config.per_source and source in self.stats:
-            return self.stats[source]
-        return self.stats[POOLED]
+    def statistics(self, train: TrainingSet) -> dict[str, ActionStats]:
+        return action_stats(train)
 
     def predict(self, episode: EpisodeInput) -> Prediction:
         s = self.stats_for(episode.source)

@@ -47,13 +47,10 @@ def step_stats(train: TrainingSet) -> dict[str, StepStats]:
     return out
 
 
-@register
-class Straight(Predictor):
-    name = "straight"
-    description = (
-        "Drives straight ahead (no turning) at the training split's mean step for the training split's "
-        "median number of steps, per source (pooled over sources for a source not in training)."
-    )
+class PerSourceStats(Predictor):
+    """A baseline that fits statistics per training source (``statistics``, with the pooled ``"*"``
+    entry) and predicts from its episode's source's, or the pooled ones for a source not in training."""
+
     needs_training = True
 
     @dataclass(frozen=True)
@@ -62,17 +59,32 @@ class Straight(Predictor):
 
     def __init__(self, config: Any = None) -> None:
         super().__init__(config)
-        self.stats: dict[str, StepStats] = {}
+        self.stats: dict[str, Any] = {}
+
+    def statistics(self, train: TrainingSet) -> dict[str, Any]:
+        raise NotImplementedError
 
     def fit(self, train: TrainingSet) -> None:
-        self.stats = step_stats(train)
+        self.stats = self.statistics(train)
 
-    def stats_for(self, source: str) -> StepStats:
+    def stats_for(self, source: str) -> Any:
         if not self.stats:
-            raise UsageError("straight: fit() was not called with the training split")
+            raise UsageError(f"{self.name}: fit() was not called with the training split")
         if self.config.per_source and source in self.stats:
             return self.stats[source]
         return self.stats[POOLED]
+
+
+@register
+class Straight(PerSourceStats):
+    name = "straight"
+    description = (
+        "Drives straight ahead (no turning) at the training split's mean step for the training split's "
+        "median number of steps, per source (pooled over sources for a source not in training)."
+    )
+
+    def statistics(self, train: TrainingSet) -> dict[str, StepStats]:
+        return step_stats(train)
 
     def predict(self, episode: EpisodeInput) -> Prediction:
         s = self.stats_for(episode.source)
