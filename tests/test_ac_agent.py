@@ -31,8 +31,9 @@ class RecordingDynamics:
 
 
 def _agent(**changes) -> LCVNAgent:
+    """A tiny agent with the released stop rule alone (the stop head's tests ask for one)."""
     torch.manual_seed(0)
-    return LCVNAgent(TINY.with_sizes(latent_dim=D, text_dim=E).replace(**changes))
+    return LCVNAgent(TINY.with_sizes(latent_dim=D, text_dim=E).replace(**{"stop_head": False, **changes}))
 
 
 def _batch(b: int = 4, h: int = 6):
@@ -174,3 +175,48 @@ def test_the_wm_phase_reward_compares_latents_centred_on_the_training_mean() -> 
     plain.latent_mean.copy_(mean)
     # uncentred: <a, b> / max(|a|, |b|)^2 = (12 * 25 + 2 * 5) / (12 * 25 + 10 + 1) = 310 / 311
     assert float(plain.reward(a, b)) == pytest.approx(310 / 311, abs=1e-6)
+
+
+def test_the_stop_head_ends_an_episode_where_it_says_stopped() -> None:
+    """p > 0.5 from the head ends the episode even while the actor still moves; the step count it
+    sees is the number of moves made so far."""
+    agent = _agent(stop_head=True, stop_threshold=0.0)
+    _policy_reads_state(agent)
+    seen: list[list[int]] = []
+
+    def head(code: Tensor, goal: Tensor, plan: Tensor, steps: Tensor) -> Tensor:
+        seen.append(steps.tolist())
+        return steps.float() - torch.tensor([2.5, 4.5])  # episode 0 stops at step 3, episode 1 at 5
+
+    agent.stop_head.forward = head  # type: ignore[union-attr, method-assign]
+    s0 = torch.full((2, D), 0.5)
+    actions, steps, _ = agent.navigate(s0, torch.zeros(2, E), HalvingDynamics(), max_steps=20)
+    assert steps.tolist() == [3, 5]
+    assert (actions[0, 3:] == 0).all() and (actions[0, :3] != 0).all()
+    assert seen[:6] == [[t, t] for t in range(6)]
+
+
+def test_the_stop_head_is_trained_on_where_the_ground_truth_stops() -> None:
+    """Its labels are True from the trajectory's last frame on (ACWindows), its loss is in the
+    policy loss, and a batch without the labels is refused by name."""
+    from lcvn_bench.models.ac.data import ACWindows
+    from lcvn_bench.models.data import Trajectory
+
+    traj = Trajectory(
+        id="t", source="recon", latents=torch.zeros(5, 3, 2, 2),
+        actions=torch.full((4, 3), 0.2).numpy(), instructions={"concise": "go"},
+    )  # fmt: skip
+    windows = ACWindows([traj], horizon=4)
+    import numpy as np
+
+    item = windows.item(2, np.random.default_rng(0))  # frames 2, 3, 4 (the last), 4 (padding)
+    assert item["start"] == 2 and item["stopped"].tolist() == [False, False, True, True]
+    assert item["actions"][2:].abs().sum() == 0
+    agent = _agent(stop_head=True)
+    latents, actions, text = _batch()
+    stopped = torch.zeros(4, 6, dtype=torch.bool)
+    stopped[:, -1] = True
+    terms = agent.losses(latents, actions, text, dynamics=None, starts=torch.arange(4), stopped=stopped)
+    assert terms["stop"] > 0
+    with pytest.raises(ValueError, match="start steps"):
+        agent.losses(latents, actions, text, dynamics=None)

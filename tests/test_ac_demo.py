@@ -87,6 +87,13 @@ def test_a_short_ac_run_on_the_demo_beats_standing_still_on_held_out_episodes(
     bc = [float(r["bc"]) for r in rows]
     assert bc[-1] < 0.5 * bc[0], bc  # behaviour cloning is learned
     assert all(abs(float(r["actor"])) < 5 for r in rows)  # the advantage objective stays bounded
+    # the same command again resumes the finished run; another agent option is refused, naming it
+    again = runner.invoke(app, ["train", "ac", "--preset", "tiny", "--wm", "demo", "--dataset", str(demo),
+                                "--out", str(run), "--max-steps", "60"])  # fmt: skip
+    assert again.exit_code == 0 and "resumed at 60" in again.output, again.output
+    other = runner.invoke(app, ["train", "ac", "--preset", "tiny", "--wm", "demo", "--dataset", str(demo),
+                                "--out", str(run), "--max-steps", "60", "--option", "horizon=5"])  # fmt: skip
+    assert other.exit_code == 2 and "holds a run of another agent config" in other.output, other.output
     agent, still = tmp_path / "ac.jsonl", tmp_path / "still.jsonl"
     _run("predict", "--model", "lcvn-wm-ac", "--checkpoint", str(run), "--dataset", str(demo),
          "--split", "val_seen", "--out", str(agent))  # fmt: skip

@@ -67,6 +67,8 @@ def _batch(b: int = 4):
         "latents": torch.randn(b, TINY.horizon, *SHAPE, generator=g),
         "actions": actions,
         "instruction": ["turn left at the door"] * b,
+        "start": torch.arange(b),  # the stop head's inputs and labels, as ACWindows makes them
+        "stopped": torch.arange(TINY.horizon).expand(b, -1) == TINY.horizon - 1,
     }
 
 
@@ -113,7 +115,9 @@ def test_the_step_cap_is_the_recorded_training_median_and_travels_with_the_weigh
     from lcvn_bench.errors import ConfigError
 
     assert TINY.max_steps == 0
-    model = LCVNAC(_config()).attach(PixelWorld(), HashText()).eval()
+    config = _config()
+    config["ac"]["stop_head"] = False  # the untrained head would stop anywhere: the cap alone ends here
+    model = LCVNAC(config).attach(PixelWorld(), HashText()).eval()
     with pytest.raises(ConfigError, match="no recorded training length"):
         model.max_steps()
     model.step_cap.fill_(3)

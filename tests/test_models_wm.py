@@ -62,6 +62,24 @@ def _randomise(m: torch.nn.Module, seed: int = 0) -> None:
             p.copy_(torch.randn(p.shape, generator=g) * 0.2)
 
 
+def _token_wise_block(block: DiTBlock, x: torch.Tensor, c: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
+    """The release's LDiTBlock written out with its token-wise AdaLN: c repeated over each frame's
+    P tokens, every modulation computed per token (DFoT ``dit3d.py`` / LCVN ``ldit.py``)."""
+    ct = c.repeat_interleave(x.shape[1] // c.shape[1], dim=1)  # (B, N, D)
+
+    def ada(norm: torch.nn.Module, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        shift, scale, gate = norm.modulation(ct).chunk(3, dim=-1)
+        return norm.norm(x) * (1 + scale) + shift, gate
+
+    released = block.residual == "released"
+    h, g = ada(block.norm1, x)
+    x = (h if released else x) + g * block.attn(h, None)
+    h, g = ada(block.norm_ca, x)
+    x = x + g * block.ca(h, text)
+    h, g = ada(block.norm2, x)
+    return (h if released else x) + g * block.mlp(h)
+
+
 @pytest.mark.parametrize("residual", ["released", "standard"])
 def test_per_frame_adaln_equals_token_wise(residual: str) -> None:
     torch.manual_seed(0)
@@ -72,7 +90,7 @@ def test_per_frame_adaln_equals_token_wise(residual: str) -> None:
     c = torch.randn(b, t, 32)
     text = torch.randn(b, 1, 32)
     per_frame = block(x, c, None, text)
-    token_wise = block(x, c.repeat_interleave(p, dim=1), None, text)  # the release's form
+    token_wise = _token_wise_block(block, x, c, text)  # the release's form
     # The forms differ only in the rows the modulation layer's GEMM sees (t vs t * p), so its kernel
     # may sum each 32-term dot product in another order: a few float32 roundings (eps = 1.2e-7) of
     # the output scale, carried through the block's 4 linear layers. 16 eps of max|out| bounds that

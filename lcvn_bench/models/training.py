@@ -372,17 +372,13 @@ def train(
     return result
 
 
-def refuse_other_config(
-    run: str | Path, config: Any, *, what: str, hint: str, key: str | None = None
-) -> None:
-    """Refuse to resume ``run`` when the model config saved in its checkpoint (its ``key`` entry, if
-    given) differs from ``config`` (JSON-comparable), before any data is read or a model is built."""
+def refuse_other_config(run: str | Path, config: Any, *, what: str, hint: str) -> None:
+    """Refuse to resume ``run`` when the model config saved in its checkpoint differs from ``config``
+    (JSON-comparable), before any data is read or a model is built."""
     saved = Path(run) / "checkpoint" / "raw" / "config.json"
     if not saved.is_file():
         return
     before = json.loads(saved.read_text())
-    if key is not None:
-        before = before.get(key)
     if before != json.loads(json.dumps(config)):
         raise UsageError(f"{run} holds a run of another {what}", hint=hint)
 

@@ -30,6 +30,7 @@ from lcvn_bench.models.ac.nets import (
     LanguageGoal,
     PlanProposal,
     PlanRecognition,
+    StopHead,
     TanhGaussianActor,
 )
 
@@ -75,6 +76,7 @@ class Rollout:
     values: Tensor  # (H, B)
     target_values: Tensor  # (H, B)
     rewards: Tensor  # (H, B)
+    stop_logits: Tensor | None  # (H, B) the stop head's, None without one
 
 
 class LCVNAgent(nn.Module):
@@ -93,6 +95,7 @@ class LCVNAgent(nn.Module):
         self.critic = Critic(cfg)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.proj = ClipProjection(cfg)
+        self.stop_head = StopHead(cfg) if cfg.stop_head else None
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))  # loss() calls in training
         # the training split's mean latent (flattened), subtracted before the reward under
         # ``reward_center`` (set by the trainer, saved with the weights)
@@ -121,17 +124,25 @@ class LCVNAgent(nn.Module):
         plan: Tensor,
         *,
         dynamics: Dynamics | None,
+        starts: Tensor | None = None,
     ) -> Rollout:
         """H steps from latents[:, 0]. ``dynamics`` None is the GT phase: the next state is the data's
         and the reward is cos(a_k, a_gt,k); otherwise the frozen WM imagines the next state (no grad)
-        and the reward is max_cos(s_hat_{k+1}, s^E_{k+1}). The last step's reward is 0."""
+        and the reward is max_cos(s_hat_{k+1}, s^E_{k+1}). The last step's reward is 0.
+        ``starts`` (B,): the window's first frame counted from its trajectory's start (the stop
+        head's step count; required with one)."""
         cfg = self.cfg
         n_b, n_h, _ = latents.shape
         goal_c, plan_c = goal.detach(), plan.detach()  # the critic loss trains the critic only
         state = latents[:, 0]
         history = History(state, self._context_frames(dynamics), cfg.action_dim) if dynamics else None
-        out: dict[str, list[Tensor]] = {k: [] for k in ("z", "a", "mean", "lp", "v", "vt", "r")}
+        out: dict[str, list[Tensor]] = {k: [] for k in ("z", "a", "mean", "lp", "v", "vt", "r", "stop")}
+        if self.stop_head is not None and starts is None:
+            raise ValueError("an agent with a stop head needs the windows' start steps (starts)")
         for k in range(n_h):
+            if self.stop_head is not None:
+                assert starts is not None
+                out["stop"].append(self.stop_head(self.code(state), goal, plan, starts + k))
             dist = self.actor(state, goal, plan)
             z, a = self.actor.sample(dist)
             if cfg.actor_objective == "advantage":
@@ -167,6 +178,7 @@ class LCVNAgent(nn.Module):
             values=torch.stack(out["v"]),
             target_values=torch.stack(out["vt"]),
             rewards=torch.stack(out["r"]),
+            stop_logits=torch.stack(out["stop"]) if out["stop"] else None,
         )
 
     def reward(self, imagined: Tensor, expert: Tensor) -> Tensor:
@@ -187,9 +199,11 @@ class LCVNAgent(nn.Module):
         text: Tensor,
         *,
         dynamics: Dynamics | None,
+        starts: Tensor | None = None,
+        stopped: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """``loss`` (minimised) and the logged terms of one batch; see ``loss_terms``."""
-        terms = self.loss_terms(latents, gt_actions, text, dynamics=dynamics)
+        terms = self.loss_terms(latents, gt_actions, text, dynamics=dynamics, starts=starts, stopped=stopped)
         del terms["policy_graph"], terms["critic_graph"]
         return terms
 
@@ -200,17 +214,21 @@ class LCVNAgent(nn.Module):
         text: Tensor,
         *,
         dynamics: Dynamics | None,
+        starts: Tensor | None = None,
+        stopped: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Every loss of one batch. latents (B, H, D) GT window, gt_actions (B, H, A) whose rows past
         the trajectory's end are 0, text (B, E) instruction embeddings. ``dynamics`` None = GT phase
-        (actor_alpha 0, as released). ``loss`` = policy (actor + bc + kl + clip) + critic."""
+        (actor_alpha 0, as released). ``loss`` = policy (actor + bc + kl + clip [+ stop]) + critic.
+        With a stop head: ``starts`` (B,) the windows' first step, ``stopped`` (B, H) where the
+        ground truth has stopped (its last frame and the padding past it)."""
         cfg = self.cfg
         codes = self.code(latents)  # (B, H, code)
         goal = self.language_goal(text)
         posterior, seq_feat = self.plan_recognition(codes)
         prior = self.plan_proposal(codes[:, 0], goal)
         plan = posterior.rsample()  # the rollout plan is the expert's during training (released)
-        ro = self.rollout(latents, gt_actions, goal, plan, dynamics=dynamics)
+        ro = self.rollout(latents, gt_actions, goal, plan, dynamics=dynamics, starts=starts)
         returns = L.lambda_return(ro.rewards, ro.target_values, gamma=cfg.gamma, lambda_=cfg.lambda_)
         gt_t = gt_actions.transpose(0, 1)  # (H, B, A)
         scale: Tensor = self.actor.scale  # type: ignore[assignment]
@@ -224,9 +242,15 @@ class LCVNAgent(nn.Module):
         clip = L.clip_infonce(vis, lang, self.proj.logit_scale)
         critic = L.critic_loss(ro.values, returns)
         policy = actor + bc + kl + cfg.clip_beta * clip
+        stop = torch.zeros((), device=latents.device)
+        if ro.stop_logits is not None:
+            if stopped is None:
+                raise ValueError("an agent with a stop head needs the windows' stop labels (stopped)")
+            stop = F.binary_cross_entropy_with_logits(ro.stop_logits, stopped.transpose(0, 1).float())
+            policy = policy + cfg.stop_beta * stop
         with torch.no_grad():
             action_mse = F.mse_loss(ro.actions[:-1, ..., :3], gt_t[:-1, ..., :3])
-        return {
+        terms = {
             "loss": policy + critic,
             "policy_graph": policy,
             "critic_graph": critic,
@@ -240,6 +264,9 @@ class LCVNAgent(nn.Module):
             "return": returns.mean().detach(),
             "action_mse": action_mse,
         }
+        if ro.stop_logits is not None:
+            terms["stop"] = stop.detach()
+        return terms
 
     def tick(self) -> int:
         """Called once at the start of every training step (as ``LUMOS.training_step``): hard-copies
@@ -266,7 +293,7 @@ class LCVNAgent(nn.Module):
         generator: torch.Generator | None = None,
     ) -> tuple[Tensor, Tensor, Tensor]:
         """Open-loop navigation from s0 (B, D): the plan is sampled once from the learner, then actor
-        and WM alternate until the stop rule or the step cap.
+        and WM alternate until the stop rule (or, with one, the stop head's p > 0.5) or the step cap.
 
         Returns actions (B, L, A), the per-episode number of steps before the stop n (B,) (L where
         the cap was reached), and the imagined latents (B, L, D) (entry j follows actions[:, j])."""
@@ -286,6 +313,10 @@ class LCVNAgent(nn.Module):
         acts, states = [], []
         for t in range(cap):
             dist = self.actor(state, goal, plan)
+            head_stop = torch.zeros(n_b, dtype=torch.bool, device=s0.device)
+            if self.stop_head is not None:
+                t_steps = torch.full((n_b,), t, dtype=torch.long, device=s0.device)
+                head_stop = self.stop_head(self.code(state), goal, plan, t_steps) > 0.0  # p > 0.5
             if deterministic:
                 z = dist.mean
             else:
@@ -293,7 +324,7 @@ class LCVNAgent(nn.Module):
                     dist.mean.shape, generator=generator, device=s0.device
                 )
             a = self.actor.squash(z)
-            stop = is_stop(a, cfg.stop_threshold) & ~done
+            stop = (is_stop(a, cfg.stop_threshold) | head_stop) & ~done
             steps[stop] = t
             done |= stop
             if bool(done.all()):

@@ -88,6 +88,14 @@ class ACConfig:
     # baseline's length
     stop_threshold: float = 0.01
     max_steps: int = 64
+    # -- a learned stop (not in the release): a head p(stopped | state, goal, plan, steps since the
+    # start) trained by binary cross-entropy on where the ground truth stops, in both phases; the
+    # episode also ends where it says p > 0.5. The released rule alone needs |a| < threshold, which
+    # a mean-regressing actor reaches only where stopping is certain from the view: on the demo's
+    # 16x16 latents it never was (stop rate 0, docs/models.md, LCVN-AC)
+    stop_head: bool = False
+    stop_hidden: int = 64
+    stop_beta: float = 1.0  # weight of the stop head's cross-entropy
 
     def __post_init__(self) -> None:
         if self.actor_objective not in ACTOR_OBJECTIVES:
@@ -183,9 +191,10 @@ TINY = ACConfig(
     # the demo's smallest mean step is GO Stanford's 0.12 m: 0.05 m is "not moving" at every source
     stop_threshold=0.05,
     reward_center=True,
-    # the tiny agent does not learn to stop on the demo (its mean action at the trajectories' last
-    # frames stays ~0.25 m; docs/models.md, LCVN-AC results), so the fixed cap of 48 steps, about twice
-    # the demo's 25, decided its ATE: the cap is the training trajectories' median length instead
+    # the tiny actor does not learn the released stop rule on the demo (its mean action at the
+    # trajectories' last frames stays ~0.25 m, teacher-forced on GT latents; docs/models.md, LCVN-AC):
+    # the stop head decides, and the cap is the training trajectories' median length, not 48 steps
+    stop_head=True,
     max_steps=0,
 )
 

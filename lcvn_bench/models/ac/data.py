@@ -60,12 +60,21 @@ class ACWindows:
         styles = [st for st in STYLES if t.instructions.get(st)]
         style = styles[int(rng.integers(len(styles)))] if styles else ""
         latents, actions = self.window(t, s)
-        return {"latents": latents, "actions": actions, "instruction": t.instructions.get(style, "")}
+        # where the ground truth has stopped: its last frame and the padding past it (the stop head's)
+        stopped = torch.from_numpy(np.arange(s, s + self.horizon) >= len(t.latents) - 1)
+        return {
+            "latents": latents,
+            "actions": actions,
+            "instruction": t.instructions.get(style, ""),
+            "start": s,
+            "stopped": stopped,
+        }
 
     def batch(self, step: int, batch_size: int, seed: int = 0) -> dict[str, Any]:
         """Batch of step ``step``: positions step*B .. step*B+B-1 of the seeded epoch permutations.
 
-        Keys: ``latents`` (B, H, C, h, w), ``actions`` (B, H, A), ``instruction`` (B str).
+        Keys: ``latents`` (B, H, C, h, w), ``actions`` (B, H, A), ``instruction`` (B str),
+        ``start`` (B,) the window's first frame in its trajectory, ``stopped`` (B, H) bool.
         """
         n = len(self.index)
         rng = np.random.default_rng([seed, step, 3])
@@ -78,4 +87,6 @@ class ACWindows:
             "latents": torch.stack([it["latents"] for it in items]),
             "actions": torch.stack([it["actions"] for it in items]),
             "instruction": [it["instruction"] for it in items],
+            "start": torch.tensor([it["start"] for it in items], dtype=torch.long),
+            "stopped": torch.stack([it["stopped"] for it in items]),
         }

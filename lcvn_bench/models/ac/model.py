@@ -113,7 +113,14 @@ class LCVNAC(nn.Module, PyTorchModelHubMixin, library_name="lcvn-bench", tags=["
         text = self.embed(instructions)
         wm_phase = step >= self.gt_phase_steps
         dynamics = self.world.dynamics(self.wm_instructions(instructions)) if wm_phase else None
-        out = self.agent.losses(latents, batch["actions"], text, dynamics=dynamics)
+        out = self.agent.losses(
+            latents,
+            batch["actions"],
+            text,
+            dynamics=dynamics,
+            starts=batch.get("start"),
+            stopped=batch.get("stopped"),
+        )
         out["wm_phase"] = torch.tensor(float(wm_phase))
         return out
 

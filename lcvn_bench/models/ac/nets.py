@@ -9,6 +9,7 @@ Shapes: B batch, H window length, D = latent_dim (flattened WM latent), E = text
 - ``TanhGaussianActor`` [latent; goal; plan] -> Normal over pre-tanh z (B, A); a = tanh(z) * scale
 - ``Critic``            [latent; goal; plan] -> (B,)
 - ``ClipProjection``    seq_feat, goal -> (B, proj_dim) each, plus the learnable logit scale
+- ``StopHead``          [code; goal; plan; step features] -> stop logit (B,)  (not in the release)
 """
 
 from __future__ import annotations
@@ -178,3 +179,23 @@ class ClipProjection(nn.Module):
 
     def forward(self, seq_feat: Tensor, goal: Tensor) -> tuple[Tensor, Tensor]:
         return self.vis(seq_feat), self.lang(goal)
+
+
+def step_features(steps: Tensor) -> Tensor:
+    """(B,) steps since the episode's start -> (B, 2): a linear and a log scale, both O(1) at 20 steps."""
+    t = steps.float().unsqueeze(-1)
+    return torch.cat([t / 16.0, torch.log1p(t) / 3.0], dim=-1)
+
+
+class StopHead(nn.Module):
+    """p(the ground truth has stopped) from the state's code, goal, plan and the step count."""
+
+    def __init__(self, cfg: ACConfig) -> None:
+        super().__init__()
+        n_in = cfg.code_dim + cfg.goal_dim + cfg.plan_dim + 2
+        self.net = nn.Sequential(
+            _mlp([n_in, cfg.stop_hidden, cfg.stop_hidden], nn.ELU), nn.Linear(cfg.stop_hidden, 1)
+        )
+
+    def forward(self, code: Tensor, goal: Tensor, plan: Tensor, steps: Tensor) -> Tensor:  # -> (B,) logits
+        return self.net(torch.cat([code, goal, plan, step_features(steps)], dim=-1)).squeeze(-1)

@@ -148,8 +148,7 @@ def train(
     if resume:
         training.refuse_other_config(
             out,
-            config,
-            key="config",
+            config,  # the checkpoint's config.json is this dict itself (LCVNAC(config))
             what="agent config or world model",
             hint="resume with the same --preset, --wm and --option values, or choose a new --out",
         )

@@ -6,8 +6,8 @@ N = T * P tokens in one joint space-time self-attention (``variant: full``, non-
 
 AdaLN is computed **per frame** (``c`` is (B, T, D)) and broadcast over the frame's P tokens. The
 release computes it per token from ``c`` repeated P times; the two are identical
-(``tests/test_models_wm.py``) and per frame is P times cheaper. A token-wise ``c`` (B, N, D) is
-accepted as well.
+(``tests/test_models_wm.py`` computes the release's form beside this one) and per frame is P times
+cheaper.
 
 Residual form (``residual``): ``released`` reproduces DFoT's blocks, where the MHSA and FFN
 sub-layers *replace* the residual stream by its modulated norm (``x, g = adaLN(x, c); x = x + g *
@@ -36,14 +36,6 @@ def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch
     return x * (1 + scale) + shift
 
 
-def _frames(x: torch.Tensor, mod: torch.Tensor) -> tuple[torch.Tensor, bool]:
-    """View tokens (B, N, D) as (B, T, P, D) when ``mod`` is per frame (B, T, *)."""
-    if mod.shape[1] == x.shape[1]:
-        return x, False  # token-wise conditioning
-    b, n, d = x.shape
-    return x.view(b, mod.shape[1], n // mod.shape[1], d), True
-
-
 class AdaLayerNormZero(nn.Module):
     """LayerNorm (no affine) modulated by (shift, scale) and a gate from SiLU -> Linear(D, 3D), zero-init."""
 
@@ -56,15 +48,12 @@ class AdaLayerNormZero(nn.Module):
         self.norm = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(modulated norm of x, gate), both shaped like x."""
-        mod = self.modulation(c)  # (B, T, 3D) per frame, or (B, N, 3D) per token
-        xv, per_frame = _frames(x, mod)
-        if per_frame:
-            mod = mod[:, :, None]  # (B, T, 1, 3D): broadcast over the frame's tokens
-        shift, scale, gate = mod.chunk(3, dim=-1)
-        out = modulate(self.norm(xv), shift, scale)
-        gate = gate.expand_as(out)
-        return out.reshape(x.shape), gate.reshape(x.shape)
+        """x (B, N, D) tokens of T frames, c (B, T, D) -> (modulated norm of x, gate), both (B, N, D)."""
+        b, n, d = x.shape
+        t = c.shape[1]
+        shift, scale, gate = self.modulation(c)[:, :, None].chunk(3, dim=-1)  # (B, T, 1, D) each
+        h = modulate(self.norm(x.view(b, t, n // t, d)), shift, scale)  # (B, T, P, D)
+        return h.reshape(b, n, d), gate.expand(b, t, n // t, d).reshape(b, n, d)
 
 
 class AdaLayerNorm(nn.Module):
@@ -79,12 +68,11 @@ class AdaLayerNorm(nn.Module):
         self.norm = nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        mod = self.modulation(c)
-        xv, per_frame = _frames(x, mod)
-        if per_frame:
-            mod = mod[:, :, None]
-        shift, scale = mod.chunk(2, dim=-1)
-        return modulate(self.norm(xv), shift, scale).reshape(x.shape)
+        """x (B, N, D) tokens of T frames, c (B, T, D) -> (B, N, D)."""
+        b, n, d = x.shape
+        t = c.shape[1]
+        shift, scale = self.modulation(c)[:, :, None].chunk(2, dim=-1)  # (B, T, 1, D) each
+        return modulate(self.norm(x.view(b, t, n // t, d)), shift, scale).reshape(b, n, d)
 
 
 class Attention(nn.Module):
@@ -144,7 +132,10 @@ def _xavier(m: nn.Module) -> None:
 
 
 class DiTBlock(nn.Module):
-    """MHSA -> [CA] -> FFN, each AdaLN-Zero gated. With ``cross_attention`` it is the release's LDiTBlock."""
+    """MHSA -> [CA] -> FFN, each AdaLN-Zero gated. With ``cross_attention`` it is the release's LDiTBlock.
+
+    ``residual`` "released": the MHSA and FFN sub-layers add to the stream's *modulated norm* h
+    (DFoT's quirk), "standard": to the stream x (DiT's). Cross-attention is standard in both."""
 
     def __init__(
         self, hidden: int, heads: int, mlp_ratio: float, *, cross_attention: bool, residual: Residual
@@ -164,13 +155,6 @@ class DiTBlock(nn.Module):
         if cross_attention:
             self.ca.apply(_xavier)
 
-    def _sub(
-        self, x: torch.Tensor, c: torch.Tensor, norm: AdaLayerNormZero, f: nn.Module, *args: object
-    ) -> torch.Tensor:
-        h, gate = norm(x, c)
-        base = h if self.residual == "released" else x  # DFoT's quirk: the stream becomes its modulated norm
-        return base + gate * f(h, *args)
-
     def forward(
         self,
         x: torch.Tensor,
@@ -179,14 +163,19 @@ class DiTBlock(nn.Module):
         text: torch.Tensor | None = None,
         text_mask: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        x = self._sub(x, c, self.norm1, self.attn, rope)
+        """x (B, N, D) tokens, c (B, T, D) per-frame conditioning, text (B, L, D) or None,
+        text_mask (B,) 0 where a sample has no instruction -> (B, N, D)."""
+        released = self.residual == "released"
+        h, gate = self.norm1(x, c)  # (B, N, D) each
+        x = (h if released else x) + gate * self.attn(h, rope)  # space-time self-attention
         if self.cross_attention and text is not None:
             h, gate = self.norm_ca(x, c)
-            out = gate * self.ca(h, text)  # standard residual in the release too
+            out = gate * self.ca(h, text)  # (B, N, D): image tokens attend to the instruction
             if text_mask is not None:  # samples without an instruction skip cross-attention
                 out = out * text_mask.view(-1, 1, 1).to(out.dtype)
             x = x + out
-        return self._sub(x, c, self.norm2, self.mlp)
+        h, gate = self.norm2(x, c)
+        return (h if released else x) + gate * self.mlp(h)  # pointwise FFN
 
 
 class FinalLayer(nn.Module):
@@ -252,9 +241,6 @@ class LDiT(nn.Module):
         self.final_layer = FinalLayer(hidden, patch * patch * channels)
         angles = rope_3d_angles(hidden // heads, (frames, self.grid, self.grid))
         self.register_buffer("rope", angles, persistent=False)  # (frames * P, d_head), derived: not saved
-        #: True: the release's token-wise conditioning (c repeated over each frame's P tokens). Same
-        #: result, P times more AdaLN work; kept for the equivalence test and benchmarks/bench_models.py.
-        self.token_wise = False
 
     def forward(
         self,
@@ -272,8 +258,6 @@ class LDiT(nn.Module):
         c = self.noise_level_pos_embedding(k)  # (B, T, D)
         if cond is not None:
             c = c + cond
-        if self.token_wise:
-            c = c.repeat_interleave(self.grid * self.grid, dim=1)  # (B, T*P, D)
         for block in self.blocks:
             tokens = block(tokens, c, self.rope, text, text_mask)
         out = self.final_layer(tokens, c)  # (B, T*P, p*p*C)

@@ -139,32 +139,21 @@ class WMConfig:
         return self.context + 1
 
 
-def _full(hidden: int, depth: int, heads: int) -> WMConfig:
-    q = depth // 4
-    return WMConfig(
-        hidden=hidden,
-        depth=depth,
-        heads=heads,
-        patch=2,
-        context=4,
-        language_layers=(q, 2 * q, 3 * q),
-        text_encoder="clip",
-        text_dim=512,
-        codec="sd-vae",
-        latent_channels=4,
-        latent_size=32,
-    )
-
-
-#: The presets. tiny trains on the demo on CPU in minutes; S/B/L use DiT's standard widths and
-#: depths with CA at d/4, d/2, 3d/4; XL is the release's configuration (CA at 7/14/21).
+#: The presets, one line each. tiny trains on the demo on CPU in minutes (16 px pixels codec,
+#: MiniLM text, the change target and a unit-scale action embedding). S/B/L use DiT's standard
+#: widths and depths with CA at d/4, d/2, 3d/4; XL is the release's configuration (CA at 7/14/21).
+#: Every full preset works on SD-VAE 4x32x32 latents with patch 2, k = 4 and CLIP ViT-B/32 text.
 PRESETS: dict[str, WMConfig] = {
     "tiny": WMConfig(action_scale="unit", target="change"),
-    "S": _full(384, 12, 6),
-    "B": _full(768, 12, 12),
-    "L": _full(1024, 24, 16),
-    "XL": _full(1152, 28, 16),
-}
+    "S": WMConfig(hidden=384, depth=12, heads=6, language_layers=(3, 6, 9), patch=2, context=4,
+                  codec="sd-vae", latent_channels=4, latent_size=32, text_encoder="clip", text_dim=512),
+    "B": WMConfig(hidden=768, depth=12, heads=12, language_layers=(3, 6, 9), patch=2, context=4,
+                  codec="sd-vae", latent_channels=4, latent_size=32, text_encoder="clip", text_dim=512),
+    "L": WMConfig(hidden=1024, depth=24, heads=16, language_layers=(6, 12, 18), patch=2, context=4,
+                  codec="sd-vae", latent_channels=4, latent_size=32, text_encoder="clip", text_dim=512),
+    "XL": WMConfig(hidden=1152, depth=28, heads=16, language_layers=(7, 14, 21), patch=2, context=4,
+                   codec="sd-vae", latent_channels=4, latent_size=32, text_encoder="clip", text_dim=512),
+}  # fmt: skip
 
 
 def preset_name(config: WMConfig) -> str:
