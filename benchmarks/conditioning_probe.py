@@ -18,9 +18,11 @@ form: the target's action given, the context's unknown; ``--every`` frames apart
 
 Agent (``--ac``, navigating from each trajectory's start frame with its instruction, deterministic
 actions): the mean endpoint shift when the instruction is swapped for another trajectory's and when
-the seed (plan draw, WM noise) changes; its stop rate, mean steps and mean action; and the WM-phase
-reward (max-cos of the imagined next latent against the GT one) with the GT action against a zero
-and a turned action, which is what the WM phase can teach.
+the seed (plan draw, WM noise) changes; the protocol's ATE (hold) against the GT path with its own,
+another trajectory's and a blank instruction (the language ablation at inference); how many steps
+its stop is from the GT's, against stopping at the cap; its stop rate, mean steps and mean action;
+and the WM-phase reward (max-cos of the imagined next latent against the GT one) with the GT
+action against a zero and a turned action, which is what the WM phase can teach.
 """
 
 from __future__ import annotations

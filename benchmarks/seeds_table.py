@@ -6,7 +6,7 @@ Each argument is one seed's RUNS folder: ``eval/<split>--<method>.scores.json`` 
 score``) and, where present, ``probe-<split>.json`` (``benchmarks/conditioning_probe.py --json``).
 Per split and method it prints n (seeds found), and mean +- sd (sample sd, n - 1) of SR, ATE, RPE,
 FDE, stop rate and mean steps; then the WM probe's one-step and @8 latent MSE against copy-last.
-A baseline that does not depend on the seed has sd 0.
+A method found in one run folder only (a deterministic baseline, one seed) shows its value alone.
 """
 
 from __future__ import annotations
@@ -34,9 +34,11 @@ PROBE = (
 
 
 def fmt(values: list[float], digits: int = 3) -> str:
+    """mean +- sample sd; a single run (a deterministic baseline, one seed) is its value alone."""
     a = np.asarray(values, dtype=float)
-    sd = a.std(ddof=1) if len(a) > 1 else float("nan")
-    return f"{a.mean():.{digits}f} +- {sd:.{digits}f}"
+    if len(a) == 1:
+        return f"{a[0]:.{digits}f}"
+    return f"{a.mean():.{digits}f} +- {a.std(ddof=1):.{digits}f}"
 
 
 def main() -> None:

@@ -57,6 +57,20 @@ def test_the_bundled_agent_names_the_bundled_world_model() -> None:
         assert size < 8 * 2**20, f"{name}: {size} bytes"
 
 
+def test_the_bundled_agent_card_states_its_parameter_count_and_stop_head() -> None:
+    """What the card of lcvn-wm-ac-tiny says of the weights is what the weights are."""
+    import re
+
+    from lcvn_bench.models.ac.model import LCVNAC
+
+    folder = bundled_checkpoint("lcvn-wm-ac-tiny")
+    card = (folder / "README.md").read_text(encoding="utf-8")
+    stated = int(re.search(r"([\d,]+) trained parameters", card).group(1).replace(",", ""))  # type: ignore[union-attr]
+    model = LCVNAC.from_pretrained(folder)
+    assert stated == sum(p.numel() for p in model.parameters() if p.requires_grad)
+    assert ("stop head" in card) == (model.agent.stop_head is not None)
+
+
 @pytest.mark.models
 @pytest.mark.slow
 def test_bundled_checkpoints_reproduce_the_committed_board(demo: Path, tmp_path: Path) -> None:
@@ -93,7 +107,8 @@ def test_a_short_ac_run_on_the_demo_beats_standing_still_on_held_out_episodes(
     assert again.exit_code == 0 and "resumed at 60" in again.output, again.output
     other = runner.invoke(app, ["train", "ac", "--preset", "tiny", "--wm", "demo", "--dataset", str(demo),
                                 "--out", str(run), "--max-steps", "60", "--option", "horizon=5"])  # fmt: skip
-    assert other.exit_code == 2 and "holds a run of another agent config" in other.output, other.output
+    refusal = other.output + str(other.exception)  # CliRunner leaves the usage error unprinted
+    assert other.exit_code != 0 and "holds a run of another agent config" in refusal, refusal
     agent, still = tmp_path / "ac.jsonl", tmp_path / "still.jsonl"
     _run("predict", "--model", "lcvn-wm-ac", "--checkpoint", str(run), "--dataset", str(demo),
          "--split", "val_seen", "--out", str(agent))  # fmt: skip

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from blind_build import write_blind_build
 from PIL import Image
 from test_scoring_support import write_lines
 
@@ -33,21 +34,7 @@ K_MAX = 4
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("blind")
-    p = write_synthetic_build(root / "in", frames_per_traj=24)
-    split_stage(p["segments"], root / "05", instructions_path=p["instructions"])
-    export_dataset(
-        p["store"],
-        p["segments"],
-        p["instructions"],
-        root / "05",
-        root / "06_dataset",
-        lcvn_dir=root / "06_lcvn",
-        private_dir=root / "06_private",
-        config=ExportConfig(),
-        build_info={"split_seed": 0},
-    )
-    return root
+    return write_blind_build(tmp_path_factory.mktemp("blind"))
 
 
 def _private(build: Path) -> dict[str, Any]:

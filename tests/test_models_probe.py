@@ -42,5 +42,9 @@ def test_the_probe_sees_a_change_of_instruction_only_where_the_model_reads_it(da
     assert ac["episodes"] > 0 and 0 <= ac["stop_rate"] <= 1
     # the agent reads its instruction: another trajectory's moves the endpoint
     assert ac["endpoint_shift_instruction_swap_m"] > 0
+    # the language ablation at inference scores the paths as the protocol does (hold)
+    assert ac["ate_m_own_instruction"] > 0
+    assert ac["ate_m_swapped_instruction"] != ac["ate_m_own_instruction"]
+    assert ac["steps_abs_error_at_cap"] >= 0 and ac["steps_abs_error"] >= 0
     if "response_other_instruction" in out["wm"]:
         assert out["wm"]["response_other_instruction"] > 0

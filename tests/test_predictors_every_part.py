@@ -15,10 +15,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from blind_build import write_blind_build
 
-from lcvn_bench.dataset.export import ExportConfig, export_dataset
-from lcvn_bench.dataset.splits import split_stage
-from lcvn_bench.dataset.synthetic import write_synthetic_build
 from lcvn_bench.models.predict import make_predictor
 from lcvn_bench.models.registry import known_models
 from lcvn_bench.predictors.interface import EpisodeInput, Predictor, resize_256
@@ -44,21 +42,7 @@ MODEL_OPTIONS: dict[str, dict[str, str]] = {
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("parts")
-    p = write_synthetic_build(root / "in", frames_per_traj=24)
-    split_stage(p["segments"], root / "05", instructions_path=p["instructions"])
-    export_dataset(
-        p["store"],
-        p["segments"],
-        p["instructions"],
-        root / "05",
-        root / "06_dataset",
-        lcvn_dir=root / "06_lcvn",
-        private_dir=root / "06_private",
-        config=ExportConfig(),
-        build_info={"split_seed": 0},
-    )
-    return root
+    return write_blind_build(tmp_path_factory.mktemp("parts"))
 
 
 def _manifest(build: Path, split: str) -> dict[str, Any]:

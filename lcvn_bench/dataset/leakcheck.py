@@ -304,8 +304,9 @@ def refuse_leaks(leaks: Iterable[str]) -> None:
         more = f" (and {len(leaks) - 1} more)" if len(leaks) > 1 else ""
         raise StoreError(
             f"export refused: the release would publish private test data: {leaks[0]}{more}",
-            hint="nothing was written; re-run the split stage (it leaves gaps between published test "
-            "segments) and do not add private values to published fields",
+            hint="nothing was written. The leak names the file and the value: a test frame or pose "
+            "that another split publishes means one recording was ingested twice (remove the copy "
+            "and rebuild from split); a value in a field of your own must not copy private data",
         )
 
 

@@ -155,6 +155,7 @@ def rollout_probe(wm: Any, data: Any, *, horizon: int, steps: int) -> dict[str, 
 
 def ac_probe(model: Any, data: Any, *, steps: int) -> dict[str, float]:
     from lcvn_bench import geometry
+    from lcvn_bench.scoring.navigation import navigation_metrics
 
     trajs = [t for t in data.trajectories if any(t.instructions.values())]
     s0 = torch.stack([t.latents[0] for t in trajs]).float().flatten(1)
@@ -162,7 +163,7 @@ def ac_probe(model: Any, data: Any, *, steps: int) -> dict[str, float]:
     perm = other(np.arange(len(trajs)))
     world = model.world
 
-    def endpoints(instr: list[str], seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def endpoints(instr: list[str], seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
         g = torch.Generator().manual_seed(seed)
         with torch.no_grad():
             acts, n, _ = model.agent.navigate(
@@ -173,16 +174,24 @@ def ac_probe(model: Any, data: Any, *, steps: int) -> dict[str, float]:
                 max_steps=model.max_steps(),
                 generator=g,
             )
-        ends = []
+        ends, paths = [], []
         for i in range(len(trajs)):
-            xy, _ = geometry.integrate_actions(acts[i, : int(n[i]), :3].double().numpy())
+            path = acts[i, : int(n[i]), :3].double().numpy()
+            xy, _ = geometry.integrate_actions(path)
             ends.append(xy[-1])
-        return np.stack(ends), n.numpy(), acts[..., :3].reshape(-1, 3).numpy()
+            paths.append(path)
+        return np.stack(ends), n.numpy(), acts[..., :3].reshape(-1, 3).numpy(), paths
 
-    ref, n_ref, a_ref = endpoints(texts, 0)
-    swap, _, _ = endpoints([texts[i] for i in perm], 0)
-    seed, _, _ = endpoints(texts, 1)
+    def ate(paths: list[np.ndarray]) -> float:  # the protocol's ATE (hold) against each GT path
+        gt = [np.asarray(t.actions[:, :3], dtype=np.float64) for t in trajs]
+        return float(navigation_metrics(paths, gt, np.ones(len(gt))).ate_m.mean())
+
+    ref, n_ref, a_ref, p_ref = endpoints(texts, 0)
+    swap, _, _, p_swap = endpoints([texts[i] for i in perm], 0)
+    _, _, _, p_blank = endpoints([""] * len(texts), 0)
+    seed, _, _, _ = endpoints(texts, 1)
     cap = model.max_steps()
+    gt_steps = np.array([len(t.actions) for t in trajs])
     # the WM-phase reward of one step from each trajectory's first frames, GT vs other actions
     k = world.context_frames
     first = [t for t in trajs if len(t.actions) >= 1]
@@ -205,6 +214,12 @@ def ac_probe(model: Any, data: Any, *, steps: int) -> dict[str, float]:
         "episodes": float(len(trajs)),
         "endpoint_shift_instruction_swap_m": float(np.linalg.norm(swap - ref, axis=1).mean()),
         "endpoint_shift_seed_m": float(np.linalg.norm(seed - ref, axis=1).mean()),
+        "ate_m_own_instruction": ate(p_ref),
+        "ate_m_swapped_instruction": ate(p_swap),
+        "ate_m_blank_instruction": ate(p_blank),
+        # how far the stop is from the GT's, in steps, against stopping at the cap
+        "steps_abs_error": float(np.abs(n_ref - gt_steps).mean()),
+        "steps_abs_error_at_cap": float(np.abs(cap - gt_steps).mean()),
         "stop_rate": float((n_ref < cap).mean()),
         "mean_steps": float(n_ref.mean()),
         "mean_dx": float(a_ref[:, 0].mean()),
