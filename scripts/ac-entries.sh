@@ -5,12 +5,16 @@
 #   lcvn-bench build-dataset --demo --routes 8 --out work/demo-train
 #   scripts/ac-entries.sh work/demo-train/06_dataset
 #
-# Variants (one WM and one agent each, except k2-bc, which trains an agent in k2's WM):
+# Variants (one WM and one agent each, except k2-bc*, which train an agent in k2's WM):
 #   k1, k2, k4     WM context k = 1, 2, 4                            val_seen, val_unseen, test
 #   k2-nolang      WM and agent trained without the instruction      val_seen, val_unseen
 #   k2-notime      the WM's dt input zeroed                          val_seen, val_unseen
 #   k2-bc          the agent's GT phase only (behaviour cloning),    val_seen, val_unseen
 #                  in k2's WM: what the WM phase adds
+#   k2-nostop      k2's agent without the stop head (the released    val_seen, val_unseen
+#                  stop rule and the cap alone), in k2's WM
+#   k2-bc-nostop   k2-bc without the stop head: what the stop head   val_seen, val_unseen
+#                  adds to behaviour cloning
 # test is predicted only when <dataset>/../06_private/test_manifest.json exists (a build's layout).
 #
 # Environment: RUNS (runs, predictions and scores, default work/ac), ENTRIES (default
@@ -22,7 +26,7 @@
 # The entries say they are tiny models on the synthetic demo data (their method block).
 set -euo pipefail
 if [ $# -lt 1 ]; then
-  sed -n "2,20p" "$0" >&2
+  sed -n "2,26p" "$0" >&2
   exit 2
 fi
 DATASET=$(cd "$1" && pwd)
@@ -39,7 +43,8 @@ AC_STEPS_OPT=()
 PRIVATE="$DATASET/../06_private"
 mkdir -p "$RUNS/eval"
 
-wm_run() { [ "$1" = k2-bc ] && echo "$RUNS/wm-k2" || echo "$RUNS/wm-$1"; }
+wm_variant() { case $1 in k2-bc* | k2-nostop) echo k2 ;; *) echo "$1" ;; esac; }
+wm_run() { echo "$RUNS/wm-$(wm_variant "$1")"; }
 wm_options() {
   case $1 in
     k1) echo "--option context=1" ;;
@@ -54,6 +59,8 @@ ac_options() {
   case $1 in
     k2-nolang) echo "--option use_language=false" ;;
     k2-bc) echo "--option gt_phase_fraction=1.0" ;;
+    k2-nostop) echo "--option stop_head=false" ;;
+    k2-bc-nostop) echo "--option gt_phase_fraction=1.0 --option stop_head=false" ;;
     *) echo "" ;;
   esac
 }
@@ -94,7 +101,7 @@ enter() {  # predictions file, split, manifest: score and add to the board
 for v in "${VARIANTS[@]}"; do
   # shellcheck disable=SC2046
   finished "$(wm_run "$v")" || "$LCVN" train wm --preset tiny --dataset "$DATASET" \
-    --out "$(wm_run "$v")" --max-steps "$WM_STEPS" --seed "$SEED" $(wm_options "${v%-bc}")
+    --out "$(wm_run "$v")" --max-steps "$WM_STEPS" --seed "$SEED" $(wm_options "$(wm_variant "$v")")
   # shellcheck disable=SC2046
   finished "$RUNS/ac-$v" || "$LCVN" train ac --preset tiny --wm "$(wm_run "$v")" \
     --dataset "$DATASET" --out "$RUNS/ac-$v" --seed "$SEED" $(ac_options "$v") "${AC_STEPS_OPT[@]}"
