@@ -34,14 +34,6 @@ import torch.nn.functional as F
 from torch import nn
 
 
-def one_step(data: Any, k: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Every one-step window: context (N, k, C, h, w), next (N, C, h, w), action (N, 3)."""
-    from lcvn_bench.models.probe import windows
-
-    w = windows(data, k, every=1)
-    return w["context"], w["next"], w["action"]
-
-
 class ConvRegressor(nn.Module):
     """(k context latents, action) -> change of the next latent over its std."""
 
@@ -113,7 +105,8 @@ def main() -> None:
     k, cache = world.context_frames, latent_cache_dir()
     train = load_windows(args.dataset, args.train_split, world.codec, window=1, cache_dir=cache)
     held = load_windows(args.dataset, args.eval_split, world.codec, window=1, cache_dir=cache)
-    ctx, nxt, act = one_step(train, k)
+    t = windows(train, k, every=1)
+    ctx, nxt, act = t["context"], t["next"], t["action"]
     e = windows(held, k, every=1)
     e_ctx, e_nxt, e_act = e["context"], e["next"], e["action"]
     shuffled = e_act[torch.from_numpy(other(e["owner"]))]
