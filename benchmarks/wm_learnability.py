@@ -1,14 +1,16 @@
 """How much of a one-step latent change can be learnt from (k context latents, the action), and by what.
 
     .venv/bin/python benchmarks/wm_learnability.py --dataset work/demo-train/06_dataset \
-        [--checkpoint demo] [--models cnn,ldit-released,ldit-standard] [--seeds 0,1,2] [--steps 1000]
+        [--checkpoint demo] [--models cnn,ldit-released,ldit-standard] [--seeds 0,1,2] [--steps 1000] \
+        [--eval-dataset work/demo/06_dataset]
 
 The conditioning probe asks whether a trained LCVN-WM uses its action; this asks whether the data
 allow it and whether the WM's network can learn it at all, apart from diffusion training. Each model
 is trained as a deterministic regressor (mean squared error, AdamW, batch ``--batch``) of the
 next latent's change over its std, from the k GT context latents and the GT action, on the train
-split's one-step windows, and scored on ``--eval-split``'s windows by the next-latent MSE with the
-GT action, a zero action (a stop), another window's action, against copy-last:
+split's one-step windows, and scored on ``--eval-split``'s windows (of ``--eval-dataset``, default
+the same dataset) by the next-latent MSE with the GT action, a zero action (a stop), another
+window's action, against copy-last:
 
 - ``cnn``: a small convolutional network (4 residual 3x3 blocks, 32 channels, the action in by
   FiLM): an independent estimate of how predictable the change is.
@@ -88,6 +90,9 @@ def main() -> None:
     ap.add_argument("--checkpoint", default="demo", help="WM whose codec and config are used")
     ap.add_argument("--train-split", default="train")
     ap.add_argument("--eval-split", default="val_seen")
+    ap.add_argument(
+        "--eval-dataset", default="", help="score on this dataset's --eval-split (default: --dataset's)"
+    )
     ap.add_argument("--models", default="cnn,ldit-released,ldit-standard")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--steps", type=int, default=1000)
@@ -104,7 +109,7 @@ def main() -> None:
     world, info = load_world(args.checkpoint)
     k, cache = world.context_frames, latent_cache_dir()
     train = load_windows(args.dataset, args.train_split, world.codec, window=1, cache_dir=cache)
-    held = load_windows(args.dataset, args.eval_split, world.codec, window=1, cache_dir=cache)
+    held = load_windows(args.eval_dataset or args.dataset, args.eval_split, world.codec, window=1, cache_dir=cache)
     t = windows(train, k, every=1)
     ctx, nxt, act = t["context"], t["next"], t["action"]
     e = windows(held, k, every=1)

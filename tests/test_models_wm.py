@@ -13,6 +13,7 @@ import pytest
 import torch
 from tolerance import f32
 
+from lcvn_bench.errors import ConfigError
 from lcvn_bench.models.wm.ldit import DiTBlock
 from lcvn_bench.models.wm.model import PRESETS, LCVNWorldModel, WMConfig
 
@@ -202,8 +203,6 @@ def test_preset_name_sees_through_the_variant_options() -> None:
 
 def test_a_token_wider_than_the_model_is_refused() -> None:
     """The first tiny preset's defect as a class: 4 x 4 x 12 = 192 values per token into 96 widths."""
-    from lcvn_bench.errors import ConfigError
-
     with pytest.raises(ConfigError, match="192 values, more than hidden=96"):
         replace(PRESETS["tiny"], latent_channels=12, pixel_size=32, pixel_unshuffle=2)
     for name, cfg in PRESETS.items():  # every preset passes
@@ -279,3 +278,39 @@ def test_train_wm_records_the_action_statistics_of_its_split() -> None:
     assert std == pytest.approx(
         (float(np.std([0.2, 0.4, 0.3])), MIN_ACTION_STD, float(np.std([0.1, -0.1, 0.3]))), abs=1e-6
     )
+
+
+def test_top_level_share_draws_the_target_at_pure_noise_and_leaves_other_draws_alone() -> None:
+    """top_level_share=1: every window's target at T-1, the context as before; 0 (every preset):
+    the levels are the ones drawn before the option existed (no extra random draw)."""
+    T, cpu = TINY.timesteps, torch.device("cpu")
+    plain, top, half = (LCVNWorldModel(replace(TINY, top_level_share=s)) for s in (0.0, 1.0, 0.5))
+    torch.manual_seed(0)
+    expected = torch.randint(0, T, (256, 3))
+    torch.manual_seed(0)
+    assert torch.equal(plain.training_levels(256, 3, cpu), expected)
+    torch.manual_seed(0)
+    k = top.training_levels(256, 3, cpu)
+    assert torch.equal(k[:, -1], torch.full((256,), T - 1))
+    assert torch.equal(k[:, :-1], expected[:, :-1])
+    k = half.training_levels(4000, 3, cpu)
+    assert 0.45 < float((k[:, -1] == T - 1).float().mean()) < 0.55
+    with pytest.raises(ConfigError):
+        replace(TINY, top_level_share=1.5)
+
+
+def test_a_top_level_target_beside_clean_context_is_trained() -> None:
+    """noise=clean_context: the context (-1) gets no weight, and the target's weight is fused with
+    its clean neighbours' as in diffusion forcing, so a target at pure noise (SNR 0) still counts;
+    weighed alone it would get 0 and the level that predicts the mean would never be trained."""
+    model = LCVNWorldModel(replace(TINY, noise="clean_context"))
+    T = TINY.timesteps
+    k = model.training_levels(8, 3, torch.device("cpu"))
+    assert torch.equal(k[:, :-1], torch.full((8, 2), -1))
+    w = model.loss_weights(torch.tensor([[-1, -1, T - 1], [-1, -1, 500]]))
+    assert torch.equal(w[:, :-1], torch.zeros(2, 2))
+    assert float(w[0, -1]) > 0.5  # fused with two clean neighbours (0.69 with the defaults)
+    from lcvn_bench.models.common import diffusion as D
+
+    alone = D.fused_min_snr_weights(model.schedule, torch.tensor([[T - 1]]))
+    assert float(alone) == 0.0

@@ -84,6 +84,11 @@ class WMConfig:
     change_std: float = 1.0
     residual: str = "released"  # released (DFoT's) | standard (DiT's)
     noise: str = "diffusion_forcing"  # diffusion_forcing (independent level per frame) | clean_context
+    # the share of training windows whose target frame is drawn at the top level (pure noise): the
+    # level where the first DDIM step predicts the mean change from the context and the action
+    # alone. Under uniform levels the network learns to denoise and leaves the mean at copy-last;
+    # trained at the top level alone it learns it (measured: docs/models.md, LCVN-WM results)
+    top_level_share: float = 0.0
     timesteps: int = 1000
     snr_clip: float = 5.0
     cum_snr_decay: float = 0.9
@@ -102,6 +107,8 @@ class WMConfig:
             raise ConfigError(f"wm: change_std must be positive (got {self.change_std})")
         if min(self.action_std) <= 0:
             raise ConfigError(f"wm: action_std must be positive (got {self.action_std})")
+        if not 0.0 <= self.top_level_share <= 1.0:
+            raise ConfigError(f"wm: top_level_share must be in [0, 1] (got {self.top_level_share})")
         if not 0.0 <= self.context_action_dropout <= 1.0:
             raise ConfigError(
                 f"wm: context_action_dropout must be in [0, 1] (got {self.context_action_dropout})"
@@ -302,14 +309,32 @@ class LCVNWorldModel(
     # ---------------------------------------------------------------------------------------------
     # training
 
+    def training_levels(self, b: int, t: int, device: torch.device) -> torch.Tensor:
+        """(B, T) noise levels of a training batch: uniform per frame (diffusion forcing), the
+        target at the top level in a ``top_level_share`` of the windows, context clean (-1) under
+        ``noise=clean_context``."""
+        k = torch.randint(0, self.config.timesteps, (b, t), device=device)
+        if self.config.top_level_share > 0:  # drawn only then: the other presets' draws stay as they were
+            top = torch.rand(b, device=device) < self.config.top_level_share
+            k[:, -1] = torch.where(top, self.config.timesteps - 1, k[:, -1])
+        if self.config.noise == "clean_context":
+            k[:, :-1] = -1
+        return k
+
+    def loss_weights(self, k: torch.Tensor) -> torch.Tensor:
+        """(B, T) fused min-SNR weights of levels ``k``; clean context (-1) frames get 0 and are not
+        trained, but the target's weight is fused with them as the level-0 frames the model sees
+        (weighed alone, a target at the top level, SNR 0, would get weight 0)."""
+        sched = self.schedule.to(k.device)
+        w = D.fused_min_snr_weights(sched, k.clamp(min=0), self.config.snr_clip, self.config.cum_snr_decay)
+        return torch.where(k < 0, 0.0, w)
+
     def loss(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         """Diffusion-forcing v-loss with fused min-SNR weights over every frame of the window."""
         x0 = self.to_diffused(batch["frames"])  # (B, T, C, H, W)
         b, t = x0.shape[:2]
         sched = self.schedule.to(x0.device)
-        k = torch.randint(0, self.config.timesteps, (b, t), device=x0.device)
-        if self.config.noise == "clean_context":
-            k[:, :-1] = -1
+        k = self.training_levels(b, t, x0.device)
         noise = torch.randn_like(x0).clamp(-self.config.noise_clip, self.config.noise_clip)
         x_k = D.q_sample(sched, x0, k, noise)
         text, mask = self.embed_text(batch.get("instruction"))
@@ -321,11 +346,10 @@ class LCVNWorldModel(
             actions = torch.where(drop[:, None, None] & context, 0.0, actions)
         v_hat = self(x_k, k, actions, text, mask)
         err = (v_hat - D.v_target(sched, x0, k, noise)).pow(2).mean(dim=(2, 3, 4))  # (B, T)
-        if self.config.noise == "clean_context":
-            w = D.fused_min_snr_weights(sched, k[:, -1:], self.config.snr_clip, self.config.cum_snr_decay)
-            loss = (err[:, -1:] * w).mean()
+        w = self.loss_weights(k)
+        if self.config.noise == "clean_context":  # the target alone is trained
+            loss = (err[:, -1] * w[:, -1]).mean()
         else:
-            w = D.fused_min_snr_weights(sched, k, self.config.snr_clip, self.config.cum_snr_decay)
             loss = (err * w).mean()
         return {"loss": loss, "mse_v": err.mean().detach(), "mse_v_target": err[:, -1].mean().detach()}
 
