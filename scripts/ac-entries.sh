@@ -19,7 +19,7 @@
 #
 # Environment: RUNS (runs, predictions and scores, default work/ac), ENTRIES (default
 # leaderboard/demo-train/entries; "" scores without entering), LCVN (default .venv/bin/lcvn-bench), PY (.venv/bin/python),
-# WM_STEPS (default 1500, the WM preset's), AC_STEPS (default: the AC preset's, 2000), SEED (0),
+# WM_STEPS (default: the WM preset's, 6000), AC_STEPS (default: the AC preset's, 2000), SEED (0),
 # VARIANTS (default "k1 k2 k4 k2-nolang k2-notime"), BASELINES (1; 0 skips the baselines, for a
 # second process running other variants beside the first). A run whose checkpoint reached its
 # planned step is not trained again, so the script can be re-run after an interruption.
@@ -35,11 +35,12 @@ LCVN=${LCVN:-.venv/bin/lcvn-bench}
 PY=${PY:-.venv/bin/python}
 RUNS=${RUNS:-work/ac}
 ENTRIES=${ENTRIES-leaderboard/demo-train/entries}
-WM_STEPS=${WM_STEPS:-1500}
 SEED=${SEED:-0}
 VARIANTS=(${VARIANTS:-k1 k2 k4 k2-nolang k2-notime})
 AC_STEPS_OPT=()
 [ -n "${AC_STEPS:-}" ] && AC_STEPS_OPT=(--max-steps "$AC_STEPS")
+WM_STEPS_OPT=()
+[ -n "${WM_STEPS:-}" ] && WM_STEPS_OPT=(--max-steps "$WM_STEPS")
 PRIVATE="$DATASET/../06_private"
 mkdir -p "$RUNS/eval"
 
@@ -101,7 +102,7 @@ enter() {  # predictions file, split, manifest: score and add to the board
 for v in "${VARIANTS[@]}"; do
   # shellcheck disable=SC2046
   finished "$(wm_run "$v")" || "$LCVN" train wm --preset tiny --dataset "$DATASET" \
-    --out "$(wm_run "$v")" --max-steps "$WM_STEPS" --seed "$SEED" $(wm_options "$(wm_variant "$v")")
+    --out "$(wm_run "$v")" --seed "$SEED" $(wm_options "$(wm_variant "$v")") "${WM_STEPS_OPT[@]}"
   # shellcheck disable=SC2046
   finished "$RUNS/ac-$v" || "$LCVN" train ac --preset tiny --wm "$(wm_run "$v")" \
     --dataset "$DATASET" --out "$RUNS/ac-$v" --seed "$SEED" $(ac_options "$v") "${AC_STEPS_OPT[@]}"

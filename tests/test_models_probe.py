@@ -28,10 +28,11 @@ def dataset(tmp_path_factory) -> Path:
 def test_the_bundled_world_model_uses_its_action(dataset: Path) -> None:
     wm = probe(str(dataset), "val_seen", wm="demo", ac="", rollout=0)["wm"]
     assert wm["windows"] >= 50
-    # a 0.6 rad turn moves the prediction more than drawing other noise does (the frame-target WM
-    # it replaced: 0.13x; this one 6.7x over 3 seeds, docs/models.md), and the GT action predicts the
-    # next frame better than another window's. Not met, and not asserted: GT <= 0.8 x a stop's MSE
-    # (1.16x over 3 seeds: a sampled change costs more than it explains at this size)
+    # the GT action predicts the next frame better than a stop (0.70x) and than another window's
+    # action, and better than copying the last frame; a 0.6 rad turn moves the prediction more than
+    # drawing other noise does (650x; the frame-target WM this preset replaced: 0.13x; docs/models.md)
+    assert wm["mse_gt_action"] <= 0.8 * wm["mse_zero_action"]
+    assert wm["mse_gt_action"] < wm["mse_copy_last"]
     assert wm["response_turn_0.6rad"] > 2 * wm["response_noise_seed"]
     assert wm["mse_gt_action"] < wm["mse_shuffled_action"]
 

@@ -93,11 +93,14 @@ def _mse(model: LCVNWorldModel, data, *, zero_actions: bool = False) -> tuple[fl
 def test_tiny_world_model_learns_the_action(tmp_path: Path) -> None:
     """models.md §4.3 (d4, 800 steps, k = 1, 8x8 frames): loss falls, beats copy-last, uses actions."""
     torch.set_num_threads(1)
-    # the release's form (frames diffused as they are): on this texture world an action moves the
-    # frame a lot and that form learns it. The tiny preset's target=change, trained by this loop
-    # (no change_std: train wm sets it), does not beat copy-last here at 800 steps (MSE 0.133 against
-    # 0.072, measured once; docs/models.md, LCVN-WM results)
-    cfg = replace(SMALL, hidden=64, depth=4, heads=4, target="frame")
+    # the release's form (frames diffused as they are, its residual, diffusion forcing): on this
+    # texture world an action moves the frame a lot and that form learns it. The change target,
+    # trained by this loop (no change_std: train wm sets it), does not beat copy-last here at 800
+    # steps (MSE 0.133 against 0.072, measured once; docs/models.md, LCVN-WM results)
+    cfg = replace(
+        SMALL, hidden=64, depth=4, heads=4, target="frame", residual="released",
+        noise="diffusion_forcing", top_level_share=0.0, ddim_steps=10,
+    )  # fmt: skip
     train_data, held_out = world(0, 25), world(1000, 8)
     tcfg = TrainConfig(
         max_steps=800, batch_size=16, lr=3e-3, warmup_steps=50, ema_decay=0.99, checkpoint_every=800

@@ -180,9 +180,11 @@ TINY = ACConfig(
     action_scale=(1.0, 1.0, 1.0),
     horizon=6,
     target_update_interval=20,
-    wm_sampling_steps=4,
-    # a GT-phase step costs ~0.03 s on CPU, a WM-phase step ~0.5 s (4 DDIM steps per imagined
-    # latent): with 2,000 steps, 80 % GT phase buys 1,600 behaviour-cloning steps for the price of
+    # the tiny WM's own sampler: one DDIM step, its mean (its 10-step sample predicts worse,
+    # docs/models.md, LCVN-WM results)
+    wm_sampling_steps=1,
+    # a GT-phase step costs ~0.03 s on CPU, a WM-phase step ~0.5 s with 4 DDIM steps per imagined
+    # latent: with 2,000 steps, 80 % GT phase buys 1,600 behaviour-cloning steps for the price of
     # ~50 WM-phase steps and keeps 400 steps inside the WM (docs/models.md, LCVN-AC)
     gt_phase_fraction=0.8,
     actor_lr=1e-3,

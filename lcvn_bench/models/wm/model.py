@@ -147,11 +147,14 @@ class WMConfig:
 
 
 #: The presets, one line each. tiny trains on the demo on CPU in minutes (16 px pixels codec,
-#: MiniLM text, the change target and a unit-scale action embedding). S/B/L use DiT's standard
+#: MiniLM text, the change target, a unit-scale action embedding, DiT's residual, clean context,
+#: half of the targets at pure noise, one DDIM step: the measured recipe under which it predicts
+#: with its action, docs/models.md, LCVN-WM results). S/B/L use DiT's standard
 #: widths and depths with CA at d/4, d/2, 3d/4; XL is the release's configuration (CA at 7/14/21).
 #: Every full preset works on SD-VAE 4x32x32 latents with patch 2, k = 4 and CLIP ViT-B/32 text.
 PRESETS: dict[str, WMConfig] = {
-    "tiny": WMConfig(action_scale="unit", target="change"),
+    "tiny": WMConfig(action_scale="unit", target="change", residual="standard", noise="clean_context",
+                     top_level_share=0.5, ddim_steps=1),
     "S": WMConfig(hidden=384, depth=12, heads=6, language_layers=(3, 6, 9), patch=2, context=4,
                   codec="sd-vae", latent_channels=4, latent_size=32, text_encoder="clip", text_dim=512),
     "B": WMConfig(hidden=768, depth=12, heads=12, language_layers=(3, 6, 9), patch=2, context=4,

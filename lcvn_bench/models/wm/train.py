@@ -14,7 +14,7 @@ from lcvn_bench.models.training import TrainConfig, TrainResult, with_overrides
 #: (AdamW 8e-4, wd 1e-3, betas (0.9, 0.99), 80k warmup, cosine to 247.2k steps, clip 2, EMA 0.9999).
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     "tiny": TrainConfig(
-        max_steps=3000, batch_size=16, lr=3e-3, warmup_steps=100, ema_decay=0.999, checkpoint_every=500
+        max_steps=6000, batch_size=16, lr=3e-3, warmup_steps=100, ema_decay=0.999, checkpoint_every=500
     ),
     **{
         p: TrainConfig(
