@@ -109,7 +109,8 @@ def main() -> None:
     world, info = load_world(args.checkpoint)
     k, cache = world.context_frames, latent_cache_dir()
     train = load_windows(args.dataset, args.train_split, world.codec, window=1, cache_dir=cache)
-    held = load_windows(args.eval_dataset or args.dataset, args.eval_split, world.codec, window=1, cache_dir=cache)
+    held_dataset = args.eval_dataset or args.dataset
+    held = load_windows(held_dataset, args.eval_split, world.codec, window=1, cache_dir=cache)
     t = windows(train, k, every=1)
     ctx, nxt, act = t["context"], t["next"], t["action"]
     e = windows(held, k, every=1)

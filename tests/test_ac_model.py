@@ -132,3 +132,28 @@ def test_the_step_cap_is_the_recorded_training_median_and_travels_with_the_weigh
     # a preset cap wins over the recorded one
     again.ac_config = again.ac_config.replace(max_steps=2)
     assert again.max_steps() == 2
+
+
+def test_the_tiny_agent_acts_within_the_range_of_its_world_models_actions() -> None:
+    """action_range_sd (tiny: 4): the tanh bounds of [dx, dy, dyaw] are |mean| + 4 sd of the WM's
+    training actions, as its config records them; an explicit action_scale replaces them, and
+    giving both is refused by name."""
+    from types import SimpleNamespace
+
+    from lcvn_bench.errors import UsageError
+    from lcvn_bench.models.ac import train as ac_train
+
+    wm_cfg = SimpleNamespace(action_mean=(0.3, -0.001, 0.003), action_std=(0.15, 0.016, 0.12))
+    assert ac_train.action_range(wm_cfg, TINY) == pytest.approx((0.9, 0.065, 0.483))
+    four = TINY.replace(action_dim=4, action_scale=(1.0, 1.0, 1.0, 0.25))
+    assert ac_train.action_range(wm_cfg, four)[3] == 0.25  # dt keeps its scale
+    model, _world, config = ac_train.build_model("tiny", {"wm": "demo"}, max_steps=10)
+    mean, std = config["wm"]["config"]["action_mean"], config["wm"]["config"]["action_std"]
+    bounds = [abs(m) + 4 * s for m, s in zip(mean, std, strict=True)]
+    assert config["ac"]["action_scale"] == pytest.approx(bounds, abs=1e-6)
+    assert model.agent.actor.scale.tolist() == pytest.approx(bounds, abs=1e-6)
+    _m, _w, given = ac_train.build_model("tiny", {"wm": "demo", "action_scale": "1,1,1"}, max_steps=10)
+    assert given["ac"]["action_scale"] == [1.0, 1.0, 1.0] and given["ac"]["action_range_sd"] == 0
+    with pytest.raises(UsageError, match="action_scale and action_range_sd"):
+        both = {"wm": "demo", "action_scale": "1,1,1", "action_range_sd": "2"}
+        ac_train.build_model("tiny", both, max_steps=10)

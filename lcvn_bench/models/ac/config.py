@@ -49,6 +49,11 @@ class ACConfig:
     # -- actions: [dx, dy, dyaw] (+ dt when action_dim is 4; the released agent keeps dt = 0.1)
     action_dim: int = 4
     action_scale: tuple[float, ...] = (0.5, 0.5, 0.5, 0.5)  # a = tanh(z) * scale
+    # > 0: ``train ac`` sets action_scale of [dx, dy, dyaw] to |mean| + action_range_sd x sd of the
+    # world model's training actions (its config's action_mean / action_std), so the agent acts
+    # within the range the WM has seen. An agent free to send a WM that reads its action a
+    # sideways step of 19 sd learned to (docs/models.md, LCVN-AC). 0: action_scale as given
+    action_range_sd: float = 0.0
     dt_s: float = 0.1  # the dt the released data carries; used only when action_dim == 4
     log_std_min: float = -5.0
     log_std_max: float = 2.0
@@ -104,6 +109,8 @@ class ACConfig:
             )
         if self.action_dim not in (3, 4):
             raise ConfigError(f"action_dim must be 3 ([dx, dy, dyaw]) or 4 (+ dt) (got {self.action_dim})")
+        if self.action_range_sd < 0:
+            raise ConfigError(f"action_range_sd must be >= 0 (got {self.action_range_sd})")
         if len(self.action_scale) != self.action_dim:
             raise ConfigError(
                 f"action_scale has {len(self.action_scale)} entries for action_dim {self.action_dim}"
@@ -154,7 +161,8 @@ FULL = ACConfig()
 
 #: CPU preset (models.md section 4.3 AC-TINY): code 32, goal 16, plan 16, actor/critic 2 x 64,
 #: a 1-layer transformer of width 32, H = 6. Actions are [dx, dy, dyaw] (the benchmark has no dt).
-#: The demo's steps are ~0.1-0.7 m and ~0.3 rad, so a tanh scale of 1.0 leaves room without saturating.
+#: The tanh bounds come from the WM's training actions (action_range_sd 4: on the training-scale
+#: demo dx 0.907 m, dy 0.064 m, dyaw 0.476 rad); action_scale 1.0 is used only without that range.
 TINY = ACConfig(
     code_hidden=64,
     code_dim=32,
@@ -178,6 +186,7 @@ TINY = ACConfig(
     proj_dim=16,
     action_dim=3,
     action_scale=(1.0, 1.0, 1.0),
+    action_range_sd=4.0,
     horizon=6,
     target_update_interval=20,
     # the tiny WM's own sampler: one DDIM step, its mean (its 10-step sample predicts worse,

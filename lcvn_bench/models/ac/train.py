@@ -73,6 +73,16 @@ def _ac_options(options: dict[str, str]) -> dict[str, Any]:
     return out
 
 
+def action_range(wm_cfg: Any, cfg: Any) -> tuple[float, ...]:
+    """action_scale from the WM's training actions: |mean| + action_range_sd x sd for dx, dy, dyaw
+    (dt, the fourth entry of a 4-d action, keeps its given scale)."""
+    moves = tuple(
+        round(abs(m) + cfg.action_range_sd * s, 6)
+        for m, s in zip(wm_cfg.action_mean, wm_cfg.action_std, strict=True)
+    )
+    return moves + tuple(cfg.action_scale[3:])
+
+
 def build_model(
     preset: str,
     options: dict[str, str],
@@ -96,9 +106,18 @@ def build_model(
         )
     use_language = parse_bool("use_language", opts.pop("use_language", "true"), what="ac")
     base = ac_preset(preset)
+    if "action_scale" in opts:  # an explicit scale replaces the preset's range from the WM
+        if "action_range_sd" in opts:
+            raise UsageError(
+                "ac: action_scale and action_range_sd both given",
+                hint="give action_scale (the bounds) or action_range_sd (bounds from the WM's actions)",
+            )
+        opts["action_range_sd"] = "0"
     cfg = base.replace(**_ac_options(opts)) if opts else base
     world, wm_info = load_world(wm_ref, steps=cfg.wm_sampling_steps, device=device)
     wm_cfg = world.wm.config
+    if cfg.action_range_sd > 0:
+        cfg = cfg.replace(action_scale=action_range(wm_cfg, cfg))
     text_info = {"name": wm_cfg.text_encoder, "dim": wm_cfg.text_dim, "model": wm_cfg.text_model}
     text = make_text_encoder(wm_cfg.text_encoder, wm_cfg.text_dim, wm_cfg.text_model)
     d = 1

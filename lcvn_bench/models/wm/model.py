@@ -350,10 +350,8 @@ class LCVNWorldModel(
         v_hat = self(x_k, k, actions, text, mask)
         err = (v_hat - D.v_target(sched, x0, k, noise)).pow(2).mean(dim=(2, 3, 4))  # (B, T)
         w = self.loss_weights(k)
-        if self.config.noise == "clean_context":  # the target alone is trained
-            loss = (err[:, -1] * w[:, -1]).mean()
-        else:
-            loss = (err * w).mean()
+        target_only = self.config.noise == "clean_context"  # the context is not trained
+        loss = (err[:, -1] * w[:, -1]).mean() if target_only else (err * w).mean()
         return {"loss": loss, "mse_v": err.mean().detach(), "mse_v_target": err[:, -1].mean().detach()}
 
     # ---------------------------------------------------------------------------------------------
