@@ -51,8 +51,8 @@ class ACConfig:
     action_scale: tuple[float, ...] = (0.5, 0.5, 0.5, 0.5)  # a = tanh(z) * scale
     # > 0: ``train ac`` sets action_scale of [dx, dy, dyaw] to |mean| + action_range_sd x sd of the
     # world model's training actions (its config's action_mean / action_std), so the agent acts
-    # within the range the WM has seen. An agent free to send a WM that reads its action a
-    # sideways step of 19 sd learned to (docs/models.md, LCVN-AC). 0: action_scale as given
+    # within the range the WM has seen (unbounded, the tiny agent learnt to send a WM that reads
+    # its action sideways steps of 19 sd: docs/models.md, LCVN-AC). 0: action_scale as given
     action_range_sd: float = 0.0
     dt_s: float = 0.1  # the dt the released data carries; used only when action_dim == 4
     log_std_min: float = -5.0
