@@ -284,7 +284,8 @@ def test_top_level_share_draws_the_target_at_pure_noise_and_leaves_other_draws_a
     """top_level_share=1: every window's target at T-1, the context as before; 0 (every preset):
     the levels are the ones drawn before the option existed (no extra random draw)."""
     T, cpu = TINY.timesteps, torch.device("cpu")
-    plain, top, half = (LCVNWorldModel(replace(TINY, top_level_share=s)) for s in (0.0, 1.0, 0.5))
+    forcing = replace(TINY, noise="diffusion_forcing")  # every frame drawn (the tiny preset: clean context)
+    plain, top, half = (LCVNWorldModel(replace(forcing, top_level_share=s)) for s in (0.0, 1.0, 0.5))
     torch.manual_seed(0)
     expected = torch.randint(0, T, (256, 3))
     torch.manual_seed(0)
