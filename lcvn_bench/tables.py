@@ -279,11 +279,62 @@ def read_table(path: str | Path, kind: str, columns: list[str] | None = None) ->
                 f"{f}: {kind} schema v{meta.get('schema_version')}, this version reads v{version}",
                 hint="rebuild the stage with this version of lcvn-bench",
             )
-        parts.append(pq.read_table(f, columns=columns))
+        # ParquetFile, not pq.read_table: the dataset scanner behind read_table holds state per row
+        # group (2.5x the memory on a landmarks table of 16-row groups) and gives the same table
+        parts.append(pq.ParquetFile(f).read(columns=columns))
     if not parts:
         sub = schema if columns is None else pa.schema([schema.field(c) for c in columns])
         return sub.empty_table()
     return pa.concat_tables(parts)
+
+
+class GroupedRows:
+    """The rows of a table grouped by one key column, kept as Arrow columns (sorted by key), not as
+    Python dicts: a dict per row costs ~1-2 KB, which made a stage's memory grow with the store
+    (annotate held every landmark row so, 18 KB per trajectory). ``get`` builds the dicts of one
+    key's rows when asked. Rows of one key keep their order in the table."""
+
+    def __init__(self, table: pa.Table, key: str) -> None:
+        import pyarrow.compute as pc
+
+        codes = pc.dictionary_encode(table.column(key).combine_chunks())
+        idx = codes.indices.to_numpy(zero_copy_only=False).astype(np.int64, copy=False)
+        keys = codes.dictionary.to_pylist()
+        order = np.argsort(idx, kind="stable")
+        self.key = key
+        self._rows = table.take(pa.array(order, type=pa.int64())).combine_chunks()
+        self._start = np.zeros(len(keys) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(idx, minlength=len(keys)), out=self._start[1:])
+        self._index = {k: i for i, k in enumerate(keys)}
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._index
+
+    def keys(self) -> list[Any]:
+        """The keys, in the order they first appear in the table."""
+        return list(self._index)
+
+    def position(self, key: Any) -> int | None:
+        """The key's index in ``keys()`` (None when no row has it)."""
+        return self._index.get(key)
+
+    @property
+    def num_rows(self) -> int:
+        return self._rows.num_rows
+
+    def column(self, name: str) -> Any:
+        return self._rows.column(name)
+
+    def get(self, key: Any, default: Any = None) -> Any:
+        """The rows of ``key`` as dicts (as ``Table.to_pylist`` gives them), or ``default``."""
+        k = self._index.get(key)
+        if k is None:
+            return default
+        a, b = int(self._start[k]), int(self._start[k + 1])
+        return self._rows.slice(a, b - a).to_pylist()
 
 
 def _offsets(lengths: list[int]) -> Any:

@@ -18,11 +18,12 @@ from itertools import islice
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from lcvn_bench.annotate import prompts
 from lcvn_bench.annotate.backends.base import BackendRequest, BackendResult
-from lcvn_bench.annotate.landmarks import read_landmark_rows, summarize_landmarks
+from lcvn_bench.annotate.landmarks import landmark_names, read_landmark_index, summarize_landmarks
 from lcvn_bench.annotate.metadata import MetadataConfig, TrajectoryMetadata, compute_metadata
 from lcvn_bench.annotate.qa import LandmarkVocabulary, QAConfig, check_draft, flag_codes
 from lcvn_bench.annotate.runner import backend_identity, run_batches
@@ -35,6 +36,7 @@ from lcvn_bench.records import STYLES, VERIFIED_STATUSES, Trajectory
 from lcvn_bench.redact import mask_options
 from lcvn_bench.tables import (
     INSTRUCTIONS,
+    GroupedRows,
     input_digest,
     provenance,
     read_table,
@@ -268,12 +270,14 @@ def annotate_segments(
     options = dict(backend_options or {})
     name, model_id = backend_identity(backend, options)
     report = AnnotateReport(backend=name, model_id=model_id, styles=styles, out_path=str(out_path))
-    segs_by_traj: dict[str, list[dict[str, Any]]] = {}
-    for s in read_table(segments_path, "segments").to_pylist():
-        segs_by_traj.setdefault(s["traj_id"], []).append(s)
-    report.segments = sum(len(v) for v in segs_by_traj.values())
-    lm_rows = read_landmark_rows(landmarks_path)
-    vocab = LandmarkVocabulary(sorted({r["name"] for rows in lm_rows.values() for r in rows}))
+    # Segments and landmarks stay Arrow columns grouped by trajectory (a dict per row made memory
+    # grow with the store); each trajectory's rows become dicts when its part file is drafted.
+    segs_by_traj = GroupedRows(
+        read_table(segments_path, "segments", columns=["segment_id", "traj_id", "start", "stop"]), "traj_id"
+    )
+    report.segments = segs_by_traj.num_rows
+    lm_rows = read_landmark_index(landmarks_path)
+    vocab = LandmarkVocabulary(landmark_names(lm_rows))
     out_path = Path(out_path)
     meta_info = provenance(
         "annotate",
@@ -300,15 +304,16 @@ def annotate_segments(
     if force:  # only the human decisions stand: every other row of the styles is drafted again
         old = {k: v for k, v in old.items() if v[0] in VERIFIED_STATUSES}
     phash = {s: prompts.draft_prompt_hash(s) for s in styles}
-    seen_trajs: set[str] = set()
+    seen_trajs = np.zeros(len(segs_by_traj), dtype=bool)  # by position in segs_by_traj.keys()
 
     def segments_in_store() -> Iterator[tuple[Trajectory, dict[str, Any]]]:
         for f in table_files(store_dir):
             for traj in table_to_trajectories(read_table(f, "trajectories")):
-                if traj.traj_id not in segs_by_traj:
+                k = segs_by_traj.position(traj.traj_id)
+                if k is None:
                     continue
-                seen_trajs.add(traj.traj_id)
-                for seg in segs_by_traj[traj.traj_id]:
+                seen_trajs[k] = True
+                for seg in segs_by_traj.get(traj.traj_id, []):
                     yield traj, seg
 
     def items() -> Iterator[_Item]:
@@ -342,7 +347,9 @@ def annotate_segments(
             journal.flush()
     journal.flush()
     report.draft_seconds = round(time.perf_counter() - td, 3)
-    report.missing_trajectories = sorted(set(segs_by_traj) - seen_trajs)
+    report.missing_trajectories = sorted(
+        t for t, seen in zip(segs_by_traj.keys(), seen_trajs, strict=True) if not seen
+    )
     table = merge_drafts(existing, journal.previous()) if report.drafted else existing
     write_table(table, out_path, "instructions", meta_info)
     journal.close()
@@ -380,7 +387,7 @@ def _item_for(
     phash: dict[str, str],
     name: str,
     model_id: str,
-    lm_rows: dict[str, list[dict[str, Any]]],
+    lm_rows: GroupedRows | None,
     config: DraftConfig,
     report: AnnotateReport,
 ) -> _Item | None:
@@ -389,7 +396,8 @@ def _item_for(
     meta = compute_metadata(
         sub.xy_m, sub.yaw_rad, step_scale_m=sub.step_scale_m, t_ns=sub.t_ns, config=config.metadata
     )
-    lms = summarize_landmarks(lm_rows.get(traj.traj_id, []), seg["start"], seg["stop"], traj.width)
+    rows = lm_rows.get(traj.traj_id, []) if lm_rows is not None else []
+    lms = summarize_landmarks(rows, seg["start"], seg["stop"], traj.width)
     inputs_hash = sha256_json(
         {"frames": [sha256_bytes(b) for b in sub.frames_jpeg], "metadata": meta.to_dict(), "landmarks": lms}
     )

@@ -27,6 +27,7 @@ from lcvn_bench.executor import ExecutorConfig
 from lcvn_bench.progress import track
 from lcvn_bench.tables import (
     LANDMARKS,
+    GroupedRows,
     input_digest,
     provenance,
     read_table,
@@ -183,6 +184,24 @@ def summarize_landmarks(
         )
     out.sort(key=lambda d: (d["first_frame"], d["name"]))
     return out
+
+
+def read_landmark_index(path: str | Path | None) -> GroupedRows | None:
+    """LANDMARKS rows by traj_id, held as Arrow columns (``get(traj_id, [])`` gives the rows of one
+    trajectory as ``read_landmark_rows`` does); None when no path."""
+    if path is None:
+        return None
+    cols = ["traj_id", "frame", "name", "confidence", "bbox"]
+    return GroupedRows(read_table(path, "landmarks", columns=cols), "traj_id")
+
+
+def landmark_names(index: GroupedRows | None) -> list[str]:
+    """The distinct landmark names of an index, sorted."""
+    if index is None:
+        return []
+    import pyarrow.compute as pc
+
+    return sorted(set(pc.unique(index.column("name")).to_pylist()))
 
 
 def read_landmark_rows(path: str | Path | None) -> dict[str, list[dict[str, Any]]]:
