@@ -158,7 +158,15 @@ def _area_reference(img: np.ndarray, width: int, height: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "src,dst", [((18, 24), (12, 16)), ((16, 21), (15, 20)), ((12, 16), (6, 8)), ((5, 7), (9, 11))]
+    "src,dst",
+    [
+        ((18, 24), (12, 16)),  # period 3 -> 2 both ways (a 1280x720 frame at 1/4, cropped, to 160x120)
+        ((16, 21), (15, 20)),
+        ((12, 16), (6, 8)),
+        ((5, 7), (9, 11)),  # upscaling
+        ((9, 15), (6, 10)),  # an odd total area (h * w = 135): the halves round as in the full units
+        ((37, 53), (12, 16)),  # no common factor: the long-period path, int32 sums
+    ],
 )
 def test_area_resize_is_the_exact_area_mean_rounded_half_up(
     src: tuple[int, int], dst: tuple[int, int]

@@ -140,13 +140,14 @@ def geometry(bgr: Frame, spec: FrameSpec) -> Frame:
 @lru_cache(maxsize=64)
 def _area_weights(n_src: int, n_dst: int) -> tuple[NDArray[np.intp], NDArray[np.int64]]:
     """Per output pixel along one axis: the source pixels it overlaps and the overlaps, in units of
-    1/n_dst source pixel (integers; each output's overlaps sum to n_src)."""
+    gcd(n_src, n_dst) / n_dst source pixel (the smallest integers: each output's sum to n_src / gcd)."""
+    g = math.gcd(n_src, n_dst)
     k = -(-n_src // n_dst) + 1  # at most this many source pixels meet one output pixel
     i = np.arange(n_dst)[:, None]
     j = (i * n_src) // n_dst + np.arange(k)[None, :]  # first overlapped source pixel, then the next k-1
     lo = np.maximum(i * n_src, j * n_dst)
     hi = np.minimum((i + 1) * n_src, (j + 1) * n_dst)
-    overlap = np.maximum(hi - lo, 0).astype(np.int64)
+    overlap = np.maximum(hi - lo, 0).astype(np.int64) // g  # the interval ends are multiples of g
     return np.minimum(j, n_src - 1).astype(np.intp), overlap
 
 
@@ -159,14 +160,21 @@ def area_resize(img: Frame, width: int, height: int) -> Frame:
     stored JPEG bytes). Upscaling repeats or blends the nearest pixels the same way.
     """
     h, w = img.shape[:2]
-    # Sums reach 255 * w * h (overlaps are in 1/width and 1/height pixel units). Integer sums are
-    # exact in any order, so the passes are free to follow speed: down the columns first (sums
-    # reach 255 * h: uint16 when that fits), then the same pass on the transposed image.
-    acc_t: Any = np.int32 if 255 * w * h < 2**31 else np.int64
-    cols = _area_rows(img, height, np.uint16 if 255 * h < 2**16 else acc_t)  # (height, w, C)
-    acc = _area_rows(_transposed(cols.astype(acc_t, copy=False)), width, acc_t)  # (width, height, C)
-    den = w * h
-    return _transposed(((acc + den // 2) // den).astype(np.uint8))
+    # Overlaps in the smallest integer units (``_area_weights``): one output's weights sum to
+    # h / gcd(h, height) down and w / gcd(w, width) across, ``den`` in all, so the sums reach
+    # 255 * den (uint16 for 1280x720 at 1/4, cropped to 240x180 -> 160x120: den 9). Integer sums
+    # are exact in any order, so the passes are free to follow speed: down the columns first, then
+    # the same pass on the transposed image.
+    den = (h // math.gcd(h, height)) * (w // math.gcd(w, width))
+    acc_t: Any = np.uint16 if 511 * den < 2**16 else np.int32 if 511 * den < 2**31 else np.int64
+    cols = _area_rows(img, height, acc_t)  # (height, w, C)
+    acc = _area_rows(_transposed(cols), width, acc_t)  # (width, height, C)
+    # Rounded half up as in the original units (total weight h * w, the sum a * h * w / den):
+    # floor((a * h*w/den + floor(h*w / 2)) / (h*w)) = floor((2a + den - (h*w odd)) / (2 den)).
+    acc *= acc_t(2)
+    acc += acc_t(den - (h * w) % 2)
+    acc //= acc_t(2 * den)
+    return _transposed(acc.astype(np.uint8))
 
 
 #: Largest output period (n_dst / gcd) done block-wise; a longer one gathers rows per output row.
