@@ -76,7 +76,7 @@ def test_same_style_restricts_the_search(dataset: Path, fitted, tmp_path: Path) 
 
 
 def test_training_embeddings_are_cached(dataset: Path, fitted, monkeypatch: pytest.MonkeyPatch) -> None:
-    assert fitted.cache_file and Path(fitted.cache_file).is_file()
+    assert fitted.cache_folder and any(Path(fitted.cache_folder).glob("*.npz"))
     again = create_predictor("retrieval", {"cache_dir": fitted.config.cache_dir})
     monkeypatch.setattr(again.encoder, "encode", lambda texts: pytest.fail("training texts embedded twice"))
     again.fit(load_training(dataset))
@@ -168,3 +168,39 @@ def test_blocked_search_matches_brute_force_including_ties(same_style: bool, mon
     for k in range(5):
         assert model.nearest(f"late {k}")[:2] == _brute_force(model, f"late {k}", None)
     assert len(model.query_cache) <= 2
+
+
+def test_static_encoder_is_the_mean_of_each_tokens_own_embedding(fitted) -> None:
+    """Cross-check: each word (one WordPiece token) embedded alone by the model, averaged by hand."""
+    from lcvn_bench.baselines.sentence_encoders import StaticTokenEncoder
+
+    static = StaticTokenEncoder(fitted.encoder)
+    words = ["walk", "to", "the", "red", "door"]
+    assert all(len(fitted.encoder.tokenizer.tokenize(w)) == 1 for w in words)
+    alone = fitted.encoder.encode(words).astype(np.float64)  # [CLS] word [SEP], the model's pooling
+    want = alone.sum(0) / np.linalg.norm(alone.sum(0))
+    got = static.encode([" ".join(words), "door", ""])
+    np.testing.assert_allclose(got[0], want, atol=2e-6)
+    np.testing.assert_allclose(got[1], alone[4], atol=2e-6)  # one token: that token's embedding
+    np.testing.assert_array_equal(got[2], 0.0)  # no token, no direction
+    assert static.fingerprint() != fitted.encoder.fingerprint()
+
+
+def test_static_encoder_retrieves_an_identical_instruction(dataset: Path, tmp_path: Path) -> None:
+    model = create_predictor("retrieval", {"encoder": "minilm-static", "cache_dir": str(tmp_path)})
+    model.fit(load_training(dataset))
+    train = rows("train", TRAIN, 0)
+    for row in train:
+        tid, style, _ = model.nearest(row["instructions"]["landmark"], "landmark")
+        assert tid == row["id"] or train[[r["id"] for r in train].index(tid)]["instructions"][style] == (
+            row["instructions"]["landmark"]
+        )
+    assert Path(model.cache_folder).name.startswith("minilm-static-")
+    assert model.header_extra()["encoder"]["recipe"].startswith("static token vectors")
+
+
+def test_an_unknown_encoder_is_refused_by_name() -> None:
+    from lcvn_bench.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"unknown encoder 'bert'.*encoder=minilm-static"):
+        create_predictor("retrieval", {"encoder": "bert"})

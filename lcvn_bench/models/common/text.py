@@ -82,7 +82,7 @@ class MiniLMTextEncoder(TextEncoder):
 
     def __init__(self, model_path: str = "") -> None:
         super().__init__()
-        from lcvn_bench.baselines.retrieval import SentenceEncoder, default_model_path
+        from lcvn_bench.baselines.sentence_encoders import SentenceEncoder, default_model_path
 
         self._enc = SentenceEncoder(model_path or default_model_path())
 
