@@ -21,16 +21,16 @@ from typing import Any
 from lcvn_bench import __version__
 from lcvn_bench.dataset import blind
 from lcvn_bench.dataset.card import display_name, render_card, synthetic_folder_note
-from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows, load_instructions, load_segments
+from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows
 from lcvn_bench.dataset.leakcheck import PrivateFacts, check_release, publishable, refuse_leaks
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import GAPS_FILE, read_gaps, read_manifests
-from lcvn_bench.errors import ConfigError, UsageError
+from lcvn_bench.errors import ConfigError, StoreError, UsageError
 from lcvn_bench.hashing import sha256_file
 from lcvn_bench.progress import track
 from lcvn_bench.records import SPLITS, STYLES, VERIFIED_STATUSES
 from lcvn_bench.streams.frame_check import check_frames
-from lcvn_bench.tables import TableWriter, atomic_write_bytes, provenance
+from lcvn_bench.tables import GroupedRows, TableWriter, atomic_write_bytes, provenance, read_table
 
 #: Statuses whose text is published by default (a rejected or failed text is never published).
 PUBLISHABLE: frozenset[str] = frozenset({"draft", "accepted", "edited"})
@@ -73,6 +73,63 @@ class ExportReport:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+class _Segments(Mapping[str, dict[str, Any]]):
+    """segment id -> segment row (``inputs.load_segments``), kept as Arrow columns: a dict per
+    segment held ~3 KB, which made the export's memory grow with the build."""
+
+    def __init__(self, path: str | Path) -> None:
+        self._rows = GroupedRows(read_table(path, "segments"), "segment_id")
+
+    def __getitem__(self, sid: str) -> dict[str, Any]:
+        rows = self._rows.get(sid)
+        if rows is None:
+            raise KeyError(sid)
+        return dict(rows[-1])  # a repeated id: the last row, as load_segments keeps it
+
+    def __contains__(self, sid: object) -> bool:
+        return sid in self._rows
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._rows.keys())
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+
+class _Instructions(Mapping[str, dict[str, dict[str, Any]]]):
+    """segment id -> style -> instruction row (``inputs.load_instructions``), kept as Arrow
+    columns (a dict per row held ~2.5 KB) and checked the same way: an unknown style refuses."""
+
+    def __init__(self, path: str | Path) -> None:
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        cols = ["segment_id", "style", "text", "status", "producer", "qa_flags"]
+        table = read_table(path, "instructions", columns=cols)
+        known = pc.fill_null(pc.is_in(table.column("style"), value_set=pa.array(STYLES)), False)
+        if not pc.all(known).as_py():
+            first = table.slice(int(pc.index(known, False).as_py()), 1).to_pylist()[0]
+            raise StoreError(
+                f"{path}: instruction of segment '{first['segment_id']}' has unknown style '{first['style']}'"
+            )
+        self._rows = GroupedRows(table, "segment_id")
+
+    def __getitem__(self, sid: str) -> dict[str, dict[str, Any]]:
+        rows = self._rows.get(sid)
+        if rows is None:
+            raise KeyError(sid)
+        return {r["style"]: r for r in rows}
+
+    def __contains__(self, sid: object) -> bool:
+        return sid in self._rows
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._rows.keys())
+
+    def __len__(self) -> int:
+        return len(self._rows)
 
 
 def _filter_instructions(row: ExportRow, allowed: frozenset[str]) -> ExportRow:
@@ -168,8 +225,8 @@ def export_dataset(
     assignment = read_manifests(splits_dir)
     tracks = blind.read_tracks(splits_dir)  # the two parts of the blind test split
     gaps = read_gaps(splits_dir)  # test segments left out between published ones
-    segments = load_segments(segments_path)
-    instructions = load_instructions(instructions_path)
+    segments = _Segments(segments_path)
+    instructions = _Instructions(instructions_path) if instructions_path is not None else {}
     parents = ParentStore(store_dir)
     missing = sorted(set(segments) - set(assignment) - gaps)
     if missing:
@@ -353,14 +410,23 @@ def _withhold_revisits(
     when the test answers are published)."""
     if not pub_ids:
         return {}
-    # every frame the other splits publish (a recording duplicated into another split shows a test
-    # trajectory's private frames there)
+
+    def digests(sid: str) -> Iterator[str]:
+        seg = segments[sid]
+        frames = parents.get(seg["traj_id"]).frames_jpeg[int(seg["start"]) : int(seg["stop"])]
+        return (hashlib.sha256(f).hexdigest() for f in frames)
+
+    # the test frames the other splits publish too (a recording duplicated into another split shows
+    # a test trajectory's private frames there). Only digests of test frames are kept: ``publishable``
+    # intersects this set with test frames, and a set of every published frame grew with the build.
+    test_frames: set[str] = set()
+    for sid in sorted(i for i, s in assignment.items() if s == "test" and i in segments):
+        test_frames.update(digests(sid))  # in id order: the segments of one part file together
     elsewhere: set[str] = set()
     for sid, split in assignment.items():
         if split != "test" and sid in segments:
-            seg = segments[sid]
-            frames = parents.get(seg["traj_id"]).frames_jpeg[int(seg["start"]) : int(seg["stop"])]
-            elsewhere.update(hashlib.sha256(f).hexdigest() for f in frames)
+            elsewhere.update(h for h in digests(sid) if h in test_frames)
+    del test_frames
     ids = sorted((i for i, s in assignment.items() if s == "test"), key=lambda i: (pub_ids[i], i))
     rows = iter_rows(ids, "test", segments, parents, instructions)
     cands = (
