@@ -63,7 +63,7 @@ class SplitConfig:
         return sha256_json(asdict(self))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)  # slots: one per benchmark trajectory, held for the whole stage
 class SplitItem:
     """One benchmark trajectory to assign: its id, source and the recording it was cut from."""
 
@@ -271,7 +271,7 @@ GAPS_FILE = "test_gaps.txt"
 BLIND_SPLIT = "test"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class SegmentSpan:
     """Where a segment lies in its parent trajectory (frames [start, stop))."""
 
@@ -564,11 +564,11 @@ def split_stage(
     for g in gaps:
         del result.assignment[g]
     published = [it for it in items if it.id not in gaps]
-    rows: list[dict[str, Any]] = []
+    rows: Iterable[dict[str, Any]] = ()
     if instructions_path is not None:
-        rows = read_table(
-            instructions_path, "instructions", columns=["segment_id", "style", "status"]
-        ).to_pylist()
+        table = read_table(instructions_path, "instructions", columns=["segment_id", "style", "status"])
+        # counted a batch at a time: a dict per row of the whole table held ~1.4 KB per segment
+        rows = (r for b in table.to_batches(max_chunksize=4096) for r in b.to_pylist())
     from lcvn_bench.dataset.blind import assign_tracks, write_tracks
 
     tracks = assign_tracks(published, result.assignment, config.seed)
