@@ -37,6 +37,9 @@ def default_model_path() -> Path:
     return Path(pkg.get_model_path())
 
 
+#: Texts whose token vectors ``StaticTokenEncoder`` sums at once (~40 tokens x 384 x 8 bytes each).
+TEXT_BLOCK = 256
+
 #: Loaded (tokenizer, model) per model directory: a process that runs several predictors loads once.
 _LOADED: dict[str, tuple[Any, Any]] = {}
 
@@ -160,12 +163,17 @@ class StaticTokenEncoder:
         vocab = sorted(self._vectors)
         table = np.stack([self._vectors[t] for t in vocab])  # (V, D)
         where = {t: i for i, t in enumerate(vocab)}
-        flat = np.array([where[t] for seq in ids for t in seq], dtype=np.int64)
-        counts = np.array([len(seq) for seq in ids], dtype=np.int64)
-        out = np.zeros((len(texts), table.shape[1]), dtype=np.float64)
-        has = counts > 0
-        if flat.size:
+        out = np.zeros((len(texts), table.shape[1]), dtype=np.float32)
+        # A block of texts at a time: their tokens' vectors are gathered (tokens x D) before the
+        # sums, and a whole shard of texts would gather ~0.5 GB.
+        for lo in range(0, len(ids), TEXT_BLOCK):
+            block = ids[lo : lo + TEXT_BLOCK]
+            counts = np.array([len(seq) for seq in block], dtype=np.int64)
+            has = np.flatnonzero(counts > 0)
+            if not has.size:
+                continue
+            flat = np.array([where[t] for seq in block for t in seq], dtype=np.int64)
             starts = np.concatenate([[0], np.cumsum(counts)[:-1]])[has]
-            out[has] = np.add.reduceat(table[flat].astype(np.float64), starts, axis=0)
-        norm = np.linalg.norm(out, axis=1, keepdims=True)
-        return np.where(norm > 0, out / np.where(norm > 0, norm, 1.0), 0.0).astype(np.float32)
+            sums = np.add.reduceat(table[flat].astype(np.float64), starts, axis=0)
+            out[lo + has] = sums / np.linalg.norm(sums, axis=1, keepdims=True)
+        return out
