@@ -162,6 +162,12 @@ def provenance(stage: str, config: Any = None, inputs: dict[str, str] | None = N
 _INCOMPRESSIBLE = frozenset({"frames_jpeg"})
 
 
+def _codecs(names: list[str]) -> dict[str, str]:
+    # keyed by top-level name: a nested column's leaves (qa_flags.list.element) match no key and
+    # are written uncompressed, which the bytes of every table written so far record
+    return {n: "none" if n in _INCOMPRESSIBLE else "zstd" for n in names}
+
+
 def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, Any] | None = None) -> Path:
     """Validate ``table`` against the ``kind`` schema and write it atomically with its metadata."""
     schema, version = SCHEMAS[kind]
@@ -178,8 +184,7 @@ def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, An
     try:
         # Small row groups: a row is a whole trajectory with its frames.
         # JPEG frames do not compress: storing them as they are saves the zstd pass (~0.1 s a part)
-        codecs = {n: "none" if n in _INCOMPRESSIBLE else "zstd" for n in table.column_names}
-        pq.write_table(table, str(tmp), row_group_size=16, compression=codecs)
+        pq.write_table(table, str(tmp), row_group_size=16, compression=_codecs(table.column_names))
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -189,16 +194,22 @@ def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, An
 
 class TableWriter:
     """Write one table file of ``kind`` a row group at a time: memory holds one row group, not the
-    table. The file appears (atomically) on ``close``; ``abort`` leaves nothing behind."""
+    table. The file appears (atomically) on ``close``; ``abort`` leaves nothing behind.
 
-    def __init__(self, path: str | Path, kind: str, meta: dict[str, Any] | None = None) -> None:
+    ``as_write_table``: the codecs of ``write_table``, so that a table written in pieces of whole
+    row groups (multiples of 16 rows) gives the file ``write_table`` gives for the whole table."""
+
+    def __init__(
+        self, path: str | Path, kind: str, meta: dict[str, Any] | None = None, *, as_write_table: bool = False
+    ) -> None:
         self.schema, version = SCHEMAS[kind]
         self.kind = kind
         info = {"kind": kind, "schema_version": version, **(meta or {})}
         self.path = Path(path)
         self._tmp = tmp = temp_beside(self.path)
         schema = self.schema.with_metadata({META_KEY: json.dumps(info, sort_keys=True).encode()})
-        self._writer: pq.ParquetWriter | None = pq.ParquetWriter(str(tmp), schema, compression="zstd")
+        codecs: str | dict[str, str] = _codecs(self.schema.names) if as_write_table else "zstd"
+        self._writer: pq.ParquetWriter | None = pq.ParquetWriter(str(tmp), schema, compression=codecs)
         self.rows = 0
 
     def write(self, table: pa.Table) -> None:

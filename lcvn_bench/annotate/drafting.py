@@ -14,7 +14,8 @@ import time
 from collections import Counter, deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from itertools import islice
+from functools import partial
+from itertools import islice, starmap
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,7 @@ from lcvn_bench.redact import mask_options
 from lcvn_bench.tables import (
     INSTRUCTIONS,
     GroupedRows,
+    TableWriter,
     input_digest,
     provenance,
     read_table,
@@ -85,35 +87,53 @@ def _key(row: dict[str, Any]) -> tuple[str, int]:
 
 
 def merge_drafts(existing: pa.Table, new: pa.Table) -> pa.Table:
-    """Merge new draft rows into an instruction table, keyed by (segment_id, style).
+    """Merge new draft rows into an instruction table, keyed by (segment_id, style) (see
+    ``merge_plan``)."""
+    both, pick = merge_plan(existing, new)
+    return both.take(pick)
+
+
+def merge_plan(existing: pa.Table, new: pa.Table) -> tuple[pa.Table, pa.Array]:
+    """How new draft rows merge into an instruction table, keyed by (segment_id, style): both
+    tables concatenated and the indices of the merged rows in it, in output order.
 
     The one rule every stage shares: a row whose existing status is human-verified (accepted /
     edited) is never replaced; any other existing row is replaced by a new row with the same key;
     rows present on one side only are kept. Output sorted by segment id, then style order.
 
-    Works on the key and status columns only and gathers the kept rows with one ``take``, so the
-    cost is one pass and one sort over the keys (no per-row Python dicts of the whole table).
+    Works on the key and status columns in Arrow and numpy and gathers the kept rows with one
+    ``take``: no Python object per row (a dict and tuple per key made the end of a 40k run hold
+    ~1 KB per row more).
     """
+    import pyarrow.compute as pc
+
     both = pa.concat_tables(
         [
             existing.select(INSTRUCTIONS.names).cast(INSTRUCTIONS),
             new.select(INSTRUCTIONS.names).cast(INSTRUCTIONS),
         ]
     )
-    if both.num_rows == 0:
-        return INSTRUCTIONS.empty_table()
-    seg = both.column("segment_id").to_pylist()
-    sty = both.column("style").to_pylist()
-    status = both.column("status").to_pylist()
-    chosen: dict[tuple[str, str], int] = {}
-    for i, key in enumerate(zip(seg, sty, strict=True)):
-        prev = chosen.get(key)
-        if prev is not None and status[prev] in VERIFIED_STATUSES:
-            continue
-        chosen[key] = i
-    rank = {s: k for k, s in enumerate(STYLES)}
-    order = sorted(chosen.items(), key=lambda kv: (kv[0][0], rank.get(kv[0][1], len(STYLES)), kv[0][1]))
-    return both.take(pa.array([i for _, i in order], type=pa.int64()))
+    n = both.num_rows
+    if n == 0:
+        return both, pa.array([], type=pa.int64())
+    seg, style = both.column("segment_id"), both.column("style")
+    rank = pc.fill_null(pc.index_in(style, value_set=pa.array(STYLES)), len(STYLES))
+    keys = pa.table({"seg": seg, "rank": rank, "style": style, "pos": pa.array(np.arange(n))})
+    # stable: the rows of one (segment, style) stay in input order (existing first)
+    order = pc.sort_indices(keys, sort_keys=[(c, "ascending") for c in ("seg", "rank", "style", "pos")])
+    seg, style = seg.take(order), style.take(order)
+    same = pc.and_(pc.equal(seg[1:], seg[:-1]), pc.equal(style[1:], style[:-1]))
+    starts = np.flatnonzero(
+        np.concatenate([[True], ~pc.fill_null(same, False).to_numpy(zero_copy_only=False)])
+    )
+    verified = pc.is_in(both.column("status").take(order), value_set=pa.array(sorted(VERIFIED_STATUSES)))
+    verified_np = pc.fill_null(verified, False).to_numpy(zero_copy_only=False)
+    # Scanning a key's rows in order, a row replaces the one chosen so far unless that one is
+    # verified: the first verified row wins, else the last row.
+    first_verified = np.minimum.reduceat(np.where(verified_np, np.arange(n), n), starts)
+    last = np.append(starts[1:], n) - 1
+    pick = np.where(first_verified < n, first_verified, last)
+    return both, order.take(pa.array(pick))
 
 
 def _slice(t: Trajectory, start: int, stop: int) -> Trajectory:
@@ -305,33 +325,21 @@ def annotate_segments(
         old = {k: v for k, v in old.items() if v[0] in VERIFIED_STATUSES}
     phash = {s: prompts.draft_prompt_hash(s) for s in styles}
     seen_trajs = np.zeros(len(segs_by_traj), dtype=bool)  # by position in segs_by_traj.keys()
-
-    def segments_in_store() -> Iterator[tuple[Trajectory, dict[str, Any]]]:
-        for f in table_files(store_dir):
-            for traj in table_to_trajectories(read_table(f, "trajectories")):
-                k = segs_by_traj.position(traj.traj_id)
-                if k is None:
-                    continue
-                seen_trajs[k] = True
-                for seg in segs_by_traj.get(traj.traj_id, []):
-                    yield traj, seg
-
-    def items() -> Iterator[_Item]:
-        for traj, seg in track(segments_in_store(), total=report.segments, label="draft"):
-            item = _item_for(traj, seg, styles, old, phash, name, model_id, lm_rows, config, report)
-            if item is not None:
-                yield item
-
     pending: deque[list[_Item]] = deque()  # batches handed to the backend, results not yet back
-
-    def batches() -> Iterator[list[BackendRequest]]:
-        for batch in _chunks(items(), batch_size):
-            pending.append(batch)
-            yield [it.request for it in batch]
-
+    # No closures over the inputs: once the stream is drafted they are dropped (del below) before
+    # the merge, which is the run's peak.
+    draft = partial(
+        _item_for, styles=styles, old=old, phash=phash, name=name, model_id=model_id,
+        lm_rows=lm_rows, config=config, report=report,
+    )  # fmt: skip
+    found = track(
+        _segments_in_store(store_dir, segs_by_traj, seen_trajs), total=report.segments, label="draft"
+    )
+    batches = _batches(filter(None, starmap(draft, found)), batch_size, pending)
+    del draft, found
     flags: Counter[str] = Counter()
     td = time.perf_counter()
-    results = run_batches(name, options, batches(), json_retries=config.json_retries, executor=executor)
+    results = run_batches(name, options, batches, json_retries=config.json_retries, executor=executor)
     for k, res in enumerate(results):
         batch = pending.popleft()
         stamp = _now()
@@ -350,28 +358,65 @@ def annotate_segments(
     report.missing_trajectories = sorted(
         t for t, seen in zip(segs_by_traj.keys(), seen_trajs, strict=True) if not seen
     )
-    table = merge_drafts(existing, journal.previous()) if report.drafted else existing
-    write_table(table, out_path, "instructions", meta_info)
-    journal.close()
+    del results, batches, segs_by_traj, lm_rows, old, earlier  # the merge below is the run's peak
     # the flags of every row of the requested styles, not only the re-drafted ones: a re-run that
     # keeps rows unchanged reports the same flags as the run that drafted them
     wanted = set(styles)
-    report.flag_counts = dict(
-        sorted(
-            Counter(
-                c
-                for style, qa in zip(
-                    table.column("style").to_pylist(), table.column("qa_flags").to_pylist(), strict=True
-                )
-                if style in wanted
-                for c in flag_codes(qa)
-            ).items()
-        )
-    )
-    report.rows_total = table.num_rows
+    counts: Counter[str] = Counter()
+
+    def count(part: pa.Table) -> None:
+        for r in part.select(["style", "qa_flags"]).to_pylist():
+            if r["style"] in wanted:
+                counts.update(flag_codes(r["qa_flags"]))
+
+    if report.drafted:
+        # gathered and written 4,096 rows (a whole number of 16-row groups) at a time: the file
+        # write_table would make of the merged table, without a second copy of it in memory
+        both, pick = merge_plan(existing, journal.previous())
+        del existing
+        writer = TableWriter(out_path, "instructions", meta_info, as_write_table=True)
+        for a in range(0, len(pick), _WRITE_ROWS):
+            part = both.take(pick.slice(a, _WRITE_ROWS))
+            writer.write(part)
+            count(part)
+        writer.close()
+        n_rows = len(pick)
+    else:
+        write_table(existing, out_path, "instructions", meta_info)
+        for a in range(0, existing.num_rows, _WRITE_ROWS):
+            count(existing.slice(a, _WRITE_ROWS))
+        n_rows = existing.num_rows
+    journal.close()
+    report.flag_counts = dict(sorted(counts.items()))
+    report.rows_total = n_rows
     report.seconds = round(time.perf_counter() - t0, 3)
     report.items_per_s = round(report.drafted / report.draft_seconds, 2) if report.draft_seconds > 0 else 0.0
     return report
+
+
+def _segments_in_store(
+    store_dir: str | Path, segs_by_traj: GroupedRows, seen: np.ndarray
+) -> Iterator[tuple[Trajectory, dict[str, Any]]]:
+    """(trajectory, segment) of every segment, part file by part file; marks the trajectories seen."""
+    for f in table_files(store_dir):
+        for traj in table_to_trajectories(read_table(f, "trajectories")):
+            k = segs_by_traj.position(traj.traj_id)
+            if k is None:
+                continue
+            seen[k] = True
+            for seg in segs_by_traj.get(traj.traj_id, []):
+                yield traj, seg
+
+
+def _batches(items: Iterator[_Item], n: int, pending: deque[list[_Item]]) -> Iterator[list[BackendRequest]]:
+    """The requests of ``items`` in batches of ``n``; each batch's items go to ``pending``."""
+    for batch in _chunks(items, n):
+        pending.append(batch)
+        yield [it.request for it in batch]
+
+
+#: Rows of the merged table gathered and written at once (a multiple of the 16-row row groups).
+_WRITE_ROWS = 4096
 
 
 def _chunks(it: Iterator[_Item], n: int) -> Iterator[list[_Item]]:
