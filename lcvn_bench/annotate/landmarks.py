@@ -248,6 +248,14 @@ def landmarks_store(
     t0 = time.perf_counter()
     report = LandmarkReport(out_path=str(out_path))
     cols: dict[str, list[Any]] = {n: [] for n in LANDMARKS.names}
+    # rows become Arrow tables every _TABLE_ROWS: Python lists of every row grew ~8 KB per trajectory
+    done: list[pa.Table] = []
+
+    def flush() -> None:
+        if cols["traj_id"]:
+            done.append(pa.table(cols, schema=LANDMARKS))
+            for v in cols.values():
+                v.clear()
 
     def add(
         traj_id: str,
@@ -263,6 +271,8 @@ def landmarks_store(
             LANDMARKS.names, (traj_id, frame, name, conf, bbox, method, model_id, prompt_hash), strict=True
         ):
             cols[key].append(val)
+        if len(cols["traj_id"]) >= _TABLE_ROWS:
+            flush()
 
     parts_dir = _parts_dir(Path(out_path))
     if config.method == "color":
@@ -283,8 +293,9 @@ def landmarks_store(
             store_dir, config, dict(backend_options or {}), executor, report
         ):
             add(traj_id, frame, name, 1.0, None, "vlm", model_id, phash)
-    report.rows = len(cols["traj_id"])
-    table = pa.table(cols, schema=LANDMARKS)
+    flush()
+    table = pa.concat_tables(done) if done else LANDMARKS.empty_table()
+    report.rows = table.num_rows
     meta = provenance("landmarks", {"config": config, "palette": palette}, {"store": input_digest(store_dir)})
     write_table(table, out_path, "landmarks", meta)
     if parts_dir.exists():  # the whole table is written: the per-recording checkpoints are spent
@@ -293,6 +304,10 @@ def landmarks_store(
         shutil.rmtree(parts_dir, ignore_errors=True)
     report.seconds = round(time.perf_counter() - t0, 3)
     return report
+
+
+#: Landmark rows gathered as Python values before they become an Arrow table.
+_TABLE_ROWS = 4096
 
 
 def _parts_dir(out_path: Path) -> Path:

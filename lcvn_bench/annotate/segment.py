@@ -269,28 +269,35 @@ def segment_store(
     if not files:
         raise UsageError(f"{store_dir}: no trajectory part files", hint="run `lcvn-bench ingest` first")
     report = SegmentReport(method="heuristic" if backend == "heuristic" else "vlm", out_path=str(out_path))
-    rows: list[dict[str, Any]] = []
+    # one Arrow table per part file: a dict per segment of the whole store grew with it
+    tables: list[pa.Table] = []
     if backend == "heuristic":
         jobs = [(f, config) for f in files]
         for part in track(map_ordered(_heuristic_file, jobs, executor), total=len(jobs), label="segment"):
+            rows: list[dict[str, Any]] = []
             for traj_id, segs, why in part:
                 report.trajectories += 1
                 if why:
                     report.skipped.append(f"{traj_id}: {why}")
                 rows += segs
+            if rows:
+                tables.append(pa.Table.from_pylist(rows, schema=SEGMENTS))
     else:
         rows = vlm_segments(files, config, backend, dict(backend_options or {}), executor, report)
-    table = pa.Table.from_pylist(rows, schema=SEGMENTS) if rows else SEGMENTS.empty_table()
-    lengths = [r["stop"] - r["start"] for r in rows]
-    report.segments = len(rows)
-    report.frames_covered = int(sum(lengths))
+        if rows:
+            tables.append(pa.Table.from_pylist(rows, schema=SEGMENTS))
+    table = pa.concat_tables(tables) if tables else SEGMENTS.empty_table()
+    del tables
+    lengths = table.column("stop").to_numpy().astype(np.int64) - table.column("start").to_numpy()
+    report.segments = table.num_rows
+    report.frames_covered = int(lengths.sum())
     kept = report.trajectories - len(report.skipped)
-    report.segments_per_trajectory = round(len(rows) / kept, 3) if kept else 0.0
-    if lengths:
+    report.segments_per_trajectory = round(table.num_rows / kept, 3) if kept else 0.0
+    if len(lengths):
         report.mean_len, report.min_len, report.max_len = (
             round(float(np.mean(lengths)), 2),
-            min(lengths),
-            max(lengths),
+            int(lengths.min()),
+            int(lengths.max()),
         )
     opts = mask_options(backend_options or {})
     meta = provenance(
