@@ -152,6 +152,47 @@ def test_merge_rule_directly():
     assert merge_drafts(INSTRUCTIONS.empty_table(), INSTRUCTIONS.empty_table()).num_rows == 0
 
 
+def test_merge_matches_the_rule_written_out():
+    """The vectorised merge against the rule as a loop: scanning rows in order (existing first),
+    a row replaces the one kept for its key unless that one is verified; output sorted by segment
+    id, style order, then unknown styles by name. Random tables with repeated keys."""
+    import random
+
+    from lcvn_bench.records import STYLES, VERIFIED_STATUSES
+
+    rng = random.Random(0)
+
+    def table(n):
+        rows = [
+            {
+                **dict.fromkeys(INSTRUCTIONS.names),
+                "segment_id": rng.choice(["s", "s1", "s10", "s2", "\u00e9"]) + str(rng.randrange(4)),
+                "style": rng.choice([*STYLES, "other", "aaa"]),
+                "text": f"t{rng.random()}",
+                "status": rng.choice(["draft", "failed", "accepted", "edited", "rejected"]),
+                "qa_flags": [],
+            }
+            for _ in range(n)
+        ]
+        return pa.Table.from_pylist(rows, schema=INSTRUCTIONS)
+
+    def by_the_rule(a, b):
+        rows = a.to_pylist() + b.to_pylist()
+        chosen = {}
+        for i, r in enumerate(rows):
+            key = (r["segment_id"], r["style"])
+            if key in chosen and rows[chosen[key]]["status"] in VERIFIED_STATUSES:
+                continue
+            chosen[key] = i
+        rank = {s: k for k, s in enumerate(STYLES)}
+        order = sorted(chosen, key=lambda k: (k[0], rank.get(k[1], len(STYLES)), k[1]))
+        return [rows[chosen[k]] for k in order]
+
+    for _ in range(200):
+        a, b = table(rng.randrange(0, 40)), table(rng.randrange(0, 40))
+        assert merge_drafts(a, b).to_pylist() == by_the_rule(a, b)
+
+
 def test_invalid_output_is_failed_with_raw_output_kept(store, monkeypatch):
     monkeypatch.setenv("LCVN_BENCH_TEST_BACKENDS", "1")
     rep = annotate_segments(

@@ -128,3 +128,18 @@ def test_landmarks_colour_pass_in_parallel_gives_the_same_table(tmp_path):
     assert read_table(tmp_path / "one.parquet", "landmarks").equals(
         read_table(tmp_path / "two.parquet", "landmarks")
     )
+
+
+def test_grouped_rows_give_each_keys_rows_in_table_order():
+    import pyarrow as pa
+
+    from lcvn_bench.tables import GroupedRows
+
+    t = pa.table({"k": ["b", "a", "b", "c", "a"], "v": [1, 2, 3, 4, 5]})
+    g = GroupedRows(t, "k")
+    assert g.keys() == ["b", "a", "c"] and len(g) == 3 and g.num_rows == 5
+    assert g.get("b") == [{"k": "b", "v": 1}, {"k": "b", "v": 3}]
+    assert g.get("a") == [{"k": "a", "v": 2}, {"k": "a", "v": 5}]
+    assert g.get("z", []) == [] and "z" not in g and g.position("c") == 2
+    empty = GroupedRows(t.slice(0, 0), "k")
+    assert len(empty) == 0 and empty.get("a") is None
