@@ -168,12 +168,37 @@ def _codecs(names: list[str]) -> dict[str, str]:
     return {n: "none" if n in _INCOMPRESSIBLE else "zstd" for n in names}
 
 
+#: Rows per Parquet row group. A row of a table with frames is a whole trajectory (16 rows hold a few
+#: MB, a reader holds one group). A row without frames (a segment, a landmark, an instruction) is a
+#: few hundred bytes, and an open file's footer costs ~9 KB of memory per row group: with 16-row
+#: groups the landmarks table of a 40k-trajectory store held ~180 MiB of footer while open.
+FRAME_ROW_GROUP = 16
+ROW_GROUP = 4096
+
+
+def _has_bytes(t: pa.DataType) -> bool:
+    if pa.types.is_binary(t) or pa.types.is_large_binary(t):
+        return True
+    if pa.types.is_list(t) or pa.types.is_large_list(t):
+        return _has_bytes(t.value_type)
+    return pa.types.is_struct(t) and any(_has_bytes(f.type) for f in t)
+
+
+def row_group_rows(schema: pa.Schema) -> int:
+    """``FRAME_ROW_GROUP`` for a table with binary (frame) columns, else ``ROW_GROUP``."""
+    return FRAME_ROW_GROUP if any(_has_bytes(f.type) for f in schema) else ROW_GROUP
+
+
 def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, Any] | None = None) -> Path:
     """Validate ``table`` against the ``kind`` schema and write it atomically with its metadata."""
     schema, version = SCHEMAS[kind]
     try:
         table = table.select(schema.names)
-        if not table.schema.equals(schema):  # the first cast of a process costs ~0.15 s: only if needed
+        # The first cast of a process costs ~0.15 s: only if needed. ``equals`` ignores the names of
+        # list children ("element" in a table read back from Parquet, "item" in the schema), which
+        # the file records: the text of the types does not.
+        types = [str(f.type) for f in table.schema]
+        if not table.schema.equals(schema) or types != [str(f.type) for f in schema]:
             table = table.cast(schema)
     except (KeyError, pa.ArrowInvalid, pa.ArrowTypeError) as exc:
         raise StoreError(f"table for {kind} does not match schema v{version}: {exc}") from exc
@@ -182,9 +207,9 @@ def write_table(table: pa.Table, path: str | Path, kind: str, meta: dict[str, An
     path = Path(path)
     tmp = temp_beside(path)
     try:
-        # Small row groups: a row is a whole trajectory with its frames.
         # JPEG frames do not compress: storing them as they are saves the zstd pass (~0.1 s a part)
-        pq.write_table(table, str(tmp), row_group_size=16, compression=_codecs(table.column_names))
+        rows = row_group_rows(schema)
+        pq.write_table(table, str(tmp), row_group_size=rows, compression=_codecs(table.column_names))
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -197,7 +222,8 @@ class TableWriter:
     table. The file appears (atomically) on ``close``; ``abort`` leaves nothing behind.
 
     ``as_write_table``: the codecs of ``write_table``, so that a table written in pieces of whole
-    row groups (multiples of 16 rows) gives the file ``write_table`` gives for the whole table."""
+    row groups (multiples of ``row_group_rows``) gives the file ``write_table`` gives for the whole
+    table."""
 
     def __init__(
         self, path: str | Path, kind: str, meta: dict[str, Any] | None = None, *, as_write_table: bool = False
@@ -210,17 +236,18 @@ class TableWriter:
         schema = self.schema.with_metadata({META_KEY: json.dumps(info, sort_keys=True).encode()})
         codecs: str | dict[str, str] = _codecs(self.schema.names) if as_write_table else "zstd"
         self._writer: pq.ParquetWriter | None = pq.ParquetWriter(str(tmp), schema, compression=codecs)
+        self.row_group = row_group_rows(self.schema)
         self.rows = 0
 
     def write(self, table: pa.Table) -> None:
-        """Append ``table`` (validated against the schema) as row groups of at most 16 rows."""
+        """Append ``table`` (validated against the schema) as row groups of at most ``row_group`` rows."""
         assert self._writer is not None, "write after close"
         try:
             table = table.select(self.schema.names).cast(self.schema)
         except (KeyError, pa.ArrowInvalid, pa.ArrowTypeError) as exc:
             self.abort()
             raise StoreError(f"table for {self.kind} does not match its schema: {exc}") from exc
-        self._writer.write_table(table, row_group_size=16)
+        self._writer.write_table(table, row_group_size=self.row_group)
         self.rows += table.num_rows
 
     def close(self) -> Path:

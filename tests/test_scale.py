@@ -143,3 +143,30 @@ def test_grouped_rows_give_each_keys_rows_in_table_order():
     assert g.get("z", []) == [] and "z" not in g and g.position("c") == 2
     empty = GroupedRows(t.slice(0, 0), "k")
     assert len(empty) == 0 and empty.get("a") is None
+
+
+def test_tables_without_frames_have_few_row_groups(tmp_path):
+    """An open Parquet footer costs memory per row group: frame tables keep 16-row groups (a reader
+    holds one), tables of small rows (landmarks here) whole ``ROW_GROUP``s; written whole or in
+    pieces of whole row groups, the same file."""
+    import pyarrow as pa
+
+    from lcvn_bench.tables import FRAME_ROW_GROUP, ROW_GROUP, TableWriter, write_table
+
+    write_scale_store(tmp_path / "store", 40, frames_per_traj=12, per_recording=40)
+    write_scale_cuts(tmp_path / "store", tmp_path / "seg.parquet", tmp_path / "lm.parquet")
+    (store,) = table_files(tmp_path / "store")
+    md = pq.read_metadata(store)
+    assert [md.row_group(i).num_rows for i in range(md.num_row_groups)] == [FRAME_ROW_GROUP] * 2 + [8]
+    lm = read_table(tmp_path / "lm.parquet", "landmarks")
+    big = pa.concat_tables([lm] * (ROW_GROUP // lm.num_rows + 2))
+    assert big.num_rows > ROW_GROUP
+    write_table(big, tmp_path / "whole.parquet", "landmarks")
+    md = pq.read_metadata(tmp_path / "whole.parquet")
+    groups = [md.row_group(i).num_rows for i in range(md.num_row_groups)]
+    assert groups == [ROW_GROUP, big.num_rows - ROW_GROUP]
+    w = TableWriter(tmp_path / "pieces.parquet", "landmarks", as_write_table=True)
+    w.write(big.slice(0, ROW_GROUP))
+    w.write(big.slice(ROW_GROUP))
+    w.close()
+    assert (tmp_path / "pieces.parquet").read_bytes() == (tmp_path / "whole.parquet").read_bytes()

@@ -37,6 +37,7 @@ from lcvn_bench.records import STYLES, VERIFIED_STATUSES, Trajectory
 from lcvn_bench.redact import mask_options
 from lcvn_bench.tables import (
     INSTRUCTIONS,
+    ROW_GROUP,
     GroupedRows,
     TableWriter,
     input_digest,
@@ -415,8 +416,8 @@ def _batches(items: Iterator[_Item], n: int, pending: deque[list[_Item]]) -> Ite
         yield [it.request for it in batch]
 
 
-#: Rows of the merged table gathered and written at once (a multiple of the 16-row row groups).
-_WRITE_ROWS = 4096
+#: Rows of the merged table gathered and written at once (whole row groups: tables.ROW_GROUP).
+_WRITE_ROWS = ROW_GROUP
 
 
 def _chunks(it: Iterator[_Item], n: int) -> Iterator[list[_Item]]:
