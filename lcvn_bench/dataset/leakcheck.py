@@ -71,11 +71,13 @@ class PrivateFacts:
 
     k_max: int
     frames: dict[str, tuple[str, int]] = field(default_factory=dict)  # sha256 -> (public id, index)
+    # recording -> (public id, frame index, 16x16 RGB thumbnail as uint8: its levels are integers)
     thumbs: dict[str, list[tuple[str, int, np.ndarray]]] = field(default_factory=lambda: defaultdict(list))
     positions: dict[str, set[tuple[float, float]]] = field(default_factory=lambda: defaultdict(set))
     recording: dict[str, str] = field(default_factory=dict)  # public id -> recording id
     track: dict[str, str] = field(default_factory=dict)  # public id -> navigation / imagination
     segment_ids: dict[str, str] = field(default_factory=dict)  # segment id -> public id
+    _stacked: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     def add(self, traj: Any, segment_id: str, track: str) -> None:
         """Record ``traj`` (full: every frame and pose, its public id already set)."""
@@ -85,12 +87,27 @@ class PrivateFacts:
         first_private = self.k_max if track == "imagination" else 1
         for i, f in enumerate(traj.frames_jpeg[first_private:], start=first_private):
             self.frames.setdefault(_sha(f), (tid, i))
-            self.thumbs[rec].append((tid, i, thumbnail(f)))
+            self.thumbs[rec].append((tid, i, thumbnail(f).astype(np.uint8)))
         if track != "imagination":  # the imagination part publishes its poses
             self.positions[rec].update(map(tuple, np.asarray(traj.xy_m, dtype=np.float64).tolist()))
 
     def __len__(self) -> int:
         return len(self.track)
+
+    def stacked_thumbs(self, rec: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(public ids, frame indices, (N, 16, 16, 3) uint8 thumbnails) of a recording's private
+        frames, in the order they were added; stacked on the first call (the list is dropped)."""
+        got = self._stacked.get(rec)
+        if got is None:
+            rows = self.thumbs.pop(rec, None)
+            if not rows:
+                return None
+            got = self._stacked[rec] = (
+                np.array([t for t, _, _ in rows]),
+                np.array([i for _, i, _ in rows]),
+                np.stack([th for _, _, th in rows]),
+            )
+        return got
 
 
 @dataclass
@@ -106,14 +123,15 @@ class _Checker:
         if hit is not None:
             self.leak(f"{where} is private frame {hit[1]} of test trajectory {hit[0]}")
             return
-        near = self.facts.thumbs.get(recording or "")
-        if not near:
+        near = self.facts.stacked_thumbs(recording or "")
+        if near is None:
             return
-        th = thumbnail(jpeg)
-        for other, i, pt in near:
-            if other != tid and float(np.abs(pt - th).mean()) <= NEAR_LEVELS:
-                self.leak(f"{where} nearly equals private frame {i} of test trajectory {other}")
-                return
+        ids, index, thumbs = near
+        diff = np.abs(thumbs.astype(np.float32) - thumbnail(jpeg)).mean(axis=(1, 2, 3))
+        hits = np.flatnonzero((diff <= NEAR_LEVELS) & (ids != tid))
+        if hits.size:  # the first in the order the private frames were added
+            k = int(hits[0])
+            self.leak(f"{where} nearly equals private frame {index[k]} of test trajectory {ids[k]}")
 
     def positions(self, where: str, xy: Any, recording: str) -> None:
         private = self.facts.positions.get(recording)
