@@ -4,8 +4,9 @@ Generates a synthetic trajectory store of N trajectories in the real table forma
 (``lcvn_bench.dataset.synthetic.write_scale_store``: one part file per recording, ~36 frames of 4 Hz
 poses per trajectory, real JPEG frames showing a colour landmark) and runs, each as its own
 ``lcvn-bench`` process: segment, landmarks, annotate (template drafter), split, export (with the
-private test manifest), baseline retrieval on val_seen (cold embedding cache), score, and
-show --index of val_seen. Peak RSS is the stage process's own VmHWM, polled from /proc (see
+private test manifest), baseline retrieval on the test split (cold embedding cache: every training
+and test instruction embedded), score of it against the private test manifest, and show --index
+of val_seen. Peak RSS is the stage process's own VmHWM, polled from /proc (see
 ``run_stage``), and in brackets the largest RSS of its whole process tree (it and its workers).
 
     .venv/bin/python benchmarks/bench_scale.py                      # N = 5,000
@@ -13,8 +14,9 @@ show --index of val_seen. Peak RSS is the stage process's own VmHWM, polled from
     .venv/bin/python benchmarks/bench_scale.py --sizes 5000 40000 --large   # LCVN size (~39k)
     .venv/bin/python benchmarks/bench_scale.py --frame-size 160x120 --sizes 5000
 
-Goals (issue 16): each stage within 1.3x of linear between 5k and 40k, peak RSS < 2 GB per stage at
-40k, the whole offline 40k build < 30 min on 2 cores. The load average is printed beside the numbers.
+Goals: the whole offline 40k build under 30 min on 2 cores, peak RSS of every stage under 1.5 GB
+and flat in N (the peak at 40k within 20 % of the peak at 10k). The load average is printed
+beside the numbers.
 """
 
 from __future__ import annotations
@@ -36,8 +38,10 @@ LARGE = 20_000  # sizes at or above this need --large
 STAGES = ("segment", "landmarks", "annotate", "split", "export", "retrieval", "score", "show-index")
 
 
-#: The CLI as a Python one-liner (cli/main.py has no ``__main__`` block), for the baseline source tree.
-PY_CLI = [sys.executable, "-c", "from lcvn_bench.cli.main import main; main()"]
+#: The CLI as a Python one-liner (cli/main.py has no ``__main__`` block), for the baseline source tree;
+#: ``-P``: without it ``-c`` puts the current folder ahead of PYTHONPATH, and a run from the checkout
+#: would time the checkout instead of the baseline.
+PY_CLI = [sys.executable, "-P", "-c", "from lcvn_bench.cli.main import main; main()"]
 
 
 def _cli() -> list[str]:
@@ -91,7 +95,7 @@ def _commands(
             "--dataset",
             str(ds),
             "--split",
-            "val_seen",
+            "test",
             "--out",
             str(o / "preds" / "retrieval.jsonl"),
         ],
@@ -101,7 +105,9 @@ def _commands(
             "--dataset",
             str(ds),
             "--split",
-            "val_seen",
+            "test",
+            "--manifest",
+            str(w / "06_private" / "test_manifest.json"),
             "--out",
             str(o / "preds" / "retrieval.scores.json"),
         ],
@@ -217,6 +223,8 @@ def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
                                  w / "03_drafts" / "landmarks.parquet")  # fmt: skip
         print(f"  synthetic cuts: {n_seg:,} segments + landmark rows in {time.perf_counter() - t0:.1f} s")
     cmds = _commands(w, args.workers)
+    for opt in args.retrieval_option:
+        cmds["retrieval"] += ["--option", opt]
     base_cmds = _commands(w, args.workers, out=w / "baseline")
     base_env = {
         **env,
@@ -230,6 +238,11 @@ def bench_size(n: int, root: Path, args: argparse.Namespace) -> dict:
             break
         if with_base and stage in args.baseline_stages:
             run(f"{stage} (baseline)", base_cli + base_cmds[stage], base_env)
+    scores = w / "preds" / "retrieval.scores.json"
+    if out.get("score", {}).get("rc") == 0 and scores.is_file():
+        scored = json.loads(scores.read_text())
+        out["score"]["episodes"] = scored["n_episodes"]
+        print(f"  score: {scored['n_episodes']:,} test episodes, ATE {scored['navigation']['ate_m']:.3f} m")
     if args.export_frames and n <= args.export_frames_max_n and "export" in out and out["export"]["rc"] == 0:
         wf, hf = args.export_frames
         big = w / f"store_{wf}x{hf}"
@@ -377,6 +390,13 @@ def main() -> None:
         "--synthetic-cuts",
         action="store_true",
         help="skip segment and landmarks: one segment per trajectory, landmark rows written directly",
+    )
+    ap.add_argument(
+        "--retrieval-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an --option of the retrieval stage (repeatable), e.g. encoder=minilm-static",
     )
     ap.add_argument(
         "--retrieval-search", action="store_true", help="only time the retrieval search (no model) at --sizes"

@@ -10,6 +10,7 @@ import io
 from collections.abc import Iterable
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pyarrow as pa
 
@@ -170,6 +171,26 @@ def _textured(jpeg: bytes, sigma: float, seed: int) -> bytes:
     return buf.getvalue()
 
 
+def _decoded(jpeg: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+
+
+#: Grey blocks of the band that makes each scale-store frame its own view: 8 across, 1/4 of the
+#: height. Two frames' 16x16 thumbnails then differ by ~20 levels on average (the leak check's
+#: threshold for "the same view" is 2), and grey cannot pass for a palette landmark.
+BAND_BLOCKS = 8
+
+
+def _stamped(picture: np.ndarray, rng: np.random.Generator) -> bytes:
+    h, w = picture.shape[:2]
+    img = picture.copy()
+    levels = rng.integers(0, 256, BAND_BLOCKS).astype(np.uint8)
+    img[h - max(1, h // 4) :] = np.repeat(levels, -(-w // BAND_BLOCKS))[:w, None]
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok
+    return buf.tobytes()
+
+
 def write_scale_store(
     store_dir: str | Path,
     n_trajectories: int,
@@ -185,13 +206,16 @@ def write_scale_store(
     Like an ingested store: one part file per recording (``per_recording`` processed trajectories
     each), spread over all sources, 4 Hz poses with straight runs, one or two turns and a stop, and
     real JPEG frames (``size``) that show a coloured box landmark the colour pass can find. Frames come
-    from a small bank drawn once (by heading and distance), so generating 40,000 trajectories takes
-    seconds, not the hours that drawing 1.4 M distinct frames would.
+    from a small bank of pictures drawn once (by heading and distance), so generating 40,000
+    trajectories takes a minute, not the hours that drawing 1.4 M scenes would; each frame then gets
+    its own band of grey blocks along the bottom and each trajectory its own origin, because a
+    release withholds a test segment whose views or positions repeat another's (``leakcheck``), and
+    with repeated pictures and origins no test segment could be published.
     """
     from lcvn_bench.records import SOURCES
 
     store_dir = Path(store_dir)
-    bank = _frame_bank(size, texture)
+    bank = [[_decoded(v) for v in views] for views in _frame_bank(size, texture)]
     rng = np.random.default_rng(seed)
     n_rec = -(-n_trajectories // per_recording)
     written = frames = 0
@@ -211,6 +235,7 @@ def write_scale_store(
             speed[0] = 0.0
             speed[-3:] = 0.0  # the stop
             xy = np.cumsum(np.stack([np.cos(yaw) * speed, np.sin(yaw) * speed], axis=1), axis=0)
+            xy += rng.uniform(-1000.0, 1000.0, 2)  # its own place: no two share a position
             yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
             bins = ((yaw + np.pi) / (2 * np.pi) * len(bank)).astype(int) % len(bank)
             near = np.minimum(np.arange(n) * len(bank[0]) // n, len(bank[0]) - 1)
@@ -223,7 +248,7 @@ def write_scale_store(
                     t_ns=np.arange(n, dtype=np.int64) * 250_000_000,
                     xy_m=xy,
                     yaw_rad=yaw,
-                    frames_jpeg=[bank[b][d] for b, d in zip(bins, near, strict=True)],
+                    frames_jpeg=[_stamped(bank[b][d], rng) for b, d in zip(bins, near, strict=True)],
                     width=size[0],
                     height=size[1],
                     step_scale_m=step,
