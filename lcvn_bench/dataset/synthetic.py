@@ -175,17 +175,21 @@ def _decoded(jpeg: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
 
 
-#: Grey blocks of the band that makes each scale-store frame its own view: 8 across, 1/4 of the
-#: height. Two frames' 16x16 thumbnails then differ by ~20 levels on average (the leak check's
-#: threshold for "the same view" is 2), and grey cannot pass for a palette landmark.
+#: Magenta blocks of the band that makes each scale-store frame its own view: 8 across, 1/4 of the
+#: height, (r, 0, b) with r and b drawn from 128-255. Two frames' 16x16 thumbnails then differ by
+#: ~14 levels on average (the leak check's threshold for "the same view" is 2), and no block lies
+#: near a palette colour's line (grey or white blocks would be found as the gray door or the white
+#: cabinet by the colour pass).
 BAND_BLOCKS = 8
 
 
 def _stamped(picture: np.ndarray, rng: np.random.Generator) -> bytes:
     h, w = picture.shape[:2]
     img = picture.copy()
-    levels = rng.integers(0, 256, BAND_BLOCKS).astype(np.uint8)
-    img[h - max(1, h // 4) :] = np.repeat(levels, -(-w // BAND_BLOCKS))[:w, None]
+    red_blue = rng.integers(128, 256, (BAND_BLOCKS, 2)).astype(np.uint8)
+    bgr = np.zeros((BAND_BLOCKS, 3), np.uint8)
+    bgr[:, 0], bgr[:, 2] = red_blue[:, 1], red_blue[:, 0]
+    img[h - max(1, h // 4) :] = np.repeat(bgr, -(-w // BAND_BLOCKS), axis=0)[:w]
     ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
     assert ok
     return buf.tobytes()
@@ -208,7 +212,7 @@ def write_scale_store(
     real JPEG frames (``size``) that show a coloured box landmark the colour pass can find. Frames come
     from a small bank of pictures drawn once (by heading and distance), so generating 40,000
     trajectories takes a minute, not the hours that drawing 1.4 M scenes would; each frame then gets
-    its own band of grey blocks along the bottom and each trajectory its own origin, because a
+    its own band of magenta blocks along the bottom and each trajectory its own origin, because a
     release withholds a test segment whose views or positions repeat another's (``leakcheck``), and
     with repeated pictures and origins no test segment could be published.
     """
