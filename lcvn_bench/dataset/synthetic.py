@@ -177,9 +177,9 @@ def _decoded(jpeg: bytes) -> np.ndarray:
 
 #: Magenta blocks of the band that makes each scale-store frame its own view: 8 across, 1/4 of the
 #: height, (r, 0, b) with r and b drawn from 128-255. Two frames' 16x16 thumbnails then differ by
-#: ~14 levels on average (the leak check's threshold for "the same view" is 2), and no block lies
-#: near a palette colour's line (grey or white blocks would be found as the gray door or the white
-#: cabinet by the colour pass).
+#: ~7 levels on average (the leak check's threshold for "the same view" is 2), and the blocks lie
+#: far from every palette colour's line (grey or white blocks were found as the gray door or the
+#: white cabinet by the colour pass: 624k landmark rows at 10k trajectories instead of ~68k).
 BAND_BLOCKS = 8
 
 
@@ -190,8 +190,7 @@ def _stamped(picture: np.ndarray, rng: np.random.Generator) -> bytes:
     bgr = np.zeros((BAND_BLOCKS, 3), np.uint8)
     bgr[:, 0], bgr[:, 2] = red_blue[:, 1], red_blue[:, 0]
     img[h - max(1, h // 4) :] = np.repeat(bgr, -(-w // BAND_BLOCKS), axis=0)[:w]
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
-    assert ok
+    _, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])  # any uint8 BGR array encodes
     return buf.tobytes()
 
 
