@@ -192,8 +192,10 @@ def test_static_encoder_retrieves_an_identical_instruction(dataset: Path, tmp_pa
     train = rows("train", TRAIN, 0)
     for row in train:
         tid, style, _ = model.nearest(row["instructions"]["landmark"], "landmark")
-        assert tid == row["id"] or train[[r["id"] for r in train].index(tid)]["instructions"][style] == (
-            row["instructions"]["landmark"]
+        assert (
+            tid == row["id"]
+            or train[[r["id"] for r in train].index(tid)]["instructions"][style]
+            == (row["instructions"]["landmark"])
         )
     assert Path(model.cache_folder).name.startswith("minilm-static-")
     assert model.header_extra()["encoder"]["recipe"].startswith("static token vectors")

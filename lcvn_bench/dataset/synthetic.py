@@ -172,7 +172,10 @@ def _textured(jpeg: bytes, sigma: float, seed: int) -> bytes:
 
 
 def _decoded(jpeg: bytes) -> np.ndarray:
-    return cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:  # pragma: no cover - the bank's own JPEGs
+        raise ValueError("a frame of the picture bank does not decode")
+    return np.asarray(img)
 
 
 #: Magenta blocks of the band that makes each scale-store frame its own view: 8 across, 1/4 of the
