@@ -75,18 +75,22 @@ class ExportReport:
         return asdict(self)
 
 
-class _Segments(Mapping[str, dict[str, Any]]):
-    """segment id -> segment row (``inputs.load_segments``), kept as Arrow columns: a dict per
-    segment held ~3 KB, which made the export's memory grow with the build."""
+class _BySegment(Mapping[str, Any]):
+    """segment id -> a value made from that segment's rows of an Arrow table (``GroupedRows``):
+    a dict per row held ~3 KB (segments) or ~2.5 KB (instructions), which made the export's memory
+    grow with the build."""
 
-    def __init__(self, path: str | Path) -> None:
-        self._rows = GroupedRows(read_table(path, "segments"), "segment_id")
+    def __init__(self, rows: GroupedRows) -> None:
+        self._rows = rows
 
-    def __getitem__(self, sid: str) -> dict[str, Any]:
+    def _value(self, rows: list[dict[str, Any]]) -> Any:
+        raise NotImplementedError
+
+    def __getitem__(self, sid: str) -> Any:
         rows = self._rows.get(sid)
         if rows is None:
             raise KeyError(sid)
-        return dict(rows[-1])  # a repeated id: the last row, as load_segments keeps it
+        return self._value(rows)
 
     def __contains__(self, sid: object) -> bool:
         return sid in self._rows
@@ -98,9 +102,19 @@ class _Segments(Mapping[str, dict[str, Any]]):
         return len(self._rows)
 
 
-class _Instructions(Mapping[str, dict[str, dict[str, Any]]]):
-    """segment id -> style -> instruction row (``inputs.load_instructions``), kept as Arrow
-    columns (a dict per row held ~2.5 KB) and checked the same way: an unknown style refuses."""
+class _Segments(_BySegment):
+    """segment id -> segment row (``inputs.load_segments``)."""
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__(GroupedRows(read_table(path, "segments"), "segment_id"))
+
+    def _value(self, rows: list[dict[str, Any]]) -> dict[str, Any]:
+        return dict(rows[-1])  # a repeated id: the last row, as load_segments keeps it
+
+
+class _Instructions(_BySegment):
+    """segment id -> style -> instruction row (``inputs.load_instructions``), checked the same
+    way: an unknown style refuses."""
 
     def __init__(self, path: str | Path) -> None:
         import pyarrow as pa
@@ -114,22 +128,10 @@ class _Instructions(Mapping[str, dict[str, dict[str, Any]]]):
             raise StoreError(
                 f"{path}: instruction of segment '{first['segment_id']}' has unknown style '{first['style']}'"
             )
-        self._rows = GroupedRows(table, "segment_id")
+        super().__init__(GroupedRows(table, "segment_id"))
 
-    def __getitem__(self, sid: str) -> dict[str, dict[str, Any]]:
-        rows = self._rows.get(sid)
-        if rows is None:
-            raise KeyError(sid)
+    def _value(self, rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         return {r["style"]: r for r in rows}
-
-    def __contains__(self, sid: object) -> bool:
-        return sid in self._rows
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._rows.keys())
-
-    def __len__(self) -> int:
-        return len(self._rows)
 
 
 def _filter_instructions(row: ExportRow, allowed: frozenset[str]) -> ExportRow:
