@@ -92,8 +92,9 @@ class SentenceEncoder:
         ids = self.tokenizer(list(texts), truncation=True, max_length=self.max_length)["input_ids"]
         return self.encode_ids(ids)
 
-    def encode_ids(self, ids: Sequence[Sequence[int]]) -> np.ndarray:
-        """(N, D) float32 unit vectors of token id sequences (special tokens included).
+    def encode_ids(self, ids: Sequence[Sequence[int]], batch_size: int | None = None) -> np.ndarray:
+        """(N, D) float32 unit vectors of token id sequences (special tokens included), in batches
+        of ``batch_size`` (default: the encoder's).
 
         Batches are formed by length (ties by position), so a batch pads to about its own length
         instead of the longest sequence of the run: the same inputs give the same batches, and the
@@ -102,11 +103,12 @@ class SentenceEncoder:
         self._load()
         torch = self._torch
         pad = self._tokenizer.pad_token_id or 0
+        step = batch_size or self.batch_size
         order = sorted(range(len(ids)), key=lambda i: (len(ids[i]), i))
         out = np.zeros((len(ids), 0), dtype=np.float32)
         with torch.inference_mode():
-            for i in range(0, len(ids), self.batch_size):
-                rows = order[i : i + self.batch_size]
+            for i in range(0, len(ids), step):
+                rows = order[i : i + step]
                 longest = max(len(ids[k]) for k in rows)
                 input_ids = torch.full((len(rows), longest), pad, dtype=torch.long)
                 mask = torch.zeros((len(rows), longest), dtype=torch.long)
@@ -145,11 +147,8 @@ class StaticTokenEncoder:
         new = sorted(set(tokens) - set(self._vectors))
         if not new:
             return
-        saved, self.sentence.batch_size = self.sentence.batch_size, self.token_batch
-        try:
-            vec = self.sentence.encode_ids([[tok.cls_token_id, t, tok.sep_token_id] for t in new])
-        finally:
-            self.sentence.batch_size = saved
+        seqs = [[tok.cls_token_id, t, tok.sep_token_id] for t in new]
+        vec = self.sentence.encode_ids(seqs, batch_size=self.token_batch)
         self._vectors.update(zip(new, vec, strict=True))
 
     def encode(self, texts: Sequence[str]) -> np.ndarray:
