@@ -130,6 +130,111 @@ def test_an_edited_training_record_is_rejected(ds: Path, tmp_path: Path) -> None
         score_predictions(p, manifest_from_dataset(ds, "val_seen"))
 
 
+def _lcvn_size_record(ds: Path, n: int = 40_000) -> dict[str, Any]:
+    """A training record the size of an LCVN build's (``n`` trajectories, one recording each) that
+    holds one val_seen trajectory's frames: scoring must see that overlap through the file."""
+    leaked = heldout.record_from_dataset(ds, "val_seen")
+    rows = [(f"traj{i:06d}", f"rec{i:06d}", f"{i:064x}") for i in range(n - 1)]
+    rows.append(("leaked-copy", "rec-leaked", leaked["frames_sha256"][0]))
+    return heldout.make_record(rows, dataset=leaked["dataset"], split="train")
+
+
+def test_a_training_record_of_lcvn_size_goes_to_a_file_the_scorer_reads(ds: Path, tmp_path: Path) -> None:
+    base = run_predictor("straight", ds, "val_seen", tmp_path / "b.jsonl")
+    rec = _lcvn_size_record(ds)
+    assert len(json.dumps(rec)) > 2 * 1024 * 1024  # inline, the header would exceed the 1 MiB line limit
+    out = tmp_path / "big.jsonl"
+    p = _with_header(base, out, name="big", trained_on=heldout.for_header(rec, out))
+    header = p.read_text(encoding="utf-8").splitlines()[0]
+    assert len(header.encode()) < 4096
+    ref = json.loads(header)["method"]["trained_on"]
+    assert ref["file"] == "big.trained_on.json" and ref["sha256"] == rec["sha256"]
+    assert json.loads((tmp_path / "big.trained_on.json").read_text()) == rec
+    s = score_predictions(p, manifest_from_dataset(ds, "val_seen"))
+    assert s["held_out"]["status"] == "overlap" and s["held_out"]["n_overlap_same_frames"] == 1
+    assert s["method"]["trained_on"] == heldout.summary(rec)
+    # the same file with a small record: inline again, the stale record file removed
+    small = heldout.record_from_dataset(ds, "train")
+    assert heldout.for_header(small, out) == small and not (tmp_path / "big.trained_on.json").exists()
+
+
+def test_a_trained_model_on_a_large_split_writes_a_record_file(
+    ds: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    inline = run_predictor("retrieval", ds, "val_seen", tmp_path / "inline.jsonl")
+    monkeypatch.setattr(heldout, "INLINE_MAX_BYTES", 64)  # the demo's record is ~1 KB
+    byref = run_predictor("retrieval", ds, "val_seen", tmp_path / "ref.jsonl")
+    assert heldout.is_reference(json.loads(byref.read_text().splitlines()[0])["method"]["trained_on"])
+    assert (tmp_path / "ref.trained_on.json").is_file() and not (tmp_path / "inline.trained_on.json").exists()
+    m = manifest_from_dataset(ds, "val_seen")
+    a, b = score_predictions(inline, m), score_predictions(byref, m)
+    assert a["held_out"] == b["held_out"] and a["held_out"]["status"] == "held_out"
+    assert a["method"]["trained_on"] == b["method"]["trained_on"]
+    assert a["navigation"] == b["navigation"]
+
+
+def _break_missing(side: Path) -> None:
+    side.unlink()
+
+
+def _break_edited(side: Path) -> None:  # another well-formed record in its place
+    rec = json.loads(side.read_text())
+    side.write_text(json.dumps(heldout.make_record([], dataset=rec["dataset"], split="train")))
+
+
+def _break_not_json(side: Path) -> None:
+    side.write_bytes(b"\xff{not json")
+
+
+def _break_symlink_out(side: Path) -> None:
+    outside = side.parent.parent / "outside.json"
+    side.rename(outside)
+    side.symlink_to(outside)
+
+
+@pytest.mark.parametrize(
+    ("breaker", "message"),
+    [
+        (_break_missing, "does not exist beside the predictions"),
+        (_break_edited, "is not the record the header names"),
+        (_break_not_json, "not readable JSON"),
+        (_break_symlink_out, "resolves outside the predictions file's folder"),
+    ],
+)
+def test_a_bad_record_file_is_one_clear_rejection(
+    breaker: Any, message: str, ds: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from lcvn_bench.cli.main import main
+
+    (tmp_path / "sub").mkdir()
+    base = run_predictor("straight", ds, "val_seen", tmp_path / "sub" / "b.jsonl")
+    out = tmp_path / "sub" / "p.jsonl"
+    p = _with_header(base, out, trained_on=heldout.for_header(_lcvn_size_record(ds, 5_000), out))
+    breaker(heldout.sidecar_path(p))
+    with pytest.raises(SystemExit) as exc:
+        main(["score", str(p), "--dataset", str(ds), "--split", "val_seen", "--workers", "1"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "Traceback" not in err
+    assert "[E_TRAINED_ON_FILE]" in err and message in err and "p.trained_on.json" in err, err
+
+
+@pytest.mark.parametrize(
+    "ref_edit",
+    [{"file": "../p.trained_on.json"}, {"file": "/etc/passwd"}, {"sha256": "0" * 12}, {"extra": 1}],
+)
+def test_a_malformed_record_reference_is_rejected(ref_edit: dict[str, Any], ds: Path, tmp_path: Path) -> None:
+    from lcvn_bench.errors import ValidationFailed
+    from lcvn_bench.scoring.validate import problem_codes
+
+    base = run_predictor("straight", ds, "val_seen", tmp_path / "b.jsonl")
+    out = tmp_path / "p.jsonl"
+    ref = {**heldout.for_header(_lcvn_size_record(ds, 5_000), out), **ref_edit}
+    p = _with_header(base, out, trained_on=ref)
+    with pytest.raises(ValidationFailed) as exc:
+        score_predictions(p, manifest_from_dataset(ds, "val_seen"))
+    assert problem_codes(exc.value) == ["E_HEADER_TYPE"]
+
+
 def test_a_training_run_writes_its_record_into_the_checkpoint(ds: Path, tmp_path: Path) -> None:
     torch = pytest.importorskip("torch")
     from huggingface_hub import PyTorchModelHubMixin

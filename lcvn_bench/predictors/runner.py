@@ -355,7 +355,11 @@ def run_predictor(
         "format": PREDICTIONS_FORMAT,
         "format_version": PREDICTIONS_VERSION,
         "split": split,
-        "method": {**model.method(), "tracks": model.competes_in(), "trained_on": record},
+        "method": {
+            **model.method(),
+            "tracks": model.competes_in(),
+            "trained_on": heldout.for_header(record, out),
+        },
         "imagination": spec.header() if spec is not None else None,
         "extra": {
             "lcvn_bench_version": __version__,

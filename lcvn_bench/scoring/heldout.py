@@ -17,6 +17,18 @@ trajectory overlaps when its frames digest is one of the record's (the same segm
 build), or its recording is one of the record's recordings (splits are made per recording, so a
 shared recording is leakage) - recordings are compared only between data of one kind (synthetic or
 not: the demo world reuses the real datasets' recording names). No record: ``unknown``.
+
+The header is one line, which the protocol limits (lcvn-v1: 1 MiB), and a record grows with the
+training split (~100 bytes a trajectory: 2.9 MB for a 40k-trajectory build's). A record over
+``INLINE_MAX_BYTES`` therefore goes to a file beside the predictions, and the header holds a
+**reference** to it::
+
+    {"format": "lcvn-bench/trained-on-file", "version": 1,
+     "file": "<predictions stem>.trained_on.json", "sha256": the record's sha256, "n_trajectories": N}
+
+The scorer reads the file (a plain name in the predictions file's folder), checks it is a record and
+that its sha256 is the reference's: the header's bytes, and so the predictions hash, still fix the
+record.
 """
 
 from __future__ import annotations
@@ -24,7 +36,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from lcvn_bench.errors import StoreError
 from lcvn_bench.hashing import sha256_json
@@ -32,6 +44,14 @@ from lcvn_bench.hashing import sha256_json
 RECORD_FILE = "trained_on.json"
 RECORD_FORMAT = "lcvn-bench/trained-on"
 RECORD_VERSION = 1
+REF_FORMAT = "lcvn-bench/trained-on-file"
+REF_VERSION = 1
+REF_KEYS = frozenset({"format", "version", "file", "sha256", "n_trajectories"})
+#: a record whose compact JSON is larger goes to a file beside the predictions (a quarter of the
+#: frozen protocols' 1 MiB line limit, which the rest of the header shares)
+INLINE_MAX_BYTES = 256 * 1024
+#: the largest referenced record read (~600k trajectories): json.loads holds it all in memory
+REF_MAX_BYTES = 64 * 1024 * 1024
 STATUSES = ("held_out", "overlap", "unknown")
 
 
@@ -131,11 +151,106 @@ def load_record(model_dir: str | Path) -> dict[str, Any] | None:
 
 
 def write_record(model_dir: str | Path, rec: Mapping[str, Any]) -> Path:
+    return _write_json(Path(model_dir) / RECORD_FILE, rec)
+
+
+def _write_json(p: Path, rec: Mapping[str, Any]) -> Path:
     from lcvn_bench.tables import atomic_write_bytes
 
-    p = Path(model_dir) / RECORD_FILE
     atomic_write_bytes(p, (json.dumps(rec, indent=1, sort_keys=True) + "\n").encode())
     return p
+
+
+def is_reference(value: Any) -> TypeGuard[dict[str, Any]]:
+    """Whether a header's ``method.trained_on`` is a reference to a record file (not a record)."""
+    return isinstance(value, dict) and value.get("format") == REF_FORMAT
+
+
+def sidecar_path(predictions_path: str | Path) -> Path:
+    """Where a predictions file's referenced record lives: ``<stem>.trained_on.json`` beside it."""
+    p = Path(predictions_path)
+    return p.with_name(f"{p.stem}.{RECORD_FILE}")
+
+
+def for_header(rec: Mapping[str, Any] | None, predictions_path: str | Path) -> Any:
+    """What a predictions header's ``method.trained_on`` holds for ``rec``: the record itself when
+    its compact JSON fits ``INLINE_MAX_BYTES``, else a reference to ``sidecar_path`` (written
+    here). A sidecar left by an earlier run of the same file is removed when the record is inline."""
+    side = sidecar_path(predictions_path)
+    if rec is None or len(json.dumps(rec, separators=(",", ":"))) <= INLINE_MAX_BYTES:
+        side.unlink(missing_ok=True)
+        return None if rec is None else dict(rec)
+    _write_json(side, rec)
+    return {
+        "format": REF_FORMAT,
+        "version": REF_VERSION,
+        "file": side.name,
+        "sha256": rec["sha256"],
+        "n_trajectories": int(rec["n_trajectories"]),
+    }
+
+
+def check_reference(ref: Any, where: str) -> dict[str, Any]:
+    """``ref`` if it is a well-formed record reference; raises StoreError naming ``where``."""
+    if not isinstance(ref, dict) or ref.get("version") != REF_VERSION:
+        raise StoreError(f"{where}: not a {REF_FORMAT} v{REF_VERSION} reference")
+    extra = sorted(set(ref) - REF_KEYS)
+    if extra:
+        raise StoreError(f"{where}: unknown key {extra[0]!r} in the record reference")
+    name, digest, n = ref.get("file"), ref.get("sha256"), ref.get("n_trajectories")
+    if not isinstance(name, str) or not _plain_name(name):
+        raise StoreError(
+            f"{where}: 'file' must be a plain file name in the predictions file's folder, got {name!r}"[:300]
+        )
+    if not isinstance(digest, str) or len(digest) != 64:
+        raise StoreError(f"{where}: 'sha256' must be the record's 64-hex digest")
+    if type(n) is not int or n < 0:
+        raise StoreError(f"{where}: 'n_trajectories' must be a non-negative integer")
+    return ref
+
+
+def _plain_name(name: str) -> bool:
+    return (
+        0 < len(name.encode("utf-8", "surrogatepass")) <= 255
+        and name not in (".", "..")
+        and not any(ch in name for ch in "/\\:")
+        and name.isprintable()
+    )
+
+
+def load_referenced(ref: Mapping[str, Any], base: Path) -> dict[str, Any]:
+    """The record a checked reference names, read from ``base`` (the predictions file's folder);
+    raises StoreError saying what is wrong with the file and how to fix it."""
+    p = base / str(ref["file"])
+    try:
+        real, base_real = p.resolve(), base.resolve()
+        size = real.stat().st_size if real.is_file() else None
+    except (OSError, RuntimeError) as exc:
+        raise StoreError(f"record file {ref['file']!r} cannot be read ({exc})") from None
+    if real.parent != base_real:
+        raise StoreError(
+            f"record file {ref['file']!r} resolves outside the predictions file's folder (symlink); "
+            "copy it in"
+        )
+    if size is None:
+        raise StoreError(
+            f"record file {ref['file']!r} does not exist beside the predictions; "
+            "keep the file `lcvn-bench predict`/`baseline` wrote with them"
+        )
+    if size > REF_MAX_BYTES:
+        raise StoreError(f"record file {ref['file']!r} is {size} bytes, the limit is {REF_MAX_BYTES}")
+    try:
+        rec = json.loads(real.read_bytes())
+    except (OSError, ValueError) as exc:
+        raise StoreError(f"record file {ref['file']!r} is not readable JSON ({exc})"[:300]) from None
+    check_record(rec, f"record file {ref['file']!r}")
+    if rec["sha256"] != ref["sha256"] or rec["n_trajectories"] != ref["n_trajectories"]:
+        raise StoreError(
+            f"record file {ref['file']!r} is not the record the header names (sha256 "
+            f"{str(rec['sha256'])[:12]}... vs {str(ref['sha256'])[:12]}...); use the file written with "
+            "these predictions"
+        )
+    return rec
 
 
 def checkpoint_record(ref: str | Path, demo_name: str = "") -> dict[str, Any] | None:
@@ -221,13 +336,18 @@ __all__ = [
     "RECORD_FILE",
     "STATUSES",
     "check_record",
+    "check_reference",
     "checkpoint_record",
     "empty_record",
+    "for_header",
     "held_out",
+    "is_reference",
     "load_record",
+    "load_referenced",
     "make_record",
     "record_for_run",
     "record_from_dataset",
+    "sidecar_path",
     "summary",
     "write_record",
 ]

@@ -203,9 +203,9 @@ def score_with_details(
         "n_episodes_by_track": {t: int((track == t).sum()) for t in sorted(set(track.tolist()))},
         "n_excluded_trajectories": len(manifest.get("excluded", [])),
         "mean_step_m": dict(sbar),
-        # the training record's digest and sizes (its lists stay in the predictions header)
-        "method": _method_block(preds.header.get("method")),
-        "held_out": heldout.held_out((preds.header.get("method") or {}).get("trained_on"), manifest),
+        # the training record's digest and sizes (its lists stay with the predictions)
+        "method": _method_block(preds.header.get("method"), preds.trained_on),
+        "held_out": heldout.held_out(preds.trained_on, manifest),
         "navigation": navigation,
         "imagination": imagination,
         "skipped_metrics": skipped,
@@ -241,10 +241,11 @@ def _is_frame_metric(key: str) -> bool:
     return key.split("@")[0] in ("ssim", "psnr", "lpips", "dreamsim")
 
 
-def _method_block(method: Any) -> Any:
+def _method_block(method: Any, record: Mapping[str, Any] | None) -> Any:
+    """The header's method block with its training record (inline or from its file) summarised."""
     if not isinstance(method, Mapping) or "trained_on" not in method:
         return method
-    return {**method, "trained_on": heldout.summary(method["trained_on"])}
+    return {**method, "trained_on": heldout.summary(record)}
 
 
 def leaderboard_entry(scores: Mapping[str, Any]) -> dict[str, Any]:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from lcvn_bench.errors import Problem, ValidationFailed
+from lcvn_bench.errors import Problem, StoreError, ValidationFailed
 from lcvn_bench.scoring.jsonl import HugeInt, StrictJsonError, loads_strict
 from lcvn_bench.scoring.protocol import load_protocol
 from lcvn_bench.scoring.reader import LineReader, open_checked
@@ -289,6 +289,8 @@ def read_predictions(path: str | Path, manifest: Mapping[str, Any]) -> Predictio
                     n_before = c.total
                     spec = _check_header(obj, str(manifest["split"]), c, proto)
                     header_ok = c.total == n_before
+                    if header_ok:
+                        preds.trained_on = _training_record(obj, path.parent, c)
                     preds.imagination = spec
                     continue
             elif is_header:
@@ -425,6 +427,20 @@ def _check_episode(
             track,
         )
     preds.episodes[eid] = ep
+
+
+def _training_record(header: Mapping[str, Any], base: Path, c: _Collector) -> dict[str, Any] | None:
+    """The header's training record: inline, or read from the file its reference names."""
+    from lcvn_bench.scoring import heldout
+
+    value = (header.get("method") or {}).get("trained_on")
+    if not heldout.is_reference(value):
+        return value
+    try:
+        return heldout.load_referenced(value, base)
+    except StoreError as exc:
+        c.add("E_TRAINED_ON_FILE", exc.message, 1, path="$.method.trained_on.file")
+        return None
 
 
 def problem_codes(exc: ValidationFailed) -> list[str]:

@@ -53,6 +53,8 @@ class Predictions:
     episodes: dict[str, EpisodePrediction] = field(default_factory=dict)
     #: resolved frame file -> (the path as written, its JSON path), for messages about the file
     frame_refs: dict[Path, tuple[str, str]] = field(default_factory=dict)
+    #: the header's training record, read from its file when the header holds a reference
+    trained_on: dict[str, Any] | None = None
 
 
 class _Collector:

@@ -80,10 +80,11 @@ def _check_method(m: Any, c: _Collector) -> None:
         )
     if m.get("trained_on") is not None:
         from lcvn_bench.errors import StoreError
-        from lcvn_bench.scoring.heldout import check_record
+        from lcvn_bench.scoring.heldout import check_record, check_reference, is_reference
 
+        check = check_reference if is_reference(m["trained_on"]) else check_record
         try:
-            check_record(m["trained_on"], "method.trained_on")
+            check(m["trained_on"], "method.trained_on")
         except StoreError as exc:
             c.add("E_HEADER_TYPE", exc.message, 1, path="$.method.trained_on")
 
