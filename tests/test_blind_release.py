@@ -272,7 +272,8 @@ def test_a_leak_past_the_selection_is_refused_and_nothing_is_written(
     import lcvn_bench.dataset.export as export
 
     p = _without_gaps(tmp_path)
-    monkeypatch.setattr(export, "publishable", lambda cands, k_max, elsewhere=(): {})  # the last gate alone
+    # the last gate alone
+    monkeypatch.setattr(export, "publishable", lambda cands, k_max, elsewhere=(), thumbs=None: {})
     with pytest.raises(
         StoreError, match=r"export refused: the release would publish private test data: .*private frame"
     ):

@@ -8,7 +8,6 @@ run is removed by the next one.
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import json
 import shutil
@@ -18,11 +17,20 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lcvn_bench import __version__
 from lcvn_bench.dataset import blind
 from lcvn_bench.dataset.card import display_name, render_card, synthetic_folder_note
 from lcvn_bench.dataset.inputs import ExportRow, ParentStore, iter_rows
-from lcvn_bench.dataset.leakcheck import PrivateFacts, check_release, publishable, refuse_leaks
+from lcvn_bench.dataset.leakcheck import (
+    PrivateFacts,
+    ThumbStore,
+    check_release,
+    frame_keys,
+    publishable,
+    refuse_leaks,
+)
 from lcvn_bench.dataset.rows import rows_to_table, to_dataset_row
 from lcvn_bench.dataset.splits import GAPS_FILE, read_gaps, read_manifests
 from lcvn_bench.errors import ConfigError, StoreError, UsageError
@@ -255,10 +263,14 @@ def export_dataset(
     withheld = not config.publish_test_answers
     pub_ids = _public_test_ids(assignment, segments, parents) if withheld else {}
     _, k_max = blind._blind_config()
-    facts = PrivateFacts(k_max)
+    # test thumbnails, on disk beside the output: computed once for the revisit check and the leak check
+    thumbs = ThumbStore(dataset_dir.parent)
+    facts = PrivateFacts(k_max, thumbs=thumbs)
     pub_tracks = {pub_ids.get(i, i): t for i, t in tracks.items()}
 
-    revisits = _withhold_revisits(assignment, segments, parents, instructions, pub_ids, pub_tracks, k_max)
+    revisits = _withhold_revisits(
+        assignment, segments, parents, instructions, pub_ids, pub_tracks, k_max, thumbs
+    )
     if revisits:
         withheld_ids = sorted((pub_ids[i], r) for i, r in revisits.items())  # public order: says nothing
         report.dropped += [{"id": p, "split": "test", "reason": r} for p, r in withheld_ids]
@@ -385,6 +397,7 @@ def export_dataset(
         report.notes += notes
 
     leaks = check_release(ds_stage, lcvn_stage, facts)
+    thumbs.close()
     if leaks:
         for stage in (ds_stage, priv_stage, lcvn_stage):
             if stage is not None:
@@ -406,6 +419,7 @@ def _withhold_revisits(
     pub_ids: Mapping[str, str],
     pub_tracks: Mapping[str, str],
     k_max: int,
+    thumbs: ThumbStore,
 ) -> dict[str, str]:
     """Segment id -> reason of the withheld test segments that cannot be published beside the others
     (``leakcheck.publishable``, by public id: the reasons go into the public export report; none
@@ -413,21 +427,22 @@ def _withhold_revisits(
     if not pub_ids:
         return {}
 
-    def digests(sid: str) -> Iterator[str]:
+    def keys(sid: str) -> np.ndarray:
         seg = segments[sid]
         frames = parents.get(seg["traj_id"]).frames_jpeg[int(seg["start"]) : int(seg["stop"])]
-        return (hashlib.sha256(f).hexdigest() for f in frames)
+        return np.fromiter(frame_keys(frames), np.uint64, len(frames))
 
     # the test frames the other splits publish too (a recording duplicated into another split shows
-    # a test trajectory's private frames there). Only digests of test frames are kept: ``publishable``
-    # intersects this set with test frames, and a set of every published frame grew with the build.
-    test_frames: set[str] = set()
-    for sid in sorted(i for i, s in assignment.items() if s == "test" and i in segments):
-        test_frames.update(digests(sid))  # in id order: the segments of one part file together
-    elsewhere: set[str] = set()
+    # a test trajectory's private frames there). Only keys of test frames are kept, in one sorted
+    # array: ``publishable`` intersects this set with test frames.
+    test_ids = sorted(i for i, s in assignment.items() if s == "test" and i in segments)
+    test_frames = np.unique(np.concatenate([keys(sid) for sid in test_ids] or [np.zeros(0, np.uint64)]))
+    elsewhere: set[int] = set()
     for sid, split in assignment.items():
-        if split != "test" and sid in segments:
-            elsewhere.update(h for h in digests(sid) if h in test_frames)
+        if split != "test" and sid in segments and len(test_frames):
+            k = keys(sid)
+            at = np.minimum(np.searchsorted(test_frames, k), len(test_frames) - 1)
+            elsewhere.update(k[test_frames[at] == k].tolist())
     del test_frames
     ids = sorted((i for i, s in assignment.items() if s == "test"), key=lambda i: (pub_ids[i], i))
     rows = iter_rows(ids, "test", segments, parents, instructions)
@@ -436,7 +451,7 @@ def _withhold_revisits(
         for r in track(rows, total=len(ids), label="export test: revisits")
     )
     segment_of = {p: i for i, p in pub_ids.items()}
-    return {segment_of[p]: why for p, why in publishable(cands, k_max, elsewhere).items()}
+    return {segment_of[p]: why for p, why in publishable(cands, k_max, elsewhere, thumbs).items()}
 
 
 def _public_test_ids(

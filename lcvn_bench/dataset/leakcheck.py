@@ -17,6 +17,11 @@ the card, the reports) and compares:
 
 The export refuses a release with any leak (``refuse_leaks``), before anything is swapped in.
 
+Memory does not grow with the test split's frames: thumbnails live in an unlinked temporary file
+(``ThumbStore``, 768 bytes a frame, computed once per test frame and shared by ``publishable`` and
+``PrivateFacts``), frame digests in flat arrays (``_DigestIndex``, 40 bytes a frame), and what is read
+back per recording is kept for the last few recordings only.
+
 Before that, ``publishable`` picks which withheld trajectories can be published together at all: a
 robot that comes back to a place (a hub, a dock, a stop) gives two segments of one recording the
 same or nearly the same view, so one segment's public start frame would be another's private goal.
@@ -29,9 +34,12 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import re
-from collections import defaultdict
-from collections.abc import Iterable, Iterator
+import tempfile
+from array import array
+from collections import OrderedDict, defaultdict
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,10 +59,6 @@ NEAR_LEVELS = 2.0
 _TOKEN = re.compile(r"[\w.:+-]+")
 
 
-def _sha(b: bytes) -> str:
-    return hashlib.sha256(b).hexdigest()
-
-
 def thumbnail(jpeg: bytes) -> np.ndarray:
     """16x16 RGB thumbnail (float32 levels) of an encoded frame."""
     from PIL import Image
@@ -65,48 +69,156 @@ def thumbnail(jpeg: bytes) -> np.ndarray:
         return np.asarray(g, dtype=np.float32)
 
 
+_THUMB_BYTES = THUMB_PX * THUMB_PX * 3
+#: recordings whose private frames/positions are kept read back (rows of one recording come together)
+_RECENT = 8
+
+
+class ThumbStore:
+    """uint8 thumbnails of whole trajectories (levels are integers: exact), keyed by trajectory id,
+    in an unlinked temporary file in ``directory``: the leak check compares them a recording at a
+    time, and holding every test frame's in memory grew the export with the test split."""
+
+    def __init__(self, directory: str | Path | None = None) -> None:
+        # the store owns the file for its life (close(), or the object's end): no `with` scope fits
+        self._file = tempfile.TemporaryFile(dir=directory)  # noqa: SIM115
+        self._rows = 0
+        self._runs: dict[str, tuple[int, int]] = {}  # id -> (first row, rows)
+
+    def put(self, key: str, jpegs: Sequence[bytes]) -> np.ndarray:
+        """Thumbnails of ``jpegs`` (computed once: a key already stored is read back)."""
+        if key in self._runs:
+            return self.get(key)
+        th = np.stack([thumbnail(f) for f in jpegs]).astype(np.uint8) if jpegs else _no_thumbs()
+        os.pwrite(self._file.fileno(), th.tobytes(), self._rows * _THUMB_BYTES)
+        self._runs[key] = (self._rows, len(th))
+        self._rows += len(th)
+        return th
+
+    def get(self, key: str) -> np.ndarray:
+        first, n = self._runs[key]
+        data = os.pread(self._file.fileno(), n * _THUMB_BYTES, first * _THUMB_BYTES)
+        return np.frombuffer(data, np.uint8).reshape(n, THUMB_PX, THUMB_PX, 3)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._runs
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _no_thumbs() -> np.ndarray:
+    return np.zeros((0, THUMB_PX, THUMB_PX, 3), np.uint8)
+
+
+class _DigestIndex:
+    """SHA-256 digest -> (owner, frame index) of the first frame added with it, in flat arrays (a
+    dict of hex strings cost ~250 bytes a frame). Lookups sort once, after the adds."""
+
+    def __init__(self) -> None:
+        self._digests = bytearray()
+        self._owner = array("i")
+        self._index = array("i")
+        self._sorted: tuple[np.ndarray, np.ndarray] | None = None
+
+    def add(self, digest: bytes, owner: int, index: int) -> None:
+        self._digests += digest
+        self._owner.append(owner)
+        self._index.append(index)
+        self._sorted = None
+
+    def find(self, digest: bytes) -> tuple[int, int] | None:
+        if not self._owner:
+            return None
+        if self._sorted is None:
+            first8 = np.frombuffer(self._digests, np.uint8).reshape(-1, 32)[:, :8].copy().view(">u8").ravel()
+            by_prefix = np.argsort(first8, kind="stable")  # equal prefixes keep the order they came in
+            self._sorted = (first8[by_prefix], by_prefix)
+        prefix, order = self._sorted
+        q = np.array(int.from_bytes(digest[:8], "big"), dtype=">u8")
+        lo, hi = np.searchsorted(prefix, q, "left"), np.searchsorted(prefix, q, "right")
+        for j in order[lo:hi].tolist():
+            if self._digests[32 * j : 32 * j + 32] == digest:
+                return self._owner[j], self._index[j]
+        return None
+
+
 @dataclass
 class PrivateFacts:
-    """Digests of what the blind split keeps private, keyed by the trajectories' public ids."""
+    """Digests of what the blind split keeps private, keyed by the trajectories' public ids.
+
+    ``thumbs``: the store ``publishable`` filled (a trajectory's thumbnails are then not computed
+    again), else a new one in ``spill_dir``."""
 
     k_max: int
-    frames: dict[str, tuple[str, int]] = field(default_factory=dict)  # sha256 -> (public id, index)
-    # recording -> (public id, frame index, 16x16 RGB thumbnail as uint8: its levels are integers)
-    thumbs: dict[str, list[tuple[str, int, np.ndarray]]] = field(default_factory=lambda: defaultdict(list))
-    positions: dict[str, set[tuple[float, float]]] = field(default_factory=lambda: defaultdict(set))
+    spill_dir: str | Path | None = None
+    thumbs: ThumbStore | None = None
     recording: dict[str, str] = field(default_factory=dict)  # public id -> recording id
     track: dict[str, str] = field(default_factory=dict)  # public id -> navigation / imagination
     segment_ids: dict[str, str] = field(default_factory=dict)  # segment id -> public id
-    _stacked: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    _frames: _DigestIndex = field(default_factory=_DigestIndex)
+    _ids: list[str] = field(default_factory=list)  # owner number -> public id
+    # recording -> (owner number, first private frame) of its withheld trajectories, in added order
+    _private_of: dict[str, list[tuple[int, int]]] = field(default_factory=lambda: defaultdict(list))
+    _positions: dict[str, list[np.ndarray]] = field(default_factory=lambda: defaultdict(list))
+    _recent: OrderedDict[str, Any] = field(default_factory=OrderedDict)
 
     def add(self, traj: Any, segment_id: str, track: str) -> None:
         """Record ``traj`` (full: every frame and pose, its public id already set)."""
         tid, rec = traj.id, traj.recording_id
         self.recording[tid], self.track[tid] = rec, track
         self.segment_ids[segment_id] = tid
+        if self.thumbs is None:
+            self.thumbs = ThumbStore(self.spill_dir)
+        self.thumbs.put(tid, traj.frames_jpeg)
+        owner = len(self._ids)
+        self._ids.append(tid)
         first_private = self.k_max if track == "imagination" else 1
         for i, f in enumerate(traj.frames_jpeg[first_private:], start=first_private):
-            self.frames.setdefault(_sha(f), (tid, i))
-            self.thumbs[rec].append((tid, i, thumbnail(f).astype(np.uint8)))
+            self._frames.add(hashlib.sha256(f).digest(), owner, i)
+        if first_private < len(traj.frames_jpeg):
+            self._private_of[rec].append((owner, first_private))
         if track != "imagination":  # the imagination part publishes its poses
-            self.positions[rec].update(map(tuple, np.asarray(traj.xy_m, dtype=np.float64).tolist()))
+            self._positions[rec].append(np.asarray(traj.xy_m, dtype=np.float64).copy())
+        self._recent.pop(rec, None)
 
     def __len__(self) -> int:
         return len(self.track)
 
+    def private_frame(self, jpeg: bytes) -> tuple[str, int] | None:
+        """(public id, frame index) of the private frame with exactly these bytes, if any."""
+        hit = self._frames.find(hashlib.sha256(jpeg).digest())
+        return None if hit is None else (self._ids[hit[0]], hit[1])
+
     def stacked_thumbs(self, rec: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(public ids, frame indices, (N, 16, 16, 3) uint8 thumbnails) of a recording's private
-        frames, in the order they were added; stacked on the first call (the list is dropped)."""
-        got = self._stacked.get(rec)
-        if got is None:
-            rows = self.thumbs.pop(rec, None)
-            if not rows:
-                return None
-            got = self._stacked[rec] = (
-                np.array([t for t, _, _ in rows]),
-                np.array([i for _, i, _ in rows]),
-                np.stack([th for _, _, th in rows]),
+        frames, in the order they were added; None when it has none."""
+        return self._of_recording(rec)[0]
+
+    def private_positions(self, rec: str) -> set[tuple[float, float]]:
+        """The private positions of a recording (the navigation part's poses)."""
+        return self._of_recording(rec)[1]
+
+    def _of_recording(self, rec: str) -> tuple[Any, set[tuple[float, float]]]:
+        got = self._recent.get(rec)
+        if got is not None:
+            self._recent.move_to_end(rec)
+            return got
+        if rec not in self._private_of and rec not in self._positions:
+            return None, set()  # a recording without withheld trajectories (most of them)
+        rows = self._private_of.get(rec) or []
+        stacked = None
+        if rows and self.thumbs is not None:
+            parts = [(self._ids[o], first, self.thumbs.get(self._ids[o])[first:]) for o, first in rows]
+            stacked = (
+                np.array([t for t, _, th in parts for _ in range(len(th))]),
+                np.concatenate([np.arange(first, first + len(th)) for _, first, th in parts]),
+                np.concatenate([th for _, _, th in parts]),
             )
+        pos = {tuple(p) for a in self._positions.get(rec, ()) for p in a.tolist()}
+        got = self._recent[rec] = (stacked, pos)
+        if len(self._recent) > _RECENT:
+            self._recent.popitem(last=False)
         return got
 
 
@@ -119,7 +231,7 @@ class _Checker:
         self.leaks.append(msg)
 
     def frame(self, where: str, jpeg: bytes, tid: str | None, recording: str | None) -> None:
-        hit = self.facts.frames.get(_sha(jpeg))
+        hit = self.facts.private_frame(jpeg)
         if hit is not None:
             self.leak(f"{where} is private frame {hit[1]} of test trajectory {hit[0]}")
             return
@@ -134,7 +246,7 @@ class _Checker:
             self.leak(f"{where} nearly equals private frame {index[k]} of test trajectory {ids[k]}")
 
     def positions(self, where: str, xy: Any, recording: str) -> None:
-        private = self.facts.positions.get(recording)
+        private = self.facts.private_positions(recording) if xy is not None else None
         if private and xy is not None and any(tuple(p) in private for p in xy):
             self.leak(f"{where} publishes a private position of recording {recording}")
 
@@ -223,43 +335,73 @@ def _check_lcvn(c: _Checker, lcvn_dir: Path) -> None:
             _check_other_file(c, p)
 
 
+def _digest_key(jpeg: bytes) -> int:
+    """The first 64 bits of a frame's SHA-256: what ``publishable`` compares frames by. A chance
+    equality (~1e-8 at LCVN size) only withholds one more trajectory, and an int costs a fraction of
+    a hex string."""
+    return int.from_bytes(hashlib.sha256(jpeg).digest()[:8], "big")
+
+
 @dataclass
 class _Views:
-    """What one withheld trajectory would publish and what it keeps private."""
+    """What one withheld trajectory would publish and what it keeps private: frame keys, and
+    positions as (n, 2) arrays (its thumbnails are in the ``ThumbStore``, under its id)."""
 
-    pub_sha: set[str]
-    priv_sha: set[str]
-    pub_th: np.ndarray  # (n, 16, 16, 3)
-    priv_th: np.ndarray
-    pub_pos: set[tuple[float, float]]
-    priv_pos: set[tuple[float, float]]
+    tid: str
+    n_pub: int
+    pub_key: set[int]
+    priv_key: set[int]
+    pub_xy: np.ndarray
+    priv_xy: np.ndarray
 
 
-def _views(traj: Any, track: str, k_max: int) -> _Views:
+@dataclass
+class _Kept:
+    """What ``publishable`` keeps of a kept trajectory to compare later ones of its recording with."""
+
+    tid: str
+    n_pub: int
+    pub_xy: np.ndarray
+    priv_xy: np.ndarray
+
+
+def _views(tid: str, traj: Any, track: str, k_max: int) -> _Views:
     n_pub = k_max if track == "imagination" else 1
     pub, priv = traj.frames_jpeg[:n_pub], traj.frames_jpeg[n_pub:]
-    xy = set(map(tuple, np.asarray(traj.xy_m, dtype=np.float64).tolist()))
-    empty = np.zeros((0, THUMB_PX, THUMB_PX, 3), np.float32)
+    xy = np.asarray(traj.xy_m, dtype=np.float64).reshape(-1, 2).copy()
+    none = np.zeros((0, 2))
     return _Views(
-        {_sha(f) for f in pub},
-        {_sha(f) for f in priv},
-        np.stack([thumbnail(f) for f in pub]) if pub else empty,
-        np.stack([thumbnail(f) for f in priv]) if priv else empty,
-        xy if track == "imagination" else set(),  # the imagination part publishes its poses
-        set() if track == "imagination" else xy,
+        tid,
+        min(n_pub, len(traj.frames_jpeg)),
+        {_digest_key(f) for f in pub},
+        {_digest_key(f) for f in priv},
+        xy if track == "imagination" else none,  # the imagination part publishes its poses
+        none if track == "imagination" else xy,
     )
+
+
+def _shares_position(xy: np.ndarray, points: set[tuple[float, float]]) -> bool:
+    return bool(points) and any(tuple(p) in points for p in xy.tolist())
 
 
 def _near(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether any thumbnail of ``a`` nearly equals any of ``b``."""
     if not len(a) or not len(b):
         return False
-    diff = np.abs(a[:, None] - b[None, :]).mean(axis=(2, 3, 4))
+    diff = np.abs(a[:, None].astype(np.float32) - b[None, :].astype(np.float32)).mean(axis=(2, 3, 4))
     return bool((diff <= NEAR_LEVELS).any())
 
 
+def frame_keys(frames: Iterable[bytes]) -> Iterator[int]:
+    """The keys ``publishable``'s ``elsewhere`` holds, of these frames."""
+    return (_digest_key(f) for f in frames)
+
+
 def publishable(
-    candidates: Iterable[tuple[str, Any, str]], k_max: int, elsewhere: frozenset[str] | set[str] = frozenset()
+    candidates: Iterable[tuple[str, Any, str]],
+    k_max: int,
+    elsewhere: frozenset[int] | set[int] = frozenset(),
+    thumbs: ThumbStore | None = None,
 ) -> dict[str, str]:
     """The withheld trajectories (id -> reason) that cannot be published beside the others.
 
@@ -267,40 +409,51 @@ def publishable(
     would publish equals (frames: by digest, anywhere; by thumbnail within its recording; positions
     within its recording) what a kept one keeps private, or the other way round, or its own
     private frames repeat its public ones, or one of its private frames is published by another
-    split (``elsewhere``: frame digests; a recording duplicated into another split). Greedy in the
-    given (opaque, unordered) order.
+    split (``elsewhere``: ``frame_keys``; a recording duplicated into another split). Greedy in the
+    given (opaque, unordered) order. ``thumbs``: where the candidates' thumbnails go (by id), for the
+    export's ``PrivateFacts`` to reuse; a temporary one otherwise.
     """
-    pub_sha: dict[str, str] = {}
-    priv_sha: dict[str, str] = {}
-    kept: dict[str, list[tuple[str, _Views]]] = defaultdict(list)  # recording -> kept views
+    store = thumbs if thumbs is not None else ThumbStore()
+    pub_key: dict[int, str] = {}
+    priv_key: dict[int, str] = {}
+    kept: dict[str, list[_Kept]] = defaultdict(list)  # recording -> kept trajectories
     out: dict[str, str] = {}
-    for tid, traj, track in candidates:
-        v = _views(traj, track, k_max)
-        rec = traj.recording_id
-        other = next((priv_sha[h] for h in v.pub_sha if h in priv_sha), None) or next(
-            (pub_sha[h] for h in v.priv_sha if h in pub_sha), None
-        )
-        if other is None and v.pub_sha & v.priv_sha:
-            other = tid
-        if other is None and v.priv_sha & elsewhere:
-            out[tid] = "withheld: another split publishes one of its private frames (a duplicated recording)"
-            continue
-        for oid, o in kept[rec] if other is None else ():
-            if (
-                _near(v.pub_th, o.priv_th)
-                or _near(v.priv_th, o.pub_th)
-                or v.pub_pos & o.priv_pos
-                or v.priv_pos & o.pub_pos
-            ):
-                other = oid
-                break
-        if other is not None:
-            whose = "it keeps" if other == tid else f"{other} keeps"
-            out[tid] = f"withheld: it would publish a view or pose {whose} private (a revisited place)"
-            continue
-        pub_sha.update(dict.fromkeys(v.pub_sha, tid))
-        priv_sha.update(dict.fromkeys(v.priv_sha, tid))
-        kept[rec].append((tid, v))
+    try:
+        for tid, traj, track in candidates:
+            v = _views(tid, traj, track, k_max)
+            th = store.put(tid, traj.frames_jpeg)
+            pub_th, priv_th = th[: v.n_pub], th[v.n_pub :]
+            rec = traj.recording_id
+            other = next((priv_key[h] for h in v.pub_key if h in priv_key), None) or next(
+                (pub_key[h] for h in v.priv_key if h in pub_key), None
+            )
+            if other is None and v.pub_key & v.priv_key:
+                other = tid
+            if other is None and v.priv_key & elsewhere:
+                out[tid] = (
+                    "withheld: another split publishes one of its private frames (a duplicated recording)"
+                )
+                continue
+            pub_pos = set(map(tuple, v.pub_xy.tolist()))
+            priv_pos = set(map(tuple, v.priv_xy.tolist()))
+            for o in kept[rec] if other is None else ():
+                if _shares_position(o.priv_xy, pub_pos) or _shares_position(o.pub_xy, priv_pos):
+                    other = o.tid
+                    break
+                o_th = store.get(o.tid)
+                if _near(pub_th, o_th[o.n_pub :]) or _near(priv_th, o_th[: o.n_pub]):
+                    other = o.tid
+                    break
+            if other is not None:
+                whose = "it keeps" if other == tid else f"{other} keeps"
+                out[tid] = f"withheld: it would publish a view or pose {whose} private (a revisited place)"
+                continue
+            pub_key.update(dict.fromkeys(v.pub_key, tid))
+            priv_key.update(dict.fromkeys(v.priv_key, tid))
+            kept[rec].append(_Kept(tid, v.n_pub, v.pub_xy, v.priv_xy))
+    finally:
+        if thumbs is None:
+            store.close()
     return out
 
 
@@ -328,4 +481,13 @@ def refuse_leaks(leaks: Iterable[str]) -> None:
         )
 
 
-__all__ = ["NEAR_LEVELS", "PrivateFacts", "check_release", "publishable", "refuse_leaks", "thumbnail"]
+__all__ = [
+    "NEAR_LEVELS",
+    "PrivateFacts",
+    "ThumbStore",
+    "check_release",
+    "frame_keys",
+    "publishable",
+    "refuse_leaks",
+    "thumbnail",
+]
