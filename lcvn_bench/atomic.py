@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 
@@ -39,13 +40,17 @@ def temp_dir_beside(path: Path, suffix: str = ".tmp") -> Path:
     return tmp
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write a file so that a killed process leaves either the old file or the new one, never half."""
+def atomic_write_bytes(path: str | Path, data: bytes | Iterable[bytes]) -> None:
+    """Write a file so that a killed process leaves either the old file or the new one, never half.
+    ``data``: the bytes, or pieces of them written as they come (a file larger than is worth holding)."""
     path = Path(path)
     tmp = temp_beside(path)
     try:
         with open(tmp, "wb") as f:
-            f.write(data)
+            if isinstance(data, (bytes, bytearray, memoryview)):
+                f.write(data)
+            else:
+                f.writelines(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)

@@ -5,7 +5,8 @@
 #   lcvn-bench build-dataset --demo --routes 8 --out work/demo-train
 #   scripts/ac-entries.sh work/demo-train/06_dataset
 #
-# Variants (one WM and one agent each, except k2-bc*, which train an agent in k2's WM):
+# Variants (one WM and one agent each, except k2-bc*, k2-nostop and k2-lowadv, which train an agent in
+# k2's WM):
 #   k1, k2, k4     WM context k = 1, 2, 4                            val_seen, val_unseen, test
 #   k2-nolang      WM and agent trained without the instruction      val_seen, val_unseen
 #   k2-notime      the WM's dt input zeroed                          val_seen, val_unseen
@@ -15,6 +16,8 @@
 #                  stop rule and the cap alone), in k2's WM
 #   k2-bc-nostop   k2-bc without the stop head: what the stop head   val_seen, val_unseen
 #                  adds to behaviour cloning
+#   k2-lowadv      k2's agent with the WM-phase advantage weighted   val_seen, val_unseen
+#                  5x less (advantage_scale 0.02), in k2's WM
 # test is predicted only when <dataset>/../06_private/test_manifest.json exists (a build's layout).
 #
 # Environment: RUNS (runs, predictions and scores, default work/ac), ENTRIES (default
@@ -26,7 +29,7 @@
 # The entries say they are tiny models on the synthetic demo data (their method block).
 set -euo pipefail
 if [ $# -lt 1 ]; then
-  sed -n "2,26p" "$0" >&2
+  sed -n "2,29p" "$0" >&2
   exit 2
 fi
 DATASET=$(cd "$1" && pwd)
@@ -44,7 +47,7 @@ WM_STEPS_OPT=()
 PRIVATE="$DATASET/../06_private"
 mkdir -p "$RUNS/eval"
 
-wm_variant() { case $1 in k2-bc* | k2-nostop) echo k2 ;; *) echo "$1" ;; esac; }
+wm_variant() { case $1 in k2-bc* | k2-nostop | k2-lowadv) echo k2 ;; *) echo "$1" ;; esac; }
 wm_run() { echo "$RUNS/wm-$(wm_variant "$1")"; }
 wm_options() {
   case $1 in
@@ -62,6 +65,7 @@ ac_options() {
     k2-bc) echo "--option gt_phase_fraction=1.0" ;;
     k2-nostop) echo "--option stop_head=false" ;;
     k2-bc-nostop) echo "--option gt_phase_fraction=1.0 --option stop_head=false" ;;
+    k2-lowadv) echo "--option advantage_scale=0.02" ;;
     *) echo "" ;;
   esac
 }

@@ -310,3 +310,58 @@ def test_resources_resolve_to_the_packaged_copy_outside_a_checkout(tmp_path, mon
     assert resources.annotation_dir() == pkg / "_annotation"  # no top-level annotation/ beside it
     (tmp_path / "site" / "annotation" / "prompts").mkdir(parents=True)
     assert resources.annotation_dir() == tmp_path / "site" / "annotation"  # a checkout wins
+
+
+def test_merged_table_written_from_parts_equals_the_merge_in_memory(tmp_path, monkeypatch):
+    """The annotate run's final write (``_write_merged``: the plan from key columns, rows gathered
+    a chunk at a time from the existing table and the checkpoint parts) gives the rows of
+    ``merge_drafts(existing, all parts)``; with the default chunk the very file ``write_table`` gives."""
+    import random
+
+    from lcvn_bench.annotate import drafting
+    from lcvn_bench.records import STYLES
+    from lcvn_bench.tables import TableWriter, read_table
+
+    rng = random.Random(1)
+
+    def table(n, tag):
+        rows = [
+            {
+                **dict.fromkeys(INSTRUCTIONS.names),
+                "segment_id": f"seg{rng.randrange(60):03d}",
+                "style": rng.choice([*STYLES, "other"]),
+                "text": f"{tag}{i}",
+                "status": rng.choice(["draft", "failed", "accepted", "edited"]),
+                "qa_flags": ["length_long"] if rng.random() < 0.2 else [],
+            }
+            for i in range(n)
+        ]
+        return pa.Table.from_pylist(rows, schema=INSTRUCTIONS)
+
+    def run(existing, parts_dir, out, write_rows):
+        monkeypatch.setattr(drafting, "_WRITE_ROWS", write_rows)
+        monkeypatch.setattr(drafting, "_PARTS_KEPT", 2)  # parts evicted and read again
+        writer = TableWriter(out, "instructions", {"x": 1}, as_write_table=True)
+        counted = []
+        n = drafting._write_merged(
+            existing, sorted(parts_dir.glob("*.parquet")), writer, lambda t: counted.append(t.num_rows)
+        )
+        writer.close()
+        return n, sum(counted)
+
+    for trial in range(12):
+        existing = table(rng.randrange(0, 50), "old")
+        parts = tmp_path / f"parts{trial}"
+        parts.mkdir()
+        tables = [table(rng.randrange(1, 30), f"p{k}-") for k in range(rng.randrange(0, 6))]
+        for k, t in enumerate(tables):
+            write_table(t, parts / f"part-{k:06d}.parquet", "instructions")
+        new = pa.concat_tables(tables) if tables else INSTRUCTIONS.empty_table()
+        want = merge_drafts(existing, new)
+        out = tmp_path / f"out{trial}.parquet"
+        assert run(existing, parts, out, 7) == (want.num_rows, want.num_rows)
+        assert read_table(out, "instructions").to_pylist() == want.to_pylist()
+        whole = tmp_path / f"whole{trial}.parquet"
+        write_table(want, whole, "instructions", {"x": 1})
+        run(existing, parts, out, drafting.ROW_GROUP)
+        assert out.read_bytes() == whole.read_bytes()

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import shutil
 import time
-from collections import Counter, deque
-from collections.abc import Iterator
+from collections import Counter, OrderedDict, deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import partial
 from itertools import islice, starmap
@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from lcvn_bench.annotate import prompts
 from lcvn_bench.annotate.backends.base import BackendRequest, BackendResult
@@ -106,17 +107,27 @@ def merge_plan(existing: pa.Table, new: pa.Table) -> tuple[pa.Table, pa.Array]:
     ``take``: no Python object per row (a dict and tuple per key made the end of a 40k run hold
     ~1 KB per row more).
     """
-    import pyarrow.compute as pc
-
     both = pa.concat_tables(
         [
             existing.select(INSTRUCTIONS.names).cast(INSTRUCTIONS),
             new.select(INSTRUCTIONS.names).cast(INSTRUCTIONS),
         ]
     )
+    return both, merge_pick(both)
+
+
+#: the columns ``merge_pick`` reads
+MERGE_KEYS = ["segment_id", "style", "status"]
+INSTRUCTIONS_KEYS = pa.schema([INSTRUCTIONS.field(c) for c in MERGE_KEYS])
+
+
+def merge_pick(both: pa.Table) -> pa.Array:
+    """``merge_plan``'s indices from the ``MERGE_KEYS`` columns of the concatenated rows alone."""
+    import pyarrow.compute as pc
+
     n = both.num_rows
     if n == 0:
-        return both, pa.array([], type=pa.int64())
+        return pa.array([], type=pa.int64())
     seg, style = both.column("segment_id"), both.column("style")
     rank = pc.fill_null(pc.index_in(style, value_set=pa.array(STYLES)), len(STYLES))
     keys = pa.table({"seg": seg, "rank": rank, "style": style, "pos": pa.array(np.arange(n))})
@@ -134,7 +145,7 @@ def merge_plan(existing: pa.Table, new: pa.Table) -> tuple[pa.Table, pa.Array]:
     first_verified = np.minimum.reduceat(np.where(verified_np, np.arange(n), n), starts)
     last = np.append(starts[1:], n) - 1
     pick = np.where(first_verified < n, first_verified, last)
-    return both, order.take(pa.array(pick))
+    return order.take(pa.array(pick))
 
 
 def _slice(t: Trajectory, start: int, stop: int) -> Trajectory:
@@ -234,6 +245,9 @@ class _Journal:
         if not self.dir.is_dir() or not table_files(self.dir):
             return INSTRUCTIONS.empty_table()
         return read_table(self.dir, "instructions")
+
+    def part_files(self) -> list[Path]:
+        return table_files(self.dir) if self.dir.is_dir() else []
 
     def add(self, rows: list[dict[str, Any]]) -> None:
         self.rows += rows
@@ -371,17 +385,12 @@ def annotate_segments(
                 counts.update(flag_codes(r["qa_flags"]))
 
     if report.drafted:
-        # gathered and written 4,096 rows (a whole number of 16-row groups) at a time: the file
-        # write_table would make of the merged table, without a second copy of it in memory
-        both, pick = merge_plan(existing, journal.previous())
-        del existing
+        # written 4,096 rows (whole row groups) at a time: the file write_table would make of the
+        # merged table, without the merged table in memory
         writer = TableWriter(out_path, "instructions", meta_info, as_write_table=True)
-        for a in range(0, len(pick), _WRITE_ROWS):
-            part = both.take(pick.slice(a, _WRITE_ROWS))
-            writer.write(part)
-            count(part)
+        n_rows = _write_merged(existing, journal.part_files(), writer, count)
+        del existing
         writer.close()
-        n_rows = len(pick)
     else:
         write_table(existing, out_path, "instructions", meta_info)
         for a in range(0, existing.num_rows, _WRITE_ROWS):
@@ -418,6 +427,53 @@ def _batches(items: Iterator[_Item], n: int, pending: deque[list[_Item]]) -> Ite
 
 #: Rows of the merged table gathered and written at once (whole row groups: tables.ROW_GROUP).
 _WRITE_ROWS = ROW_GROUP
+#: checkpoint parts kept decoded while the merged table is gathered (the parts come in draft order,
+#: which is close to the output's segment order: each is read about once)
+_PARTS_KEPT = 16
+
+
+def _write_merged(
+    existing: pa.Table, parts: list[Path], writer: TableWriter, count: Callable[[pa.Table], None]
+) -> int:
+    """Write ``merge_plan(existing, <the parts' rows>)`` chunk by chunk: the plan from the key
+    columns alone, each chunk's rows gathered from ``existing`` and the few parts that hold them.
+    A table of every new row (~600 bytes a row: 70 MB at 40k trajectories) is never held."""
+    keys = pa.concat_tables(
+        [existing.select(MERGE_KEYS).cast(INSTRUCTIONS_KEYS)]
+        + [read_table(f, "instructions", columns=MERGE_KEYS).cast(INSTRUCTIONS_KEYS) for f in parts]
+    )
+    pick = merge_pick(keys).to_numpy()
+    del keys
+    n_old = existing.num_rows
+    # global row -> (part, row in part): parts' first rows, in concatenation order after existing
+    sizes = [pq.ParquetFile(f).metadata.num_rows for f in parts]
+    first = n_old + np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    full = existing.select(INSTRUCTIONS.names).cast(INSTRUCTIONS)
+    cache: OrderedDict[int, pa.Table] = OrderedDict()
+
+    def part(k: int) -> pa.Table:
+        if k not in cache:
+            cache[k] = read_table(parts[k], "instructions").select(INSTRUCTIONS.names).cast(INSTRUCTIONS)
+            if len(cache) > _PARTS_KEPT:
+                cache.popitem(last=False)
+        cache.move_to_end(k)
+        return cache[k]
+
+    for a in range(0, len(pick), _WRITE_ROWS):
+        idx = pick[a : a + _WRITE_ROWS]
+        which = np.searchsorted(first, idx, side="right") - 1  # -1: a row of existing
+        used = np.unique(which[which >= 0])
+        # the chunk's sources side by side (existing, then its parts), each row's index in them
+        sources, offset, at = [full], n_old, np.where(which < 0, idx, 0)
+        for k in used.tolist():
+            sel = which == k
+            at[sel] = offset + (idx[sel] - first[k])
+            sources.append(part(k))
+            offset += sizes[k]
+        chunk = pa.concat_tables(sources).take(pa.array(at, type=pa.int64()))
+        writer.write(chunk)
+        count(chunk)
+    return len(pick)
 
 
 def _chunks(it: Iterator[_Item], n: int) -> Iterator[list[_Item]]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ import pyarrow.parquet as pq
 
 from lcvn_bench import geometry
 from lcvn_bench.errors import StoreError, UsageError
-from lcvn_bench.hashing import canonical_json, sha256_bytes, sha256_json
+from lcvn_bench.hashing import canonical_json_chunks, sha256_bytes, sha256_json
 from lcvn_bench.records import SPLITS, BenchmarkTrajectory
 from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL, load_protocol
 from lcvn_bench.tables import atomic_write_bytes
@@ -221,7 +222,8 @@ def write_manifest(
         frames = ((i, held[i]) for i in sorted(held))
     if frames is not None:
         write_frames_sidecar(sidecar_path(path), frames)
-    atomic_write_bytes(path, (canonical_json(body) + "\n").encode("utf-8"))
+    chunks = chain(canonical_json_chunks(body), ["\n"])  # the text of canonical_json(body), in pieces
+    atomic_write_bytes(path, (c.encode("utf-8") for c in chunks))
     return path
 
 
