@@ -31,8 +31,10 @@ def test_digest_index_answers_as_a_dict_of_first_owners() -> None:
     for n, d in enumerate(digests + twins + digests[:50]):  # the repeats keep their first owner
         idx.add(d, n, n % 7)
         ref.setdefault(d, (n, n % 7))
-    for d in [*digests, *twins, rng.bytes(32), digests[5][:8] + bytes(24)]:
+    queries = [*digests, *twins, rng.bytes(32), digests[5][:8] + bytes(24)]
+    for d in queries:
         assert idx.find(d) == ref.get(d)
+    assert idx.find_many(queries[::-1]) == [ref.get(d) for d in queries[::-1]]  # one search for all
     idx.add(b"\x01" * 32, 999, 3)  # an add after a lookup is seen by the next
     assert idx.find(b"\x01" * 32) == (999, 3)
 

@@ -128,19 +128,30 @@ class _DigestIndex:
         self._sorted = None
 
     def find(self, digest: bytes) -> tuple[int, int] | None:
-        if not self._owner:
-            return None
+        return self.find_many([digest])[0]
+
+    def find_many(self, digests: Sequence[bytes]) -> list[tuple[int, int] | None]:
+        """``find`` of each digest, with one sorted search for all (a row's frames at once)."""
+        if not self._owner or not digests:
+            return [None] * len(digests)
         if self._sorted is None:
-            first8 = np.frombuffer(self._digests, np.uint8).reshape(-1, 32)[:, :8].copy().view(">u8").ravel()
+            raw = np.frombuffer(self._digests, np.uint8).reshape(-1, 32)[:, :8].copy()
+            # native order: a big-endian array makes every searchsorted convert all of it (40 us)
+            first8 = raw.view(">u8").ravel().astype(np.uint64)
             by_prefix = np.argsort(first8, kind="stable")  # equal prefixes keep the order they came in
             self._sorted = (first8[by_prefix], by_prefix)
         prefix, order = self._sorted
-        q = np.array(int.from_bytes(digest[:8], "big"), dtype=">u8")
-        lo, hi = np.searchsorted(prefix, q, "left"), np.searchsorted(prefix, q, "right")
-        for j in order[lo:hi].tolist():
-            if self._digests[32 * j : 32 * j + 32] == digest:
-                return self._owner[j], self._index[j]
-        return None
+        q = np.array([int.from_bytes(d[:8], "big") for d in digests], dtype=np.uint64)
+        lo, hi = np.searchsorted(prefix, q, "left").tolist(), np.searchsorted(prefix, q, "right").tolist()
+        out: list[tuple[int, int] | None] = []
+        for digest, a, b in zip(digests, lo, hi, strict=True):
+            hit = None
+            for j in order[a:b].tolist() if b > a else ():
+                if self._digests[32 * j : 32 * j + 32] == digest:
+                    hit = self._owner[j], self._index[j]
+                    break
+            out.append(hit)
+        return out
 
 
 @dataclass
@@ -187,8 +198,12 @@ class PrivateFacts:
 
     def private_frame(self, jpeg: bytes) -> tuple[str, int] | None:
         """(public id, frame index) of the private frame with exactly these bytes, if any."""
-        hit = self._frames.find(hashlib.sha256(jpeg).digest())
-        return None if hit is None else (self._ids[hit[0]], hit[1])
+        return self.private_frames([jpeg])[0]
+
+    def private_frames(self, jpegs: Sequence[bytes]) -> list[tuple[str, int] | None]:
+        """``private_frame`` of each frame, looked up together."""
+        hits = self._frames.find_many([hashlib.sha256(f).digest() for f in jpegs])
+        return [None if h is None else (self._ids[h[0]], h[1]) for h in hits]
 
     def stacked_thumbs(self, rec: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(public ids, frame indices, (N, 16, 16, 3) uint8 thumbnails) of a recording's private
@@ -231,10 +246,19 @@ class _Checker:
         self.leaks.append(msg)
 
     def frame(self, where: str, jpeg: bytes, tid: str | None, recording: str | None) -> None:
-        hit = self.facts.private_frame(jpeg)
-        if hit is not None:
-            self.leak(f"{where} is private frame {hit[1]} of test trajectory {hit[0]}")
-            return
+        self.frames([where], [jpeg], tid, recording)
+
+    def frames(
+        self, wheres: Sequence[str], jpegs: Sequence[bytes], tid: str | None, recording: str | None
+    ) -> None:
+        """``frame`` for each of a row's frames (their digests looked up together)."""
+        for where, jpeg, hit in zip(wheres, jpegs, self.facts.private_frames(jpegs), strict=True):
+            if hit is not None:
+                self.leak(f"{where} is private frame {hit[1]} of test trajectory {hit[0]}")
+            else:
+                self._near(where, jpeg, tid, recording)
+
+    def _near(self, where: str, jpeg: bytes, tid: str | None, recording: str | None) -> None:
         near = self.facts.stacked_thumbs(recording or "")
         if near is None:
             return
@@ -278,8 +302,8 @@ def _check_dataset(c: _Checker, dataset_dir: Path) -> None:
         where = f"{f.name} row {tid}"
         c.text(where, json.dumps({k: v for k, v in r.items() if k != "frames"}, default=str))
         c.text(where, json.dumps([fr["path"] for fr in r["frames"]]))
-        for i, fr in enumerate(r["frames"]):
-            c.frame(f"{where} frame {i}", fr["bytes"], tid, rec)
+        frames = r["frames"]
+        c.frames([f"{where} frame {i}" for i in range(len(frames))], [f["bytes"] for f in frames], tid, rec)
         c.positions(where, r["position_m"], rec)
         if tid not in facts.track:
             continue
@@ -322,8 +346,7 @@ def _check_lcvn(c: _Checker, lcvn_dir: Path) -> None:
             ),
         )
         jpgs = sorted(folder.glob("*.jpg"), key=lambda q: int(q.stem) if q.stem.isdigit() else -1)
-        for q in jpgs:
-            c.frame(f"{where}/{q.name}", q.read_bytes(), tid, rec)
+        c.frames([f"{where}/{q.name}" for q in jpgs], [q.read_bytes() for q in jpgs], tid, rec)
         if "position" in data:
             c.positions(where, np.asarray(data["position"]).tolist(), rec)
         if tid in facts.track:
