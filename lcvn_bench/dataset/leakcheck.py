@@ -181,7 +181,8 @@ class PrivateFacts:
         self.segment_ids[segment_id] = tid
         if self.thumbs is None:
             self.thumbs = ThumbStore(self.spill_dir)
-        self.thumbs.put(tid, traj.frames_jpeg)
+        if tid not in self.thumbs:  # publishable stored the test candidates' already
+            self.thumbs.put(tid, traj.frames_jpeg)
         owner = len(self._ids)
         self._ids.append(tid)
         first_private = self.k_max if track == "imagination" else 1
