@@ -9,6 +9,7 @@ from lcvn_bench.annotate.landmarks import (
     ColorConfig,
     LandmarkConfig,
     detect_colors,
+    detect_colors_many,
     landmarks_store,
     summarize_landmarks,
 )
@@ -37,6 +38,27 @@ def test_colour_masks_shading_bbox_and_min_area():
     assert 0 < dets["red stall"]["confidence"] <= 1
     # a user palette: only its colours are looked for
     assert [d["name"] for d in detect_colors(img, {"crimson kiosk": (200, 30, 30)})] == ["crimson kiosk"]
+
+
+def test_frames_classified_together_give_each_frame_its_own_detections():
+    """Stacked by size, counted in one pass: the same detections, in the same order, as one frame at a
+    time, for frames of two sizes, black borders (no detections beside them) and several colours."""
+    rng = np.random.default_rng(3)
+    frames = []
+    for n in range(14):
+        h, w = ((120, 160), (24, 32))[n % 2]
+        img = rng.integers(40, 70, (h, w, 3), dtype=np.uint8)
+        for name in rng.choice(list(PAL), size=int(rng.integers(0, 4)), replace=False):
+            y, x = int(rng.integers(0, h - 8)), int(rng.integers(0, w - 8))
+            img[y : y + int(rng.integers(6, h // 2)), x : x + int(rng.integers(6, w // 2))] = PAL[name]
+        if n % 3 == 0:
+            img[:3] = 0  # letterbox: the colours beside it are not taken
+        frames.append(img)
+    cfg = ColorConfig(min_area_px=12)
+    one_by_one = [detect_colors(f, PAL, cfg) for f in frames]
+    assert detect_colors_many(frames, PAL, cfg) == one_by_one
+    assert detect_colors_many(frames[::-1], PAL, cfg) == one_by_one[::-1]
+    assert sum(map(len, one_by_one)) >= 10 and detect_colors_many([], PAL, cfg) == []
 
 
 def test_store_pass_and_summary(tmp_path):

@@ -85,21 +85,26 @@ def test_landmarks_resume_from_finished_recordings(tmp_path: Path, monkeypatch) 
     store = _store(tmp_path, 3)
     out = tmp_path / "lm.parquet"
     full = landmarks_store(store, tmp_path / "ref.parquet")
-    calls: list[int] = []
-    real = lm_mod.detect_colors
+    calls: list[int] = []  # one per frame classified
+    real = lm_mod.detect_colors_many
 
-    def interrupted_on_the_third_recording(img, pal, cfg):  # type: ignore[no-untyped-def]
-        calls.append(1)
-        if len(calls) > 2 * 13:  # 13 frames per recording
+    def interrupted_on_the_third_recording(imgs, pal, cfg):  # type: ignore[no-untyped-def]
+        if len(calls) >= 2 * 13:  # 13 frames per recording
             raise KeyboardInterrupt
-        return real(img, pal, cfg)
+        calls.extend([1] * len(imgs))
+        return real(imgs, pal, cfg)
 
-    monkeypatch.setattr(lm_mod, "detect_colors", interrupted_on_the_third_recording)
+    monkeypatch.setattr(lm_mod, "detect_colors_many", interrupted_on_the_third_recording)
     with pytest.raises(KeyboardInterrupt):
         landmarks_store(store, out)
     assert len(list((tmp_path / ".lm.parquet.parts").glob("*.json"))) == 2
     calls.clear()
-    monkeypatch.setattr(lm_mod, "detect_colors", lambda *a: (calls.append(1), real(*a))[1])
+
+    def counted(imgs, pal, cfg):  # type: ignore[no-untyped-def]
+        calls.extend([1] * len(imgs))
+        return real(imgs, pal, cfg)
+
+    monkeypatch.setattr(lm_mod, "detect_colors_many", counted)
     rep = landmarks_store(store, out)
     assert len(calls) == 13, "only the unfinished recording is redone"
     assert rep.rows == full.rows

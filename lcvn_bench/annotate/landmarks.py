@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import io
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -119,42 +119,67 @@ def detect_colors(
     rgb: np.ndarray, palette: Palette, config: ColorConfig = ColorConfig()
 ) -> list[dict[str, Any]]:
     """Palette landmarks visible in one RGB frame (H, W, 3): name, confidence, bbox [x0, y0, x1, y1]."""
-    import cv2
+    return detect_colors_many([rgb], palette, config)[0]
 
+
+def _lut_for(palette: Palette, config: ColorConfig) -> tuple[np.ndarray, np.ndarray]:
     key = repr((sorted(palette.items()), config))
     if key not in _LUT_CACHE:
         _LUT_CACHE[key] = _palette_lut(palette, config)
-    lut, resid = _LUT_CACHE[key]
-    h, w = rgb.shape[:2]
-    shift = 8 - _LUT_BITS
-    q = rgb >> shift
-    code = (
-        (q[..., 0].astype(np.int32) << (2 * _LUT_BITS))
-        | (q[..., 1].astype(np.int32) << _LUT_BITS)
-        | q[..., 2]
-    )
-    label = lut[code]  # (H, W) palette index or -1
-    # Next to pure black (a fisheye image's outer ring, letterboxing) interpolation blends any
-    # colour towards gray: no detections there.
-    black = (rgb.max(axis=2) < 24).astype(np.uint8)
-    if black.any():
-        label[cv2.dilate(black, _RING) > 0] = -1
-    min_area = max(config.min_area_px, int(config.min_area_frac * h * w))
+    return _LUT_CACHE[key]
+
+
+def detect_colors_many(
+    frames: Sequence[np.ndarray], palette: Palette, config: ColorConfig = ColorConfig()
+) -> list[list[dict[str, Any]]]:
+    """``detect_colors`` of each frame, the frames of one size classified in one pass: the palette
+    lookup, the black border and the pixel count of each colour per frame are whole-array
+    operations (per frame they cost more than the frame: 32x24 frames of the scale store), only the
+    colours large enough for a landmark are cut into components frame by frame."""
+    import cv2
+
+    lut, resid = _lut_for(palette, config)
     names = list(palette)
-    out = []
-    present, counts = np.unique(label[label >= 0], return_counts=True)
-    for k, count in zip(present, counts, strict=True):
-        if count < min_area:
-            continue
-        # Opening removes the 1-2 px seams where JPEG blends two surfaces (sky + beige wall reads as white).
-        mask = cv2.morphologyEx((label == k).astype(np.uint8), cv2.MORPH_OPEN, _KERNEL)
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        comps = sorted(((int(stats[i, cv2.CC_STAT_AREA]), i) for i in range(1, n)), reverse=True)
-        for area, i in [c for c in comps if c[0] >= min_area][: config.max_per_name]:
-            x, y, bw, bh = (int(v) for v in stats[i, :4])
-            d = float(resid[code[labels == i]].mean())
-            conf = min(1.0, area / (4.0 * min_area)) * (1.0 - 0.5 * d / config.tolerance)
-            out.append({"name": names[int(k)], "confidence": round(conf, 3), "bbox": [x, y, x + bw, y + bh]})
+    shift = 8 - _LUT_BITS
+    out: list[list[dict[str, Any]]] = [[] for _ in frames]
+    by_shape: dict[tuple[int, ...], list[int]] = {}
+    for n, f in enumerate(frames):
+        by_shape.setdefault(f.shape, []).append(n)
+    for shape, which in by_shape.items():
+        h, w = shape[:2]
+        rgb = np.stack([frames[n] for n in which])  # (F, H, W, 3)
+        q = rgb >> shift
+        code = (
+            (q[..., 0].astype(np.int32) << (2 * _LUT_BITS))
+            | (q[..., 1].astype(np.int32) << _LUT_BITS)
+            | q[..., 2]
+        )
+        label = lut[code]  # (F, H, W) palette index or -1
+        # Next to pure black (a fisheye image's outer ring, letterboxing) interpolation blends any
+        # colour towards gray: no detections there.
+        black = rgb.max(axis=3) < 24
+        for j in np.flatnonzero(black.any(axis=(1, 2))).tolist():
+            label[j][cv2.dilate(black[j].astype(np.uint8), _RING) > 0] = -1
+        min_area = max(config.min_area_px, int(config.min_area_frac * h * w))
+        k_all = len(names)
+        frame_of = np.broadcast_to(np.arange(len(which))[:, None, None], label.shape)
+        seen = label >= 0
+        pairs = frame_of[seen] * k_all + label[seen]
+        counts = np.bincount(pairs, minlength=len(which) * k_all).reshape(len(which), k_all)
+        # row-major: by frame, then by palette index (the order np.unique gave each frame)
+        for j, k in zip(*np.nonzero(counts >= min_area), strict=True):
+            # Opening removes the 1-2 px seams where JPEG blends two surfaces (sky + beige wall reads
+            # as white).
+            mask = cv2.morphologyEx((label[j] == k).astype(np.uint8), cv2.MORPH_OPEN, _KERNEL)
+            n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            comps = sorted(((int(stats[i, cv2.CC_STAT_AREA]), i) for i in range(1, n)), reverse=True)
+            for area, i in [c for c in comps if c[0] >= min_area][: config.max_per_name]:
+                x, y, bw, bh = (int(v) for v in stats[i, :4])
+                d = float(resid[code[j][labels == i]].mean())
+                conf = min(1.0, area / (4.0 * min_area)) * (1.0 - 0.5 * d / config.tolerance)
+                out[which[j]].append(
+                    {"name": names[int(k)], "confidence": round(conf, 3), "bbox": [x, y, x + bw, y + bh]}
+                )
     return out
 
 
@@ -315,6 +340,10 @@ def _parts_dir(out_path: Path) -> Path:
     return out_path.with_name(f".{out_path.name}.parts")
 
 
+#: frames classified together (a long parent trajectory of full-size frames stays a few MB)
+_FRAMES_AT_ONCE = 64
+
+
 def _color_file(
     job: tuple[Path, dict[str, tuple[int, int, int]], ColorConfig, Path],
 ) -> tuple[int, int, list[tuple[Any, ...]]]:
@@ -339,10 +368,14 @@ def _color_file(
     rows: list[tuple[Any, ...]] = []
     for traj in table_to_trajectories(read_table(f, "trajectories")):
         n_traj += 1
-        for i, jpeg in enumerate(traj.frames_jpeg):
-            n_frames += 1
-            for det in detect_colors(decode_rgb(jpeg), pal, color):
-                rows.append((traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", ""))
+        n_frames += len(traj.frames_jpeg)
+        for a in range(0, len(traj.frames_jpeg), _FRAMES_AT_ONCE):
+            block = [decode_rgb(j) for j in traj.frames_jpeg[a : a + _FRAMES_AT_ONCE]]
+            for i, dets in enumerate(detect_colors_many(block, pal, color), start=a):
+                for det in dets:
+                    rows.append(
+                        (traj.traj_id, i, det["name"], det["confidence"], det["bbox"], "color", "", "")
+                    )
     parts_dir.mkdir(parents=True, exist_ok=True)
     doc = {"trajectories": n_traj, "frames": n_frames, "rows": rows}
     atomic_write_bytes(part, json.dumps(doc, default=_jsonable).encode())
