@@ -53,7 +53,7 @@ def test_thumb_store_gives_back_the_thumbnails_it_was_given() -> None:
 
 
 def _traj(tid: str, rec: str, frames: list[bytes]) -> SimpleNamespace:
-    xy = np.cumsum(np.full((len(frames), 2), 0.25), axis=0) + hash(tid) % 1000
+    xy = np.cumsum(np.full((len(frames), 2), 0.25), axis=0) + 10.0 * int(tid[1:])
     return SimpleNamespace(id=tid, recording_id=rec, frames_jpeg=frames, xy_m=xy)
 
 
