@@ -76,6 +76,12 @@ def canonical_json_chunks(obj: Any) -> Iterator[str]:
 def sha256_json(obj: Any) -> str:
     # surrogatepass: a file name Python could not decode (a lone surrogate) still hashes, stably;
     # valid text encodes exactly as plain UTF-8
+    return sha256_bytes(canonical_json(obj).encode("utf-8", "surrogatepass"))
+
+
+def sha256_json_in_pieces(obj: Any) -> str:
+    """``sha256_json`` of a large object (a manifest) from ``canonical_json_chunks``: the same
+    digest without the whole text in memory. Small objects take ``sha256_json`` (no size walk)."""
     h = hashlib.sha256()
     for chunk in canonical_json_chunks(obj):
         h.update(chunk.encode("utf-8", "surrogatepass"))

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lcvn_bench.hashing import canonical_json, canonical_json_chunks, sha256_json
+from lcvn_bench.hashing import canonical_json, canonical_json_chunks, sha256_json, sha256_json_in_pieces
 
 _finite = st.floats(allow_nan=False, allow_infinity=False)
 _leaf = st.none() | st.booleans() | st.integers() | _finite | st.text()
@@ -27,6 +27,7 @@ def test_chunks_join_to_the_canonical_text(obj: Any) -> None:
     text = "".join(canonical_json_chunks(obj))
     assert text == canonical_json(obj)
     assert sha256_json(obj) == hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()
+    assert sha256_json_in_pieces(obj) == sha256_json(obj)
 
 
 def test_a_manifest_sized_object_comes_in_pieces_and_round_trips() -> None:

@@ -210,11 +210,11 @@ def check_reference(ref: Any, where: str) -> dict[str, Any]:
 
 
 def _plain_name(name: str) -> bool:
+    """A bare file name the file system can take (the frame paths' rules: ``_unusable``)."""
+    from lcvn_bench.scoring.validate_frames import _unusable
+
     return (
-        0 < len(name.encode("utf-8", "surrogatepass")) <= 255
-        and name not in (".", "..")
-        and not any(ch in name for ch in "/\\:")
-        and name.isprintable()
+        bool(name) and name not in (".", "..") and not any(c in name for c in "/\\:") and not _unusable(name)
     )
 
 

@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 
 from lcvn_bench import geometry
 from lcvn_bench.errors import StoreError, UsageError
-from lcvn_bench.hashing import canonical_json_chunks, sha256_bytes, sha256_json
+from lcvn_bench.hashing import canonical_json_chunks, sha256_bytes, sha256_json_in_pieces
 from lcvn_bench.records import SPLITS, BenchmarkTrajectory
 from lcvn_bench.scoring.protocol import DEFAULT_PROTOCOL, load_protocol
 from lcvn_bench.tables import atomic_write_bytes
@@ -194,7 +194,9 @@ def build_manifest(
 
 def manifest_sha256(manifest: Mapping[str, Any]) -> str:
     """SHA-256 of the canonical JSON of the manifest without its own ``sha256`` and private keys."""
-    return sha256_json({k: v for k, v in manifest.items() if k != "sha256" and k not in _PRIVATE_KEYS})
+    return sha256_json_in_pieces(
+        {k: v for k, v in manifest.items() if k != "sha256" and k not in _PRIVATE_KEYS}
+    )
 
 
 def sidecar_path(path: str | Path) -> Path:
